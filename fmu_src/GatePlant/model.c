@@ -1,0 +1,318 @@
+/* GatePlant: sliding gate leaf, two-mass drivetrain, speed-controlled drive, sensors, obstacle.
+ *
+ * Equations (linear frame, see docs/plant.md):
+ *   m_m dv_m/dt = eta K_t i / tau - b_m f v_m - F_s           (motor, reflected mass J_m/tau^2)
+ *   m_l dv_l/dt = F_s - F_roll(x_l, v_l) - b_l f v_l - F_c     (leaf)
+ *   F_s = k_d (x_m - x_l) + d_d (v_m - v_l)                     (drivetrain compliance)
+ *   F_roll = mu m_l g f (1 + r sin(2 pi x_l / lambda)) tanh(v_l / v_c)
+ *   di/dt = (i_applied - i) / T_current                         (inner current loop)
+ * with f the per-closing friction factor and F_c the obstacle's contact force.
+ * The controller and the sensors run at Ts; the integration is RK4 at Ts / 10.
+ */
+#include <math.h>
+#include <stdio.h>
+
+#include "fmu.h"
+
+#define GRAVITY 9.80665 /* m/s2, standard gravity */
+#define TWO_PI 6.283185307179586
+#define MAX_SUBSTEPS_PER_CALL 10000000LL /* refuse steps that would hang the host */
+
+double model_time(const ModelData *m) {
+    return (double)m->n_substeps * (m->Ts / SUBSTEPS_PER_SAMPLE);
+}
+
+/* ------------------------------------------------------------------------- parameter checks */
+
+#define REQUIRE(cond, name, rule)                                                               \
+    do {                                                                                        \
+        if (!(cond)) {                                                                          \
+            fmu_log(inst, fmi2Error, "invalid parameter %s = %g: %s", #name, (double)(m->name), \
+                    rule);                                                                      \
+            return fmi2Error;                                                                   \
+        }                                                                                       \
+    } while (0)
+
+#define POSITIVE(name) REQUIRE(isfinite(m->name) && m->name > 0, name, "must be > 0")
+#define NON_NEGATIVE(name) REQUIRE(isfinite(m->name) && m->name >= 0, name, "must be >= 0")
+
+static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
+    POSITIVE(m_leaf);
+    POSITIVE(J_motor);
+    POSITIVE(r_pinion);
+    POSITIVE(gear_ratio);
+    REQUIRE(isfinite(m->efficiency) && m->efficiency > 0 && m->efficiency <= 1, efficiency,
+            "must be in (0, 1]");
+    POSITIVE(K_t);
+    POSITIVE(k_drive);
+    NON_NEGATIVE(d_drive);
+    NON_NEGATIVE(mu_roll);
+    NON_NEGATIVE(b_leaf);
+    NON_NEGATIVE(b_motor);
+    POSITIVE(v_coulomb);
+    REQUIRE(isfinite(m->ripple_amplitude) && fabs(m->ripple_amplitude) < 1, ripple_amplitude,
+            "must be in (-1, 1)");
+    POSITIVE(ripple_wavelength);
+    REQUIRE(isfinite(m->mass_variation) && m->mass_variation >= 0 && m->mass_variation < 0.5,
+            mass_variation, "must be in [0, 0.5)");
+    REQUIRE(isfinite(m->friction_variation) && m->friction_variation >= 0 &&
+                m->friction_variation < 0.5,
+            friction_variation, "must be in [0, 0.5)");
+    POSITIVE(stroke);
+    POSITIVE(v_max);
+    POSITIVE(t_ramp);
+    POSITIVE(a_decel);
+    REQUIRE(isfinite(m->v_creep) && m->v_creep > 0 && m->v_creep <= m->v_max, v_creep,
+            "must be in (0, v_max]");
+    REQUIRE(isfinite(m->Ts) && m->Ts >= 1e-5 && m->Ts <= 0.1, Ts, "must be in [1e-5, 0.1] s");
+    NON_NEGATIVE(Kp);
+    NON_NEGATIVE(Ki);
+    POSITIVE(i_max);
+    REQUIRE(isfinite(m->T_current) && m->T_current >= m->Ts / SUBSTEPS_PER_SAMPLE, T_current,
+            "must be >= Ts/10, the integration step");
+    NON_NEGATIVE(sigma_current);
+    REQUIRE(m->resolver_bits >= 0 && m->resolver_bits <= 24, resolver_bits, "must be in [0, 24]");
+    NON_NEGATIVE(sigma_speed);
+    NON_NEGATIVE(sigma_accel);
+    NON_NEGATIVE(vibration_rms);
+    REQUIRE(isfinite(m->vibration_frequency) && m->vibration_frequency > 0 &&
+                m->vibration_frequency < 0.5 / m->Ts,
+            vibration_frequency, "must be in (0, 1/(2 Ts))");
+    REQUIRE(isfinite(m->vibration_damping) && m->vibration_damping > 0 &&
+                m->vibration_damping < 1,
+            vibration_damping, "must be in (0, 1)");
+    REQUIRE(m->obstacle >= 0 && m->obstacle <= 2, obstacle, "must be 0 (none), 1 (stiff) or 2 (soft)");
+    if (m->obstacle != 0)
+        REQUIRE(isfinite(m->x_obstacle) && m->x_obstacle > 0 && m->x_obstacle <= m->stroke,
+                x_obstacle, "must lie within the stroke, (0, stroke]");
+    POSITIVE(k_stiff);
+    NON_NEGATIVE(d_stiff);
+    POSITIVE(k_bumper);
+    POSITIVE(bumper_travel);
+    NON_NEGATIVE(d_bumper);
+    POSITIVE(stop_decel);
+    NON_NEGATIVE(reverse_delay);
+    POSITIVE(reverse_speed);
+    NON_NEGATIVE(reverse_distance);
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------------------- physics */
+
+/* Load-cell force of the obstacle on the leaf at position x [m], speed v [m/s]; >= 0. */
+static double contact_force(const ModelData *m, double x, double v) {
+    const double d = x - m->x_obstacle;
+    if (m->obstacle == 0 || d <= 0) return 0.0;
+    double f;
+    if (m->obstacle == 1) {
+        f = m->k_stiff * d + m->d_stiff * v;
+    } else if (d <= m->bumper_travel) { /* the bumper compresses */
+        f = m->k_bumper * d + m->d_bumper * v;
+    } else { /* the bumper has bottomed out: the load cell behind it takes over */
+        f = m->k_bumper * m->bumper_travel + m->k_stiff * (d - m->bumper_travel) + m->d_stiff * v;
+    }
+    return f > 0 ? f : 0.0; /* a contact pushes, it never pulls */
+}
+
+/* Time derivative ds of the continuous state s; returns the leaf acceleration via a_leaf. */
+static void derivatives(const ModelData *m, const double *s, double *ds, double *a_leaf) {
+    const double f = m->friction_factor;
+    const double F_motor = m->efficiency * m->K_t * s[S_CURRENT] / m->tau;
+    const double x_l = s[S_X_LEAF], v_l = s[S_V_LEAF];
+    const double F_roll = m->mu_roll * m->m_leaf_actual * GRAVITY * f *
+                          (1.0 + m->ripple_amplitude * sin(TWO_PI * x_l / m->ripple_wavelength)) *
+                          tanh(v_l / m->v_coulomb);
+    const double F_leaf = F_roll + m->b_leaf * f * v_l + contact_force(m, x_l, v_l);
+
+    ds[S_CURRENT] = (m->i_applied - s[S_CURRENT]) / m->T_current;
+    if (m->rigid_drivetrain) {
+        const double a =
+            (F_motor - m->b_motor * f * v_l - F_leaf) / (m->m_motor + m->m_leaf_actual);
+        ds[S_X_MOTOR] = ds[S_X_LEAF] = v_l;
+        ds[S_V_MOTOR] = ds[S_V_LEAF] = a;
+    } else {
+        const double v_m = s[S_V_MOTOR];
+        const double F_shaft = m->k_drive * (s[S_X_MOTOR] - x_l) + m->d_drive * (v_m - v_l);
+        ds[S_X_MOTOR] = v_m;
+        ds[S_V_MOTOR] = (F_motor - m->b_motor * f * v_m - F_shaft) / m->m_motor;
+        ds[S_X_LEAF] = v_l;
+        ds[S_V_LEAF] = (F_shaft - F_leaf) / m->m_leaf_actual;
+    }
+    *a_leaf = ds[S_V_LEAF];
+}
+
+static void rk4_step(ModelData *m, double h) {
+    double k1[N_STATES], k2[N_STATES], k3[N_STATES], k4[N_STATES], tmp[N_STATES], a;
+    derivatives(m, m->s, k1, &a);
+    for (int j = 0; j < N_STATES; j++) tmp[j] = m->s[j] + 0.5 * h * k1[j];
+    derivatives(m, tmp, k2, &a);
+    for (int j = 0; j < N_STATES; j++) tmp[j] = m->s[j] + 0.5 * h * k2[j];
+    derivatives(m, tmp, k3, &a);
+    for (int j = 0; j < N_STATES; j++) tmp[j] = m->s[j] + h * k3[j];
+    derivatives(m, tmp, k4, &a);
+    for (int j = 0; j < N_STATES; j++)
+        m->s[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+}
+
+/* Continuous outputs at the current state. */
+static void update_true_outputs(ModelData *m) {
+    double ds[N_STATES];
+    derivatives(m, m->s, ds, &m->a_true);
+    m->x_leaf = m->s[S_X_LEAF];
+    m->v_true = m->s[S_V_LEAF];
+    m->omega_true = m->s[S_V_MOTOR] / m->tau;
+    m->F_contact = contact_force(m, m->s[S_X_LEAF], m->s[S_V_LEAF]);
+}
+
+/* ------------------------------------------------------------------- sensors and controller */
+
+static double noise(ModelData *m, double sigma) {
+    return (m->noise_enabled && sigma > 0) ? sigma * rng_normal(&m->rng) : 0.0;
+}
+
+static double quantised_angle(const ModelData *m, double theta) {
+    if (m->resolver_bits == 0) return theta;
+    const double q = TWO_PI / (double)(1L << m->resolver_bits);
+    return floor(theta / q) * q;
+}
+
+/* Samples the sensors at the current instant (called at every multiple of Ts). */
+static void sample_sensors(ModelData *m) {
+    update_true_outputs(m);
+    const double theta_q = quantised_angle(m, m->s[S_X_MOTOR] / m->tau);
+    m->omega_meas = (theta_q - m->theta_q_prev) / m->Ts + noise(m, m->sigma_speed);
+    m->theta_q_prev = theta_q;
+    m->x_meas = theta_q * m->tau;
+    m->i_meas = m->s[S_CURRENT] + noise(m, m->sigma_current);
+
+    /* Rolling vibration: a resonance driven by white noise, its amplitude growing with speed. */
+    double vibration = 0.0;
+    if (m->noise_enabled && m->vibration_rms > 0) {
+        const double y = m->vib_a1 * m->vib[0] + m->vib_a2 * m->vib[1] +
+                         m->vib_gain * rng_normal(&m->rng);
+        m->vib[1] = m->vib[0];
+        m->vib[0] = y;
+        vibration = m->vibration_rms * fabs(m->v_true) / m->v_max * y;
+    }
+    m->a_meas = m->a_true + vibration + noise(m, m->sigma_accel);
+}
+
+/* Speed reference of the closing profile and of the stop reaction, from measured position. */
+static double speed_reference(ModelData *m, double t) {
+    if (m->stop && !m->stopped) {
+        m->stopped = 1;
+        m->t_stop = t;
+        m->v_stop0 = m->v_ref;
+    }
+    if (m->stopped) {
+        if (!m->reversing && m->reverse_enabled && t - m->t_stop >= m->reverse_delay) {
+            m->reversing = 1;
+            m->x_reverse0 = m->x_meas;
+        }
+        if (!m->reversing) return fmax(0.0, m->v_stop0 - m->stop_decel * (t - m->t_stop));
+        if (m->x_meas > m->x_reverse0 - m->reverse_distance)
+            return fmax(-m->reverse_speed, m->v_ref - m->stop_decel * m->Ts);
+        m->drive_on = 0; /* reversal done */
+        return 0.0;
+    }
+    const double remaining = m->stroke - m->x_meas;
+    if (m->closed || remaining <= 0) {
+        m->closed = 1;
+        m->drive_on = 0; /* limit switch: the drive is switched off in the closed position */
+        return 0.0;
+    }
+    const double v_up = m->v_max * t / m->t_ramp;
+    const double v_down = fmax(sqrt(2.0 * m->a_decel * remaining), m->v_creep);
+    return fmin(m->v_max, fmin(v_up, v_down));
+}
+
+/* PI speed controller on the measured motor speed, with clamping anti-windup:
+ *   I(k) = I(k-1) + Ki Ts e(k),   i_cmd(k) = sat(Kp e(k) + I(k)),
+ * and I is held at the value that puts the output on the limit while saturated. */
+static void control_step(ModelData *m, double t) {
+    m->v_ref = speed_reference(m, t);
+    double command = 0.0;
+    if (m->drive_on) {
+        const double e = m->v_ref / m->tau - m->omega_meas;
+        double integrator = m->integrator + m->Ki * m->Ts * e;
+        command = m->Kp * e + integrator;
+        if (command > m->i_max || command < -m->i_max) {
+            command = command > 0 ? m->i_max : -m->i_max;
+            integrator = fmax(-m->i_max, fmin(m->i_max, command - m->Kp * e));
+        }
+        m->integrator = integrator;
+    } else {
+        m->integrator = 0.0;
+    }
+    /* One sample of computation delay: the command computed now acts from the next sample. */
+    m->i_applied = m->i_cmd;
+    m->i_cmd = command;
+    m->T_cmd = m->K_t * command;
+}
+
+static void sample(ModelData *m) {
+    sample_sensors(m);
+    control_step(m, model_time(m));
+}
+
+/* ----------------------------------------------------------------------- FMI callbacks */
+
+fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
+    if (check_parameters(inst, m) != fmi2OK) return fmi2Error;
+    m->tau = m->r_pinion / m->gear_ratio;
+    m->m_motor = m->J_motor / (m->tau * m->tau);
+
+    /* Per-closing variation first, so that it does not depend on noise_enabled. */
+    rng_seed(&m->rng, (uint64_t)(uint32_t)m->seed);
+    const double mass_draw = rng_normal(&m->rng), friction_draw = rng_normal(&m->rng);
+    m->m_leaf_actual = m->m_leaf * fmax(0.5, 1.0 + m->mass_variation * mass_draw);
+    m->friction_factor = fmax(0.2, 1.0 + m->friction_variation * friction_draw);
+
+    const double w0 = TWO_PI * m->vibration_frequency, z = m->vibration_damping;
+    const double r = exp(-z * w0 * m->Ts);
+    m->vib_a1 = 2.0 * r * cos(w0 * sqrt(1.0 - z * z) * m->Ts);
+    m->vib_a2 = -r * r;
+    const double a1 = m->vib_a1, a2 = m->vib_a2;
+    const double variance = (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2) * (1.0 - a2) - a1 * a1));
+    m->vib_gain = 1.0 / sqrt(variance); /* unit-variance resonator output */
+    m->vib[0] = m->vib[1] = 0.0;
+
+    for (int j = 0; j < N_STATES; j++) m->s[j] = 0.0;
+    m->n_substeps = 0;
+    m->integrator = m->i_applied = m->i_cmd = 0.0;
+    m->drive_on = 1;
+    m->closed = m->stopped = m->reversing = 0;
+    m->v_ref = 0.0;
+    m->theta_q_prev = quantised_angle(m, 0.0);
+    sample(m);
+    return fmi2OK;
+}
+
+fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
+    const double dt = m->Ts / SUBSTEPS_PER_SAMPLE;
+    const long long n = llround(h / dt);
+    if (n < 1 || fabs((double)n * dt - h) > 1e-9 * h) {
+        fmu_log(inst, fmi2Error,
+                "fmi2DoStep: step size %g s is not a multiple of the integration step Ts/10 = %g s",
+                h, dt);
+        return fmi2Error;
+    }
+    if (n > MAX_SUBSTEPS_PER_CALL) {
+        fmu_log(inst, fmi2Error, "fmi2DoStep: step size %g s exceeds the limit of %g s per call",
+                h, MAX_SUBSTEPS_PER_CALL * dt);
+        return fmi2Error;
+    }
+    for (long long k = 0; k < n; k++) {
+        rk4_step(m, dt);
+        m->n_substeps++;
+        if (m->n_substeps % SUBSTEPS_PER_SAMPLE == 0) sample(m);
+    }
+    update_true_outputs(m);
+    for (int j = 0; j < N_STATES; j++) {
+        if (!isfinite(m->s[j])) {
+            fmu_log(inst, fmi2Error, "the state diverged at t = %g s", model_time(m));
+            return fmi2Error;
+        }
+    }
+    return fmi2OK;
+}

@@ -1,0 +1,109 @@
+/* GatePlant: the automatic sliding gate with its drive, in the gate's linear frame.
+ *
+ * Frame and units: see system/plant.py (the variable table, the one source of truth) and
+ * docs/plant.md. x is the leaf travel from the open position, positive when closing; forces in N,
+ * speeds in m/s; motor quantities are referred to the leaf with tau = r_pinion / gear_ratio.
+ *
+ * The fields of the first three blocks are the FMI variables (names as in the variable table;
+ * Booleans stored as int); the generated variables.c maps value references onto them.
+ */
+#ifndef GATEPLANT_MODEL_H
+#define GATEPLANT_MODEL_H
+
+#include <stdint.h>
+#include "rng.h"
+
+/* The continuous states, integrated at Ts / SUBSTEPS_PER_SAMPLE. */
+enum { S_X_MOTOR, S_V_MOTOR, S_X_LEAF, S_V_LEAF, S_CURRENT, N_STATES };
+
+#define SUBSTEPS_PER_SAMPLE 10
+
+typedef struct {
+    /* parameters */
+    double m_leaf;
+    double J_motor;
+    double r_pinion;
+    double gear_ratio;
+    double efficiency;
+    double K_t;
+    int rigid_drivetrain;
+    double k_drive;
+    double d_drive;
+    double mu_roll;
+    double b_leaf;
+    double b_motor;
+    double v_coulomb;
+    double ripple_amplitude;
+    double ripple_wavelength;
+    double mass_variation;
+    double friction_variation;
+    double stroke;
+    double v_max;
+    double t_ramp;
+    double a_decel;
+    double v_creep;
+    double Ts;
+    double Kp;
+    double Ki;
+    double i_max;
+    double T_current;
+    int noise_enabled;
+    int seed;
+    double sigma_current;
+    int resolver_bits;
+    double sigma_speed;
+    double sigma_accel;
+    double vibration_rms;
+    double vibration_frequency;
+    double vibration_damping;
+    int obstacle;
+    double x_obstacle;
+    double k_stiff;
+    double d_stiff;
+    double k_bumper;
+    double bumper_travel;
+    double d_bumper;
+    double stop_decel;
+    int reverse_enabled;
+    double reverse_delay;
+    double reverse_speed;
+    double reverse_distance;
+
+    /* inputs */
+    int stop;
+
+    /* outputs */
+    double i_meas;
+    double omega_meas;
+    double a_meas;
+    double x_meas;
+    double x_leaf;
+    double v_true;
+    double a_true;
+    double omega_true;
+    double F_contact;
+    double v_ref;
+    double i_cmd;
+    double T_cmd;
+    double m_leaf_actual;
+    double friction_factor;
+    int closed;
+    int stopped;
+
+    /* internal state */
+    double s[N_STATES];         /* x_m [m], v_m [m/s], x_l [m], v_l [m/s], i [A] */
+    int64_t n_substeps;         /* integration steps done since initialization */
+    double tau;                 /* transmission ratio [m/rad] */
+    double m_motor;             /* reflected motor mass J_motor / tau^2 [kg] */
+    double i_applied;           /* current command held by the current loop this sample [A] */
+    double integrator;          /* PI integral state [A] */
+    double theta_q_prev;        /* previous quantised resolver angle [rad] */
+    double vib[2];              /* rolling vibration resonator, unit variance: y(k-1), y(k-2) */
+    double vib_a1, vib_a2, vib_gain;
+    int drive_on;
+    int reversing;
+    double t_stop, v_stop0, x_reverse0;
+    Rng rng;
+} ModelData;
+
+#endif
