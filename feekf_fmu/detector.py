@@ -1,0 +1,254 @@
+"""Detector core: FEEKF, the two baselines, signatures, debounce and sensor faults.
+
+One :class:`Detector` runs one closing, one sample per :meth:`Detector.step`, in pure
+Python floats (this is what the FMU's doStep calls).  Signals compared with their
+signature, sample by sample (section 4.3 and 5):
+
+* ``feekf``    - the friction estimate c(k|k) of the FEEKF            [N*s/m]
+* ``motor``    - motor torque T_m = K_t * i_m (motor-side baseline)   [N*m]
+* ``inertial`` - leaf deceleration -a_l (pure-inertial baseline)      [m/s2]
+
+Each signal is flagged after ``debounce`` consecutive samples above
+``mean + k * std`` of its signature, only where the measured leaf speed is at least
+``v_min`` and the signature holds at least ``n_min`` closings at that sample.  Before the
+FEEKF signature is armed, an absolute plausibility limit ``c_max`` on c stands in for it
+(so a learning closing that hits something is still recognised and kept out of the
+signature).
+
+A sample with a non-finite or absurd input is a sensor fault: the estimate is held (no
+EKF step), debounce counters are reset, no impact is raised from it, and the closing is
+marked faulty (it never enters the signature).
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence
+
+from . import params as _p
+from .ekf import FeekfEKF
+from .signature import Debouncer, SignatureSet, SIGNALS
+
+_NAN = float("nan")
+_INF = float("inf")
+
+#: Absolute limit on c before the FEEKF signature is armed [N*s/m].
+C_MAX = 2.0e4
+
+
+def learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer) -> dict:
+    """The parameter record a signature is learned with (checked when loading)."""
+    return {"K_t": float(K_t), "tau": float(tau), "J": float(J), "Ts": float(Ts),
+            "Q": [float(q) for q in Q], "R": [float(r) for r in R],
+            "use_accelerometer": bool(use_accelerometer)}
+
+
+class Detector:
+    """Impact detector for one closing.
+
+    Parameters
+    ----------
+    K_t, tau, J, Ts, Q, R, use_accelerometer
+        As :class:`feekf_fmu.ekf.FeekfEKF` (SI units, linear frame).
+    k_feekf, k_motor, k_inertial : float
+        Threshold factors k of ``mean + k * std`` per method [-].
+    debounce : int
+        Consecutive samples over the threshold before a flag is raised [-].
+    v_min : float
+        Detection is masked while the measured leaf speed is below this [m/s].
+    n_min : int
+        Closings needed in a signature before it is armed [-].
+    signature : SignatureSet, optional
+        Signature in use (fixed during the closing); a new empty one if None.
+    c_max : float
+        Absolute limit on c before the FEEKF signature is armed [N*s/m].
+    std_window : int
+        Half-width of the window over which the per-sample variance is averaged
+        for the threshold [samples] (see ``RunningStats.pooled_std``).
+    """
+
+    def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
+                 Ts: float = _p.TS,
+                 Q: Sequence[float] = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
+                 R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
+                 use_accelerometer: bool = True,
+                 k_feekf: float = _p.K_FEEKF, k_motor: float = _p.K_MOTOR,
+                 k_inertial: float = _p.K_INERTIAL, debounce: int = _p.DEBOUNCE,
+                 v_min: float = _p.V_MIN, n_min: int = _p.N_MIN,
+                 forgetting: float = _p.FORGETTING,
+                 signature: Optional[SignatureSet] = None, c_max: float = C_MAX,
+                 std_window: int = _p.STD_WINDOW):
+        self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
+        self.K_t = float(K_t)
+        self.tau = float(tau)
+        self.Ts = float(Ts)
+        self.use_accelerometer = bool(use_accelerometer)
+        self.k_factors = {"feekf": float(k_feekf), "motor": float(k_motor),
+                          "inertial": float(k_inertial)}
+        self.v_min = float(v_min)
+        self.n_min = int(n_min)
+        self.c_max = float(c_max)
+        self.learned_with = learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer)
+        if signature is None:
+            signature = SignatureSet(self.learned_with, forgetting)
+        self.signature = signature
+        self.n_closings = signature.n_closings
+        self.armed = signature.n_closings >= self.n_min
+        self._thr = {}
+        for name in SIGNALS:
+            st = signature.stats[name]
+            if self.armed:
+                curve = st.threshold_curve(self.k_factors[name], std_window)
+                # a sample is armed only where n_min closings reached it
+                self._thr[name] = [thr if st.effective_count(k) >= self.n_min - 1e-9
+                                   else _NAN for k, thr in enumerate(curve)]
+            else:
+                self._thr[name] = []
+        self._thr_c = self._thr["feekf"]
+        self._thr_T = self._thr["motor"]
+        self._thr_d = self._thr["inertial"]
+        self.deb = {name: Debouncer(debounce) for name in SIGNALS}
+        self._deb_c, self._deb_T, self._deb_d = (self.deb[n] for n in SIGNALS)
+        self.buf = {name: [] for name in SIGNALS}
+        self._buf_c, self._buf_T, self._buf_d = (self.buf[n] for n in SIGNALS)
+        # outputs
+        self.k = 0
+        self.c_hat = self.ekf.c
+        self.thr_feekf = _NAN
+        self.thr_motor = _NAN
+        self.thr_inertial = _NAN
+        self.impact_feekf = False
+        self.impact_motor = False
+        self.impact_inertial = False
+        self.t_detect_feekf = -1.0
+        self.t_detect_motor = -1.0
+        self.t_detect_inertial = -1.0
+        self.sensor_fault = False
+        self.n_fault_samples = 0
+
+    # ------------------------------------------------------------------------------
+    def step(self, i_m: float, omega_m: float, a_l: float, t: float) -> Optional[str]:
+        """Process the sample taken at time ``t`` [s].
+
+        Parameters
+        ----------
+        i_m : float
+            Motor current [A].
+        omega_m : float
+            Motor speed [rad/s].
+        a_l : float
+            Leaf acceleration [m/s2].
+        t : float
+            Time of the sample [s] (reported as detection time).
+
+        Returns
+        -------
+        str or None
+            A warning message on the first faulty sample of the closing, else None.
+        """
+        k = self.k
+        self.k = k + 1
+        use_acc = self.use_accelerometer
+        # --- plausibility (NaN fails every comparison) ---
+        if not (-_p.I_ABS_MAX <= i_m <= _p.I_ABS_MAX
+                and -_p.OMEGA_ABS_MAX <= omega_m <= _p.OMEGA_ABS_MAX
+                and (not use_acc or -_p.A_ABS_MAX <= a_l <= _p.A_ABS_MAX)):
+            return self._fault(k, i_m, omega_m, a_l, t)
+        # --- FEEKF: update with z(k), then predict with u(k) ---
+        ekf = self.ekf
+        v = self.tau * omega_m
+        if not ekf.update(a_l, v):
+            return self._fault(k, i_m, omega_m, a_l, t, "EKF update not finite")
+        c = ekf.c
+        ekf.predict(self.K_t * i_m / self.tau)
+        self.c_hat = c
+        T_m = self.K_t * i_m
+        dec = -a_l if use_acc else _NAN
+        self._buf_c.append(c)
+        self._buf_T.append(T_m)
+        self._buf_d.append(dec)
+        if self.sensor_fault:
+            return None
+        # --- thresholds at this sample (NaN: none) ---
+        thr_c = self._thr_c[k] if k < len(self._thr_c) else _NAN
+        thr_T = self._thr_T[k] if k < len(self._thr_T) else _NAN
+        thr_d = self._thr_d[k] if k < len(self._thr_d) else _NAN
+        self.thr_feekf = thr_c
+        self.thr_motor = thr_T
+        self.thr_inertial = thr_d
+        moving = v >= self.v_min
+        if not self.armed:
+            thr_c = self.c_max
+        deb = self._deb_c
+        if not deb.flag:
+            if deb.step(moving and c > thr_c):
+                self.impact_feekf = True
+                self.t_detect_feekf = t
+        deb = self._deb_T
+        if not deb.flag:
+            if deb.step(moving and T_m > thr_T):
+                self.impact_motor = True
+                self.t_detect_motor = t
+        deb = self._deb_d
+        if not deb.flag:
+            if deb.step(moving and dec > thr_d):
+                self.impact_inertial = True
+                self.t_detect_inertial = t
+        return None
+
+    def _fault(self, k, i_m, omega_m, a_l, t, why=None) -> Optional[str]:
+        first = not self.sensor_fault
+        self.sensor_fault = True
+        self.n_fault_samples += 1
+        for d in self.deb.values():
+            d.count = 0
+        for b in self.buf.values():
+            b.append(_NAN)
+        if first:
+            why = why or "input not finite or outside plausible range"
+            return (f"sensor fault at t={t:.6g} s (sample {k}): {why} "
+                    f"(i_m={i_m!r} A, omega_m={omega_m!r} rad/s, a_l={a_l!r} m/s2); "
+                    f"estimate held, closing excluded from the signature")
+        return None
+
+    # ------------------------------------------------------------------------------
+    @property
+    def any_impact(self) -> bool:
+        return self.impact_feekf or self.impact_motor or self.impact_inertial
+
+    def closing_is_clean(self) -> bool:
+        """True if this closing may enter the signature (no impact, no fault)."""
+        return self.k > 0 and not self.sensor_fault and not self.any_impact
+
+    def merge_into_signature(self) -> bool:
+        """Add this closing to the signature if it is clean; returns whether it was."""
+        if not self.closing_is_clean():
+            return False
+        self.signature.add_closing(self.buf)
+        self.n_closings = self.signature.n_closings
+        return True
+
+    # -- whole internal state, JSON-able (FMU get/set state) ------------------------
+    _SCALARS = ("k", "c_hat", "thr_feekf", "thr_motor", "thr_inertial",
+                "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
+                "t_detect_motor", "t_detect_inertial", "sensor_fault",
+                "n_fault_samples", "n_closings")
+
+    def get_state(self) -> dict:
+        s = {name: getattr(self, name) for name in self._SCALARS}
+        s["ekf"] = list(self.ekf.get_state())
+        s["deb"] = {n: [d.count, d.flag] for n, d in self.deb.items()}
+        s["buf"] = {n: list(b) for n, b in self.buf.items()}
+        s["sig_n"] = self.signature.n_closings
+        return s
+
+    def set_state(self, s: dict) -> None:
+        if s["sig_n"] != self.signature.n_closings:
+            raise ValueError("state was taken with another signature")
+        for name in self._SCALARS:
+            setattr(self, name, s[name])
+        self.ekf.set_state(s["ekf"])
+        for n, (count, flag) in s["deb"].items():
+            self.deb[n].count = int(count)
+            self.deb[n].flag = bool(flag)
+        for n, values in s["buf"].items():
+            self.buf[n][:] = values

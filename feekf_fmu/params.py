@@ -1,0 +1,61 @@
+"""Default parameters of the FEEKF detector, in SI units, in the gate's linear frame.
+
+One reference frame is used throughout: the gate's linear frame, ``x`` positive in the
+closing direction, speed positive while closing.  The paper's rotational quantities map
+onto it as follows (the transmission ratio ``tau`` is in m/rad):
+
+* ``omega``      (paper)  -> leaf speed ``v = tau * omega_m``            [m/s]
+* ``omega_dot``  (paper)  -> leaf acceleration ``a = a_l``               [m/s2]
+  (eq. 9, ``omega_dot = a_l / tau``, becomes the identity in this frame)
+* ``u = T_m / tau``       -> drive force, ``T_m = K_t * i_m`` (eq. 1/10)  [N]
+* ``J``                   -> equivalent mass ``m_leaf + J_m / tau**2``     [kg]
+* ``c``                   -> global viscous coefficient (eq. 4)          [N*s/m]
+
+Every number below has a name; the FMU parameters, the tests and the docs take their
+defaults from here.
+"""
+from __future__ import annotations
+
+# --- drive and plant (fixed interface with the plant FMU) ---------------------------
+K_T = 0.12                 # motor torque constant [N*m/A]
+TAU = 1.0e-3               # transmission ratio, pinion radius / gear ratio [m/rad]
+J = 720.0                  # equivalent mass in the linear frame [kg]
+TS = 1.0e-3                # sampling time [s]
+
+# --- EKF noise covariances (eq. 8), diagonal ------------------------------------------
+# Process noise: random walk of c lets the estimate follow c = F_coulomb / v + c_visc
+# through the speed ramp and jump on an impact; acceleration and speed model errors.
+Q_C = 1.0e3                # variance of w1, c random walk [(N*s/m)^2 per step]
+Q_OMEGA_DOT = 1.0e-3       # variance of w2, acceleration model error [(m/s2)^2]
+Q_OMEGA = 1.0e-9           # variance of w3, speed model error [(m/s)^2]
+# Measurement noise: the accelerometer carries coloured rolling vibration of about
+# 0.1 m/s2, so its variance is set well above the 0.02 m/s2 white noise.
+R_OMEGA_DOT = 0.1          # variance of v1, acceleration channel [(m/s2)^2]
+R_OMEGA = 4.0e-7           # variance of v2, speed channel [(m/s)^2]; resolver
+                           # quantisation 1.5 rad/s * tau / sqrt(12) plus noise
+
+# --- initial EKF state and covariance -------------------------------------------------
+C0 = 600.0                 # initial c [N*s/m], nominal cruise value
+P0_C = 1.0e6               # initial variance of c [(N*s/m)^2]
+P0_OMEGA_DOT = 1.0         # initial variance of the acceleration [(m/s2)^2]
+P0_OMEGA = 1.0e-6          # initial variance of the speed [(m/s)^2]
+
+# --- signature and detection (section 4.3) --------------------------------------------
+K_FEEKF = 4.5              # threshold = mean + k * std, FEEKF (c)
+K_MOTOR = 3.0              # motor-side baseline (motor torque)
+K_INERTIAL = 4.5           # pure-inertial baseline (deceleration -a_l)
+DEBOUNCE = 5               # consecutive samples over the threshold to raise a flag
+V_MIN = 0.05               # detection masked below this leaf speed [m/s]
+N_MIN = 15                 # impact-free closings in the signature before arming
+STD_WINDOW = 25            # half-width of the variance-pooling window [samples]
+FORGETTING = 1.0           # forgetting factor of the running statistics (1: Welford)
+
+# --- sensor plausibility limits (beyond them a sample is a sensor fault) ---------------
+I_ABS_MAX = 1.0e3          # motor current [A]
+OMEGA_ABS_MAX = 1.0e4      # motor speed [rad/s]
+A_ABS_MAX = 1.0e3          # leaf acceleration [m/s2]
+
+# --- modes of the FMU -----------------------------------------------------------------
+MODE_LEARN = 0
+MODE_DETECT = 1
+MODE_DETECT_AND_UPDATE = 2

@@ -1,0 +1,325 @@
+"""Signature of the gate (section 4.3): per-sample statistics over impact-free closings.
+
+For every sample index ``k`` of a closing (index since the start of the simulation, which
+is the start of motion) the signature holds exponentially weighted running statistics of
+one signal over the impact-free closings seen so far (Welford/West update; with
+forgetting factor ``lam`` = 1 it is the exact Welford mean and sample variance).  The
+threshold curve is ``mean + k * std``; an impact is declared after ``N`` consecutive
+samples over it (:class:`Debouncer`).
+
+Weighted running statistics, one closing at a time, with weight 1 for the newest closing
+and ``lam**j`` for the closing ``j`` closings ago::
+
+    W   <- lam * W + 1                 (sum of weights)
+    V2  <- lam**2 * V2 + 1             (sum of squared weights)
+    d    = x - mean
+    mean <- mean + d / W
+    S   <- lam * S + d * (x - mean)    (weighted sum of squared deviations)
+    var  = S / (W - V2 / W)            (unbiased for reliability weights;
+                                        = S / (n - 1) when lam = 1)
+
+Pure Python (lists of float): the FMU runs it without numpy.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from typing import Dict, Iterable, List, Optional, Sequence
+
+FORMAT_NAME = "feekf-signature"
+FORMAT_VERSION = 1
+SIGNALS = ("feekf", "motor", "inertial")
+
+__all__ = ["RunningStats", "Debouncer", "SignatureSet", "SignatureError",
+           "FORMAT_NAME", "FORMAT_VERSION", "SIGNALS"]
+
+_NAN = float("nan")
+
+
+class SignatureError(Exception):
+    """A signature file is missing, corrupt, or was learned with other parameters."""
+
+
+class RunningStats:
+    """Per-sample weighted running mean and variance of one signal over closings.
+
+    Parameters
+    ----------
+    forgetting : float
+        Forgetting factor ``lam`` in (0, 1]; 1 gives equal weights (Welford).
+
+    Attributes
+    ----------
+    W, V2, mean, S : list of float
+        Per-sample sum of weights, sum of squared weights, mean and weighted sum of
+        squared deviations.
+    """
+
+    __slots__ = ("forgetting", "W", "V2", "mean", "S")
+
+    def __init__(self, forgetting: float = 1.0):
+        if not 0.0 < forgetting <= 1.0:
+            raise ValueError("forgetting factor must be in (0, 1]")
+        self.forgetting = float(forgetting)
+        self.W: List[float] = []
+        self.V2: List[float] = []
+        self.mean: List[float] = []
+        self.S: List[float] = []
+
+    def __len__(self) -> int:
+        return len(self.mean)
+
+    def add_closing(self, values: Sequence[float]) -> None:
+        """Merge one impact-free closing (one value per sample index)."""
+        lam = self.forgetting
+        lam2 = lam * lam
+        W, V2, mean, S = self.W, self.V2, self.mean, self.S
+        n_old = len(mean)
+        for k, x in enumerate(values):
+            x = float(x)
+            if k >= n_old:
+                W.append(1.0)
+                V2.append(1.0)
+                mean.append(x)
+                S.append(0.0)
+                continue
+            w = lam * W[k] + 1.0
+            W[k] = w
+            V2[k] = lam2 * V2[k] + 1.0
+            m = mean[k]
+            d = x - m
+            m += d / w
+            mean[k] = m
+            S[k] = lam * S[k] + d * (x - m)
+
+    def effective_count(self, k: int) -> float:
+        """Kish effective number of closings at sample ``k`` (= n when lam = 1)."""
+        if k >= len(self.W):
+            return 0.0
+        return self.W[k] * self.W[k] / self.V2[k]
+
+    def var(self, k: int) -> float:
+        """Unbiased weighted variance at sample ``k`` (NaN with fewer than 2 closings)."""
+        if k >= len(self.W):
+            return _NAN
+        w = self.W[k]
+        denom = w - self.V2[k] / w
+        if denom <= 1e-12:
+            return _NAN
+        return max(self.S[k], 0.0) / denom
+
+    def std(self, k: int) -> float:
+        v = self.var(k)
+        return math.sqrt(v) if v == v else _NAN
+
+    def pooled_std(self, window: int = 0) -> List[float]:
+        """Per-sample std, the variance averaged over samples ``k-window..k+window``.
+
+        With 15 closings the per-sample std is itself uncertain (a chi distribution
+        with 14 degrees of freedom); averaging the variance over neighbouring samples
+        steadies it without shifting the mean curve.  ``window = 0`` is the plain
+        per-sample std.  NaN where no variance is defined.
+        """
+        n = len(self.mean)
+        var = [self.var(k) for k in range(n)]
+        if window <= 0:
+            return [math.sqrt(v) if v == v else _NAN for v in var]
+        # prefix sums over the defined variances
+        acc = [0.0]
+        cnt = [0]
+        for v in var:
+            ok = v == v
+            acc.append(acc[-1] + (v if ok else 0.0))
+            cnt.append(cnt[-1] + (1 if ok else 0))
+        out = []
+        for k in range(n):
+            if var[k] != var[k]:
+                out.append(_NAN)
+                continue
+            lo = max(0, k - window)
+            hi = min(n, k + window + 1)
+            out.append(math.sqrt((acc[hi] - acc[lo]) / (cnt[hi] - cnt[lo])))
+        return out
+
+    def threshold_curve(self, k_factor: float, window: int = 0) -> List[float]:
+        """``mean + k_factor * std`` for every sample (NaN where undefined).
+
+        ``std`` is :meth:`pooled_std` with the given ``window`` [samples].
+        """
+        return [m + k_factor * s if s == s else _NAN
+                for m, s in zip(self.mean, self.pooled_std(window))]
+
+    def to_dict(self) -> Dict[str, list]:
+        return {"W": list(self.W), "V2": list(self.V2), "mean": list(self.mean),
+                "S": list(self.S)}
+
+    @classmethod
+    def from_dict(cls, d: dict, forgetting: float) -> "RunningStats":
+        rs = cls(forgetting)
+        cols = [d[key] for key in ("W", "V2", "mean", "S")]
+        n = len(cols[0])
+        if any(len(col) != n for col in cols):
+            raise ValueError("arrays W, V2, mean, S have different lengths")
+        rs.W, rs.V2, rs.mean, rs.S = ([float(v) for v in col] for col in cols)
+        if any(not math.isfinite(v) for col in (rs.W, rs.V2, rs.mean, rs.S) for v in col):
+            raise ValueError("non-finite value in the statistics")
+        if any(w <= 0.0 for w in rs.W):
+            raise ValueError("non-positive weight in the statistics")
+        return rs
+
+
+class Debouncer:
+    """Raise a latched flag after ``N`` consecutive samples over the threshold.
+
+    A masked sample (speed below the minimum, or no threshold yet) resets the count.
+    """
+
+    __slots__ = ("N", "count", "flag")
+
+    def __init__(self, N: int):
+        if N < 1:
+            raise ValueError("debounce N must be >= 1")
+        self.N = int(N)
+        self.count = 0
+        self.flag = False
+
+    def step(self, over: bool) -> bool:
+        """Feed one sample; returns True on the sample where the flag is raised."""
+        if self.flag:
+            return False
+        if over:
+            self.count += 1
+            if self.count >= self.N:
+                self.flag = True
+                return True
+        else:
+            self.count = 0
+        return False
+
+
+class SignatureSet:
+    """The three signatures (FEEKF c, motor torque, deceleration) and their file.
+
+    Parameters
+    ----------
+    learned_with : dict
+        Parameters the statistics are learned with (K_t, tau, J, Ts, Q, R,
+        use_accelerometer); saved in the file and checked on load.
+    forgetting : float
+        Forgetting factor of the running statistics.
+    """
+
+    def __init__(self, learned_with: dict, forgetting: float = 1.0):
+        self.learned_with = dict(learned_with)
+        self.forgetting = float(forgetting)
+        self.n_closings = 0
+        self.stats = {name: RunningStats(forgetting) for name in SIGNALS}
+
+    def add_closing(self, traces: Dict[str, Sequence[float]]) -> None:
+        """Merge one impact-free closing: ``traces[name]`` per signal."""
+        for name in SIGNALS:
+            self.stats[name].add_closing(traces[name])
+        self.n_closings += 1
+
+    # -- file I/O ----------------------------------------------------------------
+    def to_json_dict(self) -> dict:
+        from . import __version__
+        return {"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
+                "created_by": f"feekf_fmu {__version__}",
+                "parameters": self.learned_with, "forgetting": self.forgetting,
+                "n_closings": self.n_closings,
+                "signals": {name: self.stats[name].to_dict() for name in SIGNALS}}
+
+    def save(self, path: str) -> None:
+        """Write atomically (temporary file in the same folder, then os.replace)."""
+        path = os.path.abspath(path)
+        folder = os.path.dirname(path)
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".sig_", suffix=".tmp", dir=folder)
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(self.to_json_dict(), f, separators=(",", ":"),
+                          allow_nan=False)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+
+    @classmethod
+    def load(cls, path: str, expected: dict, forgetting: float,
+             rel_tol: float = 1e-9) -> "SignatureSet":
+        """Read a signature file and check it was learned with ``expected`` parameters.
+
+        Raises
+        ------
+        SignatureError
+            With a message naming the file and what is wrong.
+        """
+        try:
+            with open(path, "r") as f:
+                d = json.load(f)
+        except FileNotFoundError:
+            raise SignatureError(f"signature file {path!r} does not exist") from None
+        except (OSError, ValueError) as e:
+            raise SignatureError(f"signature file {path!r} is not readable JSON: {e}") \
+                from None
+        if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
+            raise SignatureError(f"signature file {path!r} is not a {FORMAT_NAME} file")
+        if d.get("format_version") != FORMAT_VERSION:
+            raise SignatureError(
+                f"signature file {path!r} has format_version "
+                f"{d.get('format_version')!r}, expected {FORMAT_VERSION}")
+        stored = d.get("parameters")
+        if not isinstance(stored, dict):
+            raise SignatureError(f"signature file {path!r} has no parameters record")
+        bad = mismatched_parameters(stored, expected, rel_tol)
+        if bad:
+            raise SignatureError(
+                f"signature file {path!r} was learned with other parameters: "
+                + "; ".join(bad))
+        sig = cls(expected, forgetting)
+        try:
+            sig.n_closings = int(d["n_closings"])
+            for name in SIGNALS:
+                sig.stats[name] = RunningStats.from_dict(d["signals"][name], forgetting)
+        except (KeyError, TypeError, ValueError) as e:
+            raise SignatureError(f"signature file {path!r} is corrupt: {e!r}") from None
+        if sig.n_closings < 0:
+            raise SignatureError(f"signature file {path!r} is corrupt: n_closings < 0")
+        lengths = {len(sig.stats[n]) for n in SIGNALS}
+        if len(lengths) != 1:
+            raise SignatureError(
+                f"signature file {path!r} is corrupt: signals of different lengths")
+        return sig
+
+
+def mismatched_parameters(stored: dict, expected: dict, rel_tol: float = 1e-9) -> List[str]:
+    """Names and values of parameters that differ between two records."""
+    bad = []
+    for key, want in expected.items():
+        if key not in stored:
+            bad.append(f"{key} missing (expected {want!r})")
+            continue
+        have = stored[key]
+        if not _close(have, want, rel_tol):
+            bad.append(f"{key}={have!r} (expected {want!r})")
+    return bad
+
+
+def _close(a, b, rel_tol) -> bool:
+    if isinstance(b, bool) or isinstance(a, bool):
+        return bool(a) == bool(b) and type(a) is type(b)
+    if isinstance(b, (list, tuple)):
+        return (isinstance(a, (list, tuple)) and len(a) == len(b)
+                and all(_close(x, y, rel_tol) for x, y in zip(a, b)))
+    try:
+        return math.isclose(float(a), float(b), rel_tol=rel_tol, abs_tol=0.0)
+    except (TypeError, ValueError):
+        return a == b
