@@ -65,8 +65,17 @@ void fmu_log(const FmuInstance *inst, fmi2Status status, const char *fmt, ...) {
     va_start(args, fmt);
     vsnprintf(message, sizeof message, fmt, args);
     va_end(args);
+    /* The message is passed as the format itself (with '%' escaped), because hosts that cannot
+     * read variadic arguments, such as Python's ctypes, print the format string. */
+    char escaped[2 * sizeof message];
+    size_t j = 0;
+    for (size_t i = 0; message[i] && j + 2 < sizeof escaped; i++) {
+        if (message[i] == '%') escaped[j++] = '%';
+        escaped[j++] = message[i];
+    }
+    escaped[j] = '\0';
     inst->cb.logger(inst->cb.componentEnvironment, inst->name, status, status_category(status),
-                    "%s", message);
+                    escaped);
 }
 
 static int allowed(FmuInstance *inst, const char *function, int states) {

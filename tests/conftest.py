@@ -1,0 +1,18 @@
+"""Shared fixtures: the FMUs are built once per test session from the current sources."""
+
+from pathlib import Path
+
+import pytest
+
+from system.build import build_plant
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("dist")
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(fmu_dir) -> Path:
+    """dist/GatePlant.fmu built from fmu_src/ into a temporary folder."""
+    return build_plant(fmu_dir)

@@ -1,0 +1,377 @@
+"""The GatePlant FMU through fmpy: physics, controller, FMI behaviour and bad input."""
+
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
+from scipy.integrate import solve_ivp
+
+from system import plant
+from system.controller import design_speed_controller
+from system.fmu_host import FmuError, FmuHost
+
+QUIET = {"noise_enabled": False, "mass_variation": 0.0, "friction_variation": 0.0}
+IDEAL = {**QUIET, "resolver_bits": 0}
+OUTPUTS = [v.name for v in plant.OUTPUTS]
+
+
+def run(plant_fmu, stop_time, step=1e-3, **start_values):
+    return simulate_fmu(str(plant_fmu), start_values=start_values, stop_time=stop_time,
+                        output_interval=step, output=OUTPUTS)
+
+
+@pytest.fixture(scope="module")
+def closing(plant_fmu):
+    """One impact-free closing on defaults (with noise)."""
+    return run(plant_fmu, 20.0)
+
+
+@pytest.fixture
+def host(plant_fmu):
+    with FmuHost(plant_fmu) as h:
+        yield h
+
+
+# ----------------------------------------------------------------------------- FMI quality
+
+def test_fmpy_validate_reports_no_problems(plant_fmu):
+    assert validate_fmu(str(plant_fmu)) == []
+
+
+def test_fmutool_check_passes(plant_fmu):
+    fmutool = shutil.which("fmutool")
+    assert fmutool, "fmutool (fmu-manipulation-toolbox) is a test dependency"
+    result = subprocess.run([fmutool, "-input", str(plant_fmu), "-check"],
+                            capture_output=True, text=True)
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output
+    assert "seems to be compliant with FMI-2.0" in output, output
+    assert "No semantic error" in output, output
+
+
+def test_every_variable_has_unit_and_description(plant_fmu):
+    md = read_model_description(str(plant_fmu))
+    units = {u.name for u in md.unitDefinitions}
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit in units, v.name
+
+
+def test_designed_gains_are_the_fmu_start_values(plant_fmu):
+    md = read_model_description(str(plant_fmu))
+    start = {v.name: float(v.start) for v in md.modelVariables if v.name in ("Kp", "Ki")}
+    design = design_speed_controller()
+    assert start == pytest.approx({"Kp": design.Kp, "Ki": design.Ki}, rel=1e-12)
+
+
+def test_fmu_carries_its_sources(plant_fmu):
+    import zipfile
+
+    from xml.etree import ElementTree as ET
+
+    with zipfile.ZipFile(plant_fmu) as zf:
+        names = zf.namelist()
+        xml = ET.fromstring(zf.read("modelDescription.xml"))
+    for source in ("sources/model.c", "sources/model.h", "sources/fmi2_cosim.c",
+                   "sources/variables.c", "sources/fmi2Functions.h"):
+        assert source in names
+    listed = {f.get("name") for f in xml.iter("File")}
+    assert listed == {"fmi2_cosim.c", "model.c", "variables.c"}
+
+
+# ---------------------------------------------------------------------------- the closing
+
+def test_impact_free_closing_cruises_at_max_speed_and_ends_at_stroke(closing):
+    t, v = closing["time"], closing["v_true"]
+    cruise = (t > 2.0) & (t < 12.0)
+    assert np.all(np.abs(v[cruise] - 0.2) <= 0.02 * 0.2)
+    assert closing["closed"][-1]
+    assert closing["x_leaf"][-1] == pytest.approx(3.0, abs=5e-3)
+    assert np.all(closing["F_contact"] == 0)
+
+
+def test_sensors_are_noisy_and_noise_switch_silences_them(plant_fmu, closing):
+    quiet = run(plant_fmu, 5.0, **QUIET)
+    cruise = (closing["time"] > 3.0) & (closing["time"] < 5.0)
+    noisy_a = closing["a_meas"][cruise] - closing["a_true"][cruise]
+    assert 0.03 < noisy_a.std() < 0.3
+    quiet_cruise = (quiet["time"] > 3.0) & (quiet["time"] < 5.0)
+    assert np.all(quiet["a_meas"][quiet_cruise] == quiet["a_true"][quiet_cruise])
+
+
+def test_seed_changes_noise_and_per_closing_variation(plant_fmu):
+    a = run(plant_fmu, 1.0, seed=1)
+    b = run(plant_fmu, 1.0, seed=2)
+    again = run(plant_fmu, 1.0, seed=1)
+    assert np.array_equal(a, again)
+    assert not np.array_equal(a["i_meas"], b["i_meas"])
+    assert a["m_leaf_actual"][-1] != b["m_leaf_actual"][-1]
+    assert a["friction_factor"][-1] != b["friction_factor"][-1]
+
+
+# ----------------------------------------------------- independent reference integration
+
+def reference_trajectory(p, t_end):
+    """The documented equations of docs/plant.md integrated by scipy's solve_ivp between the
+    samples, with the sampled PI controller and profile re-implemented here from the docs."""
+    tau = p["r_pinion"] / p["gear_ratio"]
+    m_m, m_l = p["J_motor"] / tau**2, p["m_leaf"]
+    Ts = p["Ts"]
+    g = 9.80665
+
+    def rhs(_t, s, i_applied):
+        x_m, v_m, x_l, v_l, i = s
+        F_motor = p["efficiency"] * p["K_t"] * i / tau
+        F_roll = (p["mu_roll"] * m_l * g * (1 + p["ripple_amplitude"] * math.sin(
+            2 * math.pi * x_l / p["ripple_wavelength"])) * math.tanh(v_l / p["v_coulomb"]))
+        F_s = p["k_drive"] * (x_m - x_l) + p["d_drive"] * (v_m - v_l)
+        return [v_m, (F_motor - p["b_motor"] * v_m - F_s) / m_m,
+                v_l, (F_s - F_roll - p["b_leaf"] * v_l) / m_l,
+                (i_applied - i) / p["T_current"]]
+
+    s = np.zeros(5)
+    theta_prev, integrator, i_applied, i_cmd = 0.0, 0.0, 0.0, 0.0
+    samples = []
+    for k in range(int(round(t_end / Ts)) + 1):
+        t = k * Ts
+        theta = s[0] / tau
+        omega_meas = (theta - theta_prev) / Ts
+        theta_prev = theta
+        remaining = p["stroke"] - theta * tau
+        v_ref = min(p["v_max"], p["v_max"] * t / p["t_ramp"],
+                    max(math.sqrt(2 * p["a_decel"] * max(remaining, 0)), p["v_creep"]))
+        e = v_ref / tau - omega_meas
+        integrator += p["Ki"] * Ts * e
+        command = p["Kp"] * e + integrator
+        if abs(command) > p["i_max"]:
+            command = math.copysign(p["i_max"], command)
+            integrator = max(-p["i_max"], min(p["i_max"], command - p["Kp"] * e))
+        i_applied, i_cmd = i_cmd, command
+        samples.append((t, s[2], s[3]))
+        sol = solve_ivp(rhs, (t, t + Ts), s, args=(i_applied,), method="DOP853",
+                        rtol=1e-10, atol=1e-12)
+        s = sol.y[:, -1]
+    return np.array(samples)
+
+
+def test_noise_free_trajectory_matches_solve_ivp_reference(plant_fmu):
+    md = read_model_description(str(plant_fmu))
+    p = {v.name: float(v.start) for v in md.modelVariables
+         if v.causality == "parameter" and v.type == "Real"}
+    t_end = 1.5  # ramp-up and the start of the cruise
+    ref = reference_trajectory(p, t_end)
+    fmu = run(plant_fmu, t_end, **IDEAL)
+    # Stated tolerance: 1 um in position and 1e-5 m/s in speed (RK4 at Ts/10 vs DOP853).
+    assert np.max(np.abs(fmu["x_leaf"] - ref[:, 1])) < 1e-6
+    assert np.max(np.abs(fmu["v_true"] - ref[:, 2])) < 1e-5
+
+
+# ------------------------------------------------------------------------------ obstacles
+
+def contact_phase(result):
+    i0 = int(np.argmax(result["F_contact"] > 0))
+    assert result["F_contact"][i0] > 0, "no contact"
+    return i0
+
+
+def initial_force_slope(result, i0, samples=20):
+    """dF/dt over the first samples of contact, after the damper's jump at touch-down [N/s]."""
+    F, t = result["F_contact"], result["time"]
+    return (F[i0 + samples] - F[i0]) / (t[i0 + samples] - t[i0])
+
+
+def test_stiff_impact_force_rises_at_k_times_v(plant_fmu):
+    r = run(plant_fmu, 8.5, step=1e-4, obstacle=1, x_obstacle=1.5, **QUIET)
+    i0 = contact_phase(r)
+    v0 = r["v_true"][i0 - 1]
+    assert initial_force_slope(r, i0) == pytest.approx(5e5 * v0, rel=0.1)
+    assert r["F_contact"].max() > 1000.0  # a stiff obstacle stops the gate hard
+
+
+def test_soft_impact_shows_the_bumper_then_the_rigid_stop(plant_fmu):
+    r = run(plant_fmu, 9.0, step=1e-4, obstacle=2, x_obstacle=1.5, **QUIET)
+    i0 = contact_phase(r)
+    v0 = r["v_true"][i0 - 1]
+    bumper = initial_force_slope(r, i0)
+    assert bumper == pytest.approx(2e4 * v0, rel=0.1)  # step 1: the bumper compresses
+    F, t = r["F_contact"], r["time"]
+    bottomed = F[:-1] > 1.2 * 2e4 * 0.03  # beyond the bumper's force at full travel
+    assert bottomed.any(), "the bumper never bottoms out"
+    slope = np.diff(F) / np.diff(t)
+    assert np.max(slope[bottomed]) > 10 * bumper  # step 2: the load cell behind it
+
+
+def test_stop_input_brings_the_gate_to_rest(host):
+    host.start({**QUIET, "reverse_enabled": False})
+    while host.time < 5.0 - 1e-9:
+        host.step(1e-3)
+    host.set(stop=True)
+    while host.time < 6.5 - 1e-9:
+        host.step(1e-3)
+    assert host.get("stopped")
+    assert abs(host.get("v_true")) < 1e-3
+    x_stop = host.get("x_leaf")
+    host.step(0.5)
+    assert host.get("x_leaf") == pytest.approx(x_stop, abs=1e-3)
+
+
+def test_stop_with_reversal_moves_the_gate_back(host):
+    host.start(QUIET)
+    host.step(5.0)
+    x_at_stop = host.get("x_leaf")
+    host.set(stop=True)
+    host.step(5.0)
+    assert host.get("x_leaf") < x_at_stop - 0.15
+
+
+# ---------------------------------------------------------------------------- controller
+
+@pytest.mark.parametrize("crossover, phase_margin", [(10.0, 45.0), (30.0, 60.0), (60.0, 70.0)])
+def test_controller_design_meets_its_phase_margin(crossover, phase_margin):
+    d = design_speed_controller(crossover=crossover, phase_margin=phase_margin)
+    assert d.phase_margin == pytest.approx(phase_margin, abs=1.0)
+    assert d.crossover == pytest.approx(crossover, rel=0.01)
+    assert d.gain_margin > 2.0
+
+
+def test_controller_design_rejects_unreachable_specifications():
+    with pytest.raises(ValueError, match="crossover"):
+        design_speed_controller(crossover=5000.0)
+    with pytest.raises(ValueError, match="phase_margin"):
+        design_speed_controller(phase_margin=120.0)
+
+
+def test_higher_crossover_tracks_the_ramp_closer(plant_fmu):
+    def ramp_error(crossover):
+        d = design_speed_controller(crossover=crossover)
+        r = run(plant_fmu, 1.0, Kp=d.Kp, Ki=d.Ki, **QUIET)
+        return np.max(np.abs(r["v_ref"] - r["v_true"]))
+
+    assert ramp_error(60.0) < ramp_error(10.0)
+
+
+# -------------------------------------------------------------------------- FMI behaviour
+
+def test_trajectory_is_independent_of_the_communication_step(plant_fmu):
+    fine = run(plant_fmu, 10.0, step=1e-3, obstacle=1, x_obstacle=1.0)
+    coarse = run(plant_fmu, 10.0, step=1e-2, obstacle=1, x_obstacle=1.0)
+    for name in OUTPUTS:
+        assert np.array_equal(fine[name][::10], coarse[name]), name
+
+
+def test_restore_and_replay_is_bit_identical(host):
+    host.start({"obstacle": 2, "x_obstacle": 1.0})
+    host.step(4.0)
+    state = host.slave.getFMUstate()
+    serialized = host.slave.serializeFMUstate(state)
+    names = ["i_meas", "a_meas", "omega_meas", "F_contact", "x_leaf"]
+
+    def replay():
+        out = []
+        for _ in range(2000):
+            host.step(1e-3)
+            out.append([host.get(n) for n in names])
+        return np.array(out)
+
+    first = replay()
+    host.slave.setFMUstate(state)
+    host.time = 4.0
+    second = replay()
+    host.slave.setFMUstate(host.slave.deSerializeFMUstate(serialized))
+    host.time = 4.0
+    third = replay()
+    host.slave.freeFMUstate(state)
+    assert np.array_equal(first, second)
+    assert np.array_equal(first, third)
+
+
+def test_reset_reruns_identically(host):
+    def closing_start():
+        host.start({"seed": 7})
+        out = []
+        for _ in range(500):
+            host.step(1e-3)
+            out.append(host.get("i_meas"))
+        return out
+
+    assert closing_start() == closing_start()
+
+
+def test_two_instances_are_independent(plant_fmu):
+    with FmuHost(plant_fmu, "a") as a, FmuHost(plant_fmu, "b") as b:
+        a.start({"seed": 1})
+        b.start({"seed": 2, "obstacle": 1, "x_obstacle": 0.3})
+        interleaved_a, interleaved_b = [], []
+        for _ in range(3000):
+            a.step(1e-3)
+            b.step(1e-3)
+            interleaved_a.append(a.get("i_meas"))
+            interleaved_b.append(b.get("i_meas"))
+        a.start({"seed": 1})
+        alone = []
+        for _ in range(3000):
+            a.step(1e-3)
+            alone.append(a.get("i_meas"))
+    assert interleaved_a == alone
+    assert interleaved_a != interleaved_b
+
+
+# ------------------------------------------------------------------------------ bad input
+
+@pytest.mark.parametrize("name, value, fragment", [
+    ("m_leaf", -620.0, "m_leaf"),
+    ("m_leaf", 0.0, "m_leaf"),
+    ("Ts", -1e-3, "Ts"),
+    ("efficiency", 1.5, "efficiency"),
+    ("x_obstacle", 3.5, "x_obstacle"),
+    ("resolver_bits", 40, "resolver_bits"),
+])
+def test_invalid_parameter_fails_initialisation_naming_it(host, name, value, fragment):
+    with pytest.raises(FmuError, match=f"ExitInitializationMode failed: invalid parameter {fragment}"):
+        host.start({"obstacle": 1, name: value})
+    host.start({})  # the instance recovers through fmi2Reset
+    host.step(1e-3)
+
+
+def test_nan_parameter_is_refused(host):
+    with pytest.raises(FmuError, match="m_leaf = nan is not a finite number"):
+        host.start({"m_leaf": float("nan")})
+
+
+def test_calls_in_the_wrong_state_return_error(plant_fmu):
+    with FmuHost(plant_fmu) as h:
+        with pytest.raises(Exception):
+            h.slave.doStep(0.0, 1e-3)  # before initialisation
+        assert "must not be called" in h.last_error()
+        h.start({})
+        with pytest.raises(FmuError, match="fixed after initialization"):
+            h.set(m_leaf=700.0)
+        with pytest.raises(FmuError, match="output and cannot be set"):
+            h.set(v_true=1.0)
+
+
+def test_unknown_value_reference_returns_error(host):
+    host.start({})
+    with pytest.raises(Exception):
+        host.slave.getReal([100000])
+    assert "unknown value reference 100000" in host.last_error()
+
+
+@pytest.mark.parametrize("h, fragment", [(0.0, "positive"), (-1e-3, "positive"),
+                                         (1.5e-5, "multiple"), (1e6, "limit")])
+def test_bad_step_sizes_return_error(host, h, fragment):
+    host.start({})
+    with pytest.raises(FmuError, match=fragment):
+        host.step(h)
+
+
+def test_wrong_communication_point_returns_error(host):
+    host.start({})
+    with pytest.raises(Exception):
+        host.slave.doStep(1.0, 1e-3)
+    assert "communication point" in host.last_error()
