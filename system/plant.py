@@ -57,9 +57,8 @@ def _out(name, unit, description, type_: VarType = "Real"):
 # Obstacle kinds, the values of the `obstacle` parameter.
 OBSTACLE_NONE, OBSTACLE_STIFF, OBSTACLE_SOFT = 0, 1, 2
 
-#: Plant parameters. Controller gains Kp, Ki are written by build_fmu.py from the python-control
-#: design (system.controller.design_speed_controller); the values here are placeholders replaced
-#: at build time.
+#: Plant parameters. The controller gains Kp, Ki have no default here: build_fmu.py writes the
+#: python-control design (system.controller.design_speed_controller) into the FMU as their start.
 PARAMETERS: tuple[Variable, ...] = (
     # --- mechanics -------------------------------------------------------------------------
     _p("m_leaf", "kg", 620.0, "Mass of the gate leaf", "paper, section 5"),
@@ -106,8 +105,10 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("v_creep", "m/s", 0.01, "Minimum speed of the ramp-down until the closed position"),
     # --- drive electronics ---------------------------------------------------------------------
     _p("Ts", "s", 1.0e-3, "Sample time of controller and sensors; the model integrates at Ts/10"),
-    _p("Kp", "A.s/rad", 0.01, "Proportional gain of the speed PI controller (on motor speed)"),
-    _p("Ki", "A/rad", 0.1, "Integral gain of the speed PI controller (on motor speed)"),
+    _p("Kp", "A.s/rad", None, "Proportional gain of the speed PI controller (on motor speed)",
+       "designed by system.controller.design_speed_controller at build time"),
+    _p("Ki", "A/rad", None, "Integral gain of the speed PI controller (on motor speed)",
+       "designed by system.controller.design_speed_controller at build time"),
     _p("i_max", "A", 12.0, "Current limit of the drive"),
     _p("T_current", "s", 5.0e-4, "Time constant of the inner current loop (first-order lag)"),
     # --- sensors ---------------------------------------------------------------------------------
@@ -194,3 +195,29 @@ def equivalent_mass(params: dict | None = None) -> float:
     p = {**DEFAULTS, **(params or {})}
     tau = transmission_ratio(p)
     return p["m_leaf"] + p["J_motor"] / tau**2
+
+
+def variable_table_markdown(start_overrides: dict | None = None) -> str:
+    """The Markdown table of docs/plant.md, generated from this module (a test keeps them equal).
+
+    Parameters
+    ----------
+    start_overrides : dict, optional
+        Start values that replace the table's, e.g. the designed controller gains.
+    """
+    overrides = start_overrides or {}
+    rows = ["| name | causality | type | unit | default | description | source |",
+            "|---|---|---|---|---|---|---|"]
+    for v in VARIABLES:
+        start = overrides.get(v.name, v.start)
+        if start is None:
+            text = ""
+        elif v.type == "Boolean":
+            text = str(start).lower()
+        elif v.type == "Real":
+            text = f"{start:.6g}"
+        else:
+            text = str(start)
+        rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit or '-'} | {text} | "
+                    f"{v.description} | {v.source} |")
+    return "\n".join(rows) + "\n"

@@ -375,3 +375,9 @@ def test_wrong_communication_point_returns_error(host):
     with pytest.raises(Exception):
         host.slave.doStep(1.0, 1e-3)
     assert "communication point" in host.last_error()
+
+
+def test_docs_parameter_table_is_generated_from_the_variable_table():
+    from system.docs import DOCS, plant_table
+
+    assert plant_table() in (DOCS / "plant.md").read_text(), "run: python -m system.docs"

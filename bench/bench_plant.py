@@ -1,0 +1,68 @@
+"""Benchmark: one impact-free closing of GatePlant through a hand-written fmpy master loop.
+
+    python bench/bench_plant.py [--repeat 5]
+
+Prints the wall time of the closing and the cost per 1 ms communication step, including reading
+the sensor outputs, next to the cost of the bare fmpy ctypes calls measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from system.build import DIST, build_plant  # noqa: E402
+from system.fmu_host import FmuHost  # noqa: E402
+
+SENSORS = ["i_meas", "omega_meas", "a_meas", "F_contact"]
+STEPS = 18_000  # 18 s: a whole closing on defaults
+H = 1e-3
+
+
+def closing_loop(host: FmuHost) -> float:
+    """Seconds of wall time for one closing: doStep + getReal of the sensors at every step."""
+    slave, vrs = host.slave, [host.vr(n) for n in SENSORS]
+    host.start({})
+    t0 = time.perf_counter()
+    t = 0.0
+    for k in range(STEPS):
+        slave.doStep(t, H)
+        t = (k + 1) * H
+        slave.getReal(vrs)
+    return time.perf_counter() - t0
+
+
+def ctypes_floor(host: FmuHost) -> float:
+    """Seconds for the same number of getReal calls alone: fmpy's per-call overhead."""
+    slave, vrs = host.slave, [host.vr(n) for n in SENSORS]
+    t0 = time.perf_counter()
+    for _ in range(STEPS):
+        slave.getReal(vrs)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    fmu = DIST / "GatePlant.fmu"
+    if not fmu.exists():
+        build_plant()
+    with FmuHost(fmu) as host:
+        closings = sorted(closing_loop(host) for _ in range(args.repeat))
+        floors = sorted(ctypes_floor(host) for _ in range(args.repeat))
+    best, floor = closings[0], floors[0]
+    print(f"closing of {STEPS} steps at 1 ms: best {best:.3f} s, median {closings[len(closings)//2]:.3f} s "
+          f"of {args.repeat}")
+    print(f"per step (doStep + getReal of {len(SENSORS)} outputs): {best / STEPS * 1e6:.2f} us")
+    print(f"getReal alone (fmpy ctypes floor):          {floor / STEPS * 1e6:.2f} us")
+    print(f"model share of a step: {(best - floor) / STEPS * 1e6:.2f} us; "
+          f"step / floor ratio {best / floor:.2f}")
+
+
+if __name__ == "__main__":
+    main()
