@@ -1,0 +1,91 @@
+"""Build ``FeekfDetector.fmu`` (FMI 2.0 co-simulation) from the package sources.
+
+The FMU bundles, under ``resources/``: the slave script ``FeekfDetector.py`` (a copy of
+:mod:`feekf_fmu.slave`), the ``feekf_fmu`` package without its offline-only modules, the
+pythonfmu runtime (added by pythonfmu), and ``requirements.txt``.  The detector's hot
+path needs no third-party package; the host needs a Python 3 with pythonfmu's runtime
+library (pythonfmu FMUs always do: needsExecutionTool="true").
+
+Usage::
+
+    from feekf_fmu.build import build_detector_fmu
+    fmu = build_detector_fmu(Path("dist"))      # -> dist/FeekfDetector.fmu
+
+or ``python -m feekf_fmu.build [DIST_DIR]``.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+MODEL_NAME = "FeekfDetector"
+PACKAGE_DIR = Path(__file__).resolve().parent
+#: modules left out of the FMU (offline tools that need numpy / build tools)
+EXCLUDED = {"synthetic.py", "build.py"}
+REQUIREMENTS = "# FeekfDetector runs on the Python standard library plus pythonfmu's\n" \
+               "# runtime (bundled in resources/pythonfmu).\npythonfmu>=0.7,<0.8\n"
+
+
+def build_detector_fmu(dist_dir: Path) -> Path:
+    """Build ``dist_dir/FeekfDetector.fmu`` and return its path.
+
+    Idempotent and atomic: the FMU is built in a temporary folder and moved into place
+    with ``os.replace``, so a reader never sees a half-written file.
+
+    Parameters
+    ----------
+    dist_dir : pathlib.Path
+        Destination folder (created if missing).
+
+    Returns
+    -------
+    pathlib.Path
+        Path of the FMU.
+    """
+    from pythonfmu.builder import FmuBuilder
+
+    dist_dir = Path(dist_dir).resolve()
+    dist_dir.mkdir(parents=True, exist_ok=True)
+    target = dist_dir / f"{MODEL_NAME}.fmu"
+    with tempfile.TemporaryDirectory(prefix="feekf_build_") as tmp:
+        tmp = Path(tmp)
+        stage = tmp / "stage"
+        pkg = stage / "feekf_fmu"
+        pkg.mkdir(parents=True)
+        for f in sorted(PACKAGE_DIR.glob("*.py")):
+            if f.name not in EXCLUDED:
+                shutil.copy2(f, pkg / f.name)
+        script = stage / f"{MODEL_NAME}.py"
+        shutil.copy2(PACKAGE_DIR / "slave.py", script)
+        req = stage / "requirements.txt"
+        req.write_text(REQUIREMENTS)
+        out = tmp / "out"
+        out.mkdir()
+        # pythonfmu imports the script by module name: make the staged package win
+        saved_path = list(sys.path)
+        saved_mods = {m: sys.modules.pop(m) for m in list(sys.modules)
+                      if m == MODEL_NAME}
+        try:
+            sys.path.insert(0, str(stage))
+            built = FmuBuilder.build_FMU(
+                script, dest=out, project_files=[pkg, req],
+                canGetAndSetFMUstate=True, canSerializeFMUstate=True,
+                canHandleVariableCommunicationStepSize=True,
+                canBeInstantiatedOnlyOncePerProcess=False)
+        finally:
+            sys.path[:] = saved_path
+            sys.modules.pop(MODEL_NAME, None)
+            sys.modules.update(saved_mods)
+        fd, tmp_target = tempfile.mkstemp(prefix=f".{MODEL_NAME}_", suffix=".fmu",
+                                          dir=dist_dir)
+        os.close(fd)
+        shutil.copyfile(built, tmp_target)
+        os.replace(tmp_target, target)
+    return target
+
+
+if __name__ == "__main__":
+    print(build_detector_fmu(Path(sys.argv[1] if len(sys.argv) > 1 else "dist")))

@@ -1,0 +1,216 @@
+"""FeekfDetector: the FEEKF impact detector as an FMI 2.0 co-simulation slave (pythonfmu).
+
+One simulation is one closing, starting at rest.  At initialisation the signature file is
+read (learn mode: if present); every doStep processes the inputs sampled at the step's
+start; at fmi2Terminate an impact-free, fault-free closing is merged into the signature
+and the file is written atomically (learn and detect-and-update modes).
+
+The build copies this file as ``resources/FeekfDetector.py`` next to the ``feekf_fmu``
+package, so the slave imports the package from the FMU's resources.
+"""
+from __future__ import annotations
+
+import math
+import os
+import xml.etree.ElementTree as ET
+
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+from feekf_fmu import params as _p
+from feekf_fmu.detector import Detector
+from feekf_fmu.signature import SignatureError, SignatureSet
+from feekf_fmu.variables import UNITS, VARIABLES
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_OUTPUT_ATTRS = ("c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
+                 "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
+                 "t_detect_motor", "t_detect_inertial", "sensor_fault", "n_closings")
+_DET_ATTRS = ("c_hat", "thr_feekf", "thr_motor", "thr_inertial", "impact_feekf",
+              "impact_motor", "impact_inertial", "t_detect_feekf", "t_detect_motor",
+              "t_detect_inertial", "sensor_fault", "n_closings")
+
+
+class FeekfDetector(Fmi2Slave):
+    """FEEKF impact detector with motor-side and pure-inertial baselines."""
+
+    author = "feekf-gate"
+    description = ("Friction Estimation EKF impact detector: per-sample signature "
+                   "learning and update, impact flags, motor-side and pure-inertial "
+                   "baselines")
+    version = "0.1.0"
+    license = "BSD-2-Clause"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._det = None
+        self._warned_step = False
+        for name, typ, causality, unit, desc, default in VARIABLES:
+            setattr(self, name, default)
+            var = _TYPES[typ]
+            if causality == "input":
+                v = var(name, causality=Fmi2Causality.input, description=desc,
+                        variability=(Fmi2Variability.continuous if typ == "Real"
+                                     else Fmi2Variability.discrete))
+            elif causality == "parameter":
+                v = var(name, causality=Fmi2Causality.parameter, description=desc,
+                        variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact)
+            else:
+                v = var(name, causality=Fmi2Causality.output, description=desc,
+                        variability=Fmi2Variability.discrete, initial=Fmi2Initial.exact)
+            self.register_variable(v)
+
+    # -- model description: units, unit definitions, complete ModelStructure ---------
+    def to_xml(self, model_options=dict()):
+        root = super().to_xml(model_options)
+        units = {row[0]: row[3] for row in VARIABLES}
+        used = []
+        for sv in root.iter("ScalarVariable"):
+            real = sv.find("Real")
+            if real is not None:
+                u = units[sv.get("name")]
+                real.set("unit", u)
+                if u not in used:
+                    used.append(u)
+                if real.get("start", "").lower() == "nan":
+                    real.set("start", "NaN")
+        unit_defs = ET.Element("UnitDefinitions")
+        for u in used:
+            node = ET.SubElement(unit_defs, "Unit", name=u)
+            ET.SubElement(node, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
+        # UnitDefinitions come right after CoSimulation (FMI 2.0 schema order)
+        idx = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(idx, unit_defs)
+        # pythonfmu writes Outputs only.  All outputs are initial="exact", so
+        # InitialUnknowns stays empty; outputs change only in doStep (no direct
+        # feedthrough), so they depend on no input at the same communication point.
+        structure = root.find("ModelStructure")
+        outputs = structure.find("Outputs")
+        if outputs is not None:
+            for unk in outputs:
+                unk.set("dependencies", "")
+        return root
+
+    # -- life cycle ---------------------------------------------------------------
+    def _fail(self, message: str):
+        self.log(message, Fmi2Status.error)
+        raise RuntimeError(message)
+
+    def _signature_path(self) -> str:
+        path = str(self.signature_file)
+        if not path:
+            self._fail("parameter signature_file is empty")
+        return os.path.abspath(path)
+
+    def exit_initialization_mode(self):
+        if self.mode not in (_p.MODE_LEARN, _p.MODE_DETECT, _p.MODE_DETECT_AND_UPDATE):
+            self._fail(f"parameter mode={self.mode} is not 0 (learn), 1 (detect) or "
+                       f"2 (detect and update)")
+        for name in ("K_t", "tau", "J", "Ts", "R_omega_dot", "R_omega"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                self._fail(f"parameter {name}={value!r} must be positive and finite")
+        if not 0.0 < self.forgetting <= 1.0:
+            self._fail(f"parameter forgetting={self.forgetting!r} must be in (0, 1]")
+        if self.debounce < 1 or self.n_min < 1:
+            self._fail("parameters debounce and n_min must be >= 1")
+        kw = dict(K_t=self.K_t, tau=self.tau, J=self.J, Ts=self.Ts,
+                  Q=(self.Q_c, self.Q_omega_dot, self.Q_omega),
+                  R=(self.R_omega_dot, self.R_omega),
+                  use_accelerometer=bool(self.use_accelerometer))
+        try:
+            probe = Detector(**kw)      # also validates Q and R
+        except ValueError as e:
+            self._fail(f"invalid parameters: {e}")
+        path = self._signature_path()
+        sig = None
+        if self.mode != _p.MODE_LEARN or os.path.exists(path):
+            try:
+                sig = SignatureSet.load(path, probe.learned_with, self.forgetting)
+            except SignatureError as e:
+                self._fail(f"{e} (mode={self.mode})")
+        if sig is not None and self.mode != _p.MODE_LEARN and sig.n_closings < self.n_min:
+            self.log(f"signature file {path!r} holds {sig.n_closings} closings, fewer "
+                     f"than n_min={self.n_min}: detection not armed (absolute limit "
+                     f"c_max only)", Fmi2Status.warning)
+        self._det = Detector(k_feekf=self.k_feekf, k_motor=self.k_motor,
+                             k_inertial=self.k_inertial, debounce=self.debounce,
+                             v_min=self.v_min, n_min=self.n_min,
+                             forgetting=self.forgetting, signature=sig,
+                             c_max=self.c_max, std_window=self.std_window, **kw)
+        self._sig_path = path
+        self._copy_outputs()
+
+    def do_step(self, current_time, step_size):
+        det = self._det
+        if det is None:
+            self.log("doStep before initialisation", Fmi2Status.error)
+            return False
+        if not self._warned_step and abs(step_size - det.Ts) > 1e-9 * det.Ts:
+            self._warned_step = True
+            self.log(f"communication step {step_size!r} s differs from Ts={det.Ts!r} s; "
+                     f"the detector processes one sample per doStep", Fmi2Status.warning)
+        try:
+            msg = det.step(float(self.i_m), float(self.omega_m), float(self.a_l),
+                           current_time)
+        except Exception as e:                  # never let an exception escape
+            msg = f"detector step failed at t={current_time!r}: {e!r}"
+            det.sensor_fault = True
+        if msg is not None:
+            self.log(msg, Fmi2Status.warning)
+        self.c_hat = det.c_hat
+        self.threshold_feekf = det.thr_feekf
+        self.threshold_motor = det.thr_motor
+        self.threshold_inertial = det.thr_inertial
+        self.impact_feekf = det.impact_feekf
+        self.impact_motor = det.impact_motor
+        self.impact_inertial = det.impact_inertial
+        self.t_detect_feekf = det.t_detect_feekf
+        self.t_detect_motor = det.t_detect_motor
+        self.t_detect_inertial = det.t_detect_inertial
+        self.sensor_fault = det.sensor_fault
+        return True
+
+    def _copy_outputs(self):
+        det = self._det
+        for out, attr in zip(_OUTPUT_ATTRS, _DET_ATTRS):
+            setattr(self, out, getattr(det, attr))
+
+    def terminate(self):
+        det = self._det
+        if det is None or self.mode == _p.MODE_DETECT:
+            return
+        if det.k == 0:
+            self.log("no sample processed: signature not updated", Fmi2Status.ok)
+            return
+        if not det.merge_into_signature():
+            why = ("a sensor fault" if det.sensor_fault else "an impact")
+            self.log(f"closing with {why}: signature {self._sig_path!r} not updated",
+                     Fmi2Status.warning)
+            return
+        try:
+            det.signature.save(self._sig_path)
+        except OSError as e:
+            self._fail(f"cannot write signature file {self._sig_path!r}: {e}")
+        self.n_closings = det.n_closings
+        self.log(f"signature {self._sig_path!r} updated: {det.n_closings} closings",
+                 Fmi2Status.ok)
+
+    # -- FMU state: every variable plus the detector's whole internal state --------
+    def _get_fmu_state(self):
+        state = {"vars": {name: getattr(self, name) for name, *_ in VARIABLES},
+                 "warned_step": self._warned_step}
+        if self._det is not None:
+            state["det"] = self._det.get_state()
+        return state
+
+    def _set_fmu_state(self, state):
+        for name, value in state["vars"].items():
+            setattr(self, name, value)
+        self._warned_step = state["warned_step"]
+        if "det" in state:
+            if self._det is None:
+                raise RuntimeError("FMU state holds a detector but this instance is "
+                                   "not initialised")
+            self._det.set_state(state["det"])

@@ -1,0 +1,113 @@
+"""The FeekfDetector FMU's variables: one table, from which the slave registers its
+variables and the build writes units and descriptions into modelDescription.xml.
+
+Each row: (name, type, causality, unit, description, default).  ``unit`` is the FMI unit
+name (declared in ``UNITS`` with SI base-unit exponents) or None for Boolean, Integer
+counters and String.  Defaults come from :mod:`feekf_fmu.params`.
+"""
+from __future__ import annotations
+
+from . import detector as _d
+from . import params as _p
+
+#: unit name -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
+UNITS = {
+    "1": {},
+    "A": {"A": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "m/rad": {"m": 1, "rad": -1},
+    "kg": {"kg": 1},
+    "s": {"s": 1},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1},
+    "N.s/m": {"kg": 1, "s": -1},
+    "(N.s/m)2": {"kg": 2, "s": -2},
+    "m2/s4": {"m": 2, "s": -4},
+    "m2/s2": {"m": 2, "s": -2},
+}
+
+INPUT, OUTPUT, PARAMETER = "input", "output", "parameter"
+
+VARIABLES = [
+    # --- inputs (sampled once per doStep) ---
+    ("i_m", "Real", INPUT, "A", "Measured motor current i_m", 0.0),
+    ("omega_m", "Real", INPUT, "rad/s", "Measured motor speed omega_m (resolver)", 0.0),
+    ("a_l", "Real", INPUT, "m/s2",
+     "Measured leaf acceleration a_l, positive in the closing direction", 0.0),
+    # --- parameters: model (eq. 1, 4, 5) ---
+    ("K_t", "Real", PARAMETER, "N.m/A", "Motor torque constant, T_m = K_t*i_m", _p.K_T),
+    ("tau", "Real", PARAMETER, "m/rad",
+     "Transmission ratio, leaf speed = tau*omega_m (pinion radius / gear ratio)", _p.TAU),
+    ("J", "Real", PARAMETER, "kg",
+     "Equivalent mass in the linear frame, m_leaf + J_m/tau^2", _p.J),
+    ("Ts", "Real", PARAMETER, "s", "Sampling time of the EKF (one doStep)", _p.TS),
+    # --- parameters: covariances (eq. 8) ---
+    ("Q_c", "Real", PARAMETER, "(N.s/m)2", "Process noise variance of c (Q11)", _p.Q_C),
+    ("Q_omega_dot", "Real", PARAMETER, "m2/s4",
+     "Process noise variance of the acceleration (Q22)", _p.Q_OMEGA_DOT),
+    ("Q_omega", "Real", PARAMETER, "m2/s2",
+     "Process noise variance of the speed (Q33)", _p.Q_OMEGA),
+    ("R_omega_dot", "Real", PARAMETER, "m2/s4",
+     "Measurement noise variance of the acceleration (R11); above the white noise "
+     "because of coloured rolling vibration", _p.R_OMEGA_DOT),
+    ("R_omega", "Real", PARAMETER, "m2/s2",
+     "Measurement noise variance of the leaf speed (R22)", _p.R_OMEGA),
+    ("use_accelerometer", "Boolean", PARAMETER, None,
+     "Use the accelerometer in the EKF and the inertial baseline", True),
+    # --- parameters: signature and detection (section 4.3) ---
+    ("k_feekf", "Real", PARAMETER, "1", "Threshold factor k of mean + k*std, FEEKF",
+     _p.K_FEEKF),
+    ("k_motor", "Real", PARAMETER, "1",
+     "Threshold factor k of mean + k*std, motor-side baseline", _p.K_MOTOR),
+    ("k_inertial", "Real", PARAMETER, "1",
+     "Threshold factor k of mean + k*std, pure-inertial baseline", _p.K_INERTIAL),
+    ("debounce", "Integer", PARAMETER, None,
+     "Consecutive samples over the threshold needed to raise a flag", _p.DEBOUNCE),
+    ("std_window", "Integer", PARAMETER, None,
+     "Half-width in samples of the window over which the signature variance is "
+     "averaged", _p.STD_WINDOW),
+    ("v_min", "Real", PARAMETER, "m/s",
+     "Detection masked while the measured leaf speed is below v_min", _p.V_MIN),
+    ("c_max", "Real", PARAMETER, "N.s/m",
+     "Absolute limit on c used before the signature is armed", _d.C_MAX),
+    ("n_min", "Integer", PARAMETER, None,
+     "Impact-free closings in the signature before detection is armed", _p.N_MIN),
+    ("forgetting", "Real", PARAMETER, "1",
+     "Forgetting factor of the signature running statistics (1: Welford)",
+     _p.FORGETTING),
+    ("mode", "Integer", PARAMETER, None,
+     "0 learn, 1 detect, 2 detect and update the signature", _p.MODE_LEARN),
+    ("signature_file", "String", PARAMETER, None,
+     "Signature file (JSON); relative paths are relative to the working directory",
+     "feekf_signature.json"),
+    # --- outputs ---
+    ("c_hat", "Real", OUTPUT, "N.s/m", "FEEKF estimate of the global viscous coefficient c",
+     _p.C0),
+    ("threshold_feekf", "Real", OUTPUT, "N.s/m",
+     "Current FEEKF threshold mean + k*std (NaN where not armed)", float("nan")),
+    ("threshold_motor", "Real", OUTPUT, "N.m",
+     "Current motor-side threshold on the motor torque (NaN where not armed)",
+     float("nan")),
+    ("threshold_inertial", "Real", OUTPUT, "m/s2",
+     "Current pure-inertial threshold on the deceleration -a_l (NaN where not armed)",
+     float("nan")),
+    ("impact_feekf", "Boolean", OUTPUT, None, "Impact flag of the FEEKF (latched)", False),
+    ("impact_motor", "Boolean", OUTPUT, None,
+     "Impact flag of the motor-side baseline (latched)", False),
+    ("impact_inertial", "Boolean", OUTPUT, None,
+     "Impact flag of the pure-inertial baseline (latched)", False),
+    ("t_detect_feekf", "Real", OUTPUT, "s",
+     "Time of the first FEEKF detection, -1 if none", -1.0),
+    ("t_detect_motor", "Real", OUTPUT, "s",
+     "Time of the first motor-side detection, -1 if none", -1.0),
+    ("t_detect_inertial", "Real", OUTPUT, "s",
+     "Time of the first pure-inertial detection, -1 if none", -1.0),
+    ("sensor_fault", "Boolean", OUTPUT, None,
+     "Sensor fault seen in this closing (latched; the closing is not learned)", False),
+    ("n_closings", "Integer", OUTPUT, None,
+     "Impact-free closings in the signature in use", 0),
+]
+
+NAMES = [row[0] for row in VARIABLES]
