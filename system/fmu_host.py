@@ -91,7 +91,7 @@ class FmuHost:
             elif v.type == "Boolean":
                 value = bool(value)
             elif v.type == "String":
-                value = str(value).encode()
+                value = str(value)  # fmpy's setString encodes
             self._call(f"setting {name} = {value!r}", setter, [v.valueReference], [value])
 
     def get(self, name: str):

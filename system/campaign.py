@@ -1,0 +1,284 @@
+"""The impact campaign: learn the signatures, validate on fresh closings, time 30 + 30 impacts.
+
+It reproduces the paper's Tables 1 and 2 with the two FMUs co-simulated by fmpy, and measures the
+EN 12453 force figures with the stop wired to one detector at a time. Every random choice comes
+from one ``numpy.random.SeedSequence(seed)``, so a campaign is reproducible bit for bit whatever
+the number of worker processes.
+
+Steps
+-----
+1. learn: ``learn`` impact-free closings, one after the other, the detector in learn mode writing
+   the signature file (it needs >= n_min = 15 closings before it arms);
+2. validate: ``validate`` fresh impact-free closings in detect mode, counting false alarms;
+3. impacts: ``impacts`` stiff and ``impacts`` soft impacts at random positions of the cruise,
+   with the stop *not* wired, so all three detectors see the same impact;
+4. EN 12453: impacts at 1.5 m and at 500, 300 and 50 mm before the closed position, with the
+   stop wired to each detector in turn.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from system.atomic import atomic_path
+from system.scenario import DETECTORS, Scenario
+from system.simulation import FLAGS, GateSystem, first_contact_time, write_csv
+
+#: The paper's activation times [ms]: (mean, std), Tables 1 and 2.
+PAPER = {
+    "stiff": {"feekf": (34, 3), "inertial": (22, 3), "motor": (186, 20)},
+    "soft": {"feekf": (66, 15), "inertial": (386, 6), "motor": (193, 8)},
+}
+METHOD_NAMES = {"feekf": "FEEKF", "inertial": "Pure inertial", "motor": "Motor-side"}
+
+#: EN 12453 limits as summarised by trade bodies (not the standard's text).
+F_DYNAMIC_CRUSH = 400.0   # N, peak dynamic force in crush zones
+F_DYNAMIC_IMPACT = 1400.0  # N, in impact zones
+F_RELEASE = 150.0         # N, to be undercut within T_RELEASE
+T_RELEASE = 0.75          # s
+F_END = 25.0              # N, end force within T_END
+T_END = 5.0               # s
+
+DETECT_MODE = 1
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """What a campaign runs.
+
+    Attributes
+    ----------
+    learn, validate, impacts : int
+        Learning closings, validation closings, impacts of each kind.
+    seed : int
+        Root of every random choice of the campaign.
+    workers : int, optional
+        Worker processes for the validation and impact runs (default: CPU count).
+    x_range : (float, float)
+        Obstacle positions of the timed impacts [m]: the cruise at maximum speed.
+    after_contact : float
+        Simulated time after the first contact of a timed impact [s]; a detector silent for
+        that long has missed.
+    en12453_points : tuple of float
+        Obstacle positions of the closed-loop runs, as distance before the closed position [m].
+    detector : dict
+        FeekfDetector parameters for every run.
+    """
+
+    learn: int = 15
+    validate: int = 100
+    impacts: int = 30
+    seed: int = 2026
+    workers: int | None = None
+    x_range: tuple[float, float] = (0.6, 2.4)
+    after_contact: float = 1.0
+    en12453_points: tuple[float, ...] = (1.5, 0.5, 0.3, 0.05)
+    detector: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- worker side
+
+_SYSTEM: GateSystem | None = None
+
+
+def _init_worker(plant_fmu: str, detector_fmu: str) -> None:
+    global _SYSTEM
+    _SYSTEM = GateSystem(plant_fmu, detector_fmu)
+
+
+def _metrics(scenario: Scenario, result: np.ndarray) -> dict:
+    """Per-run figures: contact time, per-method detection, alarms before contact, EN 12453."""
+    t = result["time"]
+    contact = first_contact_time(result)
+    row = {"impact": scenario.impact, "x_obstacle": scenario.x_obstacle, "seed": scenario.seed,
+           "stop_on": scenario.stop_on, "t_contact": contact,
+           "v_contact": float(result["v_true"][np.argmax(result["F_contact"] > 0)])
+           if contact == contact else float("nan")}
+    for method, flag in FLAGS.items():
+        hits = np.flatnonzero(result[flag] > 0.5)
+        t_detect = float(t[hits[0]]) if hits.size else float("nan")
+        row[f"t_detect_{method}"] = t_detect
+        row[f"alarm_before_contact_{method}"] = bool(hits.size and not (t_detect >= contact))
+        row[f"activation_ms_{method}"] = ((t_detect - contact) * 1e3
+                                          if hits.size and t_detect >= contact else float("nan"))
+    if contact == contact:
+        F = result["F_contact"]
+        after = t >= contact
+        row["F_peak"] = float(F.max())
+        i_peak = int(np.argmax(F))
+        below = np.flatnonzero((F[i_peak:] < F_RELEASE))
+        row["t_release"] = float(t[i_peak + below[0]] - contact) if below.size else float("nan")
+        at_end = np.flatnonzero(after & (t >= contact + T_END))
+        row["F_end"] = float(F[at_end[0]]) if at_end.size else float(F[-1])
+    return row
+
+
+def _run(task) -> dict:
+    scenario, detector_values = task
+    result = _SYSTEM.run(scenario, detector_values)
+    return _metrics(scenario, result)
+
+
+# ----------------------------------------------------------------------------- campaign
+
+def _seeds(sequence: np.random.SeedSequence, n: int) -> list[int]:
+    return [int(s.generate_state(1)[0] & 0x7FFFFFFF) for s in sequence.spawn(n)]
+
+
+def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenario, dict]]]:
+    """Every run of the campaign, as (scenario, detector start values), from the seed alone."""
+    root = np.random.SeedSequence(config.seed)
+    learn_ss, validate_ss, stiff_ss, soft_ss, position_ss, en_ss = root.spawn(6)
+    det = dict(config.detector)
+    learn_values = {**det, "mode": 0, "signature_file": str(signature)}
+    detect_values = {**det, "mode": DETECT_MODE, "signature_file": str(signature)}
+    positions = np.random.default_rng(position_ss).uniform(*config.x_range, size=(2, config.impacts))
+    runs = {
+        "learn": [(Scenario(impact="none", seed=s), learn_values)
+                  for s in _seeds(learn_ss, config.learn)],
+        "validate": [(Scenario(impact="none", seed=s), detect_values)
+                     for s in _seeds(validate_ss, config.validate)],
+    }
+    for kind, ss, xs in (("stiff", stiff_ss, positions[0]), ("soft", soft_ss, positions[1])):
+        runs[kind] = [(Scenario(impact=kind, x_obstacle=round(float(x), 4), seed=s,
+                                after_contact=config.after_contact), detect_values)
+                      for s, x in zip(_seeds(ss, config.impacts), xs)]
+    from system.plant import DEFAULTS
+
+    en_seeds = _seeds(en_ss, len(config.en12453_points) * 2 * len(DETECTORS))
+    runs["en12453"] = []
+    for i, (kind, point, method) in enumerate(
+            (k, p, m) for k in ("stiff", "soft") for p in config.en12453_points for m in DETECTORS):
+        x = point if point >= 1.0 else DEFAULTS["stroke"] - point
+        runs["en12453"].append((Scenario(impact=kind, x_obstacle=x, seed=en_seeds[i], stop_on=method,
+                                         after_contact=T_END + 0.05), detect_values))
+    return runs
+
+
+def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
+                 progress: bool = True) -> str:
+    """Runs the whole campaign and writes its results folder; returns the Markdown report.
+
+    Writes ``output/``: ``signature.json``, ``runs.csv`` (one row per run), ``summary.md`` (the
+    side-by-side table with the paper and the EN 12453 table), ``fig7_signature.png``,
+    ``fig8_stiff.png``, ``fig9_soft.png``.
+    """
+    from tqdm import tqdm
+
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    signature = (output / "signature.json").resolve()
+    signature.unlink(missing_ok=True)
+    runs = plan(config, signature)
+    started = time.perf_counter()
+    rows: list[dict] = []
+
+    with GateSystem(plant_fmu, detector_fmu) as system:
+        for scenario, values in tqdm(runs["learn"], desc="learn", disable=not progress):
+            rows.append({"phase": "learn", **_metrics(scenario, system.run(scenario, values))})
+        if not signature.exists():
+            raise RuntimeError(f"learning wrote no signature file {signature}; see the detector's log: "
+                               f"{system.detector.last_error() or system.detector.messages[-3:]}")
+        examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0])) for kind in ("stiff", "soft")}
+
+    tasks = [(phase, task) for phase in ("validate", "stiff", "soft", "en12453") for task in runs[phase]]
+    workers = config.workers or os.cpu_count() or 1
+    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+    with context.Pool(workers, initializer=_init_worker,
+                      initargs=(str(plant_fmu), str(detector_fmu))) as pool:
+        results = pool.imap(_run, [task for _, task in tasks], chunksize=4)
+        for (phase, _), row in tqdm(zip(tasks, results), total=len(tasks), desc="campaign",
+                                    disable=not progress):
+            rows.append({"phase": phase, **row})
+    wall = time.perf_counter() - started
+
+    _write_rows(output / "runs.csv", rows)
+    report = summarise(rows, config, wall)
+    (output / "summary.md").write_text(report)
+    from system.plots import plot_signature, plot_triggers
+
+    plot_signature(examples["stiff"][1], output / "fig7_signature.png")
+    for kind, figure in (("stiff", "fig8_stiff.png"), ("soft", "fig9_soft.png")):
+        scenario, result = examples[kind]
+        plot_triggers(result, output / figure, title=f"{kind} impact at x = {scenario.x_obstacle} m")
+        write_csv(output / f"example_{kind}.csv", result)
+    return report
+
+
+def _write_rows(path: Path, rows: list[dict]) -> None:
+    """One CSV row per run, with the union of the rows' keys as columns, atomically."""
+    import csv
+
+    keys: list[str] = []
+    for row in rows:
+        keys += [k for k in row if k not in keys]
+    with atomic_path(path, ".csv") as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+# ------------------------------------------------------------------------------ report
+
+def _mean_std(values) -> tuple[float, float]:
+    v = np.asarray([x for x in values if x == x], dtype=float)
+    if v.size == 0:
+        return float("nan"), float("nan")
+    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0
+
+
+def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
+    """The Markdown report: activation times beside the paper's, false alarms, EN 12453 figures."""
+    lines = [f"# Impact campaign (seed {config.seed})", "",
+             f"{config.learn} learning closings, {config.validate} validation closings, "
+             f"{config.impacts} stiff and {config.impacts} soft impacts at x in "
+             f"[{config.x_range[0]}, {config.x_range[1]}] m (cruise at 0.2 m/s), stop not wired. "
+             f"Wall time {wall:.1f} s.", "",
+             "## Activation time [ms]: first detection minus first contact (F > 0)", "",
+             "| impact | algorithm | this model: mean ± std | paper: mean ± std | misses | alarms before contact |",
+             "|---|---|---|---|---|---|"]
+    for kind in ("stiff", "soft"):
+        impacts = [r for r in rows if r["phase"] == kind]
+        for method in ("feekf", "inertial", "motor"):
+            mean, std = _mean_std(r[f"activation_ms_{method}"] for r in impacts)
+            misses = sum(1 for r in impacts if r[f"activation_ms_{method}"] != r[f"activation_ms_{method}"]
+                         and not r[f"alarm_before_contact_{method}"])
+            early = sum(1 for r in impacts if r[f"alarm_before_contact_{method}"])
+            pm, ps = PAPER[kind][method]
+            lines.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} ± {std:.0f} | {pm} ± {ps} | "
+                         f"{misses}/{len(impacts)} | {early} |")
+    validation = [r for r in rows if r["phase"] == "validate"]
+    lines += ["", "## False alarms on impact-free validation closings", "",
+              "| algorithm | closings with an alarm |", "|---|---|"]
+    for method in ("feekf", "inertial", "motor"):
+        alarms = sum(1 for r in validation if r[f"t_detect_{method}"] == r[f"t_detect_{method}"])
+        lines.append(f"| {METHOD_NAMES[method]} | {alarms}/{len(validation)} |")
+
+    en = [r for r in rows if r["phase"] == "en12453"]
+    lines += ["", "## Closed loop: EN 12453 force figures, stop wired to one detector", "",
+              "Limits (trade bodies' summaries of EN 12453, not the standard's text): peak dynamic "
+              f"force F_d <= {F_DYNAMIC_CRUSH:.0f} N in crush zones, <= {F_DYNAMIC_IMPACT:.0f} N in "
+              f"impact zones; below {F_RELEASE:.0f} N within {T_RELEASE} s (t_d); end force "
+              f"F_e <= {F_END:.0f} N at {T_END:.0f} s.", "",
+              "| impact | x [m] | v at contact [m/s] | stop on | detected after [ms] | F_d [N] | t_d [s] | F_e [N] | verdict |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in en:
+        method = r["stop_on"]
+        act = r[f"activation_ms_{method}"]
+        ok_release = r["t_release"] == r["t_release"] and r["t_release"] <= T_RELEASE
+        ok_end = r["F_end"] <= F_END
+        verdict = []
+        verdict.append("crush ok" if r["F_peak"] <= F_DYNAMIC_CRUSH else
+                       "impact-zone ok" if r["F_peak"] <= F_DYNAMIC_IMPACT else "F_d too high")
+        verdict.append("t_d ok" if ok_release else "t_d fails")
+        verdict.append("F_e ok" if ok_end else "F_e fails")
+        lines.append(f"| {r['impact']} | {r['x_obstacle']:.2f} | {r['v_contact']:.3f} | {METHOD_NAMES[method]} | "
+                     f"{'blind' if act != act else f'{act:.0f}'} | {r['F_peak']:.0f} | "
+                     f"{r['t_release']:.3f} | {r['F_end']:.0f} | {', '.join(verdict)} |")
+    return "\n".join(lines) + "\n"

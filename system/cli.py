@@ -1,0 +1,149 @@
+"""The ``feekf`` command line: ``feekf build | simulate | campaign``.
+
+Each verb mirrors a Python function: :func:`system.build.build_all`,
+:meth:`system.simulation.GateSystem.run` and :func:`system.campaign.run_campaign`.
+Errors print one line and exit with status 1 (bad options: status 2, from argparse).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from system.build import DIST, BuildError, build_all
+from system.fmu_host import FmuError
+from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
+
+
+class CliError(RuntimeError):
+    pass
+
+
+def ensure_fmus(dist: Path, rebuild: bool = False) -> dict[str, Path]:
+    """The FMUs in `dist`, built first if missing (or if `rebuild`)."""
+    paths = {"plant": dist / "GatePlant.fmu", "detector": dist / "FeekfDetector.fmu"}
+    missing = [name for name, path in paths.items() if rebuild or not path.exists()]
+    if missing:
+        build_all(dist, only=missing)
+    return paths
+
+
+def cmd_build(args) -> int:
+    for path in build_all(args.dist, only=args.fmu or None):
+        print(path)
+    return 0
+
+
+def _scenario_from_args(args) -> Scenario:
+    scenario = load_scenario(args.scenario) if args.scenario else Scenario()
+    changes = {key: getattr(args, key) for key in ("impact", "x_obstacle", "seed", "stop_on", "duration")
+               if getattr(args, key) is not None}
+    try:
+        return scenario.replace(**changes)
+    except ScenarioError as error:
+        raise CliError(str(error).replace("scenario: ", "option --").replace("_", "-", 1)) from None
+
+
+def cmd_simulate(args) -> int:
+    from system.plots import plot_closing
+    from system.simulation import GateSystem, first_contact_time, write_csv
+
+    scenario = _scenario_from_args(args)
+    fmus = ensure_fmus(args.dist)
+    detector_values = {}
+    if args.signature:
+        if not Path(args.signature).exists():
+            raise CliError(f"--signature {args.signature}: no such file")
+        detector_values = {"mode": 1, "signature_file": str(Path(args.signature).resolve())}
+    else:
+        # Without a signature the detector only estimates c (learn mode writing nowhere useful).
+        detector_values = {"mode": 0, "signature_file": str((args.output / "signature.json").resolve())}
+    with GateSystem(fmus["plant"], fmus["detector"]) as system:
+        result = system.run(scenario, detector_values)
+    stem = args.output / args.name
+    csv = write_csv(stem.with_suffix(".csv"), result)
+    png = plot_closing(result, stem.with_suffix(".png"),
+                       title=f"{scenario.impact} closing, seed {scenario.seed}")
+    contact = first_contact_time(result)
+    print(f"simulated {result['time'][-1]:.3f} s; final position {result['x_leaf'][-1]:.4f} m; "
+          f"peak contact force {result['F_contact'].max():.0f} N"
+          + (f" from t = {contact:.3f} s" if contact == contact else ""))
+    print(csv)
+    print(png)
+    return 0
+
+
+def cmd_campaign(args) -> int:
+    from system.campaign import CampaignConfig, run_campaign
+
+    config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
+                            seed=args.seed, workers=args.workers)
+    fmus = ensure_fmus(args.dist)
+    report = run_campaign(config, args.output, fmus["plant"], fmus["detector"],
+                          progress=not args.quiet)
+    print(report)
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
+    top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
+    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign}")
+
+    b = verbs.add_parser("build", help="build the FMUs into dist/")
+    b.add_argument("fmu", nargs="*", help="plant and/or detector (default: all)")
+    b.set_defaults(run=cmd_build)
+
+    s = verbs.add_parser("simulate", help="simulate one closing; write a CSV and a PNG")
+    s.add_argument("scenario", nargs="?", type=Path, help="scenario TOML file (default: built-in)")
+    s.add_argument("--impact", choices=list(IMPACTS), help="override the scenario's impact")
+    s.add_argument("--x-obstacle", dest="x_obstacle", type=float, help="obstacle position [m]")
+    s.add_argument("--seed", type=int, help="seed of the plant's random sources")
+    s.add_argument("--stop-on", dest="stop_on", choices=["none", *DETECTORS],
+                   help="detector flag wired to the plant's stop input")
+    s.add_argument("--duration", type=float, help="simulated time at most [s]")
+    s.add_argument("--signature", help="signature file for the detector (detect mode)")
+    s.add_argument("--output", type=Path, default=Path("results/simulate"), help="output folder")
+    s.add_argument("--name", default="closing", help="file name stem of the CSV and PNG")
+    s.set_defaults(run=cmd_simulate)
+
+    c = verbs.add_parser("campaign", help="learn, validate and run the impact campaign")
+    c.add_argument("--learn", type=_positive_int, default=15, help="learning closings (default 15)")
+    c.add_argument("--validate", type=_positive_int, default=100,
+                   help="impact-free validation closings (default 100)")
+    c.add_argument("--impacts", type=_positive_int, default=30,
+                   help="impacts of each kind, stiff and soft (default 30)")
+    c.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
+    c.add_argument("--workers", type=_positive_int, default=None,
+                   help="parallel processes (default: CPU count)")
+    c.add_argument("--output", type=Path, default=Path("results/campaign"), help="results folder")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(run=cmd_campaign)
+    return top
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except (CliError, ScenarioError, BuildError, FmuError) as error:
+        print(f"feekf {args.verb}: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"feekf {args.verb}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

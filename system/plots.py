@@ -1,0 +1,111 @@
+"""Figures of closings and campaigns (matplotlib, written as PNG files)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from system.atomic import atomic_path  # noqa: E402
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Saves `fig` as PNG atomically and closes it."""
+    try:
+        with atomic_path(path, ".png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+def plot_closing(result: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Speed, current, acceleration, contact force and (if present) the FEEKF estimate."""
+    names = result.dtype.names
+    has_detector = "c_hat" in names
+    panels = 5 if has_detector else 4
+    fig, ax = plt.subplots(panels, 1, sharex=True, figsize=(9, 2.0 * panels))
+    t = result["time"]
+    ax[0].plot(t, result["v_ref"], "k--", lw=1, label="v_ref")
+    ax[0].plot(t, result["v_true"], lw=1, label="v (true)")
+    ax[0].set_ylabel("speed [m/s]")
+    ax[1].plot(t, result["i_meas"], lw=0.6, label="i_meas")
+    ax[1].plot(t, result["i_cmd"], lw=1, label="i_cmd")
+    ax[1].set_ylabel("current [A]")
+    ax[2].plot(t, result["a_meas"], lw=0.4, label="a_meas")
+    ax[2].plot(t, result["a_true"], lw=1, label="a (true)")
+    ax[2].set_ylabel("accel. [m/s²]")
+    ax[3].plot(t, result["F_contact"], "k", lw=1)
+    ax[3].set_ylabel("load cell [N]")
+    if has_detector:
+        ax[4].plot(t, result["c_hat"], lw=1, label="c (FEEKF)")
+        ax[4].plot(t, result["threshold_feekf"], "r--", lw=1, label="signature threshold")
+        flag = result["impact_feekf"] > 0.5
+        if flag.any():
+            ax[4].axvline(t[np.argmax(flag)], color="g", lw=1, label="FEEKF trigger")
+        ax[4].set_ylabel("c [N·s/m]")
+        finite = result["c_hat"][np.isfinite(result["c_hat"])]
+        if finite.size:
+            ax[4].set_ylim(0, min(float(np.percentile(finite, 99.5)) * 1.5, 2e4))
+    for a in ax:
+        a.grid(alpha=0.3)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="upper right", fontsize=7)
+    ax[-1].set_xlabel("time [s]")
+    if title:
+        ax[0].set_title(title)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def _contact_window(result: np.ndarray, before: float = 0.2, after: float = 0.6):
+    t = result["time"]
+    hits = np.flatnonzero(result["F_contact"] > 0)
+    t0 = t[hits[0]] if hits.size else t[-1] / 2
+    return (t >= t0 - before) & (t <= t0 + after), t0
+
+
+def plot_signature(result: np.ndarray, path: str | Path) -> Path:
+    """Like the paper's Fig. 7: the c estimate, its signature threshold and the FEEKF trigger."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    window, t0 = _contact_window(result, before=3.0, after=0.5)
+    t = result["time"][window]
+    ax.plot(t, result["c_hat"][window], "b-.", lw=1, label="c estimated by the FEEKF")
+    ax.plot(t, result["threshold_feekf"][window], "r--", lw=1, label="signature (mean + k·std)")
+    top = np.nanmax(result["threshold_feekf"][window]) * 2 if np.isfinite(
+        result["threshold_feekf"][window]).any() else np.nanmax(result["c_hat"][window])
+    ax.plot(t, result["impact_feekf"][window] * top * 0.9, "g-", lw=1.5, label="trigger")
+    ax.set_ylim(0, top)
+    ax.axvline(t0, color="k", lw=0.8, ls=":", label="first contact")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("c [N·s/m]")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_triggers(result: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Like the paper's Figs. 8-9: the three triggers over the load-cell force."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    window, t0 = _contact_window(result)
+    t = result["time"][window] - t0
+    F = result["F_contact"][window]
+    ax.plot(t * 1e3, F, "k-", lw=1.5, label="load cell force")
+    top = max(F.max(), 1.0)
+    styles = {"impact_feekf": ("r--", "FEEKF", 0.95), "impact_inertial": ("g-.", "pure inertial", 0.85),
+              "impact_motor": ("b:", "motor-side", 0.75)}
+    for flag, (style, label, level) in styles.items():
+        ax.plot(t * 1e3, result[flag][window] * top * level, style, lw=1.5, label=label)
+    ax.set_xlabel("time from first contact [ms]")
+    ax.set_ylabel("force [N]")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return save_figure(fig, path)

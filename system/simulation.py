@@ -1,0 +1,159 @@
+"""The co-simulation master: GatePlant and FeekfDetector stepped together by fmpy at 1 ms.
+
+Connections at every communication point t_k::
+
+    plant.i_meas     -> detector.i_m
+    plant.omega_meas -> detector.omega_m
+    plant.a_meas     -> detector.a_l
+    detector.impact_<stop_on> -> plant.stop      (only when the scenario wires it)
+
+The detector is stepped first on the plant's samples at t_k (its outputs at t_k are its verdict on
+sample k); its flag then reaches the plant's stop input before the plant steps to t_{k+1}, so the
+drive reacts at its next controller sample. One instance of each FMU is kept and reset between
+closings (FMPy's efficient_loops pattern).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from system.atomic import atomic_path
+from system.fmu_host import FmuHost
+from system.scenario import Scenario
+
+PLANT_TO_DETECTOR = {"i_meas": "i_m", "omega_meas": "omega_m", "a_meas": "a_l"}
+PLANT_RECORDED = ("i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "a_true", "F_contact",
+                  "v_ref", "i_cmd")
+DETECTOR_RECORDED = ("c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial")
+FLAGS = {"feekf": "impact_feekf", "motor": "impact_motor", "inertial": "impact_inertial"}
+CLOSED_MARGIN = 0.1  # s simulated after the gate reports closed
+
+
+class GateSystem:
+    """Plant and (optionally) detector FMUs, loaded once and run closing after closing.
+
+    Parameters
+    ----------
+    plant_fmu : path
+        GatePlant.fmu.
+    detector_fmu : path, optional
+        FeekfDetector.fmu; without it only the plant runs.
+    step : float
+        Communication step [s].
+    """
+
+    def __init__(self, plant_fmu, detector_fmu=None, step: float = 1e-3):
+        self.step_size = step
+        self.plant = FmuHost(plant_fmu, "plant")
+        self.detector = FmuHost(detector_fmu, "detector") if detector_fmu else None
+        p = self.plant
+        self._plant_out = [p.vr(n) for n in PLANT_RECORDED]
+        self._plant_sensors = [PLANT_RECORDED.index(n) for n in PLANT_TO_DETECTOR]
+        self._i_contact = PLANT_RECORDED.index("F_contact")
+        self._closed = p.vr("closed")
+        self._stop = p.vr("stop")
+        if self.detector:
+            d = self.detector
+            self._det_in = [d.vr(n) for n in PLANT_TO_DETECTOR.values()]
+            self._det_out = [d.vr(n) for n in DETECTOR_RECORDED]
+            self._det_flags = [d.vr(n) for n in FLAGS.values()]
+
+    @property
+    def columns(self) -> list[str]:
+        names = ["time", *PLANT_RECORDED]
+        if self.detector:
+            names += [*DETECTOR_RECORDED, *FLAGS.values()]
+        return names
+
+    def run(self, scenario: Scenario, detector_values: dict | None = None) -> np.ndarray:
+        """Simulates one closing.
+
+        Parameters
+        ----------
+        scenario : Scenario
+        detector_values : dict, optional
+            Detector start values added to the scenario's (e.g. mode and signature_file).
+
+        Returns
+        -------
+        numpy.ndarray
+            Structured array, one row per communication point from t = 0, with the columns of
+            :attr:`columns` (SI units as in the FMUs' model descriptions).
+        """
+        h = self.step_size
+        plant, det = self.plant, self.detector
+        plant.start(scenario.plant_start_values())
+        if det:
+            det.start({**scenario.detector, **(detector_values or {})})
+        stop_index = list(FLAGS).index(scenario.stop_on) if scenario.stop_on in FLAGS else None
+        n_max = int(round(scenario.duration / h)) + 1
+        rows = np.empty((n_max, len(self.columns)))
+        ps, ds = plant.slave, det.slave if det else None
+        n_plant = len(self._plant_out)
+        t_end = scenario.duration
+        stop_sent = False
+        k = 0
+        while True:
+            t = k * h
+            y = ps.getReal(self._plant_out)
+            rows[k, 0] = t
+            rows[k, 1:1 + n_plant] = y
+            if ds:
+                ds.setReal(self._det_in, [y[i] for i in self._plant_sensors])
+                ds.doStep(t, h)
+                rows[k, 1 + n_plant:1 + n_plant + len(self._det_out)] = ds.getReal(self._det_out)
+                flags = ds.getBoolean(self._det_flags)
+                rows[k, -len(flags):] = flags
+                if stop_index is not None and flags[stop_index] and not stop_sent:
+                    ps.setBoolean([self._stop], [True])
+                    stop_sent = True
+            if scenario.after_contact > 0 and y[self._i_contact] > 0 and t_end == scenario.duration:
+                t_end = min(t_end, t + scenario.after_contact)
+            if scenario.impact == "none" and t_end == scenario.duration and ps.getBoolean([self._closed])[0]:
+                t_end = min(t_end, t + CLOSED_MARGIN)
+            if k + 1 >= n_max or t >= t_end - 1e-12:
+                break
+            ps.doStep(t, h)
+            k += 1
+        plant.time = det_time = k * h
+        if det:
+            det.time = det_time + h
+            det.terminate()
+        plant.terminate()
+        return np.rec.fromarrays(rows[:k + 1].T, names=self.columns)
+
+    def close(self) -> None:
+        self.plant.close()
+        if self.detector:
+            self.detector.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# ------------------------------------------------------------------------------- results
+
+def write_csv(path: str | Path, result: np.ndarray) -> Path:
+    """Writes a result in fmpy's CSV format (header of column names), atomically."""
+    from fmpy.util import write_csv as fmpy_write_csv
+
+    with atomic_path(path, ".csv") as tmp:
+        fmpy_write_csv(str(tmp), result)
+    return Path(path)
+
+
+def first_contact_time(result: np.ndarray) -> float:
+    """First instant with a contact force > 0 [s], or NaN."""
+    hits = np.flatnonzero(result["F_contact"] > 0)
+    return float(result["time"][hits[0]]) if hits.size else float("nan")
+
+
+def first_detection_time(result: np.ndarray, method: str) -> float:
+    """First instant at which `method`'s impact flag is raised [s], or NaN."""
+    hits = np.flatnonzero(result[FLAGS[method]] > 0.5)
+    return float(result["time"][hits[0]]) if hits.size else float("nan")
