@@ -72,7 +72,7 @@ def _contact_window(result: np.ndarray, before: float = 0.2, after: float = 0.6)
 def plot_signature(result: np.ndarray, path: str | Path) -> Path:
     """Like the paper's Fig. 7: the c estimate, its signature threshold and the FEEKF trigger."""
     fig, ax = plt.subplots(figsize=(9, 4))
-    window, t0 = _contact_window(result, before=3.0, after=0.5)
+    window, t0 = _contact_window(result, before=1.0, after=0.2)
     t = result["time"][window]
     ax.plot(t, result["c_hat"][window], "b-.", lw=1, label="c estimated by the FEEKF")
     ax.plot(t, result["threshold_feekf"][window], "r--", lw=1, label="signature (mean + k·std)")

@@ -16,3 +16,11 @@ def fmu_dir(tmp_path_factory) -> Path:
 def plant_fmu(fmu_dir) -> Path:
     """dist/GatePlant.fmu built from fmu_src/ into a temporary folder."""
     return build_plant(fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def detector_fmu(fmu_dir) -> Path:
+    """dist/FeekfDetector.fmu built from feekf_fmu/ into a temporary folder."""
+    from system.build import build_detector
+
+    return build_detector(fmu_dir)
