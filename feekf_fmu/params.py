@@ -41,9 +41,9 @@ P0_OMEGA_DOT = 1.0         # initial variance of the acceleration [(m/s2)^2]
 P0_OMEGA = 1.0e-6          # initial variance of the speed [(m/s)^2]
 
 # --- signature and detection (section 4.3) --------------------------------------------
-K_FEEKF = 4.5              # threshold = mean + k * std, FEEKF (c)
+K_FEEKF = 3.5              # threshold = mean + k * std, FEEKF (c)
 K_MOTOR = 3.0              # motor-side baseline (motor torque)
-K_INERTIAL = 4.5           # pure-inertial baseline (deceleration -a_l)
+K_INERTIAL = 5.5           # pure-inertial baseline (deceleration -a_l)
 DEBOUNCE = 5               # consecutive samples over the threshold to raise a flag
 V_MIN = 0.05               # detection masked below this leaf speed [m/s]
 N_MIN = 15                 # impact-free closings in the signature before arming

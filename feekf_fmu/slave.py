@@ -32,6 +32,18 @@ _DET_ATTRS = ("c_hat", "thr_feekf", "thr_motor", "thr_inertial", "impact_feekf",
               "t_detect_inertial", "sensor_fault", "n_closings")
 
 
+def _balance_pythonfmu_release(*objects):
+    try:
+        import ctypes
+        incref = ctypes.pythonapi.Py_IncRef
+        incref.argtypes = [ctypes.py_object]
+        incref.restype = None
+        for obj in objects:
+            incref(obj)
+    except Exception:            # pragma: no cover - no ctypes: at worst a crash later
+        pass
+
+
 class FeekfDetector(Fmi2Slave):
     """FEEKF impact detector with motor-side and pure-inertial baselines."""
 
@@ -46,6 +58,7 @@ class FeekfDetector(Fmi2Slave):
         super().__init__(**kwargs)
         self._det = None
         self._warned_step = False
+        self._terminated = False
         for name, typ, causality, unit, desc, default in VARIABLES:
             setattr(self, name, default)
             var = _TYPES[typ]
@@ -94,7 +107,14 @@ class FeekfDetector(Fmi2Slave):
 
     # -- life cycle ---------------------------------------------------------------
     def _fail(self, message: str):
+        """Log an error and raise: pythonfmu turns the exception into fmi2Fatal.
+
+        pythonfmu 0.7 releases its references to the instance, its log queue and the
+        class once in its exception handler and once more in fmi2FreeInstance; one
+        extra reference on each keeps the double release balanced (no crash).
+        """
         self.log(message, Fmi2Status.error)
+        _balance_pythonfmu_release(self, self.log_queue, type(self))
         raise RuntimeError(message)
 
     def _signature_path(self) -> str:
@@ -179,8 +199,9 @@ class FeekfDetector(Fmi2Slave):
 
     def terminate(self):
         det = self._det
-        if det is None or self.mode == _p.MODE_DETECT:
+        if det is None or self._terminated or self.mode == _p.MODE_DETECT:
             return
+        self._terminated = True     # a closing enters the signature at most once
         if det.k == 0:
             self.log("no sample processed: signature not updated", Fmi2Status.ok)
             return
