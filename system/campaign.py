@@ -97,7 +97,7 @@ def _metrics(scenario: Scenario, result: np.ndarray) -> dict:
     t = result["time"]
     contact = first_contact_time(result)
     row = {"impact": scenario.impact, "x_obstacle": scenario.x_obstacle, "seed": scenario.seed,
-           "stop_on": scenario.stop_on, "t_contact": contact,
+           "stop_on": scenario.stop_on, "t_end": float(t[-1]), "t_contact": contact,
            "v_contact": float(result["v_true"][np.argmax(result["F_contact"] > 0)])
            if contact == contact else float("nan")}
     for method, flag in FLAGS.items():
@@ -235,11 +235,13 @@ def _mean_std(values) -> tuple[float, float]:
 
 def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
     """The Markdown report: activation times beside the paper's, false alarms, EN 12453 figures."""
+    simulated = sum(r["t_end"] for r in rows)
     lines = [f"# Impact campaign (seed {config.seed})", "",
              f"{config.learn} learning closings, {config.validate} validation closings, "
              f"{config.impacts} stiff and {config.impacts} soft impacts at x in "
              f"[{config.x_range[0]}, {config.x_range[1]}] m (cruise at 0.2 m/s), stop not wired. "
-             f"Wall time {wall:.1f} s.", "",
+             f"{len(rows)} closings, {simulated:.0f} s simulated in {wall:.1f} s of wall time "
+             f"({simulated / wall:.0f} simulated seconds per second).", "",
              "## Activation time [ms]: first detection minus first contact (F > 0)", "",
              "| impact | algorithm | this model: mean ± std | paper: mean ± std | misses | alarms before contact |",
              "|---|---|---|---|---|---|"]

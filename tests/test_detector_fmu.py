@@ -23,7 +23,6 @@ DURATION = 4.0      # short synthetic closings keep the FMU tests fast [s]
 STROKE = 0.7        # [m]
 X_OBSTACLE = 0.4    # [m]
 REPO = Path(__file__).resolve().parents[1]
-PLANT = REPO / "dist" / "GatePlant.fmu"
 # threshold factors for the synthetic stand-in plant (see test_detector_signature.py)
 SYNTHETIC_K = dict(k_feekf=4.5, k_inertial=4.5)
 
@@ -268,12 +267,11 @@ def test_two_instances_in_one_process_are_independent(fmu, learned):
         hb.close()
 
 
-@pytest.mark.skipif(not PLANT.exists(), reason="dist/GatePlant.fmu not built yet")
-def test_on_plant_traces_learn_15_then_detect_a_soft_impact_first_with_feekf(fmu, tmp_path):
+def test_on_plant_traces_learn_15_then_detect_a_soft_impact_first_with_feekf(fmu, plant_fmu, tmp_path):
     from fmpy import simulate_fmu
 
     def trace(seed, obstacle=0):
-        return simulate_fmu(str(PLANT), stop_time=18.0, output_interval=params.TS,
+        return simulate_fmu(str(plant_fmu), stop_time=18.0, output_interval=params.TS,
                             step_size=params.TS,
                             start_values={"seed": seed, "obstacle": obstacle,
                                           "x_obstacle": 1.5},
