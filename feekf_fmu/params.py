@@ -41,7 +41,7 @@ P0_OMEGA_DOT = 1.0         # initial variance of the acceleration [(m/s2)^2]
 P0_OMEGA = 1.0e-6          # initial variance of the speed [(m/s)^2]
 
 # --- signature and detection (section 4.3) --------------------------------------------
-K_FEEKF = 3.5              # threshold = mean + k * std, FEEKF (c)
+K_FEEKF = 6.0              # threshold = mean + k * std, FEEKF (c); see docs/detector.md
 K_MOTOR = 3.0              # motor-side baseline (motor torque)
 K_INERTIAL = 5.5           # pure-inertial baseline (deceleration -a_l)
 DEBOUNCE = 5               # consecutive samples over the threshold to raise a flag

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from system.atomic import atomic_path
+from system.plant import DEFAULTS
 from system.scenario import DETECTORS, Scenario
 from system.simulation import FLAGS, GateSystem, first_contact_time, write_csv
 
@@ -65,8 +66,13 @@ class CampaignConfig:
     after_contact : float
         Simulated time after the first contact of a timed impact [s]; a detector silent for
         that long has missed.
-    en12453_points : tuple of float
-        Obstacle positions of the closed-loop runs, as distance before the closed position [m].
+    en12453_mid_travel : tuple of float
+        Obstacle positions of the closed-loop runs along the travel [m] (impact zone).
+    en12453_before_closed : tuple of float
+        Obstacle positions of the closed-loop runs as distances before the closed position [m]:
+        the standard's measuring points near the closing edge, where the gate decelerates.
+    plant : dict
+        GatePlant parameters for every run (e.g. controller gains Kp, Ki).
     detector : dict
         FeekfDetector parameters for every run.
     """
@@ -78,7 +84,9 @@ class CampaignConfig:
     workers: int | None = None
     x_range: tuple[float, float] = (0.6, 2.4)
     after_contact: float = 1.0
-    en12453_points: tuple[float, ...] = (1.5, 0.5, 0.3, 0.05)
+    en12453_mid_travel: tuple[float, ...] = (1.5,)
+    en12453_before_closed: tuple[float, ...] = (0.5, 0.3, 0.05)
+    plant: dict = field(default_factory=dict)
     detector: dict = field(default_factory=dict)
 
 
@@ -140,24 +148,23 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     detect_values = {**det, "mode": DETECT_MODE, "signature_file": str(signature)}
     positions = np.random.default_rng(position_ss).uniform(*config.x_range, size=(2, config.impacts))
     runs = {
-        "learn": [(Scenario(impact="none", seed=s), learn_values)
+        "learn": [(Scenario(impact="none", seed=s, plant=config.plant), learn_values)
                   for s in _seeds(learn_ss, config.learn)],
-        "validate": [(Scenario(impact="none", seed=s), detect_values)
+        "validate": [(Scenario(impact="none", seed=s, plant=config.plant), detect_values)
                      for s in _seeds(validate_ss, config.validate)],
     }
     for kind, ss, xs in (("stiff", stiff_ss, positions[0]), ("soft", soft_ss, positions[1])):
         runs[kind] = [(Scenario(impact=kind, x_obstacle=round(float(x), 4), seed=s,
-                                after_contact=config.after_contact), detect_values)
+                                after_contact=config.after_contact, plant=config.plant),
+                       detect_values)
                       for s, x in zip(_seeds(ss, config.impacts), xs)]
-    from system.plant import DEFAULTS
-
-    en_seeds = _seeds(en_ss, len(config.en12453_points) * 2 * len(DETECTORS))
-    runs["en12453"] = []
-    for i, (kind, point, method) in enumerate(
-            (k, p, m) for k in ("stiff", "soft") for p in config.en12453_points for m in DETECTORS):
-        x = point if point >= 1.0 else DEFAULTS["stroke"] - point
-        runs["en12453"].append((Scenario(impact=kind, x_obstacle=x, seed=en_seeds[i], stop_on=method,
-                                         after_contact=T_END + 0.05), detect_values))
+    stroke = config.plant.get("stroke", DEFAULTS["stroke"])
+    positions = [*config.en12453_mid_travel, *(stroke - d for d in config.en12453_before_closed)]
+    cases = [(k, x, m) for k in ("stiff", "soft") for x in positions for m in DETECTORS]
+    runs["en12453"] = [
+        (Scenario(impact=kind, x_obstacle=round(x, 4), seed=seed, stop_on=method,
+                  after_contact=T_END + 0.05, plant=config.plant), detect_values)
+        for (kind, x, method), seed in zip(cases, _seeds(en_ss, len(cases)))]
     return runs
 
 

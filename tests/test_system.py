@@ -16,7 +16,7 @@ from system.simulation import GateSystem, first_contact_time, first_detection_ti
 def campaign(plant_fmu, detector_fmu, tmp_path_factory):
     """A short campaign: 15 learning closings, a few validation closings and impacts."""
     out = tmp_path_factory.mktemp("campaign")
-    config = CampaignConfig(learn=15, validate=4, impacts=4, workers=2, en12453_points=(1.5,))
+    config = CampaignConfig(learn=15, validate=4, impacts=4, workers=2, en12453_before_closed=())
     report = run_campaign(config, out, plant_fmu, detector_fmu, progress=False)
     with open(out / "runs.csv") as f:
         rows = list(csv.DictReader(f))
