@@ -42,6 +42,25 @@ def learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer) -> dict:
             "use_accelerometer": bool(use_accelerometer)}
 
 
+def threshold_curves(signature: SignatureSet, k_factors: dict, std_window: int,
+                     n_min: int) -> dict:
+    """Per-sample thresholds ``mean + k*std`` of each signal, NaN where not armed.
+
+    A sample is armed only where ``n_min`` closings reached it; a signature of fewer
+    than ``n_min`` closings gives empty curves (not armed anywhere).
+    """
+    curves = {}
+    for name in SIGNALS:
+        st = signature.stats[name]
+        if signature.n_closings >= n_min:
+            curve = st.threshold_curve(k_factors[name], std_window)
+            curves[name] = [thr if st.effective_count(k) >= n_min - 1e-9 else _NAN
+                            for k, thr in enumerate(curve)]
+        else:
+            curves[name] = []
+    return curves
+
+
 class Detector:
     """Impact detector for one closing.
 
@@ -64,6 +83,9 @@ class Detector:
     std_window : int
         Half-width of the window over which the per-sample variance is averaged
         for the threshold [samples] (see ``RunningStats.pooled_std``).
+    thresholds : dict, optional
+        ``threshold_curves(signature, ...)`` computed beforehand for these settings
+        (a host running many closings on one signature computes them once).
     """
 
     def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
@@ -76,7 +98,7 @@ class Detector:
                  v_min: float = _p.V_MIN, n_min: int = _p.N_MIN,
                  forgetting: float = _p.FORGETTING,
                  signature: Optional[SignatureSet] = None, c_max: float = C_MAX,
-                 std_window: int = _p.STD_WINDOW):
+                 std_window: int = _p.STD_WINDOW, thresholds: Optional[dict] = None):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
         self.K_t = float(K_t)
         self.tau = float(tau)
@@ -93,16 +115,9 @@ class Detector:
         self.signature = signature
         self.n_closings = signature.n_closings
         self.armed = signature.n_closings >= self.n_min
-        self._thr = {}
-        for name in SIGNALS:
-            st = signature.stats[name]
-            if self.armed:
-                curve = st.threshold_curve(self.k_factors[name], std_window)
-                # a sample is armed only where n_min closings reached it
-                self._thr[name] = [thr if st.effective_count(k) >= self.n_min - 1e-9
-                                   else _NAN for k, thr in enumerate(curve)]
-            else:
-                self._thr[name] = []
+        if thresholds is None:
+            thresholds = threshold_curves(signature, self.k_factors, std_window, self.n_min)
+        self._thr = thresholds
         self._thr_c = self._thr["feekf"]
         self._thr_T = self._thr["motor"]
         self._thr_d = self._thr["inertial"]

@@ -19,7 +19,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from feekf_fmu import params as _p
-from feekf_fmu.detector import Detector
+from feekf_fmu.detector import Detector, threshold_curves
 from feekf_fmu.signature import SignatureError, SignatureSet
 from feekf_fmu.variables import UNITS, VARIABLES
 
@@ -30,6 +30,14 @@ _OUTPUT_ATTRS = ("c_hat", "threshold_feekf", "threshold_motor", "threshold_inert
 _DET_ATTRS = ("c_hat", "thr_feekf", "thr_motor", "thr_inertial", "impact_feekf",
               "impact_motor", "impact_inertial", "t_detect_feekf", "t_detect_motor",
               "t_detect_inertial", "sensor_fault", "n_closings")
+
+
+#: Signatures read in detect mode, with their threshold curves, by file identity and settings.
+#: A host that runs hundreds of closings on one signature file (a campaign) would otherwise
+#: spend about 0.1 s per closing parsing it and deriving the curves. Detect mode never
+#: modifies a signature, and a rewritten file has a new inode, mtime or size, so it is reread.
+_DETECT_CACHE: dict = {}
+_DETECT_CACHE_SIZE = 4
 
 
 def _balance_pythonfmu_release(*objects):
@@ -144,12 +152,27 @@ class FeekfDetector(Fmi2Slave):
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")
         path = self._signature_path()
-        sig = None
-        if self.mode != _p.MODE_LEARN or os.path.exists(path):
+        sig = thresholds = None
+        k_factors = {"feekf": self.k_feekf, "motor": self.k_motor, "inertial": self.k_inertial}
+        key = None
+        if self.mode == _p.MODE_DETECT:
+            try:
+                st = os.stat(path)
+                key = (path, st.st_ino, st.st_mtime_ns, st.st_size, repr(probe.learned_with),
+                       self.forgetting, tuple(k_factors.values()), self.std_window, self.n_min)
+            except OSError:
+                key = None  # SignatureSet.load reports the missing file below
+            sig, thresholds = _DETECT_CACHE.get(key, (None, None))
+        if sig is None and (self.mode != _p.MODE_LEARN or os.path.exists(path)):
             try:
                 sig = SignatureSet.load(path, probe.learned_with, self.forgetting)
             except SignatureError as e:
                 self._fail(f"{e} (mode={self.mode})")
+            if key is not None:
+                thresholds = threshold_curves(sig, k_factors, self.std_window, self.n_min)
+                while len(_DETECT_CACHE) >= _DETECT_CACHE_SIZE:
+                    _DETECT_CACHE.pop(next(iter(_DETECT_CACHE)))
+                _DETECT_CACHE[key] = (sig, thresholds)
         if sig is not None and self.mode != _p.MODE_LEARN and sig.n_closings < self.n_min:
             self.log(f"signature file {path!r} holds {sig.n_closings} closings, fewer "
                      f"than n_min={self.n_min}: detection not armed (absolute limit "
@@ -158,7 +181,8 @@ class FeekfDetector(Fmi2Slave):
                              k_inertial=self.k_inertial, debounce=self.debounce,
                              v_min=self.v_min, n_min=self.n_min,
                              forgetting=self.forgetting, signature=sig,
-                             c_max=self.c_max, std_window=self.std_window, **kw)
+                             c_max=self.c_max, std_window=self.std_window,
+                             thresholds=thresholds, **kw)
         self._sig_path = path
         self._copy_outputs()
 

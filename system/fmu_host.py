@@ -7,6 +7,7 @@ per run (which FMPy users report to crash after about a thousand cycles).
 
 from __future__ import annotations
 
+import ctypes
 import shutil
 from pathlib import Path
 
@@ -100,6 +101,55 @@ class FmuHost:
         getter = {"Real": self.slave.getReal, "Integer": self.slave.getInteger,
                   "Boolean": self.slave.getBoolean, "String": self.slave.getString}[v.type]
         return self._call(f"getting {name}", getter, [v.valueReference])[0]
+
+    # Fast accessors for master loops. fmpy's getReal/setReal build ctypes arrays and check
+    # their arguments on every call (about 3 us each here); these call the FMI function directly
+    # on buffers made once (under 1 us). bench/bench_plant.py measures both; a test checks that
+    # a system run through them equals the same run through fmpy's API.
+
+    def _raw(self, function: str, vrs, buffer_type):
+        f = self.slave._functions[function]
+        n = len(vrs)
+        refs = (ctypes.c_uint * n)(*vrs)
+        buffer = (buffer_type * n)()
+        component = self.slave.component
+
+        def call():
+            if f(component, refs, n, buffer) > 1:  # worse than fmi2Warning
+                raise FmuError(f"{self.path.name}: {function} failed: {self.last_error()}")
+            return buffer
+
+        return call, buffer
+
+    def real_reader(self, names):
+        """A function returning the current values of the Real variables `names` (a buffer)."""
+        return self._raw("fmi2GetReal", [self.vr(n) for n in names], ctypes.c_double)[0]
+
+    def boolean_reader(self, names):
+        """A function returning the current values of the Boolean variables `names` (a buffer)."""
+        return self._raw("fmi2GetBoolean", [self.vr(n) for n in names], ctypes.c_int)[0]
+
+    def real_writer(self, names):
+        """A function setting the Real variables `names` from a sequence of floats."""
+        call, buffer = self._raw("fmi2SetReal", [self.vr(n) for n in names], ctypes.c_double)
+
+        def write(values):
+            buffer[:] = values
+            call()
+
+        return write
+
+    def stepper(self):
+        """A function ``step(t, h)``: fmi2DoStep from `t` over `h` seconds."""
+        f = self.slave._functions["fmi2DoStep"]
+        component = self.slave.component
+
+        def step(t, h):
+            if f(component, t, h, 1) > 1:
+                raise FmuError(f"{self.path.name}: fmi2DoStep at t = {t:.6g} s failed: "
+                               f"{self.last_error()}")
+
+        return step
 
     def start(self, start_values: dict | None = None, start_time: float = 0.0) -> None:
         """Resets the instance if it ran before, applies start values and initialises it."""

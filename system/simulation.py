@@ -49,16 +49,17 @@ class GateSystem:
         self.plant = FmuHost(plant_fmu, "plant")
         self.detector = FmuHost(detector_fmu, "detector") if detector_fmu else None
         p = self.plant
-        self._plant_out = [p.vr(n) for n in PLANT_RECORDED]
-        self._plant_sensors = [PLANT_RECORDED.index(n) for n in PLANT_TO_DETECTOR]
+        self._read_plant = p.real_reader(PLANT_RECORDED)
+        self._plant_closed = p.boolean_reader(["closed"])
+        self._step_plant = p.stepper()
+        self._sensors = [PLANT_RECORDED.index(n) for n in PLANT_TO_DETECTOR]
         self._i_contact = PLANT_RECORDED.index("F_contact")
-        self._closed = p.vr("closed")
-        self._stop = p.vr("stop")
         if self.detector:
             d = self.detector
-            self._det_in = [d.vr(n) for n in PLANT_TO_DETECTOR.values()]
-            self._det_out = [d.vr(n) for n in DETECTOR_RECORDED]
-            self._det_flags = [d.vr(n) for n in FLAGS.values()]
+            self._write_detector = d.real_writer(list(PLANT_TO_DETECTOR.values()))
+            self._read_detector = d.real_reader(DETECTOR_RECORDED)
+            self._read_flags = d.boolean_reader(list(FLAGS.values()))
+            self._step_detector = d.stepper()
 
     @property
     def columns(self) -> list[str]:
@@ -87,39 +88,42 @@ class GateSystem:
         plant.start(scenario.plant_start_values())
         if det:
             det.start({**scenario.detector, **(detector_values or {})})
-        stop_index = list(FLAGS).index(scenario.stop_on) if scenario.stop_on in FLAGS else None
+        stop_flag = list(FLAGS).index(scenario.stop_on) if det and scenario.stop_on in FLAGS else None
         n_max = int(round(scenario.duration / h)) + 1
         rows = np.empty((n_max, len(self.columns)))
-        ps, ds = plant.slave, det.slave if det else None
-        n_plant = len(self._plant_out)
+        n_plant, n_det = len(PLANT_RECORDED), len(DETECTOR_RECORDED)
+        i_contact, sensors = self._i_contact, self._sensors
         t_end = scenario.duration
+        ending = False  # t_end was brought forward by a contact or by the closed position
         stop_sent = False
         k = 0
         while True:
             t = k * h
-            y = ps.getReal(self._plant_out)
-            rows[k, 0] = t
-            rows[k, 1:1 + n_plant] = y
-            if ds:
-                ds.setReal(self._det_in, [y[i] for i in self._plant_sensors])
-                ds.doStep(t, h)
-                rows[k, 1 + n_plant:1 + n_plant + len(self._det_out)] = ds.getReal(self._det_out)
-                flags = ds.getBoolean(self._det_flags)
-                rows[k, -len(flags):] = flags
-                if stop_index is not None and flags[stop_index] and not stop_sent:
-                    ps.setBoolean([self._stop], [True])
+            y = self._read_plant()
+            row = rows[k]
+            row[0] = t
+            row[1:1 + n_plant] = y
+            if det:
+                self._write_detector([y[i] for i in sensors])
+                self._step_detector(t, h)
+                row[1 + n_plant:1 + n_plant + n_det] = self._read_detector()
+                flags = self._read_flags()
+                row[1 + n_plant + n_det:] = flags
+                if stop_flag is not None and flags[stop_flag] and not stop_sent:
+                    plant.set(stop=True)
                     stop_sent = True
-            if scenario.after_contact > 0 and y[self._i_contact] > 0 and t_end == scenario.duration:
-                t_end = min(t_end, t + scenario.after_contact)
-            if scenario.impact == "none" and t_end == scenario.duration and ps.getBoolean([self._closed])[0]:
-                t_end = min(t_end, t + CLOSED_MARGIN)
+            if not ending:
+                if scenario.after_contact > 0 and y[i_contact] > 0:
+                    t_end, ending = min(t_end, t + scenario.after_contact), True
+                elif scenario.impact == "none" and self._plant_closed()[0]:
+                    t_end, ending = min(t_end, t + CLOSED_MARGIN), True
             if k + 1 >= n_max or t >= t_end - 1e-12:
                 break
-            ps.doStep(t, h)
+            self._step_plant(t, h)
             k += 1
-        plant.time = det_time = k * h
+        plant.time = k * h
         if det:
-            det.time = det_time + h
+            det.time = (k + 1) * h
             det.terminate()
         plant.terminate()
         return np.rec.fromarrays(rows[:k + 1].T, names=self.columns)
