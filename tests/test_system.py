@@ -165,3 +165,36 @@ def test_cli_bad_input_gives_one_line_and_nonzero_exit(tmp_path):
     assert result.returncode == 2 and "must be >= 1" in result.stderr
     result = feekf("build", "nonsense")
     assert result.returncode == 1 and "unknown FMU 'nonsense'" in result.stderr
+
+
+def test_master_loop_equals_the_same_run_through_fmpy_api(plant_fmu, detector_fmu, campaign):
+    """GateSystem's fast FMI accessors give exactly what fmpy's getReal/setReal/doStep give."""
+    from system.fmu_host import FmuHost
+    from system.simulation import DETECTOR_RECORDED, FLAGS, PLANT_RECORDED, PLANT_TO_DETECTOR
+
+    out, _, _ = campaign
+    scenario = Scenario(impact="stiff", x_obstacle=0.4, seed=11, duration=3.0, stop_on="feekf")
+    values = {"mode": 1, "signature_file": str(out / "signature.json")}
+    with GateSystem(plant_fmu, detector_fmu) as system:
+        fast = system.run(scenario, values)
+    reference = []
+    with FmuHost(plant_fmu) as plant, FmuHost(detector_fmu) as det:
+        plant.start(scenario.plant_start_values())
+        det.start(values)
+        stopped = False
+        for k in range(len(fast)):
+            t = k * 1e-3
+            y = [plant.get(n) for n in PLANT_RECORDED]
+            for p_name, d_name in PLANT_TO_DETECTOR.items():
+                det.set(**{d_name: plant.get(p_name)})
+            det.slave.doStep(t, 1e-3)
+            flags = [float(det.get(f)) for f in FLAGS.values()]
+            reference.append([t, *y, *(det.get(n) for n in DETECTOR_RECORDED), *flags])
+            if flags[0] and not stopped:
+                plant.set(stop=True)
+                stopped = True
+            plant.slave.doStep(t, 1e-3)
+    reference = np.array(reference)
+    assert first_detection_time(fast, "feekf") > first_contact_time(fast)  # the stop was wired
+    for j, name in enumerate(fast.dtype.names):
+        np.testing.assert_array_equal(fast[name], reference[:, j], err_msg=name)
