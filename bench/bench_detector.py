@@ -25,7 +25,7 @@ from feekf_fmu import params                                  # noqa: E402
 from feekf_fmu.build import build_detector_fmu               # noqa: E402
 from feekf_fmu.detector import Detector                      # noqa: E402
 from feekf_fmu.ekf import FeekfEKF, make_filterpy_ekf        # noqa: E402
-from feekf_fmu.host import DetectorHost                      # noqa: E402
+from system.detector_host import DetectorHost                  # noqa: E402
 from feekf_fmu.synthetic import simulate_closings           # noqa: E402
 
 REAL_OUTPUTS = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",

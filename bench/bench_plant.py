@@ -25,7 +25,7 @@ H = 1e-3
 
 def closing_loop(host: FmuHost) -> float:
     """Seconds of wall time for one closing: doStep + getReal of the sensors at every step."""
-    slave, vrs = host.slave, [host.vr(n) for n in SENSORS]
+    slave, vrs = host.slave, [host.vr[n] for n in SENSORS]
     host.start({})
     t0 = time.perf_counter()
     t = 0.0
@@ -38,7 +38,7 @@ def closing_loop(host: FmuHost) -> float:
 
 def ctypes_floor(host: FmuHost) -> float:
     """Seconds for the same number of getReal calls alone: fmpy's per-call overhead."""
-    slave, vrs = host.slave, [host.vr(n) for n in SENSORS]
+    slave, vrs = host.slave, [host.vr[n] for n in SENSORS]
     t0 = time.perf_counter()
     for _ in range(STEPS):
         slave.getReal(vrs)

@@ -24,7 +24,7 @@ from pathlib import Path
 MODEL_NAME = "FeekfDetector"
 PACKAGE_DIR = Path(__file__).resolve().parent
 #: modules left out of the FMU (offline tools that need numpy / build tools)
-EXCLUDED = {"synthetic.py", "build.py", "host.py"}
+EXCLUDED = {"synthetic.py", "build.py"}
 REQUIREMENTS = "# FeekfDetector runs on the Python standard library plus pythonfmu's\n" \
                "# runtime (bundled in resources/pythonfmu).\npythonfmu>=0.7,<0.8\n"
 

@@ -21,7 +21,6 @@ marked faulty (it never enters the signature).
 """
 from __future__ import annotations
 
-import math
 from typing import Optional, Sequence
 
 from . import params as _p

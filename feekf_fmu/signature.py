@@ -26,7 +26,7 @@ import json
 import math
 import os
 import tempfile
-from typing import Dict, Iterable, List, Optional, Sequence
+from typing import Dict, List, Sequence
 
 FORMAT_NAME = "feekf-signature"
 FORMAT_VERSION = 1

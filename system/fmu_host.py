@@ -33,6 +33,8 @@ class FmuHost:
 
     Attributes
     ----------
+    vr : dict
+        Value reference of every variable, by name.
     messages : list of (status, category, message)
         Everything the FMU logged, most recent last.
     """
@@ -41,7 +43,9 @@ class FmuHost:
         self.path = Path(path)
         self.model_description = read_model_description(str(self.path))
         self.variables = {v.name: v for v in self.model_description.modelVariables}
+        self.vr: dict[str, int] = {name: v.valueReference for name, v in self.variables.items()}
         self.messages: list[tuple[str, str, str]] = []
+        self._run_start = 0  # index in messages where the current run began
         self._unzipdir = extract(str(self.path))
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
@@ -51,7 +55,7 @@ class FmuHost:
         self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
                                modelIdentifier=md.coSimulation.modelIdentifier,
                                instanceName=instance_name or md.coSimulation.modelIdentifier)
-        self.slave.instantiate(callbacks=self._callbacks, loggingOn=False)
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
         self._used = False
         self.time = 0.0
 
@@ -61,10 +65,16 @@ class FmuHost:
                               (message or b"").decode(errors="replace").replace("%%", "%")))
 
     def last_error(self) -> str:
-        """The most recent message logged with status Error or Fatal, or ''."""
-        for status, _, message in reversed(self.messages):
-            if status in ("Error", "Fatal"):
-                return message
+        """The most recent Error message of the current run (else Fatal), or ''.
+
+        An Error message names the problem; a Fatal one, as pythonfmu logs after any Python
+        exception, only says that one occurred.
+        """
+        run = self.messages[self._run_start:]
+        for wanted in ("Error", "Fatal"):
+            for status, _, message in reversed(run):
+                if status == wanted:
+                    return message
         return ""
 
     def _call(self, what: str, function, *args):
@@ -72,12 +82,6 @@ class FmuHost:
             return function(*args)
         except Exception as error:  # fmpy raises a bare Exception on fmi2Error
             raise FmuError(f"{self.path.name}: {what} failed: {self.last_error() or error}") from None
-
-    def vr(self, name: str) -> int:
-        try:
-            return self.variables[name].valueReference
-        except KeyError:
-            raise KeyError(f"{self.path.name} has no variable {name!r}") from None
 
     def set(self, **values) -> None:
         """Sets variables by name, dispatching on their FMI type."""
@@ -123,15 +127,15 @@ class FmuHost:
 
     def real_reader(self, names):
         """A function returning the current values of the Real variables `names` (a buffer)."""
-        return self._raw("fmi2GetReal", [self.vr(n) for n in names], ctypes.c_double)[0]
+        return self._raw("fmi2GetReal", [self.vr[n] for n in names], ctypes.c_double)[0]
 
     def boolean_reader(self, names):
         """A function returning the current values of the Boolean variables `names` (a buffer)."""
-        return self._raw("fmi2GetBoolean", [self.vr(n) for n in names], ctypes.c_int)[0]
+        return self._raw("fmi2GetBoolean", [self.vr[n] for n in names], ctypes.c_int)[0]
 
     def real_writer(self, names):
         """A function setting the Real variables `names` from a sequence of floats."""
-        call, buffer = self._raw("fmi2SetReal", [self.vr(n) for n in names], ctypes.c_double)
+        call, buffer = self._raw("fmi2SetReal", [self.vr[n] for n in names], ctypes.c_double)
 
         def write(values):
             buffer[:] = values
@@ -156,7 +160,7 @@ class FmuHost:
         if self._used:
             self._call("fmi2Reset", self.slave.reset)
         self._used = True
-        self.messages.clear()
+        self._run_start = len(self.messages)
         self.set(**(start_values or {}))
         self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time)
         self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)

@@ -10,13 +10,13 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from feekf_fmu import params
 from feekf_fmu.build import build_detector_fmu
 from feekf_fmu.detector import Detector
-from feekf_fmu.host import DetectorHost
+from system.detector_host import DetectorHost
+from system.fmu_host import FmuError
 from feekf_fmu.synthetic import simulate_closings
 
 DURATION = 4.0      # short synthetic closings keep the FMU tests fast [s]
@@ -192,7 +192,7 @@ def test_bad_signature_file_in_detect_mode_fails_initialisation(fmu, learned, tm
         path.write_text(content)
     h = DetectorHost(fmu, "det_bad")
     try:
-        with pytest.raises(FMICallException):
+        with pytest.raises(FmuError):
             h.start(mode=params.MODE_DETECT, signature_file=str(path),
                     K_t=0.2 if content == "mismatch" else params.K_T)
         text = " ".join(m for _, m in h.log)

@@ -2,7 +2,6 @@
 file format, and the detector's false-alarm and impact behaviour on synthetic closings."""
 import json
 import math
-import os
 
 import numpy as np
 import pytest
