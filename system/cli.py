@@ -77,8 +77,21 @@ def cmd_simulate(args) -> int:
 def cmd_campaign(args) -> int:
     from system.campaign import CampaignConfig, run_campaign
 
+    plant = {}
+    if args.crossover is not None:
+        from system.controller import design_speed_controller
+
+        try:
+            design = design_speed_controller(crossover=args.crossover,
+                                             phase_margin=args.phase_margin)
+        except ValueError as error:
+            raise CliError(f"--crossover/--phase-margin: {error}") from None
+        plant = {"Kp": design.Kp, "Ki": design.Ki}
+        print(f"speed controller for {args.crossover} rad/s, {args.phase_margin} deg: "
+              f"Kp = {design.Kp:.4g} A.s/rad, Ki = {design.Ki:.4g} A/rad, "
+              f"gain margin {design.gain_margin:.1f}")
     config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
-                            seed=args.seed, workers=args.workers)
+                            seed=args.seed, workers=args.workers, plant=plant)
     fmus = ensure_fmus(args.dist)
     report = run_campaign(config, args.output, fmus["plant"], fmus["detector"],
                           progress=not args.quiet)
@@ -127,6 +140,11 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
     c.add_argument("--workers", type=_positive_int, default=None,
                    help="parallel processes (default: CPU count)")
+    c.add_argument("--crossover", type=float, default=None,
+                   help="redesign the speed controller for this crossover [rad/s] "
+                        "(default: the FMU's gains, 30 rad/s)")
+    c.add_argument("--phase-margin", dest="phase_margin", type=float, default=60.0,
+                   help="phase margin of that design [deg] (default 60)")
     c.add_argument("--output", type=Path, default=Path("results/campaign"), help="results folder")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_campaign)
