@@ -57,6 +57,11 @@ def _out(name, unit, description, type_: VarType = "Real"):
 # Obstacle kinds, the values of the `obstacle` parameter.
 OBSTACLE_NONE, OBSTACLE_STIFF, OBSTACLE_SOFT = 0, 1, 2
 
+# Injected sensor faults, the values of the `fault_kind` parameter (FAULT_* in model.h).
+FAULTS = {"none": 0, "accel_dropout": 1, "accel_stuck": 2, "accel_saturation": 3,
+          "current_spikes": 4, "resolver_glitch": 5, "lost_sample": 6}
+FAULT_NONE = FAULTS["none"]
+
 #: Plant parameters. The controller gains Kp, Ki have no default here: build_fmu.py writes the
 #: python-control design (system.controller.design_speed_controller) into the FMU as their start.
 PARAMETERS: tuple[Variable, ...] = (
@@ -142,6 +147,22 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("reverse_delay", "s", 0.3, "Delay from the stop request to the start of the reversal"),
     _p("reverse_speed", "m/s", 0.1, "Speed of the reversal"),
     _p("reverse_distance", "m", 0.2, "Travel of the reversal, after which the drive is switched off"),
+    # --- injected sensor faults (docs/reliability.md); none draws a random number ----------------
+    _p("fault_kind", "", FAULT_NONE,
+       "Injected sensor fault: 0 none, 1 accelerometer dropout (a_meas = 0), 2 accelerometer "
+       "stuck (a_meas frozen), 3 accelerometer saturation (a_meas clipped to +-accel_range), "
+       "4 current spikes (i_meas + current_spike), 5 resolver glitch (angle jump of "
+       "resolver_glitch at fault_time, kept), 6 lost sample (every sensor output holds its "
+       "previous value for one sample)", type_="Integer"),
+    _p("fault_time", "s", 5.0, "Start of the fault window (first sample at or after it)"),
+    _p("fault_duration", "s", 1.0,
+       "Length of the fault window (dropout, stuck, saturation, spikes, lost samples)"),
+    _p("fault_period", "s", 0.0,
+       "Spikes and lost samples repeat every fault_period in the window; 0: one event at "
+       "fault_time"),
+    _p("accel_range", "m/s2", 2.0, "Saturation limit of the accelerometer under fault 3"),
+    _p("current_spike", "A", 20.0, "Amplitude of a current spike on i_meas under fault 4"),
+    _p("resolver_glitch", "rad", 0.5, "Jump of the measured resolver angle under fault 5"),
 )
 
 INPUTS: tuple[Variable, ...] = (

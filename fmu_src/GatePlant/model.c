@@ -17,6 +17,7 @@
 #define GRAVITY 9.80665 /* m/s2, standard gravity */
 #define TWO_PI 6.283185307179586
 #define MAX_SUBSTEPS_PER_CALL 10000000LL /* refuse steps that would hang the host */
+#define MAX_FAULT_TIME 1e6                /* s, bound of the fault timing parameters */
 
 double model_time(const ModelData *m) {
     return (double)m->n_substeps * (m->Ts / SUBSTEPS_PER_SAMPLE);
@@ -94,6 +95,19 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     NON_NEGATIVE(reverse_delay);
     POSITIVE(reverse_speed);
     NON_NEGATIVE(reverse_distance);
+    REQUIRE(m->fault_kind >= 0 && m->fault_kind < FAULT_KINDS, fault_kind,
+            "must be 0 (none) to 6 (lost sample)");
+    REQUIRE(isfinite(m->fault_time) && m->fault_time >= 0 && m->fault_time <= MAX_FAULT_TIME,
+            fault_time, "must be in [0, 1e6] s");
+    REQUIRE(isfinite(m->fault_duration) && m->fault_duration >= 0 &&
+                m->fault_duration <= MAX_FAULT_TIME,
+            fault_duration, "must be in [0, 1e6] s");
+    REQUIRE(isfinite(m->fault_period) && (m->fault_period == 0 ||
+                (m->fault_period >= m->Ts && m->fault_period <= MAX_FAULT_TIME)),
+            fault_period, "must be 0 (one event) or in [Ts, 1e6] s");
+    POSITIVE(accel_range);
+    REQUIRE(isfinite(m->current_spike), current_spike, "must be finite");
+    REQUIRE(isfinite(m->resolver_glitch), resolver_glitch, "must be finite");
     return fmi2OK;
 }
 
@@ -176,10 +190,57 @@ static double quantised_angle(const ModelData *m, double theta) {
     return floor(theta / q) * q;
 }
 
+/* The injected sensor fault at sample k: whether k lies in the fault window [fault_time,
+ * fault_time + fault_duration), and whether a one-sample event (spike, lost sample) falls on k. */
+static int fault_window(const ModelData *m, int64_t k) {
+    return m->fault_kind != FAULT_NONE && k >= m->fault_k_start && k < m->fault_k_end;
+}
+
+static int fault_event(const ModelData *m, int64_t k) {
+    if (!fault_window(m, k)) return 0;
+    if (m->fault_k_period > 0) return (k - m->fault_k_start) % m->fault_k_period == 0;
+    return k == m->fault_k_start;
+}
+
+/* Applies the injected sensor fault to the readings of sample k; `held` are the readings of the
+ * previous sample (i, omega, a, x). Draws no random number. */
+static void apply_sensor_fault(ModelData *m, int64_t k, const double held[4]) {
+    if (!fault_window(m, k)) return;
+    switch (m->fault_kind) {
+    case FAULT_ACCEL_DROPOUT:
+        m->a_meas = 0.0;
+        break;
+    case FAULT_ACCEL_STUCK:
+        if (k == m->fault_k_start) m->fault_stuck_value = m->a_meas;
+        m->a_meas = m->fault_stuck_value;
+        break;
+    case FAULT_ACCEL_SATURATION:
+        m->a_meas = fmax(-m->accel_range, fmin(m->accel_range, m->a_meas));
+        break;
+    case FAULT_CURRENT_SPIKES:
+        if (fault_event(m, k)) m->i_meas += m->current_spike;
+        break;
+    case FAULT_LOST_SAMPLE:
+        if (fault_event(m, k)) {
+            m->i_meas = held[0];
+            m->omega_meas = held[1];
+            m->a_meas = held[2];
+            m->x_meas = held[3];
+        }
+        break;
+    default: /* FAULT_RESOLVER_GLITCH acts on the angle, in sample_sensors */
+        break;
+    }
+}
+
 /* Samples the sensors at the current instant (called at every multiple of Ts). */
 static void sample_sensors(ModelData *m) {
     update_true_outputs(m);
-    const double theta_q = quantised_angle(m, m->s[S_X_MOTOR] / m->tau);
+    const int64_t k = m->n_substeps / SUBSTEPS_PER_SAMPLE;
+    const double held[4] = {m->i_meas, m->omega_meas, m->a_meas, m->x_meas};
+    double theta_q = quantised_angle(m, m->s[S_X_MOTOR] / m->tau);
+    if (m->fault_kind == FAULT_RESOLVER_GLITCH && k >= m->fault_k_start)
+        theta_q += m->resolver_glitch; /* the jump stays: one speed spike, a position offset */
     m->omega_meas = (theta_q - m->theta_q_prev) / m->Ts + noise(m, m->sigma_speed);
     m->theta_q_prev = theta_q;
     m->x_meas = theta_q * m->tau;
@@ -195,6 +256,7 @@ static void sample_sensors(ModelData *m) {
         vibration = m->vibration_rms * fabs(m->v_true) / m->v_max * y;
     }
     m->a_meas = m->a_true + vibration + noise(m, m->sigma_accel);
+    apply_sensor_fault(m, k, held);
 }
 
 /* Speed reference of the closing profile and of the stop reaction, from measured position. */
@@ -276,6 +338,12 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     const double variance = (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2) * (1.0 - a2) - a1 * a1));
     m->vib_gain = 1.0 / sqrt(variance); /* unit-variance resonator output */
     m->vib[0] = m->vib[1] = 0.0;
+
+    /* Fault window in sample indices (the sensors are sampled at k Ts). */
+    m->fault_k_start = (int64_t)ceil(m->fault_time / m->Ts - 1e-9);
+    m->fault_k_end = m->fault_k_start + (int64_t)llround(m->fault_duration / m->Ts);
+    m->fault_k_period = (int64_t)llround(m->fault_period / m->Ts);
+    m->fault_stuck_value = 0.0;
 
     for (int j = 0; j < N_STATES; j++) m->s[j] = 0.0;
     m->n_substeps = 0;

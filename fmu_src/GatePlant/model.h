@@ -18,6 +18,19 @@ enum { S_X_MOTOR, S_V_MOTOR, S_X_LEAF, S_V_LEAF, S_CURRENT, N_STATES };
 
 #define SUBSTEPS_PER_SAMPLE 10
 
+/* Injected sensor faults, the values of the fault_kind parameter (docs/plant.md). None of them
+ * draws a random number, so the noise stream is the same with and without a fault. */
+enum {
+    FAULT_NONE = 0,
+    FAULT_ACCEL_DROPOUT = 1,    /* a_meas reads 0 in the window */
+    FAULT_ACCEL_STUCK = 2,      /* a_meas holds its value of the window's first sample */
+    FAULT_ACCEL_SATURATION = 3, /* a_meas clipped to +-accel_range in the window */
+    FAULT_CURRENT_SPIKES = 4,   /* i_meas + current_spike on one sample every fault_period */
+    FAULT_RESOLVER_GLITCH = 5,  /* resolver angle jumps by resolver_glitch at fault_time */
+    FAULT_LOST_SAMPLE = 6,      /* all sensor outputs hold their previous value, one sample */
+    FAULT_KINDS = 7
+};
+
 typedef struct {
     /* parameters */
     double m_leaf;
@@ -68,6 +81,13 @@ typedef struct {
     double reverse_delay;
     double reverse_speed;
     double reverse_distance;
+    int fault_kind;             /* injected sensor fault, FAULT_* below */
+    double fault_time;
+    double fault_duration;
+    double fault_period;
+    double accel_range;
+    double current_spike;
+    double resolver_glitch;
 
     /* inputs */
     int stop;
@@ -103,6 +123,10 @@ typedef struct {
     int drive_on;
     int reversing;
     double t_stop, v_stop0, x_reverse0;
+    int64_t fault_k_start;      /* first sample index of the fault window */
+    int64_t fault_k_end;        /* first sample index after the fault window */
+    int64_t fault_k_period;     /* samples between spikes or lost samples; 0: one event */
+    double fault_stuck_value;   /* accelerometer reading frozen at the start of the window */
     Rng rng;
 } ModelData;
 
