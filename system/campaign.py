@@ -168,6 +168,37 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     return runs
 
 
+DETECT_PHASES = ("validate", "stiff", "soft", "en12453")
+
+
+def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: bool = False) -> list[dict]:
+    """Runs the learning closings one after the other; the detector writes `signature`."""
+    from tqdm import tqdm
+
+    rows = [{"phase": "learn", **_metrics(scenario, system.run(scenario, values))}
+            for scenario, values in tqdm(runs["learn"], desc="learn", disable=not progress)]
+    if not signature.exists():
+        raise RuntimeError(f"learning wrote no signature file {signature}; the detector logged: "
+                           f"{system.detector.last_error() or system.detector.messages[-3:]}")
+    return rows
+
+
+def run_in_process(config: CampaignConfig, system: GateSystem, workdir: Path) -> list[dict]:
+    """The whole campaign of `config` in this process, one closing after the other.
+
+    The unit of work of a sweep: a sweep point is a campaign, and its worker keeps `system`
+    (one instance of each FMU) from point to point. The signature lives in `workdir`.
+    """
+    signature = (Path(workdir) / "signature.json").resolve()
+    signature.unlink(missing_ok=True)
+    runs = plan(config, signature)
+    rows = learn_signature(system, runs, signature)
+    for phase in DETECT_PHASES:
+        rows += [{"phase": phase, **_metrics(scenario, system.run(scenario, values))}
+                 for scenario, values in runs[phase]]
+    return rows
+
+
 def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
                  progress: bool = True) -> str:
     """Runs the whole campaign and writes its results folder; returns the Markdown report.
@@ -187,14 +218,10 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     rows: list[dict] = []
 
     with GateSystem(plant_fmu, detector_fmu) as system:
-        for scenario, values in tqdm(runs["learn"], desc="learn", disable=not progress):
-            rows.append({"phase": "learn", **_metrics(scenario, system.run(scenario, values))})
-        if not signature.exists():
-            raise RuntimeError(f"learning wrote no signature file {signature}; see the detector's log: "
-                               f"{system.detector.last_error() or system.detector.messages[-3:]}")
+        rows += learn_signature(system, runs, signature, progress)
         examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0])) for kind in ("stiff", "soft")}
 
-    tasks = [(phase, task) for phase in ("validate", "stiff", "soft", "en12453") for task in runs[phase]]
+    tasks = [(phase, task) for phase in DETECT_PHASES for task in runs[phase]]
     workers = config.workers or os.cpu_count() or 1
     context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
     with context.Pool(workers, initializer=_init_worker,
@@ -205,7 +232,7 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
             rows.append({"phase": phase, **row})
     wall = time.perf_counter() - started
 
-    _write_rows(output / "runs.csv", rows)
+    write_rows(output / "runs.csv", rows)
     report = summarise(rows, config, wall)
     (output / "summary.md").write_text(report)
     from system.plots import plot_signature, plot_triggers
@@ -218,7 +245,7 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     return report
 
 
-def _write_rows(path: Path, rows: list[dict]) -> None:
+def write_rows(path: Path, rows: list[dict]) -> None:
     """One CSV row per run, with the union of the rows' keys as columns, atomically."""
     import csv
 

@@ -1,7 +1,8 @@
-"""The ``feekf`` command line: ``feekf build | simulate | campaign``.
+"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep``.
 
 Each verb mirrors a Python function: :func:`system.build.build_all`,
-:meth:`system.simulation.GateSystem.run` and :func:`system.campaign.run_campaign`.
+:meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign` and
+:func:`system.sweep.run_sweep`.
 Errors print one line and exit with status 1 (bad options: status 2, from argparse).
 """
 
@@ -14,6 +15,7 @@ from pathlib import Path
 from system.build import DIST, BuildError, build_all
 from system.fmu_host import FmuError
 from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
+from system.sweep import SweepError
 
 
 class CliError(RuntimeError):
@@ -99,6 +101,32 @@ def cmd_campaign(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from system.sweep import SweepConfig, load_sweep, run_sweep, summarise_sweep
+
+    sweep = load_sweep(args.sweep) if args.sweep else SweepConfig()
+    changes = {}
+    if args.crossover:
+        changes.update(crossover=tuple(args.crossover), Kp=(), Ki=())
+    if args.k_feekf:
+        changes["detector"] = {**sweep.detector, "k_feekf": tuple(args.k_feekf)}
+    for key in ("validate", "impacts", "workers", "scheduler", "seed"):
+        if getattr(args, key) is not None:
+            changes[key] = getattr(args, key)
+    import dataclasses
+
+    sweep = dataclasses.replace(sweep, **changes)
+    if not sweep.points() or sweep.points() == [{}]:
+        raise CliError("nothing to sweep: give a sweep file or --crossover/--k-feekf")
+    fmus = ensure_fmus(args.dist)
+    target = run_sweep(sweep, args.output, fmus["plant"], fmus["detector"], progress=not args.quiet)
+    table = summarise_sweep(target)
+    (args.output / "summary.md").write_text(table)
+    print(table)
+    print(target)
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -112,7 +140,7 @@ def _positive_int(text: str) -> int:
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
-    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign}")
+    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep}")
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
     b.add_argument("fmu", nargs="*", help="plant and/or detector (default: all)")
@@ -148,6 +176,19 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--output", type=Path, default=Path("results/campaign"), help="results folder")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_campaign)
+
+    w = verbs.add_parser("sweep", help="sweep controller gains / detector settings against detection time")
+    w.add_argument("sweep", nargs="?", type=Path, help="sweep TOML file (see system/sweep.py)")
+    w.add_argument("--crossover", type=float, nargs="+", help="speed-loop crossovers to sweep [rad/s]")
+    w.add_argument("--k-feekf", dest="k_feekf", type=float, nargs="+", help="FEEKF factors k to sweep")
+    w.add_argument("--validate", type=_positive_int, help="validation closings per point")
+    w.add_argument("--impacts", type=_positive_int, help="stiff and soft impacts per point")
+    w.add_argument("--seed", type=int, help="seed of every point (common random numbers)")
+    w.add_argument("--workers", type=_positive_int, help="local worker processes (default: CPU count)")
+    w.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    w.add_argument("--output", type=Path, default=Path("results/sweep"), help="results folder")
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.set_defaults(run=cmd_sweep)
     return top
 
 
@@ -155,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.run(args)
-    except (CliError, ScenarioError, BuildError, FmuError) as error:
+    except (CliError, ScenarioError, SweepError, BuildError, FmuError, RuntimeError) as error:
         print(f"feekf {args.verb}: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -109,3 +109,52 @@ def plot_triggers(result: np.ndarray, path: str | Path, title: str = "") -> Path
         ax.set_title(title)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def plot_sweep(rows: list[dict], output: str | Path) -> list[Path]:
+    """Sweep figures: activation time against controller bandwidth, false alarms against k.
+
+    `rows` are the sweep's CSV rows (strings). Writes ``activation_vs_bandwidth.png`` and, when a
+    factor k was swept, ``false_alarms_vs_k.png``; returns the paths written.
+    """
+    output = Path(output)
+    written = []
+    axis = "crossover" if rows and "crossover" in rows[0] else "Kp"
+    label = "speed-loop crossover [rad/s]" if axis == "crossover" else "Kp [A·s/rad]"
+    points = sorted({float(r[axis]) for r in rows if r.get(axis) not in (None, "", "nan")})
+    if points:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
+        for ax, kind in zip(axes, ("stiff", "soft")):
+            for method, style in (("feekf", "r-o"), ("inertial", "g-s"), ("motor", "b-^")):
+                means, stds = [], []
+                for x in points:
+                    v = [float(r[f"activation_ms_{method}"]) for r in rows
+                         if r["phase"] == kind and float(r[axis]) == x]
+                    v = np.asarray([a for a in v if a == a])
+                    means.append(v.mean() if v.size else np.nan)
+                    stds.append(v.std(ddof=1) if v.size > 1 else 0.0)
+                ax.errorbar(points, means, yerr=stds, fmt=style, capsize=3, label=method)
+            ax.set_xscale("log")
+            ax.set_title(f"{kind} impacts")
+            ax.set_xlabel(label)
+            ax.set_ylabel("activation time [ms] (mean ± std)")
+            ax.grid(alpha=0.3, which="both")
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        written.append(save_figure(fig, output / "activation_vs_bandwidth.png"))
+    k_axes = [k for k in (rows[0] if rows else {}) if k.startswith("detector.k_")]
+    if k_axes:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for k_axis in k_axes:
+            method = k_axis.removeprefix("detector.k_")
+            ks = sorted({float(r[k_axis]) for r in rows})
+            alarms = [sum(1 for r in rows if r["phase"] == "validate" and float(r[k_axis]) == k
+                          and r[f"t_detect_{method}"] != "nan") for k in ks]
+            ax.plot(ks, alarms, "o-", label=method)
+        ax.set_xlabel("threshold factor k")
+        ax.set_ylabel("validation closings with an alarm")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        written.append(save_figure(fig, output / "false_alarms_vs_k.png"))
+    return written

@@ -1,0 +1,405 @@
+"""Controller-gain and detector-setting sweeps against detection time.
+
+A sweep is the cartesian product of lists of settings; every point is a whole campaign
+(:func:`system.campaign.run_in_process`): the signatures are learned again, because they depend on
+the controller, then the validation closings and the impacts run. Declared in TOML::
+
+    [sweep]
+    seed = 2026          # every point uses the same seeds: common random numbers
+    learn = 15
+    validate = 20
+    impacts = 10         # stiff and soft each
+    en12453 = [1.5]      # closed-loop positions [m] (stop wired to each detector); [] for none
+
+    [controller]         # either a design for python-control ...
+    crossover = [5.0, 10.0, 20.0, 30.0, 60.0]   # rad/s
+    phase_margin = [60.0]                       # deg
+    # ... or raw gains:  Kp = [...]  Ki = [...]
+
+    [detector]           # any FeekfDetector parameter, each a list
+    k_feekf = [6.0]
+
+Execution: a local process pool by default, or an existing Dask cluster (``scheduler``), with
+identical results bit for bit. Each point's rows are written to ``points/<id>.csv`` as soon as it
+finishes; a rerun of the same sweep skips the points already on disk. A point whose worker dies
+is reported and retried once. ``sweep.csv`` has one row per closing with every parameter.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import sys
+import tempfile
+import threading
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from system.atomic import atomic_path
+from system.campaign import CampaignConfig, run_in_process, write_rows
+
+
+class SweepError(ValueError):
+    """A sweep declaration is invalid; the message names the key and the problem."""
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """What a sweep runs. List-valued fields are swept (cartesian product)."""
+
+    seed: int = 2026
+    learn: int = 15
+    validate: int = 20
+    impacts: int = 10
+    en12453: tuple[float, ...] = (1.5,)
+    crossover: tuple[float, ...] = ()
+    phase_margin: tuple[float, ...] = (60.0,)
+    Kp: tuple[float, ...] = ()
+    Ki: tuple[float, ...] = ()
+    detector: dict = field(default_factory=dict)  # name -> tuple of values
+    workers: int | None = None
+    scheduler: str | None = None
+
+    def points(self) -> list[dict]:
+        """Every sweep point as a flat dict of settings, in a fixed order."""
+        if self.crossover and (self.Kp or self.Ki):
+            raise SweepError("[controller]: give crossover/phase_margin or Kp/Ki, not both")
+        if bool(self.Kp) != bool(self.Ki):
+            raise SweepError("[controller]: Kp and Ki go together")
+        axes: dict[str, tuple] = {}
+        if self.crossover:
+            axes["crossover"] = self.crossover
+            axes["phase_margin"] = self.phase_margin
+        elif self.Kp:
+            axes["Kp"], axes["Ki"] = self.Kp, self.Ki
+        for name, values in sorted(self.detector.items()):
+            axes[f"detector.{name}"] = values
+        names = list(axes)
+        return [dict(zip(names, combo)) for combo in itertools.product(*axes.values())]
+
+    def campaign(self, point: dict) -> CampaignConfig:
+        """The campaign of one point (controller designed here, with python-control)."""
+        plant = {}
+        if "crossover" in point:
+            from system.controller import design_speed_controller
+
+            design = design_speed_controller(crossover=point["crossover"],
+                                             phase_margin=point["phase_margin"])
+            plant = {"Kp": design.Kp, "Ki": design.Ki}
+        elif "Kp" in point:
+            plant = {"Kp": point["Kp"], "Ki": point["Ki"]}
+        detector = {k.removeprefix("detector."): v for k, v in point.items() if k.startswith("detector.")}
+        return CampaignConfig(learn=self.learn, validate=self.validate, impacts=self.impacts,
+                              seed=self.seed, plant=plant, detector=detector,
+                              en12453_mid_travel=tuple(self.en12453), en12453_before_closed=())
+
+
+def point_id(sweep: SweepConfig, point: dict) -> str:
+    """A name for a point that changes whenever anything that affects its results changes."""
+    settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler")}
+    for axis in ("crossover", "phase_margin", "Kp", "Ki", "detector"):
+        settings.pop(axis)
+    text = json.dumps({"sweep": settings, "point": point}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- TOML
+
+_SWEEP_KEYS = {"seed", "learn", "validate", "impacts", "en12453", "workers", "scheduler"}
+_CONTROLLER_KEYS = {"crossover", "phase_margin", "Kp", "Ki"}
+
+
+def _numbers(where: str, value) -> tuple[float, ...]:
+    values = value if isinstance(value, list) else [value]
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise SweepError(f"{where} must be a number or a list of numbers, got {v!r}")
+    return tuple(float(v) for v in values)
+
+
+def load_sweep(path: str | Path) -> SweepConfig:
+    """Reads a sweep TOML file; SweepError with one line naming the key on a bad file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SweepError(f"{path}: no such sweep file") from None
+    except tomllib.TOMLDecodeError as error:
+        raise SweepError(f"{path}: not valid TOML: {error}") from None
+    for table in data:
+        if table not in ("sweep", "controller", "detector"):
+            raise SweepError(f"{path}: unknown table [{table}]; expected [sweep], [controller], [detector]")
+    kwargs: dict = {}
+    for key, value in data.get("sweep", {}).items():
+        if key not in _SWEEP_KEYS:
+            raise SweepError(f"{path}: [sweep] {key} is not a sweep key; expected one of "
+                             f"{', '.join(sorted(_SWEEP_KEYS))}")
+        if key == "en12453":
+            kwargs[key] = _numbers(f"{path}: [sweep] en12453", value) if value != [] else ()
+        elif key == "scheduler":
+            if not isinstance(value, str):
+                raise SweepError(f"{path}: [sweep] scheduler must be an address string")
+            kwargs[key] = value
+        else:
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "seed" else 1):
+                raise SweepError(f"{path}: [sweep] {key} must be a positive integer, got {value!r}")
+            kwargs[key] = value
+    for key, value in data.get("controller", {}).items():
+        if key not in _CONTROLLER_KEYS:
+            raise SweepError(f"{path}: [controller] {key} is not a controller key; expected one of "
+                             f"{', '.join(sorted(_CONTROLLER_KEYS))}")
+        kwargs[key] = _numbers(f"{path}: [controller] {key}", value)
+    detector = {}
+    for key, value in data.get("detector", {}).items():
+        values = value if isinstance(value, list) else [value]
+        detector[key] = tuple(values)
+    kwargs["detector"] = detector
+    config = SweepConfig(**kwargs)
+    try:
+        config.points()
+    except SweepError as error:
+        raise SweepError(f"{path}: {error}") from None
+    return config
+
+
+# --------------------------------------------------------------------------- worker side
+
+_LOCAL = threading.local()  # one GateSystem per worker thread (Dask workers may run threads)
+_FMU_CACHE = Path(tempfile.gettempdir()) / "feekf-sweep-fmus"
+CRASH_ONCE_ENV = "FEEKF_SWEEP_CRASH_ONCE"  # fault injection for the tests: see _maybe_crash
+
+
+def _materialise(fmus: dict[str, bytes]) -> dict[str, Path]:
+    """Writes the FMUs shipped with a task to this machine's cache, once per content hash."""
+    paths = {}
+    for name, blob in fmus.items():
+        digest = hashlib.sha256(blob).hexdigest()[:16]
+        path = _FMU_CACHE / digest / f"{name}.fmu"
+        if not path.exists():
+            with atomic_path(path, ".fmu") as tmp:
+                tmp.write_bytes(blob)
+        paths[name] = path
+    return paths
+
+
+def _system(fmus: dict[str, bytes]):
+    from system.simulation import GateSystem
+
+    paths = _materialise(fmus)
+    key = tuple(sorted((k, str(v)) for k, v in paths.items()))
+    if getattr(_LOCAL, "key", None) != key:
+        if getattr(_LOCAL, "system", None) is not None:
+            _LOCAL.system.close()
+        _LOCAL.system = GateSystem(paths["GatePlant"], paths["FeekfDetector"])
+        _LOCAL.key = key
+    return _LOCAL.system
+
+
+def _maybe_crash(pid: str) -> None:
+    """If $FEEKF_SWEEP_CRASH_ONCE names a folder, the first attempt of each point kills its worker."""
+    folder = os.environ.get(CRASH_ONCE_ENV)
+    if folder:
+        marker = Path(folder) / pid
+        if not marker.exists():
+            marker.parent.mkdir(parents=True, exist_ok=True)
+            marker.touch()
+            os._exit(70)
+
+
+def run_point(sweep: SweepConfig, point: dict, fmus: dict[str, bytes]) -> list[dict]:
+    """Runs one sweep point in this worker; returns its rows (one per closing)."""
+    pid = point_id(sweep, point)
+    _maybe_crash(pid)
+    system = _system(fmus)
+    campaign = sweep.campaign(point)
+    with tempfile.TemporaryDirectory(prefix=f"feekf-point-{pid}-") as workdir:
+        rows = run_in_process(campaign, system, Path(workdir))
+    settings = {"point": pid, **point, "Kp": campaign.plant.get("Kp", float("nan")),
+                "Ki": campaign.plant.get("Ki", float("nan"))}
+    return [{**settings, **row} for row in rows]
+
+
+# ----------------------------------------------------------------------------- executors
+
+class LocalExecutor:
+    """A process pool on this machine; rebuilt if a worker dies."""
+
+    def __init__(self, workers: int | None):
+        import multiprocessing
+
+        self.workers = workers or os.cpu_count() or 1
+        self._context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+        self._pool = None
+
+    def submit(self, fn, *args):
+        if self._pool is None:
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=self._context)
+        return self._pool.submit(fn, *args)
+
+    def is_worker_death(self, error: BaseException) -> bool:
+        if isinstance(error, cf.process.BrokenProcessPool):
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+            return True
+        return False
+
+    def as_completed(self, futures):
+        return cf.as_completed(futures)
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+
+
+class DaskExecutor:
+    """An existing Dask distributed cluster, reached through its scheduler address."""
+
+    def __init__(self, address: str):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise SweepError("--scheduler needs dask.distributed: pip install -e '.[dask]'") from None
+        try:
+            self.client = Client(address, timeout="10s")
+        except OSError as error:
+            raise SweepError(f"cannot reach the Dask scheduler at {address}: {error}") from None
+
+    def submit(self, fn, *args):
+        return self.client.submit(fn, *args, pure=False, retries=0)
+
+    def is_worker_death(self, error: BaseException) -> bool:
+        from distributed import KilledWorker
+
+        return isinstance(error, KilledWorker) or "worker" in type(error).__name__.lower()
+
+    def as_completed(self, futures):
+        from distributed import as_completed
+
+        return as_completed(futures)
+
+    def close(self):
+        self.client.close()
+
+
+# ---------------------------------------------------------------------------------- sweep
+
+def _fmu_bytes(plant_fmu: Path, detector_fmu: Path) -> dict[str, bytes]:
+    return {"GatePlant": Path(plant_fmu).read_bytes(), "FeekfDetector": Path(detector_fmu).read_bytes()}
+
+
+def _read_point(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
+              progress: bool = True, log=None) -> Path:
+    """Runs (or resumes) a sweep; returns the tidy CSV ``output/sweep.csv``.
+
+    Parameters
+    ----------
+    sweep : SweepConfig
+    output : Path
+        Results folder: ``points/<id>.csv`` per finished point, ``sweep.csv``, figures.
+    plant_fmu, detector_fmu : Path
+        The FMUs; their bytes are shipped with every task, so a cluster needs no shared disk.
+    progress : bool
+        Show a tqdm bar (points done, rate, ETA).
+    log : callable, optional
+        Receives one line per notable event (skipped points, worker deaths, retries).
+    """
+    from tqdm import tqdm
+
+    log = log or (lambda line: print(line, file=sys.stderr))
+    output = Path(output)
+    points_dir = output / "points"
+    points_dir.mkdir(parents=True, exist_ok=True)
+    points = sweep.points()
+    ids = [point_id(sweep, p) for p in points]
+    todo = [i for i, pid in enumerate(ids) if not (points_dir / f"{pid}.csv").exists()]
+    if len(todo) < len(points):
+        log(f"resuming: {len(points) - len(todo)} of {len(points)} points already done in {points_dir}")
+    fmus = _fmu_bytes(plant_fmu, detector_fmu)
+    executor = DaskExecutor(sweep.scheduler) if sweep.scheduler else LocalExecutor(sweep.workers)
+    failed: list[str] = []
+    try:
+        attempts = dict.fromkeys(todo, 0)
+        bar = tqdm(total=len(points), initial=len(points) - len(todo), desc="sweep points",
+                   unit="point", disable=not progress)
+        pending = {executor.submit(run_point, sweep, points[i], fmus): i for i in todo}
+        while pending:
+            for future in executor.as_completed(list(pending)):
+                i = pending.pop(future)
+                try:
+                    rows = future.result()
+                except BaseException as error:  # noqa: BLE001 - reported, retried once
+                    died = executor.is_worker_death(error)
+                    what = "its worker died" if died else f"{type(error).__name__}: {error}"
+                    if attempts[i] == 0:
+                        attempts[i] = 1
+                        log(f"point {ids[i]} {points[i]}: {what}; retrying once")
+                        if died:  # a dead pool took the other pending points with it
+                            for other in list(pending):
+                                j = pending.pop(other)
+                                pending[executor.submit(run_point, sweep, points[j], fmus)] = j
+                        pending[executor.submit(run_point, sweep, points[i], fmus)] = i
+                    else:
+                        log(f"point {ids[i]} {points[i]}: {what} again; giving up on it")
+                        failed.append(ids[i])
+                        bar.update(1)
+                    break  # the set of futures changed: wait on the new one
+                write_rows(points_dir / f"{ids[i]}.csv", rows)
+                bar.update(1)
+        bar.close()
+    finally:
+        executor.close()
+
+    rows = [row for pid in ids if (points_dir / f"{pid}.csv").exists()
+            for row in _read_point(points_dir / f"{pid}.csv")]
+    target = output / "sweep.csv"
+    write_rows(target, rows)
+    from system.plots import plot_sweep
+
+    plot_sweep(rows, output)
+    if failed:
+        raise RuntimeError(f"{len(failed)} sweep point(s) failed twice: {', '.join(failed)}; "
+                           "rerun the same command to retry them")
+    return target
+
+
+def summarise_sweep(csv_path: Path) -> str:
+    """Markdown: per point, activation time per algorithm and impact type, and false alarms."""
+    rows = _read_point(csv_path)
+    axes = [k for k in rows[0] if k in ("crossover", "phase_margin", "Kp", "Ki") or k.startswith("detector.")]
+    by_point: dict[str, list[dict]] = {}
+    for row in rows:
+        by_point.setdefault(row["point"], []).append(row)
+    header = ["Kp [A.s/rad]", *[a for a in axes if a not in ("Kp", "Ki")]]
+    cols = [f"{kind} {m} [ms]" for kind in ("stiff", "soft") for m in ("feekf", "inertial", "motor")]
+    lines = ["| " + " | ".join(header + cols + ["false alarms F/I/M"]) + " |",
+             "|" + "---|" * (len(header) + len(cols) + 1)]
+    for group in by_point.values():
+        first = group[0]
+        cells = [f"{float(first['Kp']):.4g}", *[first[a] for a in axes if a not in ("Kp", "Ki")]]
+        for kind in ("stiff", "soft"):
+            for m in ("feekf", "inertial", "motor"):
+                values = [float(r[f"activation_ms_{m}"]) for r in group if r["phase"] == kind]
+                values = [v for v in values if v == v]
+                if values:
+                    mean = sum(values) / len(values)
+                    std = (sum((v - mean) ** 2 for v in values) / max(len(values) - 1, 1)) ** 0.5
+                    cells.append(f"{mean:.0f} ± {std:.0f}")
+                else:
+                    cells.append("-")
+        validation = [r for r in group if r["phase"] == "validate"]
+        alarms = [sum(r[f"t_detect_{m}"] != "nan" for r in validation) for m in ("feekf", "inertial", "motor")]
+        cells.append("/".join(map(str, alarms)) + f" of {len(validation)}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
