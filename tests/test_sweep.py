@@ -110,3 +110,13 @@ def test_sweep_file_is_read(tmp_path):
     sweep = load_sweep(path)
     assert len(sweep.points()) == 4 and sweep.validate == 3
     assert Path(path).exists()
+
+
+def test_example_files_are_valid():
+    from system.scenario import load_scenario
+
+    examples = Path(__file__).resolve().parent.parent / "examples"
+    sweep = load_sweep(examples / "bandwidth_sweep.toml")
+    assert [p["crossover"] for p in sweep.points()] == [5.0, 10.0, 20.0, 40.0, 60.0]
+    scenario = load_scenario(examples / "soft_impact.toml")
+    assert scenario.impact == "soft" and scenario.stop_on == "feekf"
