@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from system.atomic import atomic_path  # noqa: E402
@@ -135,6 +136,8 @@ def plot_sweep(rows: list[dict], output: str | Path) -> list[Path]:
                     stds.append(v.std(ddof=1) if v.size > 1 else 0.0)
                 ax.errorbar(points, means, yerr=stds, fmt=style, capsize=3, label=method)
             ax.set_xscale("log")
+            ax.set_xticks(points, [f"{x:g}" for x in points])
+            ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
             ax.set_title(f"{kind} impacts")
             ax.set_xlabel(label)
             ax.set_ylabel("activation time [ms] (mean ± std)")
