@@ -131,29 +131,37 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     (void)fmuResourceLocation;
     (void)visible;
     if (!functions) return NULL;
-    FmuInstance probe = {.cb = *functions, .logging_on = fmi2True};
-    snprintf(probe.name, sizeof probe.name, "%s", instanceName ? instanceName : "?");
+    /* calloc, not functions->allocateMemory: canNotUseMemoryManagementFunctions="true".
+     * The instance is built on the heap from the start: ModelData may be large (megabytes),
+     * too large for a host thread's stack. */
+    FmuInstance *inst = calloc(1, sizeof *inst);
+    if (!inst) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName ? instanceName : "?",
+                              fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
+        return NULL;
+    }
+    inst->cb = *functions;
+    inst->logging_on = fmi2True;
+    snprintf(inst->name, sizeof inst->name, "%s", instanceName ? instanceName : "?");
     if (fmuType != fmi2CoSimulation) {
-        fmu_log(&probe, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation only");
+        fmu_log(inst, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation only");
+        free(inst);
         return NULL;
     }
     if (!fmuGUID || strcmp(fmuGUID, fmu_instantiation_token) != 0) {
-        fmu_log(&probe, fmi2Error, "fmi2Instantiate: GUID %s does not match %s",
+        fmu_log(inst, fmi2Error, "fmi2Instantiate: GUID %s does not match %s",
                 fmuGUID ? fmuGUID : "(null)", fmu_instantiation_token);
+        free(inst);
         return NULL;
     }
-    /* calloc, not functions->allocateMemory: canNotUseMemoryManagementFunctions="true". */
-    FmuInstance *inst = calloc(1, sizeof *inst);
-    if (!inst) {
-        fmu_log(&probe, fmi2Error, "fmi2Instantiate: out of memory");
-        return NULL;
-    }
-    *inst = probe;
     inst->logging_on = loggingOn;
     inst->state = STATE_INSTANTIATED;
     fmu_set_start_values(&inst->model);
     return inst;
 }
+
+double fmu_start_time(const FmuInstance *inst) { return inst ? inst->start_time : 0.0; }
 
 void fmi2FreeInstance(fmi2Component c) { free(c); }
 
@@ -196,6 +204,9 @@ fmi2Status fmi2Terminate(fmi2Component c) {
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2Terminate", STATE_STEP_COMPLETE)) return fmi2Error;
     inst->state = STATE_TERMINATED;
+#ifdef FMU_HAS_TERMINATE
+    if (model_terminate(inst, &inst->model) != fmi2OK) return fmi2Error;
+#endif
     return fmi2OK;
 }
 
@@ -271,7 +282,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_REAL, "fmi2SetReal");
         if (!v || !can_set(inst, v, "fmi2SetReal")) return fmi2Error;
-        if (!isfinite(value[i])) {
+        if (!isfinite(value[i]) && !(FMU_NONFINITE_INPUTS && v->causality == FMU_INPUT)) {
             fmu_log(inst, fmi2Error, "fmi2SetReal: %s = %g is not a finite number", v->name,
                     value[i]);
             return fmi2Error;
@@ -397,20 +408,23 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                                    fmi2FMUstate *FMUstate) {
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2DeSerializeFMUstate", ANY_STATE) || !FMUstate) return fmi2Error;
-    FmuSnapshot probe;
-    if (!serializedState || size != sizeof probe) {
+    /* On the heap: the snapshot may be too large for the host thread's stack. */
+    if (!serializedState || size != sizeof(FmuSnapshot)) {
         fmu_log(inst, fmi2Error, "fmi2DeSerializeFMUstate: expected %zu bytes, got %zu",
-                sizeof probe, size);
-        return fmi2Error;
-    }
-    memcpy(&probe, serializedState, sizeof probe);
-    if (probe.magic != SNAPSHOT_MAGIC) {
-        fmu_log(inst, fmi2Error, "fmi2DeSerializeFMUstate: not a serialised state of this FMU");
+                sizeof(FmuSnapshot), size);
         return fmi2Error;
     }
     FmuSnapshot *s = malloc(sizeof *s);
-    if (!s) return fmi2Error;
-    *s = probe;
+    if (!s) {
+        fmu_log(inst, fmi2Error, "fmi2DeSerializeFMUstate: out of memory");
+        return fmi2Error;
+    }
+    memcpy(s, serializedState, sizeof *s);
+    if (s->magic != SNAPSHOT_MAGIC) {
+        free(s);
+        fmu_log(inst, fmi2Error, "fmi2DeSerializeFMUstate: not a serialised state of this FMU");
+        return fmi2Error;
+    }
     *FMUstate = s;
     return fmi2OK;
 }

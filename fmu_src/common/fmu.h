@@ -52,4 +52,19 @@ fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h);
 /* The model's current time [s], used to check the communication point. */
 double model_time(const ModelData *m);
 
+/* The start time of fmi2SetupExperiment [s]; the time of the current communication point is
+ * fmu_start_time(inst) + model_time(m). */
+double fmu_start_time(const FmuInstance *inst);
+
+/* Optional, opted into by defining these macros in model.h (models without them are unchanged):
+ *   FMU_HAS_TERMINATE       the model provides model_terminate, called by fmi2Terminate;
+ *   FMU_NONFINITE_INPUTS    fmi2SetReal accepts NaN and inf on inputs (a detector that must
+ *                           see bad sensor values); parameters stay finite. */
+#ifdef FMU_HAS_TERMINATE
+fmi2Status model_terminate(FmuInstance *inst, ModelData *m);
+#endif
+#ifndef FMU_NONFINITE_INPUTS
+#define FMU_NONFINITE_INPUTS 0
+#endif
+
 #endif

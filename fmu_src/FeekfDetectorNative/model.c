@@ -1,0 +1,445 @@
+/* FeekfDetectorNative: FEEKF estimator, signatures, baselines and flags (see model.h).
+ *
+ * Each sample (one doStep), as feekf_fmu.detector.Detector.step:
+ *   plausibility of (i_m, omega_m, a_l), else a sensor fault (estimate held, counters reset);
+ *   FEEKF update with z(k) = (a_l, tau*omega_m), then predict with u(k) = K_t*i_m/tau (eq. 5-8);
+ *   signals c(k|k), T_m = K_t*i_m, -a_l buffered and compared with mean + k*std of their
+ *   signature at sample k, masked below v_min, debounced, latched.
+ * fmi2Terminate merges a clean closing into the signature and rewrites the file atomically
+ * (modes 0 and 2). The signature file is feekf_fmu.signature's JSON format, read by json.c.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#ifndef _WIN32
+#include <unistd.h>
+#endif
+
+#include "feekf_params.h"
+#include "fmu.h"
+#include "signature_file.h"
+
+
+double model_time(const ModelData *m) {
+    return m->variable_h ? m->t_accum : (double)m->n_steps * m->h_first;
+}
+
+/* ----------------------------------------------------------------------- threshold curves */
+
+static double stats_var(const ModelData *m, int s, int32_t k) {
+    double w = m->sig_W[s][k];
+    double denom = w - m->sig_V2[s][k] / w;
+    if (denom <= 1e-12) return NAN;
+    double S = m->sig_S[s][k];
+    return (S < 0.0 ? 0.0 : S) / denom;
+}
+
+/* feekf_fmu.detector.threshold_curves: mean + k*pooled_std, NaN where fewer than n_min
+ * closings reached the sample; no curve at all while the signature holds fewer than n_min. */
+static int compute_thresholds(FmuInstance *inst, ModelData *m) {
+    const double k_factor[N_SIGNALS] = {m->k_feekf, m->k_motor, m->k_inertial};
+    int32_t n = m->sig_len;
+    m->thr_len = 0;
+    if (m->sig_n_closings < m->n_min || n == 0) return 1;
+    double *var = malloc(sizeof(double) * (size_t)n);
+    double *acc = malloc(sizeof(double) * ((size_t)n + 1));
+    int32_t *cnt = malloc(sizeof(int32_t) * ((size_t)n + 1));
+    if (!var || !acc || !cnt) {
+        free(var), free(acc), free(cnt);
+        fmu_log(inst, fmi2Error, "out of memory computing the threshold curves");
+        return 0;
+    }
+    int window = m->std_window;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        for (int32_t k = 0; k < n; k++) var[k] = stats_var(m, s, k);
+        acc[0] = 0.0;
+        cnt[0] = 0;
+        for (int32_t k = 0; k < n; k++) {
+            int ok = var[k] == var[k];
+            acc[k + 1] = acc[k] + (ok ? var[k] : 0.0);
+            cnt[k + 1] = cnt[k] + (ok ? 1 : 0);
+        }
+        for (int32_t k = 0; k < n; k++) {
+            double sd;
+            if (var[k] != var[k]) {
+                sd = NAN;
+            } else if (window <= 0) {
+                sd = sqrt(var[k]);
+            } else {
+                int32_t lo = k - window > 0 ? k - window : 0;
+                int32_t hi = k + window + 1 < n ? k + window + 1 : n;
+                sd = sqrt((acc[hi] - acc[lo]) / (double)(cnt[hi] - cnt[lo]));
+            }
+            double thr = sd == sd ? m->sig_mean[s][k] + k_factor[s] * sd : NAN;
+            double w = m->sig_W[s][k];
+            double n_eff = w * w / m->sig_V2[s][k];
+            m->thr[s][k] = n_eff >= m->n_min - 1e-9 ? thr : NAN;
+        }
+    }
+    free(var), free(acc), free(cnt);
+    m->thr_len = n;
+    return 1;
+}
+
+/* ------------------------------------------------------------------------ initialization */
+
+#define FAIL(...)                                 \
+    do {                                          \
+        fmu_log(inst, fmi2Error, __VA_ARGS__);    \
+        return fmi2Error;                         \
+    } while (0)
+
+static int absolute_path(const char *path, char *out, size_t size) {
+    if (path[0] == '/'
+#ifdef _WIN32
+        || (path[0] && path[1] == ':') || path[0] == '\\'
+#endif
+    )
+        return snprintf(out, size, "%s", path) < (int)size;
+#ifndef _WIN32
+    char cwd[FEEKF_PATH_MAX];
+    if (!getcwd(cwd, sizeof cwd)) return 0;
+    return snprintf(out, size, "%s/%s", cwd, path) < (int)size;
+#else
+    return snprintf(out, size, "%s", path) < (int)size;
+#endif
+}
+
+static void learned_with(const ModelData *m, SignatureParameters *p) {
+    p->K_t = m->K_t;
+    p->tau = m->tau;
+    p->J = m->J;
+    p->Ts = m->Ts;
+    p->Q[0] = m->Q_c, p->Q[1] = m->Q_omega_dot, p->Q[2] = m->Q_omega;
+    p->R[0] = m->R_omega_dot, p->R[1] = m->R_omega;
+    p->use_accelerometer = m->use_accelerometer != 0;
+}
+
+fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
+    /* the checks of feekf_fmu.slave.FeekfDetector.exit_initialization_mode, in its order */
+    if (m->mode != FEEKF_MODE_LEARN && m->mode != FEEKF_MODE_DETECT &&
+        m->mode != FEEKF_MODE_DETECT_AND_UPDATE)
+        FAIL("parameter mode=%d is not 0 (learn), 1 (detect) or 2 (detect and update)", m->mode);
+    const struct { const char *name; double value; } positive[] = {
+        {"K_t", m->K_t}, {"tau", m->tau}, {"J", m->J}, {"Ts", m->Ts},
+        {"R_omega_dot", m->R_omega_dot}, {"R_omega", m->R_omega}};
+    for (size_t i = 0; i < sizeof positive / sizeof positive[0]; i++)
+        if (!(isfinite(positive[i].value) && positive[i].value > 0.0))
+            FAIL("parameter %s=%.17g must be positive and finite", positive[i].name,
+                 positive[i].value);
+    if (!(m->forgetting > 0.0 && m->forgetting <= 1.0))
+        FAIL("parameter forgetting=%.17g must be in (0, 1]", m->forgetting);
+    if (m->debounce < 1 || m->n_min < 1) FAIL("parameters debounce and n_min must be >= 1");
+    if (!(m->Q_c >= 0.0 && m->Q_omega_dot >= 0.0 && m->Q_omega >= 0.0))
+        FAIL("invalid parameters: Q needs 3 non-negative and R 2 positive variances");
+    if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
+    if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
+        FAIL("signature file '%s': path too long or working directory unknown",
+             m->signature_file);
+
+    m->sig_n_closings = 0;
+    m->sig_len = 0;
+    struct stat st;
+    int exists = stat(m->sig_path, &st) == 0;
+    if (m->mode != FEEKF_MODE_LEARN || exists) {
+        SignatureParameters expected;
+        learned_with(m, &expected);
+        char error[1024];
+        if (!signature_load(m->sig_path, &expected, m, error, sizeof error))
+            FAIL("%s (mode=%d)", error, m->mode);
+        if (m->mode != FEEKF_MODE_LEARN && m->sig_n_closings < m->n_min)
+            fmu_log(inst, fmi2Warning,
+                    "signature file '%s' holds %d closings, fewer than n_min=%d: detection not "
+                    "armed (absolute limit c_max only)",
+                    m->sig_path, m->sig_n_closings, m->n_min);
+    }
+    if (!compute_thresholds(inst, m)) return fmi2Error;
+    m->armed = m->sig_n_closings >= m->n_min;
+
+    /* FeekfEKF: x0 = (C0, 0, 0), P0 = diag(P0_C, P0_OMEGA_DOT, P0_OMEGA) */
+    m->c = FEEKF_C0, m->wd = 0.0, m->w = 0.0;
+    m->p11 = FEEKF_P0_C, m->p22 = FEEKF_P0_OMEGA_DOT, m->p33 = FEEKF_P0_OMEGA;
+    m->p12 = m->p13 = m->p23 = 0.0;
+    m->k = 0;
+    m->n_fault_samples = 0;
+    m->overflow = 0;
+    m->buf_len = 0;
+    for (int s = 0; s < N_SIGNALS; s++) m->deb_count[s] = m->deb_flag[s] = 0;
+    m->n_steps = 0, m->h_first = 0.0, m->variable_h = 0, m->t_accum = 0.0;
+    m->warned_step = 0;
+    m->terminated = 0;
+
+    m->c_hat = m->c;
+    m->threshold_feekf = m->threshold_motor = m->threshold_inertial = NAN;
+    m->impact_feekf = m->impact_motor = m->impact_inertial = 0;
+    m->t_detect_feekf = m->t_detect_motor = m->t_detect_inertial = -1.0;
+    m->sensor_fault = 0;
+    m->n_closings = m->sig_n_closings;
+    m->initialized = 1;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------------------ the EKF */
+
+/* FeekfEKF.predict: x and P over one sample with drive force u [N] (eq. 5, 6). */
+static void ekf_predict(ModelData *m, double u) {
+    double c = m->c, wd = m->wd, w = m->w, Ts = m->Ts, J = m->J;
+    double f21 = -w / J;
+    double f23 = -c / J;
+    double p11 = m->p11, p12 = m->p12, p13 = m->p13, p22 = m->p22, p23 = m->p23, p33 = m->p33;
+    double n20 = f21 * p11 + f23 * p13;
+    double n22 = f21 * p13 + f23 * p33;
+    double n21 = f21 * p12 + f23 * p23;
+    double n31 = Ts * p22 + p23;
+    double n32 = Ts * p23 + p33;
+    m->p12 = n20;
+    m->p13 = Ts * p12 + p13;
+    m->p22 = f21 * n20 + f23 * n22 + m->Q_omega_dot;
+    m->p23 = Ts * n21 + n22;
+    m->p33 = Ts * n31 + n32 + m->Q_omega;
+    m->p11 = p11 + m->Q_c;
+    m->wd = (u - c * w) / J;
+    m->w = w + Ts * wd;
+}
+
+/* FeekfEKF._update_speed_only: H = [0 0 1]. */
+static int ekf_update_speed_only(ModelData *m, double z_omega) {
+    double p11 = m->p11, p12 = m->p12, p13 = m->p13, p22 = m->p22, p23 = m->p23, p33 = m->p33;
+    double r2 = m->R_omega;
+    double s = p33 + r2;
+    if (!(s > 0.0)) return 0;
+    double k1 = p13 / s, k2 = p23 / s, k3 = p33 / s;
+    double y = z_omega - m->w;
+    double a33 = 1.0 - k3;
+    double m11 = p11 - k1 * p13;
+    double m12 = p12 - k1 * p23;
+    double m13 = p13 - k1 * p33;
+    double m22 = p22 - k2 * p23;
+    double m23 = p23 - k2 * p33;
+    double m33 = a33 * p33;
+    double n11 = m11 - k1 * m13 + r2 * k1 * k1;
+    double n12 = m12 - k2 * m13 + r2 * k1 * k2;
+    double n13 = a33 * m13 + r2 * k1 * k3;
+    double n22 = m22 - k2 * m23 + r2 * k2 * k2;
+    double n23 = a33 * m23 + r2 * k2 * k3;
+    double n33 = a33 * m33 + r2 * k3 * k3;
+    double c = m->c + k1 * y;
+    if (!isfinite(c + n11 + n22 + n33)) return 0;
+    m->c = c;
+    m->wd += k2 * y;
+    m->w += k3 * y;
+    m->p11 = n11, m->p12 = n12, m->p13 = n13, m->p22 = n22, m->p23 = n23, m->p33 = n33;
+    return 1;
+}
+
+/* FeekfEKF.update: correct with measured acceleration [m/s2] and speed [m/s], Joseph form. */
+static int ekf_update(ModelData *m, double z_omega_dot, double z_omega) {
+    if (!m->use_accelerometer) return ekf_update_speed_only(m, z_omega);
+    double p11 = m->p11, p12 = m->p12, p13 = m->p13, p22 = m->p22, p23 = m->p23, p33 = m->p33;
+    double r1 = m->R_omega_dot, r2 = m->R_omega;
+    double s11 = p22 + r1;
+    double s12 = p23;
+    double s22 = p33 + r2;
+    double det = s11 * s22 - s12 * s12;
+    if (!(det > 0.0)) return 0;
+    double i11 = s22 / det;
+    double i12 = -s12 / det;
+    double i22 = s11 / det;
+    double k11 = p12 * i11 + p13 * i12;
+    double k12 = p12 * i12 + p13 * i22;
+    double k21 = p22 * i11 + p23 * i12;
+    double k22 = p22 * i12 + p23 * i22;
+    double k31 = p23 * i11 + p33 * i12;
+    double k32 = p23 * i12 + p33 * i22;
+    double y1 = z_omega_dot - m->wd;
+    double y2 = z_omega - m->w;
+    double a22 = 1.0 - k21;
+    double a33 = 1.0 - k32;
+    double m11 = p11 - k11 * p12 - k12 * p13;
+    double m12 = p12 - k11 * p22 - k12 * p23;
+    double m13 = p13 - k11 * p23 - k12 * p33;
+    double m22 = a22 * p22 - k22 * p23;
+    double m23 = a22 * p23 - k22 * p33;
+    double m32 = -k31 * p22 + a33 * p23;
+    double m33 = -k31 * p23 + a33 * p33;
+    double n11 = m11 - k11 * m12 - k12 * m13 + r1 * k11 * k11 + r2 * k12 * k12;
+    double n12 = a22 * m12 - k22 * m13 + r1 * k11 * k21 + r2 * k12 * k22;
+    double n13 = -k31 * m12 + a33 * m13 + r1 * k11 * k31 + r2 * k12 * k32;
+    double n22 = a22 * m22 - k22 * m23 + r1 * k21 * k21 + r2 * k22 * k22;
+    double n23 = -k31 * m22 + a33 * m23 + r1 * k21 * k31 + r2 * k22 * k32;
+    double n33 = -k31 * m32 + a33 * m33 + r1 * k31 * k31 + r2 * k32 * k32;
+    double c = m->c + k11 * y1 + k12 * y2;
+    if (!isfinite(c + n11 + n22 + n33)) return 0;
+    m->c = c;
+    m->wd += k21 * y1 + k22 * y2;
+    m->w += k31 * y1 + k32 * y2;
+    m->p11 = n11, m->p12 = n12, m->p13 = n13, m->p22 = n22, m->p23 = n23, m->p33 = n33;
+    return 1;
+}
+
+/* ------------------------------------------------------------------------- the detector */
+
+static void buffer_sample(FmuInstance *inst, ModelData *m, double c, double T_m, double dec) {
+    if (m->buf_len >= FEEKF_MAX_SAMPLES) {
+        if (!m->overflow)
+            fmu_log(inst, fmi2Warning,
+                    "closing longer than %d samples: the rest is not buffered and the closing "
+                    "will not enter the signature",
+                    FEEKF_MAX_SAMPLES);
+        m->overflow = 1;
+        return;
+    }
+    m->buf[SIG_FEEKF][m->buf_len] = c;
+    m->buf[SIG_MOTOR][m->buf_len] = T_m;
+    m->buf[SIG_INERTIAL][m->buf_len] = dec;
+    m->buf_len++;
+}
+
+static void sensor_fault(FmuInstance *inst, ModelData *m, int64_t k, double t, const char *why) {
+    int first = !m->sensor_fault;
+    m->sensor_fault = 1;
+    m->n_fault_samples++;
+    for (int s = 0; s < N_SIGNALS; s++) m->deb_count[s] = 0;
+    buffer_sample(inst, m, NAN, NAN, NAN);
+    if (first)
+        fmu_log(inst, fmi2Warning,
+                "sensor fault at t=%.6g s (sample %lld): %s (i_m=%.17g A, omega_m=%.17g rad/s, "
+                "a_l=%.17g m/s2); estimate held, closing excluded from the signature",
+                t, (long long)k, why, m->i_m, m->omega_m, m->a_l);
+}
+
+/* Debouncer.step on an unlatched flag: returns 1 on the sample where the flag is raised. */
+static int debounce(ModelData *m, int s, int over) {
+    if (over) {
+        if (++m->deb_count[s] >= m->debounce) {
+            m->deb_flag[s] = 1;
+            return 1;
+        }
+    } else {
+        m->deb_count[s] = 0;
+    }
+    return 0;
+}
+
+static void detector_step(FmuInstance *inst, ModelData *m, double t) {
+    int64_t k = m->k;
+    m->k = k + 1;
+    double i_m = m->i_m, omega_m = m->omega_m, a_l = m->a_l;
+    int use_acc = m->use_accelerometer;
+    if (!(-FEEKF_I_ABS_MAX <= i_m && i_m <= FEEKF_I_ABS_MAX && -FEEKF_OMEGA_ABS_MAX <= omega_m &&
+          omega_m <= FEEKF_OMEGA_ABS_MAX &&
+          (!use_acc || (-FEEKF_A_ABS_MAX <= a_l && a_l <= FEEKF_A_ABS_MAX)))) {
+        sensor_fault(inst, m, k, t, "input not finite or outside plausible range");
+        return;
+    }
+    double v = m->tau * omega_m;
+    if (!ekf_update(m, a_l, v)) {
+        sensor_fault(inst, m, k, t, "EKF update not finite");
+        return;
+    }
+    double c = m->c;
+    ekf_predict(m, m->K_t * i_m / m->tau);
+    m->c_hat = c;
+    double T_m = m->K_t * i_m;
+    double dec = use_acc ? -a_l : NAN;
+    buffer_sample(inst, m, c, T_m, dec);
+    if (m->sensor_fault) return;
+    int in = k < m->thr_len;
+    double thr_c = in ? m->thr[SIG_FEEKF][k] : NAN;
+    double thr_T = in ? m->thr[SIG_MOTOR][k] : NAN;
+    double thr_d = in ? m->thr[SIG_INERTIAL][k] : NAN;
+    m->threshold_feekf = thr_c;
+    m->threshold_motor = thr_T;
+    m->threshold_inertial = thr_d;
+    int moving = v >= m->v_min;
+    if (!m->armed) thr_c = m->c_max;
+    if (!m->deb_flag[SIG_FEEKF] && debounce(m, SIG_FEEKF, moving && c > thr_c)) {
+        m->impact_feekf = 1;
+        m->t_detect_feekf = t;
+    }
+    if (!m->deb_flag[SIG_MOTOR] && debounce(m, SIG_MOTOR, moving && T_m > thr_T)) {
+        m->impact_motor = 1;
+        m->t_detect_motor = t;
+    }
+    if (!m->deb_flag[SIG_INERTIAL] && debounce(m, SIG_INERTIAL, moving && dec > thr_d)) {
+        m->impact_inertial = 1;
+        m->t_detect_inertial = t;
+    }
+}
+
+fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
+    if (!m->initialized) FAIL("doStep before initialisation");
+    if (!m->warned_step && fabs(h - m->Ts) > 1e-9 * m->Ts) {
+        m->warned_step = 1;
+        fmu_log(inst, fmi2Warning,
+                "communication step %.17g s differs from Ts=%.17g s; the detector processes one "
+                "sample per doStep",
+                h, m->Ts);
+    }
+    double t = fmu_start_time(inst) + model_time(m);
+    detector_step(inst, m, t);
+    /* advance the time as the host counts it: k * h while the step size is constant */
+    if (m->n_steps == 0) m->h_first = h;
+    else if (!m->variable_h && h != m->h_first) m->variable_h = 1;
+    m->t_accum = model_time(m) + h;
+    m->n_steps++;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------------------ terminate */
+
+/* RunningStats.add_closing for every signal, then n_closings + 1. */
+static void merge_closing(ModelData *m) {
+    double lam = m->forgetting, lam2 = lam * lam;
+    int32_t n_old = m->sig_len;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        double *W = m->sig_W[s], *V2 = m->sig_V2[s], *mean = m->sig_mean[s], *S = m->sig_S[s];
+        for (int32_t k = 0; k < m->buf_len; k++) {
+            double x = m->buf[s][k];
+            if (k >= n_old) {
+                W[k] = 1.0, V2[k] = 1.0, mean[k] = x, S[k] = 0.0;
+                continue;
+            }
+            double w = lam * W[k] + 1.0;
+            W[k] = w;
+            V2[k] = lam2 * V2[k] + 1.0;
+            double mk = mean[k];
+            double d = x - mk;
+            mk += d / w;
+            mean[k] = mk;
+            S[k] = lam * S[k] + d * (x - mk);
+        }
+    }
+    if (m->buf_len > n_old) m->sig_len = m->buf_len;
+    m->sig_n_closings++;
+}
+
+fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
+    if (!m->initialized || m->terminated || m->mode == FEEKF_MODE_DETECT) return fmi2OK;
+    m->terminated = 1; /* a closing enters the signature at most once */
+    if (m->k == 0) {
+        fmu_log(inst, fmi2OK, "no sample processed: signature not updated");
+        return fmi2OK;
+    }
+    int impact = m->impact_feekf || m->impact_motor || m->impact_inertial;
+    if (m->sensor_fault || impact || m->overflow) {
+        fmu_log(inst, fmi2Warning, "closing with %s: signature '%s' not updated",
+                m->sensor_fault ? "a sensor fault"
+                : impact        ? "an impact"
+                                : "more samples than the native build buffers",
+                m->sig_path);
+        return fmi2OK;
+    }
+    merge_closing(m);
+    m->n_closings = m->sig_n_closings;
+    SignatureParameters p;
+    learned_with(m, &p);
+    char error[1024];
+    if (!signature_save(m->sig_path, &p, m, error, sizeof error)) FAIL("%s", error);
+    fmu_log(inst, fmi2OK, "signature '%s' updated: %d closings", m->sig_path, m->n_closings);
+    return fmi2OK;
+}

@@ -1,0 +1,106 @@
+/* FeekfDetectorNative: the FEEKF impact detector of feekf_fmu/ in C, on the shared FMI plumbing.
+ *
+ * The same variables as the pythonfmu build (names, types, units, causality, defaults): the
+ * variable table is feekf_fmu/variables.py, from which build_fmu.py generates variables.c and
+ * modelDescription.xml; the compiler checks every field named there exists here, with its type.
+ * The defaults that are not FMI variables (initial EKF state, plausibility limits, the signature
+ * file's format name and version) come from feekf_fmu/params.py and feekf_fmu/signature.py
+ * through the generated feekf_params.h. Behaviour: feekf_fmu/detector.py, ekf.py, signature.py
+ * and slave.py, transcribed operation by operation (tested sample for sample to 1e-9).
+ *
+ * The struct is flat (no pointers), so the FMU state is a plain copy. A closing's buffered
+ * signals, the signature statistics and the threshold curves are fixed-size arrays of
+ * FEEKF_MAX_SAMPLES samples: 30 000 samples is a 30 s closing at Ts = 1 ms (a 3 m closing at
+ * 0.2 m/s takes about 17 s). That makes ModelData about 4.3 MB; fmi2GetFMUstate copies it
+ * (about 1 ms). A longer closing is processed (estimate, flags) but never learned.
+ */
+#ifndef FEEKF_DETECTOR_NATIVE_MODEL_H
+#define FEEKF_DETECTOR_NATIVE_MODEL_H
+
+#include <stdint.h>
+
+#define FMU_HAS_TERMINATE 1     /* model_terminate merges the closing and writes the file */
+#define FMU_NONFINITE_INPUTS 1  /* NaN / inf inputs reach the detector: a sensor fault */
+
+#define FEEKF_MAX_SAMPLES 30000 /* samples per closing and per signature */
+#define FEEKF_PATH_MAX 4096     /* bytes of signature_file, terminating NUL included */
+
+enum { SIG_FEEKF, SIG_MOTOR, SIG_INERTIAL, N_SIGNALS }; /* feekf_fmu.signature.SIGNALS order */
+
+typedef struct {
+    /* inputs */
+    double i_m;
+    double omega_m;
+    double a_l;
+    /* parameters */
+    double K_t;
+    double tau;
+    double J;
+    double Ts;
+    double Q_c;
+    double Q_omega_dot;
+    double Q_omega;
+    double R_omega_dot;
+    double R_omega;
+    int use_accelerometer;
+    double k_feekf;
+    double k_motor;
+    double k_inertial;
+    int debounce;
+    int std_window;
+    double v_min;
+    double c_max;
+    int n_min;
+    double forgetting;
+    int mode;
+    char signature_file[FEEKF_PATH_MAX];
+    /* outputs */
+    double c_hat;
+    double threshold_feekf;
+    double threshold_motor;
+    double threshold_inertial;
+    int impact_feekf;
+    int impact_motor;
+    int impact_inertial;
+    double t_detect_feekf;
+    double t_detect_motor;
+    double t_detect_inertial;
+    int sensor_fault;
+    int n_closings;
+
+    /* ---- internal state ---- */
+    /* time: n_steps * h while every step had the same size h (as a host computes k * h) */
+    int64_t n_steps;
+    double h_first;
+    int variable_h;
+    double t_accum;
+    int warned_step;
+    int initialized;
+    int terminated;
+    char sig_path[FEEKF_PATH_MAX]; /* absolute path of the signature file */
+    /* EKF: x = (c, omega_dot, omega), P symmetric (six entries) */
+    double c, wd, w;
+    double p11, p12, p13, p22, p23, p33;
+    /* detector */
+    int64_t k;                   /* samples processed this closing */
+    int armed;
+    int n_fault_samples;
+    int deb_count[N_SIGNALS];
+    int deb_flag[N_SIGNALS];
+    int overflow;                /* closing longer than FEEKF_MAX_SAMPLES */
+    /* signature in use: per-sample weighted running statistics of each signal */
+    int sig_n_closings;
+    int32_t sig_len;
+    double sig_W[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double sig_V2[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double sig_mean[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double sig_S[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    /* threshold curves mean + k*std, NaN where not armed; thr_len 0 when not armed */
+    int32_t thr_len;
+    double thr[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    /* this closing's signals: c(k|k), T_m, -a_l */
+    int32_t buf_len;
+    double buf[N_SIGNALS][FEEKF_MAX_SAMPLES];
+} ModelData;
+
+#endif

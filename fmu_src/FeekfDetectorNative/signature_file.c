@@ -1,0 +1,684 @@
+/* Signature file I/O in C (see signature_file.h): a small strict JSON reader and an atomic
+ * writer, checked against feekf_fmu.signature by the tests (each build reads the other's files). */
+#define _POSIX_C_SOURCE 200809L
+#include <errno.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#ifndef _WIN32
+#include <unistd.h>
+#endif
+
+#include "feekf_params.h"
+#include "signature_file.h"
+
+#define REL_TOL 1e-9 /* SignatureSet.load's tolerance on the learned-with parameters */
+#define MAX_DEPTH 64
+
+static const char *const SIGNALS[N_SIGNALS] = {"feekf", "motor", "inertial"};
+static const char *const COLUMNS[4] = {"W", "V2", "mean", "S"};
+
+static void set_error(char *error, size_t size, const char *fmt, ...) {
+    va_list args;
+    va_start(args, fmt);
+    vsnprintf(error, size, fmt, args);
+    va_end(args);
+}
+
+/* ------------------------------------------------------------------------------- reader */
+
+typedef struct {
+    const char *p, *end, *start;
+    char message[160];
+} Json;
+
+static void ws(Json *j) {
+    while (j->p < j->end && (*j->p == ' ' || *j->p == '\t' || *j->p == '\n' || *j->p == '\r'))
+        j->p++;
+}
+
+static int fail(Json *j, const char *what) {
+    if (!j->message[0])
+        snprintf(j->message, sizeof j->message, "%s at byte %ld", what, (long)(j->p - j->start));
+    return 0;
+}
+
+/* A string; copied (escapes decoded, \u as '?') into out when out is not NULL. */
+static int string(Json *j, char *out, size_t size) {
+    size_t n = 0;
+    if (j->p >= j->end || *j->p != '"') return fail(j, "expected a string");
+    j->p++;
+    while (j->p < j->end && *j->p != '"') {
+        char ch = *j->p++;
+        if ((unsigned char)ch < 0x20) return fail(j, "control character in a string");
+        if (ch == '\\') {
+            if (j->p >= j->end) break;
+            char e = *j->p++;
+            switch (e) {
+            case '"': case '\\': case '/': break;
+            case 'b': e = '\b'; break;
+            case 'f': e = '\f'; break;
+            case 'n': e = '\n'; break;
+            case 'r': e = '\r'; break;
+            case 't': e = '\t'; break;
+            case 'u':
+                for (int i = 0; i < 4; i++, j->p++)
+                    if (j->p >= j->end || !strchr("0123456789abcdefABCDEF", *j->p) || !*j->p)
+                        return fail(j, "bad \\u escape");
+                e = '?';
+                break;
+            default: return fail(j, "bad escape in a string");
+            }
+            ch = e;
+        }
+        if (out && n + 1 < size) out[n++] = ch;
+    }
+    if (j->p >= j->end) return fail(j, "unterminated string");
+    j->p++;
+    if (out && size) out[n] = '\0';
+    return 1;
+}
+
+static int number(Json *j, double *value) {
+    const char *q = j->p;
+    if (q < j->end && *q == '-') q++;
+    if (q >= j->end || !(*q >= '0' && *q <= '9')) return fail(j, "expected a value");
+    if (*q == '0') q++;
+    else while (q < j->end && *q >= '0' && *q <= '9') q++;
+    if (q < j->end && *q == '.') {
+        q++;
+        if (q >= j->end || !(*q >= '0' && *q <= '9')) return fail(j, "bad number");
+        while (q < j->end && *q >= '0' && *q <= '9') q++;
+    }
+    if (q < j->end && (*q == 'e' || *q == 'E')) {
+        q++;
+        if (q < j->end && (*q == '+' || *q == '-')) q++;
+        if (q >= j->end || !(*q >= '0' && *q <= '9')) return fail(j, "bad number");
+        while (q < j->end && *q >= '0' && *q <= '9') q++;
+    }
+    char buf[64];
+    size_t n = (size_t)(q - j->p);
+    if (n >= sizeof buf) return fail(j, "number too long");
+    memcpy(buf, j->p, n);
+    buf[n] = '\0';
+    if (value) *value = strtod(buf, NULL);
+    j->p = q;
+    return 1;
+}
+
+static int literal(Json *j, const char *word) {
+    size_t n = strlen(word);
+    if ((size_t)(j->end - j->p) < n || memcmp(j->p, word, n) != 0) return fail(j, "expected a value");
+    j->p += n;
+    return 1;
+}
+
+static int skip_value(Json *j, int depth) {
+    if (depth > MAX_DEPTH) return fail(j, "nested too deeply");
+    ws(j);
+    if (j->p >= j->end) return fail(j, "unexpected end of file");
+    char ch = *j->p;
+    if (ch == '{' || ch == '[') {
+        char close = ch == '{' ? '}' : ']';
+        j->p++;
+        ws(j);
+        if (j->p < j->end && *j->p == close) {
+            j->p++;
+            return 1;
+        }
+        for (;;) {
+            if (ch == '{') {
+                ws(j);
+                if (!string(j, NULL, 0)) return 0;
+                ws(j);
+                if (j->p >= j->end || *j->p != ':') return fail(j, "expected ':'");
+                j->p++;
+            }
+            if (!skip_value(j, depth + 1)) return 0;
+            ws(j);
+            if (j->p < j->end && *j->p == ',') {
+                j->p++;
+                continue;
+            }
+            if (j->p < j->end && *j->p == close) {
+                j->p++;
+                return 1;
+            }
+            return fail(j, ch == '{' ? "expected ',' or '}'" : "expected ',' or ']'");
+        }
+    }
+    if (ch == '"') return string(j, NULL, 0);
+    if (ch == 't') return literal(j, "true");
+    if (ch == 'f') return literal(j, "false");
+    if (ch == 'n') return literal(j, "null");
+    if (ch == 'N') return literal(j, "NaN");         /* Python's json writes and reads these */
+    if (ch == 'I') return literal(j, "Infinity");
+    if (ch == '-' && j->end - j->p > 1 && j->p[1] == 'I') return literal(j, "-Infinity");
+    return number(j, NULL);
+}
+
+/* Iterates over the members of the object at j->p (already validated): calls back with the
+ * key and j->p on the value; the callback must leave j->p after the value (or not move it). */
+typedef int (*MemberFn)(Json *j, const char *key, void *ctx);
+
+static int members(Json *j, MemberFn fn, void *ctx) {
+    ws(j);
+    j->p++; /* '{' */
+    ws(j);
+    if (*j->p == '}') {
+        j->p++;
+        return 1;
+    }
+    for (;;) {
+        char key[64];
+        ws(j);
+        string(j, key, sizeof key);
+        ws(j);
+        j->p++; /* ':' */
+        ws(j);
+        const char *value = j->p;
+        if (!fn(j, key, ctx)) return 0;
+        if (j->p == value) skip_value(j, 0);
+        ws(j);
+        if (*j->p++ == '}') return 1;
+    }
+}
+
+typedef enum { V_NONE, V_NUMBER, V_BOOL, V_STRING, V_ARRAY, V_OBJECT, V_OTHER } Kind;
+
+static Kind kind_at(const Json *j) {
+    char ch = *j->p;
+    if (ch == '{') return V_OBJECT;
+    if (ch == '[') return V_ARRAY;
+    if (ch == '"') return V_STRING;
+    if (ch == 't' || ch == 'f') return V_BOOL;
+    if (ch == '-' || (ch >= '0' && ch <= '9')) return V_NUMBER;
+    if (ch == 'N' || ch == 'I') return V_NUMBER; /* NaN, Infinity */
+    return V_OTHER;
+}
+
+static double number_at(Json *j) {
+    if (*j->p == 'N') return j->p += 3, NAN;
+    if (*j->p == 'I') return j->p += 8, INFINITY;
+    if (j->p[0] == '-' && j->p[1] == 'I') return j->p += 9, -INFINITY;
+    double v = 0.0;
+    number(j, &v);
+    return v;
+}
+
+/* An array of numbers into out[max]; returns the count, -1 if an element is not a number,
+ * -2 if there are more than max. */
+static long number_array(Json *j, double *out, long max) {
+    long n = 0;
+    j->p++; /* '[' */
+    ws(j);
+    if (*j->p == ']') return j->p++, 0;
+    for (;;) {
+        ws(j);
+        if (kind_at(j) != V_NUMBER) return -1;
+        double v = number_at(j);
+        if (n >= max) return -2;
+        if (out) out[n] = v;
+        n++;
+        ws(j);
+        if (*j->p++ == ']') return n;
+    }
+}
+
+/* The top-level members we read, as positions in the text. */
+typedef struct {
+    const char *format, *format_version, *parameters, *n_closings, *signals;
+} Top;
+
+static int top_member(Json *j, const char *key, void *ctx) {
+    Top *t = ctx;
+    if (!strcmp(key, "format")) t->format = j->p;
+    else if (!strcmp(key, "format_version")) t->format_version = j->p;
+    else if (!strcmp(key, "parameters")) t->parameters = j->p;
+    else if (!strcmp(key, "n_closings")) t->n_closings = j->p;
+    else if (!strcmp(key, "signals")) t->signals = j->p;
+    return 1;
+}
+
+/* A parameter value of the file: a number, a Boolean, or a list of numbers. */
+typedef struct {
+    Kind kind;
+    double value;
+    int boolean;
+    double list[8];
+    long n;
+} Param;
+
+typedef struct {
+    Param K_t, tau, J, Ts, Q, R, use_accelerometer;
+} Params;
+
+static void param_at(Json *j, Param *p) {
+    p->kind = kind_at(j);
+    if (p->kind == V_NUMBER) p->value = number_at(j);
+    else if (p->kind == V_BOOL) p->boolean = *j->p == 't', skip_value(j, 0);
+    else if (p->kind == V_ARRAY) {
+        const char *start = j->p;
+        p->n = number_array(j, p->list, 8);
+        if (p->n < 0) p->kind = V_OTHER;
+        j->p = start;
+        skip_value(j, 0);
+    }
+}
+
+static int param_member(Json *j, const char *key, void *ctx) {
+    Params *ps = ctx;
+    Param *p = !strcmp(key, "K_t") ? &ps->K_t : !strcmp(key, "tau") ? &ps->tau
+             : !strcmp(key, "J") ? &ps->J : !strcmp(key, "Ts") ? &ps->Ts
+             : !strcmp(key, "Q") ? &ps->Q : !strcmp(key, "R") ? &ps->R
+             : !strcmp(key, "use_accelerometer") ? &ps->use_accelerometer : NULL;
+    if (p) param_at(j, p);
+    return 1;
+}
+
+static int close_enough(double a, double b) {
+    return fabs(a - b) <= REL_TOL * fmax(fabs(a), fabs(b));
+}
+
+/* Appends "name=value (expected ...)" for a mismatched parameter; 1 if it matched. */
+static int check_number(const char *name, const Param *p, double want, char *out, size_t size) {
+    size_t len = strlen(out);
+    const char *sep = len ? "; " : "";
+    if (p->kind == V_NONE)
+        snprintf(out + len, size - len, "%s%s missing (expected %.17g)", sep, name, want);
+    else if (p->kind != V_NUMBER)
+        snprintf(out + len, size - len, "%s%s is not a number (expected %.17g)", sep, name, want);
+    else if (!close_enough(p->value, want))
+        snprintf(out + len, size - len, "%s%s=%.17g (expected %.17g)", sep, name, p->value, want);
+    else
+        return 1;
+    return 0;
+}
+
+static int check_list(const char *name, const Param *p, const double *want, long n, char *out,
+                      size_t size) {
+    int ok = p->kind == V_ARRAY && p->n == n;
+    for (long i = 0; ok && i < n; i++) ok = close_enough(p->list[i], want[i]);
+    if (ok) return 1;
+    size_t len = strlen(out);
+    char expected[160] = "";
+    for (long i = 0; i < n; i++) {
+        size_t l = strlen(expected);
+        snprintf(expected + l, sizeof expected - l, "%s%.17g", i ? ", " : "", want[i]);
+    }
+    if (p->kind == V_NONE)
+        snprintf(out + len, size - len, "%s%s missing (expected [%s])", len ? "; " : "", name,
+                 expected);
+    else
+        snprintf(out + len, size - len, "%s%s differs (expected [%s])", len ? "; " : "", name,
+                 expected);
+    return 0;
+}
+
+typedef struct {
+    ModelData *m;
+    const char *path;
+    char *error;
+    size_t error_size;
+    long length[N_SIGNALS][4];
+    int found[N_SIGNALS];
+    int ok;
+} SignalsCtx;
+
+typedef struct {
+    SignalsCtx *sc;
+    int s;
+    int found[4];
+} ColumnsCtx;
+
+static int column_member(Json *j, const char *key, void *ctx) {
+    ColumnsCtx *cc = ctx;
+    SignalsCtx *sc = cc->sc;
+    ModelData *m = sc->m;
+    double *targets[4] = {m->sig_W[cc->s], m->sig_V2[cc->s], m->sig_mean[cc->s], m->sig_S[cc->s]};
+    for (int c = 0; c < 4; c++) {
+        if (strcmp(key, COLUMNS[c])) continue;
+        if (kind_at(j) != V_ARRAY) {
+            set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: %s.%s is not a list",
+                      sc->path, SIGNALS[cc->s], key);
+            return sc->ok = 0;
+        }
+        long n = number_array(j, targets[c], FEEKF_MAX_SAMPLES);
+        if (n == -1) {
+            set_error(sc->error, sc->error_size,
+                      "signature file '%s' is corrupt: %s.%s holds a value that is not a number",
+                      sc->path, SIGNALS[cc->s], key);
+            return sc->ok = 0;
+        }
+        if (n == -2) {
+            set_error(sc->error, sc->error_size,
+                      "signature file '%s' is longer than the %d samples the native build holds",
+                      sc->path, FEEKF_MAX_SAMPLES);
+            return sc->ok = 0;
+        }
+        sc->length[cc->s][c] = n;
+        cc->found[c] = 1;
+    }
+    return 1;
+}
+
+static int signal_member(Json *j, const char *key, void *ctx) {
+    SignalsCtx *sc = ctx;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        if (strcmp(key, SIGNALS[s])) continue;
+        if (kind_at(j) != V_OBJECT) {
+            set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: signal %s is not an object",
+                      sc->path, key);
+            return sc->ok = 0;
+        }
+        ColumnsCtx cc = {sc, s, {0}};
+        if (!members(j, column_member, &cc)) return 0;
+        for (int c = 0; c < 4; c++)
+            if (!cc.found[c]) {
+                set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: signal %s has no %s",
+                          sc->path, key, COLUMNS[c]);
+                return sc->ok = 0;
+            }
+        sc->found[s] = 1;
+    }
+    return 1;
+}
+
+static char *read_file(const char *path, size_t *size, char *error, size_t error_size) {
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        if (errno == ENOENT) set_error(error, error_size, "signature file '%s' does not exist", path);
+        else set_error(error, error_size, "signature file '%s' is not readable JSON: %s", path,
+                       strerror(errno));
+        return NULL;
+    }
+    size_t cap = 1 << 20, n = 0;
+    char *text = malloc(cap);
+    while (text) {
+        n += fread(text + n, 1, cap - n, f);
+        if (n < cap) break;
+        char *bigger = realloc(text, cap * 2);
+        if (!bigger) free(text);
+        text = bigger, cap *= 2;
+    }
+    int bad = ferror(f);
+    fclose(f);
+    if (!text || bad) {
+        free(text);
+        set_error(error, error_size, "signature file '%s' is not readable JSON: read error", path);
+        return NULL;
+    }
+    *size = n;
+    return text;
+}
+
+int signature_load(const char *path, const SignatureParameters *expected, ModelData *m,
+                   char *error, size_t error_size) {
+    size_t size = 0;
+    char *text = read_file(path, &size, error, error_size);
+    if (!text) return 0;
+    Json j = {text, text + size, text, ""};
+    int ok = skip_value(&j, 0);
+    if (ok) {
+        ws(&j);
+        if (j.p != j.end) ok = fail(&j, "extra data");
+    }
+    if (!ok) {
+        set_error(error, error_size, "signature file '%s' is not readable JSON: %s", path, j.message);
+        free(text);
+        return 0;
+    }
+    j.p = text;
+    ws(&j);
+    Top top = {0};
+    if (kind_at(&j) == V_OBJECT) members(&j, top_member, &top);
+    char format[64] = "";
+    if (top.format) {
+        j.p = top.format;
+        if (kind_at(&j) == V_STRING) string(&j, format, sizeof format);
+    }
+    if (kind_at(&(Json){text, text + size, text, ""}) != V_OBJECT || strcmp(format, FEEKF_FORMAT_NAME)) {
+        set_error(error, error_size, "signature file '%s' is not a %s file", path, FEEKF_FORMAT_NAME);
+        goto fail;
+    }
+    double version = NAN;
+    if (top.format_version) {
+        j.p = top.format_version;
+        if (kind_at(&j) == V_NUMBER) version = number_at(&j);
+    }
+    if (!(version == FEEKF_FORMAT_VERSION)) {
+        char have[32] = "None";
+        if (version == version) snprintf(have, sizeof have, "%.17g", version);
+        else if (top.format_version) snprintf(have, sizeof have, "(not a number)");
+        set_error(error, error_size, "signature file '%s' has format_version %s, expected %d",
+                  path, have, FEEKF_FORMAT_VERSION);
+        goto fail;
+    }
+    j.p = top.parameters;
+    if (!top.parameters || kind_at(&j) != V_OBJECT) {
+        set_error(error, error_size, "signature file '%s' has no parameters record", path);
+        goto fail;
+    }
+    Params ps;
+    memset(&ps, 0, sizeof ps);
+    members(&j, param_member, &ps);
+    char bad[600] = "";
+    check_number("K_t", &ps.K_t, expected->K_t, bad, sizeof bad);
+    check_number("tau", &ps.tau, expected->tau, bad, sizeof bad);
+    check_number("J", &ps.J, expected->J, bad, sizeof bad);
+    check_number("Ts", &ps.Ts, expected->Ts, bad, sizeof bad);
+    check_list("Q", &ps.Q, expected->Q, 3, bad, sizeof bad);
+    check_list("R", &ps.R, expected->R, 2, bad, sizeof bad);
+    if (ps.use_accelerometer.kind != V_BOOL ||
+        ps.use_accelerometer.boolean != (expected->use_accelerometer != 0)) {
+        size_t len = strlen(bad);
+        snprintf(bad + len, sizeof bad - len, "%suse_accelerometer %s (expected %s)",
+                 len ? "; " : "", ps.use_accelerometer.kind == V_NONE ? "missing" : "differs",
+                 expected->use_accelerometer ? "True" : "False");
+    }
+    if (bad[0]) {
+        set_error(error, error_size, "signature file '%s' was learned with other parameters: %s",
+                  path, bad);
+        goto fail;
+    }
+    j.p = top.n_closings;
+    if (!top.n_closings || kind_at(&j) != V_NUMBER) {
+        set_error(error, error_size, "signature file '%s' is corrupt: n_closings missing or not a number", path);
+        goto fail;
+    }
+    double n_closings = number_at(&j);
+    if (!isfinite(n_closings) || n_closings > 2e9) {
+        set_error(error, error_size, "signature file '%s' is corrupt: n_closings is not an integer", path);
+        goto fail;
+    }
+    j.p = top.signals;
+    if (!top.signals || kind_at(&j) != V_OBJECT) {
+        set_error(error, error_size, "signature file '%s' is corrupt: no signals object", path);
+        goto fail;
+    }
+    SignalsCtx sc;
+    memset(&sc, 0, sizeof sc);
+    sc.m = m, sc.path = path, sc.error = error, sc.error_size = error_size, sc.ok = 1;
+    members(&j, signal_member, &sc);
+    if (!sc.ok) goto fail;
+    for (int s = 0; s < N_SIGNALS; s++)
+        if (!sc.found[s]) {
+            set_error(error, error_size, "signature file '%s' is corrupt: no signal %s", path, SIGNALS[s]);
+            goto fail;
+        }
+    for (int s = 0; s < N_SIGNALS; s++) {
+        long n = sc.length[s][0];
+        for (int c = 1; c < 4; c++)
+            if (sc.length[s][c] != n) {
+                set_error(error, error_size,
+                          "signature file '%s' is corrupt: arrays W, V2, mean, S of %s have different lengths",
+                          path, SIGNALS[s]);
+                goto fail;
+            }
+        for (long k = 0; k < n; k++) {
+            if (!isfinite(m->sig_W[s][k]) || !isfinite(m->sig_V2[s][k]) ||
+                !isfinite(m->sig_mean[s][k]) || !isfinite(m->sig_S[s][k])) {
+                set_error(error, error_size,
+                          "signature file '%s' is corrupt: non-finite value in the statistics of %s",
+                          path, SIGNALS[s]);
+                goto fail;
+            }
+            if (m->sig_W[s][k] <= 0.0) {
+                set_error(error, error_size,
+                          "signature file '%s' is corrupt: non-positive weight in the statistics of %s",
+                          path, SIGNALS[s]);
+                goto fail;
+            }
+        }
+    }
+    int n_closings_int = (int)n_closings; /* Python's int(): truncation */
+    if (n_closings_int < 0) {
+        set_error(error, error_size, "signature file '%s' is corrupt: n_closings < 0", path);
+        goto fail;
+    }
+    if (sc.length[1][0] != sc.length[0][0] || sc.length[2][0] != sc.length[0][0]) {
+        set_error(error, error_size, "signature file '%s' is corrupt: signals of different lengths", path);
+        goto fail;
+    }
+    m->sig_n_closings = n_closings_int;
+    m->sig_len = (int32_t)sc.length[0][0];
+    free(text);
+    return 1;
+fail:
+    m->sig_n_closings = 0;
+    m->sig_len = 0;
+    free(text);
+    return 0;
+}
+
+/* ------------------------------------------------------------------------------- writer */
+
+/* The shortest of %.15g, %.16g, %.17g that reads back to x (Python's repr gives the same
+ * value; the digits may differ only in form, e.g. 1 for 1.0). */
+static void write_number(FILE *f, double x) {
+    char buf[40];
+    for (int precision = 15; precision <= 17; precision++) {
+        snprintf(buf, sizeof buf, "%.*g", precision, x);
+        if (precision == 17 || strtod(buf, NULL) == x) break;
+    }
+    for (char *c = buf; *c; c++)
+        if (*c == ',') *c = '.'; /* a host with a decimal-comma locale */
+    fputs(buf, f);
+}
+
+static void write_array(FILE *f, const double *x, int32_t n) {
+    fputc('[', f);
+    for (int32_t k = 0; k < n; k++) {
+        if (k) fputc(',', f);
+        write_number(f, x[k]);
+    }
+    fputc(']', f);
+}
+
+static void write_json_string(FILE *f, const char *s) {
+    fputc('"', f);
+    for (; *s; s++) {
+        if (*s == '"' || *s == '\\') fputc('\\', f);
+        if ((unsigned char)*s < 0x20) fprintf(f, "\\u%04x", (unsigned char)*s);
+        else fputc(*s, f);
+    }
+    fputc('"', f);
+}
+
+static int make_folders(char *folder) {
+    struct stat st;
+    if (!folder[0] || stat(folder, &st) == 0) return 1;
+    char *slash = strrchr(folder, '/');
+    if (slash && slash != folder) {
+        *slash = '\0';
+        int ok = make_folders(folder);
+        *slash = '/';
+        if (!ok) return 0;
+    }
+#ifdef _WIN32
+    return mkdir(folder) == 0 || errno == EEXIST;
+#else
+    return mkdir(folder, 0777) == 0 || errno == EEXIST;
+#endif
+}
+
+int signature_save(const char *path, const SignatureParameters *p, const ModelData *m,
+                   char *error, size_t error_size) {
+    for (int s = 0; s < N_SIGNALS; s++)
+        for (int32_t k = 0; k < m->sig_len; k++)
+            if (!isfinite(m->sig_W[s][k] + m->sig_V2[s][k] + m->sig_mean[s][k] + m->sig_S[s][k])) {
+                set_error(error, error_size,
+                          "cannot write signature file '%s': non-finite statistics of %s at sample %ld",
+                          path, SIGNALS[s], (long)k);
+                return 0;
+            }
+    char folder[FEEKF_PATH_MAX], tmp[FEEKF_PATH_MAX + 32];
+    snprintf(folder, sizeof folder, "%s", path);
+    char *slash = strrchr(folder, '/');
+    if (slash) *slash = '\0';
+    else snprintf(folder, sizeof folder, ".");
+    if (!make_folders(folder)) {
+        set_error(error, error_size, "cannot write signature file '%s': cannot create folder '%s': %s",
+                  path, folder, strerror(errno));
+        return 0;
+    }
+    FILE *f = NULL;
+#ifndef _WIN32
+    snprintf(tmp, sizeof tmp, "%s/.sig_XXXXXX", folder);
+    int fd = mkstemp(tmp);
+    if (fd >= 0) f = fdopen(fd, "w");
+#else
+    snprintf(tmp, sizeof tmp, "%s.tmp", path);
+    f = fopen(tmp, "w");
+#endif
+    if (!f) {
+        set_error(error, error_size, "cannot write signature file '%s': %s", path, strerror(errno));
+        return 0;
+    }
+    fprintf(f, "{\"format\":");
+    write_json_string(f, FEEKF_FORMAT_NAME);
+    fprintf(f, ",\"format_version\":%d,\"created_by\":", FEEKF_FORMAT_VERSION);
+    write_json_string(f, FEEKF_CREATED_BY);
+    fprintf(f, ",\"parameters\":{\"K_t\":");
+    write_number(f, p->K_t);
+    fprintf(f, ",\"tau\":");
+    write_number(f, p->tau);
+    fprintf(f, ",\"J\":");
+    write_number(f, p->J);
+    fprintf(f, ",\"Ts\":");
+    write_number(f, p->Ts);
+    fprintf(f, ",\"Q\":");
+    write_array(f, p->Q, 3);
+    fprintf(f, ",\"R\":");
+    write_array(f, p->R, 2);
+    fprintf(f, ",\"use_accelerometer\":%s},\"forgetting\":", p->use_accelerometer ? "true" : "false");
+    write_number(f, m->forgetting);
+    fprintf(f, ",\"n_closings\":%d,\"signals\":{", m->sig_n_closings);
+    for (int s = 0; s < N_SIGNALS; s++) {
+        fprintf(f, "%s\"%s\":{", s ? "," : "", SIGNALS[s]);
+        const double *columns[4] = {m->sig_W[s], m->sig_V2[s], m->sig_mean[s], m->sig_S[s]};
+        for (int c = 0; c < 4; c++) {
+            fprintf(f, "%s\"%s\":", c ? "," : "", COLUMNS[c]);
+            write_array(f, columns[c], m->sig_len);
+        }
+        fputc('}', f);
+    }
+    fprintf(f, "}}");
+    int bad = fflush(f) != 0 || ferror(f);
+#ifndef _WIN32
+    bad = bad || fsync(fileno(f)) != 0;
+#endif
+    bad = (fclose(f) != 0) || bad;
+#ifdef _WIN32
+    if (!bad) remove(path);
+#endif
+    if (bad || rename(tmp, path) != 0) {
+        set_error(error, error_size, "cannot write signature file '%s': %s", path, strerror(errno));
+        remove(tmp);
+        return 0;
+    }
+    return 1;
+}

@@ -1,0 +1,323 @@
+"""The native C build of the detector (FeekfDetectorNative.fmu) against the pythonfmu build.
+
+The Python detector is the source of truth: on full GatePlant closings both builds learn 15
+closings (each its own signature file), then detect on impact-free and impact closings; outputs
+must agree sample for sample (relative difference <= 1e-9), flags and detection times exactly,
+and each build must read the other's signature file.
+"""
+
+import json
+import math
+import shutil
+import subprocess
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+from feekf_fmu import params
+from feekf_fmu.signature import SIGNALS, SignatureSet
+from feekf_fmu.detector import learned_with
+from system.build import build_detector_native, detector_native_model
+from system.detector_host import DetectorHost
+from system.fmu_host import FmuError
+from system.scenario import Scenario
+from system.simulation import GateSystem
+
+REL_TOL = 1e-9
+RECORD = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial"]
+FINAL = ["impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf", "t_detect_motor",
+         "t_detect_inertial", "sensor_fault", "n_closings"]
+LEARN_SEEDS = range(500, 500 + params.N_MIN)
+
+
+@pytest.fixture(scope="module")
+def native_fmu(fmu_dir):
+    return build_detector_native(fmu_dir)
+
+
+def record_closings(plant_fmu, scenarios):
+    """Sensor traces (i_meas, omega_meas, a_meas) of GatePlant closings, one per scenario."""
+    with GateSystem(plant_fmu) as system:
+        out = []
+        for scenario in scenarios:
+            r = system.run(scenario)
+            out.append((r["i_meas"].tolist(), r["omega_meas"].tolist(), r["a_meas"].tolist(),
+                        float(r["time"][np.argmax(r["F_contact"] > 0)]) if (r["F_contact"] > 0).any()
+                        else math.nan))
+        return out
+
+
+@pytest.fixture(scope="module")
+def closings(plant_fmu):
+    learn = [Scenario(impact="none", seed=s) for s in LEARN_SEEDS]
+    detect = [Scenario(impact="none", seed=600), Scenario(impact="none", seed=601),
+              Scenario(impact="stiff", seed=602, x_obstacle=1.5, after_contact=0.3),
+              Scenario(impact="soft", seed=603, x_obstacle=1.2, after_contact=0.3)]
+    traces = record_closings(plant_fmu, learn + detect)
+    return {"learn": traces[:len(learn)], "detect": traces[len(learn):]}
+
+
+def assert_close(a, b, what):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape, what
+    assert np.array_equal(np.isnan(a), np.isnan(b)), f"{what}: NaN at different samples"
+    ok = ~np.isnan(a)
+    rel = np.abs(a[ok] - b[ok]) / np.maximum(np.maximum(np.abs(a[ok]), np.abs(b[ok])), 1e-300)
+    worst = float(rel.max()) if rel.size else 0.0
+    assert worst <= REL_TOL, f"{what}: max relative difference {worst:.3g}"
+    return worst
+
+
+@pytest.fixture(scope="module")
+def learned(native_fmu, detector_fmu, closings, tmp_path_factory):
+    """Both builds learn the same 15 closings, each into its own file; c_hat recorded."""
+    folder = tmp_path_factory.mktemp("native_learn")
+    files = {"python": folder / "python.json", "native": folder / "native.json"}
+    c_hat = {}
+    for build, fmu in (("python", detector_fmu), ("native", native_fmu)):
+        with DetectorHost(fmu, build) as host:
+            for n, (i_m, omega_m, a_l, _) in enumerate(closings["learn"]):
+                out = host.run_closing(i_m, omega_m, a_l, record=["c_hat"] if n == 0 else (),
+                                       mode=params.MODE_LEARN, signature_file=str(files[build]))
+                assert host.get("n_closings") == n + 1, build
+                if n == 0:
+                    c_hat[build] = out["c_hat"]
+    return {"files": files, "c_hat_first": c_hat}
+
+
+# ------------------------------------------------------------------------- the FMU itself
+
+def test_fmpy_validate_reports_no_problems(native_fmu):
+    assert validate_fmu(str(native_fmu)) == []
+
+
+def test_fmutool_check_passes(native_fmu):
+    exe = shutil.which("fmutool")
+    assert exe, "fmutool (fmu-manipulation-toolbox) is a test dependency"
+    res = subprocess.run([exe, "-input", str(native_fmu), "-check"], capture_output=True,
+                         text=True, timeout=120)
+    text = res.stdout + res.stderr
+    assert res.returncode == 0, text
+    assert "compliant with FMI-2.0" in text and "No semantic error" in text
+
+
+def test_native_fmu_carries_its_sources_and_needs_no_execution_tool(native_fmu):
+    names = zipfile.ZipFile(native_fmu).namelist()
+    for source in ("model.c", "model.h", "signature_file.c", "signature_file.h", "feekf_params.h",
+                   "variables.c", "fmi2_cosim.c", "fmu.h", "fmi2Functions.h"):
+        assert f"sources/{source}" in names
+    md = read_model_description(str(native_fmu))
+    assert md.coSimulation.needsExecutionTool is False
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert "model.c" in zipfile.ZipFile(native_fmu).read("modelDescription.xml").decode()
+
+
+def _start(v):
+    if v.start is None:
+        return None
+    if v.type == "Real":
+        x = float(v.start)
+        return "NaN" if math.isnan(x) else x
+    if v.type == "Boolean":
+        return str(v.start).lower() in ("true", "1")
+    if v.type == "Integer":
+        return int(v.start)
+    return v.start
+
+
+def test_native_fmu_has_the_variables_of_the_python_fmu(native_fmu, detector_fmu):
+    def table(fmu):
+        md = read_model_description(str(fmu))
+        return [(v.name, v.type, v.causality, v.variability, v.unit, _start(v), v.description)
+                for v in md.modelVariables]
+
+    assert table(native_fmu) == table(detector_fmu)
+
+
+def test_native_variable_table_is_derived_from_feekf_fmu_variables():
+    from feekf_fmu.variables import VARIABLES
+
+    model = detector_native_model()
+    assert [v.name for v in model.variables] == [row[0] for row in VARIABLES]
+
+
+# ------------------------------------------------------------------ equality with Python
+
+def test_learned_signatures_are_equal_and_c_hat_matches(learned):
+    assert_close(learned["c_hat_first"]["native"], learned["c_hat_first"]["python"], "c_hat")
+    py, nat = (json.loads(learned["files"][b].read_text()) for b in ("python", "native"))
+    assert nat["format"] == py["format"] and nat["format_version"] == py["format_version"]
+    assert nat["parameters"] == py["parameters"] and nat["n_closings"] == py["n_closings"] == 15
+    for name in SIGNALS:
+        for column in ("W", "V2", "mean", "S"):
+            assert_close(nat["signals"][name][column], py["signals"][name][column],
+                         f"{name}.{column}")
+
+
+def run_detect(fmu, closing, signature_file, name):
+    i_m, omega_m, a_l, _ = closing
+    with DetectorHost(fmu, name) as host:
+        return host.run_closing(i_m, omega_m, a_l, record=RECORD, mode=params.MODE_DETECT,
+                                signature_file=str(signature_file))
+
+
+@pytest.mark.parametrize("index", [0, 1, 2, 3], ids=["clean600", "clean601", "stiff", "soft"])
+def test_detect_outputs_equal_sample_for_sample(native_fmu, detector_fmu, closings, learned, index):
+    closing = closings["detect"][index]
+    py = run_detect(detector_fmu, closing, learned["files"]["python"], "py")
+    nat = run_detect(native_fmu, closing, learned["files"]["native"], "nat")
+    for name in RECORD:
+        assert_close(nat[name], py[name], name)
+    assert {k: nat[k] for k in FINAL} == {k: py[k] for k in FINAL}
+    if index >= 2:  # an impact: the FEEKF flags it, shortly after the contact
+        assert nat["impact_feekf"] and 0 < nat["t_detect_feekf"] - closing[3] < 0.1
+    else:
+        assert not (nat["impact_feekf"] or nat["impact_motor"] or nat["impact_inertial"])
+
+
+def test_each_build_reads_the_other_builds_signature_file(native_fmu, detector_fmu, closings,
+                                                          learned):
+    files = learned["files"]
+    expected = learned_with(params.K_T, params.TAU, params.J, params.TS,
+                            (params.Q_C, params.Q_OMEGA_DOT, params.Q_OMEGA),
+                            (params.R_OMEGA_DOT, params.R_OMEGA), True)
+    assert SignatureSet.load(str(files["native"]), expected, 1.0).n_closings == 15
+    closing = closings["detect"][3]
+    own = run_detect(native_fmu, closing, files["native"], "own")
+    nat_on_py = run_detect(native_fmu, closing, files["python"], "nat_py")
+    py_on_nat = run_detect(detector_fmu, closing, files["native"], "py_nat")
+    for out in (nat_on_py, py_on_nat):
+        assert {k: out[k] for k in FINAL} == {k: own[k] for k in FINAL}
+        assert_close(out["threshold_feekf"], own["threshold_feekf"], "threshold_feekf")
+
+
+# ------------------------------------------------------------------ modes and file handling
+
+def test_detect_and_update_adds_a_clean_closing_but_not_an_impact(native_fmu, closings, learned,
+                                                                  tmp_path):
+    path = tmp_path / "sig.json"
+    path.write_bytes(learned["files"]["native"].read_bytes())
+    with DetectorHost(native_fmu, "upd") as host:
+        i_m, omega_m, a_l, _ = closings["detect"][0]
+        out = host.run_closing(i_m, omega_m, a_l, mode=params.MODE_DETECT_AND_UPDATE,
+                               signature_file=str(path))
+        assert out["n_closings"] == 15 and host.get("n_closings") == 16
+        assert json.loads(path.read_text())["n_closings"] == 16
+        i_m, omega_m, a_l, _ = closings["detect"][2]
+        out = host.run_closing(i_m, omega_m, a_l, mode=params.MODE_DETECT_AND_UPDATE,
+                               signature_file=str(path))
+        assert out["impact_feekf"]
+        assert json.loads(path.read_text())["n_closings"] == 16
+        assert any("not updated" in m for _, m in host.log)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sig.json"]  # no temporary file left
+
+
+def test_learning_with_forgetting_matches_python(native_fmu, detector_fmu, closings, tmp_path):
+    out = {}
+    for build, fmu in (("python", detector_fmu), ("native", native_fmu)):
+        path = tmp_path / f"{build}.json"
+        with DetectorHost(fmu, build) as host:
+            for i_m, omega_m, a_l, _ in closings["learn"][:3]:
+                host.run_closing(i_m, omega_m, a_l, mode=0, forgetting=0.9, signature_file=str(path))
+        out[build] = json.loads(path.read_text())["signals"]
+    for column in ("W", "V2", "mean", "S"):
+        assert_close(out["native"]["feekf"][column], out["python"]["feekf"][column], column)
+
+
+def _bad_files(tmp_path, good):
+    d = json.loads(good.read_text())
+    cases = {}
+    cases["missing"] = (tmp_path / "nope.json", "does not exist")
+    p = tmp_path / "corrupt.json"
+    p.write_text(good.read_text()[:5000])
+    cases["corrupt"] = (p, "not readable JSON")
+    p = tmp_path / "version.json"
+    p.write_text(json.dumps({**d, "format_version": 2}))
+    cases["version"] = (p, "format_version 2")
+    p = tmp_path / "other.json"
+    p.write_text(json.dumps({"format": "something-else"}))
+    cases["format"] = (p, "is not a feekf-signature file")
+    p = tmp_path / "params.json"
+    p.write_text(json.dumps({**d, "parameters": {**d["parameters"], "J": 650.0}}))
+    cases["parameters"] = (p, "learned with other parameters: J=650")
+    p = tmp_path / "lengths.json"
+    bad = json.loads(json.dumps(d))
+    bad["signals"]["motor"]["S"] = bad["signals"]["motor"]["S"][:-1]
+    p.write_text(json.dumps(bad))
+    cases["lengths"] = (p, "corrupt")
+    return cases
+
+
+@pytest.mark.parametrize("case", ["missing", "corrupt", "version", "format", "parameters",
+                                  "lengths"])
+def test_bad_signature_file_in_detect_mode_fails_initialisation_naming_file_and_problem(
+        native_fmu, learned, tmp_path, case):
+    path, problem = _bad_files(tmp_path, learned["files"]["native"])[case]
+    with DetectorHost(native_fmu, "bad") as host:
+        with pytest.raises(FmuError) as error:
+            host.start(mode=params.MODE_DETECT, signature_file=str(path))
+        message = str(error.value)
+        assert str(path) in message and problem in message
+        assert host.messages[-1][0] == "Error"  # fmi2Error, not fmi2Fatal
+
+
+@pytest.mark.parametrize("parameters, problem", [
+    ({"mode": 5}, "mode=5"), ({"forgetting": 0.0}, "forgetting"), ({"debounce": 0}, "debounce"),
+    ({"J": -1.0}, "J="), ({"Q_c": -1.0}, "Q needs"), ({"signature_file": ""}, "empty")])
+def test_invalid_parameters_fail_initialisation(native_fmu, parameters, problem):
+    with DetectorHost(native_fmu, "badp") as host:
+        with pytest.raises(FmuError, match=problem):
+            host.start(**parameters)
+
+
+@pytest.mark.parametrize("channel", ["i_m", "omega_m", "a_l"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), 1e12])
+def test_bad_input_raises_sensor_fault_no_impact_and_is_not_learned(native_fmu, closings, tmp_path,
+                                                                    channel, bad):
+    i_m, omega_m, a_l, _ = (list(x) if isinstance(x, list) else x for x in closings["learn"][0])
+    trace = {"i_m": i_m, "omega_m": omega_m, "a_l": a_l}[channel]
+    trace[5000] = bad
+    path = tmp_path / "sig.json"
+    with DetectorHost(native_fmu, "fault") as host:
+        out = host.run_closing(i_m, omega_m, a_l, record=["c_hat"], mode=0,
+                               signature_file=str(path))
+        assert out["sensor_fault"] and not out["impact_feekf"]
+        assert out["c_hat"][5000] == out["c_hat"][4999]  # estimate held
+        assert sum(m.startswith("sensor fault at") for _, m in host.log) == 1
+    assert not path.exists()
+
+
+def test_state_restore_and_serialisation_replay_identically(native_fmu, closings, learned):
+    i_m, omega_m, a_l, _ = closings["detect"][3]
+    with DetectorHost(native_fmu, "state") as host:
+        host.start(mode=params.MODE_DETECT, signature_file=str(learned["files"]["native"]))
+        write, step = host.real_writer(["i_m", "omega_m", "a_l"]), host.stepper()
+        read = host.real_reader(RECORD)
+        n = len(i_m)
+
+        def run(k0):
+            out = []
+            for k in range(k0, n):
+                write((i_m[k], omega_m[k], a_l[k]))
+                step(k * 1e-3, 1e-3)
+                out.append(list(read()) + [host.get("impact_feekf")])
+            return out
+
+        k0 = n // 2
+        for k in range(k0):
+            write((i_m[k], omega_m[k], a_l[k]))
+            step(k * 1e-3, 1e-3)
+        state = host.slave.getFMUstate()
+        blob = host.slave.serializeFMUstate(state)
+        first = run(k0)
+        host.slave.setFMUstate(state)
+        assert np.array_equal(np.array(run(k0), float), np.array(first, float), equal_nan=True)
+        restored = host.slave.deSerializeFMUstate(blob)
+        host.slave.setFMUstate(restored)
+        assert np.array_equal(np.array(run(k0), float), np.array(first, float), equal_nan=True)
+        host.slave.freeFMUstate(state)
+        host.slave.freeFMUstate(restored)
+        assert 4e6 < len(blob) < 5e6  # the flat ModelData with its 30 000-sample arrays
