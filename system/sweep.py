@@ -299,6 +299,66 @@ def _read_point(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def run_tasks(fn, tasks: list[tuple], ids: list[str], points_dir: Path, executor, fmus: dict,
+              progress: bool = True, log=None, desc: str = "points") -> list[str]:
+    """Runs ``fn(*task, fmus)`` for every task not yet in `points_dir`; returns the failed ids.
+
+    The shared machinery of sweeps and reliability campaigns: each finished task's rows are
+    written to ``points_dir/<id>.csv`` at once (atomically), tasks already there are skipped, a
+    task whose worker dies is retried once, and a tqdm bar shows tasks done, rate and ETA.
+    """
+    from tqdm import tqdm
+
+    log = log or (lambda line: print(line, file=sys.stderr))
+    points_dir.mkdir(parents=True, exist_ok=True)
+    todo = [i for i, pid in enumerate(ids) if not (points_dir / f"{pid}.csv").exists()]
+    if len(todo) < len(ids):
+        log(f"resuming: {len(ids) - len(todo)} of {len(ids)} points already done in {points_dir}")
+    failed: list[str] = []
+    attempts = dict.fromkeys(todo, 0)
+    bar = tqdm(total=len(ids), initial=len(ids) - len(todo), desc=desc, unit="point",
+               disable=not progress)
+    pending = {executor.submit(fn, *tasks[i], fmus): i for i in todo}
+    while pending:
+        for future in executor.as_completed(list(pending)):
+            i = pending.pop(future)
+            try:
+                rows = future.result()
+            except BaseException as error:  # noqa: BLE001 - reported, retried once
+                died = executor.is_worker_death(error)
+                what = "its worker died" if died else f"{type(error).__name__}: {error}"
+                if attempts[i] == 0:
+                    attempts[i] = 1
+                    log(f"point {ids[i]} {tasks[i][-1]}: {what}; retrying once")
+                    if died:  # a dead pool took the other pending tasks with it
+                        for other in list(pending):
+                            j = pending.pop(other)
+                            pending[executor.submit(fn, *tasks[j], fmus)] = j
+                    pending[executor.submit(fn, *tasks[i], fmus)] = i
+                else:
+                    log(f"point {ids[i]} {tasks[i][-1]}: {what} again; giving up on it")
+                    failed.append(ids[i])
+                    bar.update(1)
+                break  # the set of futures changed: wait on the new set
+            write_rows(points_dir / f"{ids[i]}.csv", rows)
+            bar.update(1)
+    bar.close()
+    return failed
+
+
+def make_executor(workers: int | None, scheduler: str | None):
+    """A DaskExecutor on `scheduler` if given, else a LocalExecutor of `workers` processes."""
+    return DaskExecutor(scheduler) if scheduler else LocalExecutor(workers)
+
+
+def collect(ids: list[str], points_dir: Path, target: Path) -> list[dict]:
+    """Concatenates the finished tasks' rows, in task order, into `target` (atomically)."""
+    rows = [row for pid in ids if (points_dir / f"{pid}.csv").exists()
+            for row in _read_point(points_dir / f"{pid}.csv")]
+    write_rows(target, rows)
+    return rows
+
+
 def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
               progress: bool = True, log=None) -> Path:
     """Runs (or resumes) a sweep; returns the tidy CSV ``output/sweep.csv``.
@@ -315,63 +375,23 @@ def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: P
     log : callable, optional
         Receives one line per notable event (skipped points, worker deaths, retries).
     """
-    from tqdm import tqdm
-
-    log = log or (lambda line: print(line, file=sys.stderr))
     output = Path(output)
-    points_dir = output / "points"
-    points_dir.mkdir(parents=True, exist_ok=True)
     points = sweep.points()
     ids = [point_id(sweep, p) for p in points]
-    todo = [i for i, pid in enumerate(ids) if not (points_dir / f"{pid}.csv").exists()]
-    if len(todo) < len(points):
-        log(f"resuming: {len(points) - len(todo)} of {len(points)} points already done in {points_dir}")
-    fmus = _fmu_bytes(plant_fmu, detector_fmu)
-    executor = DaskExecutor(sweep.scheduler) if sweep.scheduler else LocalExecutor(sweep.workers)
-    failed: list[str] = []
+    executor = make_executor(sweep.workers, sweep.scheduler)
     try:
-        attempts = dict.fromkeys(todo, 0)
-        bar = tqdm(total=len(points), initial=len(points) - len(todo), desc="sweep points",
-                   unit="point", disable=not progress)
-        pending = {executor.submit(run_point, sweep, points[i], fmus): i for i in todo}
-        while pending:
-            for future in executor.as_completed(list(pending)):
-                i = pending.pop(future)
-                try:
-                    rows = future.result()
-                except BaseException as error:  # noqa: BLE001 - reported, retried once
-                    died = executor.is_worker_death(error)
-                    what = "its worker died" if died else f"{type(error).__name__}: {error}"
-                    if attempts[i] == 0:
-                        attempts[i] = 1
-                        log(f"point {ids[i]} {points[i]}: {what}; retrying once")
-                        if died:  # a dead pool took the other pending points with it
-                            for other in list(pending):
-                                j = pending.pop(other)
-                                pending[executor.submit(run_point, sweep, points[j], fmus)] = j
-                        pending[executor.submit(run_point, sweep, points[i], fmus)] = i
-                    else:
-                        log(f"point {ids[i]} {points[i]}: {what} again; giving up on it")
-                        failed.append(ids[i])
-                        bar.update(1)
-                    break  # the set of futures changed: wait on the new one
-                write_rows(points_dir / f"{ids[i]}.csv", rows)
-                bar.update(1)
-        bar.close()
+        failed = run_tasks(run_point, [(sweep, p) for p in points], ids, output / "points", executor,
+                           _fmu_bytes(plant_fmu, detector_fmu), progress, log, desc="sweep points")
     finally:
         executor.close()
-
-    rows = [row for pid in ids if (points_dir / f"{pid}.csv").exists()
-            for row in _read_point(points_dir / f"{pid}.csv")]
-    target = output / "sweep.csv"
-    write_rows(target, rows)
+    rows = collect(ids, output / "points", output / "sweep.csv")
     from system.plots import plot_sweep
 
     plot_sweep(rows, output)
     if failed:
         raise RuntimeError(f"{len(failed)} sweep point(s) failed twice: {', '.join(failed)}; "
                            "rerun the same command to retry them")
-    return target
+    return output / "sweep.csv"
 
 
 def summarise_sweep(csv_path: Path) -> str:
