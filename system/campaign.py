@@ -100,7 +100,7 @@ def _init_worker(plant_fmu: str, detector_fmu: str) -> None:
     _SYSTEM = GateSystem(plant_fmu, detector_fmu)
 
 
-def _metrics(scenario: Scenario, result: np.ndarray) -> dict:
+def closing_metrics(scenario: Scenario, result: np.ndarray) -> dict:
     """Per-run figures: contact time, per-method detection, alarms before contact, EN 12453."""
     t = result["time"]
     contact = first_contact_time(result)
@@ -130,7 +130,7 @@ def _metrics(scenario: Scenario, result: np.ndarray) -> dict:
 def _run(task) -> dict:
     scenario, detector_values = task
     result = _SYSTEM.run(scenario, detector_values)
-    return _metrics(scenario, result)
+    return closing_metrics(scenario, result)
 
 
 # ----------------------------------------------------------------------------- campaign
@@ -175,7 +175,7 @@ def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: b
     """Runs the learning closings one after the other; the detector writes `signature`."""
     from tqdm import tqdm
 
-    rows = [{"phase": "learn", **_metrics(scenario, system.run(scenario, values))}
+    rows = [{"phase": "learn", **closing_metrics(scenario, system.run(scenario, values))}
             for scenario, values in tqdm(runs["learn"], desc="learn", disable=not progress)]
     if not signature.exists():
         raise RuntimeError(f"learning wrote no signature file {signature}; the detector logged: "
@@ -194,7 +194,7 @@ def run_in_process(config: CampaignConfig, system: GateSystem, workdir: Path) ->
     runs = plan(config, signature)
     rows = learn_signature(system, runs, signature)
     for phase in DETECT_PHASES:
-        rows += [{"phase": phase, **_metrics(scenario, system.run(scenario, values))}
+        rows += [{"phase": phase, **closing_metrics(scenario, system.run(scenario, values))}
                  for scenario, values in runs[phase]]
     return rows
 

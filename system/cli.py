@@ -1,8 +1,8 @@
-"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep``.
+"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | reliability``.
 
 Each verb mirrors a Python function: :func:`system.build.build_all`,
-:meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign` and
-:func:`system.sweep.run_sweep`.
+:meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign`,
+:func:`system.sweep.run_sweep` and :func:`system.reliability.run_reliability`.
 Errors print one line and exit with status 1 (bad options: status 2, from argparse).
 """
 
@@ -127,6 +127,18 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_reliability(args) -> int:
+    from system.reliability import ReliabilityConfig, run_reliability
+
+    config = ReliabilityConfig(chains=args.chains, free=args.free, stiff=args.impacts,
+                               soft=args.impacts, seed=args.seed, workers=args.workers,
+                               scheduler=args.scheduler)
+    fmus = ensure_fmus(args.dist)
+    print(run_reliability(config, args.output, fmus["plant"], fmus["detector"],
+                          progress=not args.quiet))
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -140,7 +152,7 @@ def _positive_int(text: str) -> int:
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
-    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep}")
+    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,reliability}")
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
     b.add_argument("fmu", nargs="*", help="plant and/or detector (default: all)")
@@ -189,6 +201,19 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--output", type=Path, default=Path("results/sweep"), help="results folder")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(run=cmd_sweep)
+
+    r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
+    r.add_argument("--chains", type=_positive_int, default=10, help="installations (default 10)")
+    r.add_argument("--free", type=_positive_int, default=100,
+                   help="impact-free closings per installation, signature updating (default 100)")
+    r.add_argument("--impacts", type=_positive_int, default=20,
+                   help="stiff and soft impacts per installation (default 20)")
+    r.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
+    r.add_argument("--workers", type=_positive_int, help="local worker processes (default: CPU count)")
+    r.add_argument("--scheduler", help="address of an existing Dask scheduler")
+    r.add_argument("--output", type=Path, default=Path("results/reliability"), help="results folder")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(run=cmd_reliability)
     return top
 
 
