@@ -1,0 +1,93 @@
+"""GateSystem.ssp (SSP 1.0): its content, and the same detection time in libcosim, in fmpy's
+simulate_ssp and in the project's own master (system.simulation.GateSystem)."""
+
+import math
+import zipfile
+from xml.etree import ElementTree as ET
+
+import pytest
+
+from feekf_fmu import params
+from system.build import BUILDERS, build_detector_native
+from system.scenario import Scenario
+from system.simulation import GateSystem, first_detection_time
+from system.ssp import (DETECTOR, PLANT, SSD_NS, STEP_SIZE, SSV_NS, build_ssp, bound_parameters,
+                        run_fmpy, run_libcosim)
+
+IMPACTS = {"stiff": Scenario(impact="stiff", x_obstacle=1.5, seed=21, stop_on="feekf"),
+           "soft": Scenario(impact="soft", x_obstacle=1.2, seed=22, stop_on="feekf")}
+
+
+@pytest.fixture(scope="module")
+def native_fmu(fmu_dir):
+    path = fmu_dir / "FeekfDetectorNative.fmu"
+    return path if path.exists() else build_detector_native(fmu_dir)
+
+
+@pytest.fixture(scope="module")
+def signature(plant_fmu, native_fmu, tmp_path_factory):
+    """A signature learned by the native detector on 15 GatePlant closings."""
+    path = tmp_path_factory.mktemp("ssp_sig") / "signature.json"
+    with GateSystem(plant_fmu, native_fmu) as system:
+        for seed in range(300, 300 + params.N_MIN):
+            system.run(Scenario(impact="none", seed=seed),
+                       {"mode": params.MODE_LEARN, "signature_file": str(path)})
+            assert system.detector.get("n_closings") == seed - 299
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(plant_fmu, native_fmu, signature):
+    """Detection times of the project's master on each impact scenario [s]."""
+    out = {}
+    with GateSystem(plant_fmu, native_fmu) as system:
+        for name, scenario in IMPACTS.items():
+            r = system.run(scenario, {"mode": params.MODE_DETECT, "signature_file": str(signature)})
+            out[name] = first_detection_time(r, "feekf")
+            assert math.isfinite(out[name]), name
+    return out
+
+
+def _ssp(fmu_dir, tmp_path, name, signature, t_stop, plant_fmu, native_fmu):
+    return build_ssp(fmu_dir, IMPACTS[name],
+                     {"mode": params.MODE_DETECT, "signature_file": str(signature)},
+                     target=tmp_path / f"{name}.ssp", plant_fmu=plant_fmu,
+                     detector_fmu=native_fmu, stop_time=t_stop)
+
+
+def test_ssp_holds_both_fmus_the_connections_and_the_scenario_bindings(fmu_dir, plant_fmu,
+                                                                        native_fmu, tmp_path):
+    ssp = build_ssp(fmu_dir, IMPACTS["soft"], {"mode": 1, "signature_file": "/x/sig.json"},
+                    target=tmp_path / "g.ssp", plant_fmu=plant_fmu, detector_fmu=native_fmu)
+    with zipfile.ZipFile(ssp) as zf:
+        assert sorted(zf.namelist()) == ["SystemStructure.ssd", "resources/FeekfDetectorNative.fmu",
+                                         "resources/GatePlant.fmu"]
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    connections = {(c.get("startElement"), c.get("startConnector"), c.get("endElement"),
+                    c.get("endConnector")) for c in root.iter(f"{{{SSD_NS}}}Connection")}
+    assert connections == {(PLANT, "i_meas", DETECTOR, "i_m"), (PLANT, "omega_meas", DETECTOR, "omega_m"),
+                           (PLANT, "a_meas", DETECTOR, "a_l"), (DETECTOR, "impact_feekf", PLANT, "stop")}
+    bound = {p.name: p.value for p in bound_parameters(ssp).parameters}  # also schema-validates
+    assert bound["plant.obstacle"] == 2 and bound["plant.x_obstacle"] == 1.2
+    assert bound["detector.mode"] == 1 and bound["detector.signature_file"] == "/x/sig.json"
+    assert root.find(f"{{{SSD_NS}}}DefaultExperiment").get("stopTime") == "20.0"
+    assert len(list(root.iter(f"{{{SSV_NS}}}ParameterSet"))) == 2
+
+
+def test_build_fmu_builds_the_ssp_from_the_dist_folder(fmu_dir, plant_fmu, native_fmu):
+    path = BUILDERS["ssp"](fmu_dir)
+    assert path == fmu_dir / "GateSystem.ssp" and zipfile.is_zipfile(path)
+
+
+@pytest.mark.parametrize("name", list(IMPACTS))
+def test_libcosim_and_fmpy_detect_at_the_time_of_the_project_master(fmu_dir, plant_fmu, native_fmu,
+                                                                     signature, reference, tmp_path,
+                                                                     name):
+    t_ref = reference[name]
+    t_stop = round(t_ref + 0.2, 3)
+    ssp = _ssp(fmu_dir, tmp_path, name, signature, t_stop, plant_fmu, native_fmu)
+    t_cosim = run_libcosim(ssp, t_stop)["feekf"]
+    t_fmpy = run_fmpy(ssp, t_stop)["feekf"]
+    print(f"{name}: GateSystem {t_ref:.4f} s, libcosim {t_cosim:.4f} s, fmpy {t_fmpy:.4f} s")
+    assert abs(t_cosim - t_ref) <= STEP_SIZE + 1e-9
+    assert abs(t_fmpy - t_ref) <= STEP_SIZE + 1e-9
