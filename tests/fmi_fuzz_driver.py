@@ -1,0 +1,216 @@
+"""Runs FMI call sequences on one FMU through fmpy's FMU2Slave and prints every status.
+
+Used by tests/test_fuzz.py in a subprocess, so that a crash (segfault, abort) or a hang of the FMU
+is seen by the test as a dead or silent child, not as a dead test session::
+
+    python tests/fmi_fuzz_driver.py < batch.json
+
+The batch is JSON: ``{"fmu": "path/to.fmu", "workdir": "folder", "sequences": [[op, ...], ...]}``.
+Each sequence is run on a fresh instance of the FMU (the shared library is loaded once per batch),
+in its own working directory ``workdir/seq<i>``, and ends with the instance freed; after an
+fmi2Fatal the sequence stops there (the standard allows no other call). An op is a list
+``[name, *args]``:
+
+=======================================  =====================================================
+``["instantiate"]``                      fmi2Instantiate with loggingOn (first op of a sequence)
+``["debug", on]``                        fmi2SetDebugLogging
+``["setup", start_time]``                fmi2SetupExperiment
+``["enter"]``, ``["exit"]``              fmi2Enter/ExitInitializationMode
+``["terminate"]``, ``["reset"]``         fmi2Terminate, fmi2Reset
+``["set", type, [vr...], [value...]]``   fmi2SetReal/Integer/Boolean/String
+``["get", type, [vr...]]``               fmi2GetReal/Integer/Boolean/String
+``["step", offset, h]``                  fmi2DoStep(now + offset, h); now is the start time plus
+                                         the steps that returned OK or Warning
+``["get_state", slot]``                  fmi2GetFMUstate into a slot (reuses a held state)
+``["set_state", slot]``                  fmi2SetFMUstate from a slot (NULL if empty)
+``["free_state", slot]``                 fmi2FreeFMUstate of a slot
+``["serialize", slot, blob]``            fmi2SerializedFMUstateSize + fmi2SerializeFMUstate
+``["deserialize", blob, slot]``          fmi2DeSerializeFMUstate of a blob into a slot
+``["garbage", nbytes, blob]``            puts nbytes of 0xA5 in a blob (a bogus serialised state)
+``["free"]``                             fmi2FreeInstance; ends the sequence
+=======================================  =====================================================
+
+Output, one JSON object per line, flushed: ``{"begin": i}`` before sequence i, then per op
+``{"s": i, "i": j, "op": name, "status": code, "log": [[status, message], ...]}`` with the FMI
+status (0 OK .. 4 Fatal; -1: the FMU returned no instance / NULL) and the messages the FMU logged
+during that call, and ``{"done": true}`` at the end. Non-finite numbers are written as NaN,
+Infinity, -Infinity (Python's json).
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import pathlib
+import sys
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE, fmi2FMUstate)
+
+
+class Driver:
+    def __init__(self, fmu: str):
+        md = read_model_description(fmu)
+        self.unzipdir = extract(fmu)
+        self.log: list = []
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
+                               modelIdentifier=md.coSimulation.modelIdentifier,
+                               instanceName="fuzz")
+        self.alive = False
+
+    def _logger(self, env, instance, status, category, message):
+        self.log.append([int(status), (message or b"").decode(errors="replace")])
+
+    # ------------------------------------------------------------------ one sequence
+    def run(self, index: int, ops: list) -> None:
+        self.states: dict = {}
+        self.blobs: dict = {}
+        self.now = 0.0
+        self.start = 0.0
+        self.saved_time: dict = {}
+        for j, op in enumerate(ops):
+            name, args = op[0], op[1:]
+            self.log = []
+            status = self.call(name, args)
+            print(json.dumps({"s": index, "i": j, "op": name, "status": status,
+                              "log": self.log}), flush=True)
+            # The sequence ends with fmi2FreeInstance, a failed instantiation, or fmi2Fatal
+            # (after which the standard allows no further call but freeing the instance).
+            if name == "free" or (name == "instantiate" and status != 0) or status == 4:
+                break
+        if self.alive:  # sequences always end with the instance freed
+            self._free()
+
+    def _free(self) -> None:
+        s = self.slave
+        for state in self.states.values():
+            if state:
+                try:
+                    s.fmi2FreeFMUstate(s.component, ctypes.byref(state))
+                except FMICallException:
+                    pass
+        self.states = {}
+        s.fmi2FreeInstance(s.component)
+        self.alive = False
+
+    def call(self, name: str, args: list) -> int:
+        try:
+            getattr(self, "op_" + name)(*args)
+        except FMICallException as error:
+            return int(error.status)
+        return 0
+
+    # ------------------------------------------------------------------ ops
+    def op_instantiate(self):
+        s = self.slave
+        s.component = s.fmi2Instantiate(b"fuzz", 1, s.guid.encode(),
+                                        pathlib.Path(self.unzipdir, "resources").as_uri().encode(),
+                                        ctypes.byref(self._callbacks), 0, 1)
+        if not s.component:
+            raise FMICallException("fmi2Instantiate", -1)
+        self.alive = True
+
+    def op_free(self):
+        self._free()
+
+    def op_debug(self, on):
+        self.slave.fmi2SetDebugLogging(self.slave.component, 1 if on else 0, 0, None)
+
+    def op_setup(self, start_time):
+        self.slave.setupExperiment(startTime=float(start_time))
+        self.start = self.now = float(start_time)
+
+    def op_enter(self):
+        self.slave.enterInitializationMode()
+
+    def op_exit(self):
+        self.slave.exitInitializationMode()
+
+    def op_terminate(self):
+        self.slave.terminate()
+
+    def op_reset(self):
+        self.slave.reset()
+        self.start = self.now = 0.0
+
+    def op_set(self, type_, vrs, values):
+        s = self.slave
+        if type_ == "Real":
+            s.setReal(vrs, [float(v) for v in values])
+        elif type_ == "Integer":
+            s.setInteger(vrs, [int(v) for v in values])
+        elif type_ == "Boolean":
+            s.setBoolean(vrs, [int(v) for v in values])
+        else:
+            s.setString(vrs, [str(v) for v in values])
+
+    def op_get(self, type_, vrs):
+        getattr(self.slave, "get" + type_)(vrs)
+
+    def op_step(self, offset, h):
+        self.slave.doStep(self.now + float(offset), float(h))
+        self.now = self.now + float(offset) + float(h)
+
+    def op_get_state(self, slot):
+        s = self.slave
+        state = self.states.get(slot) or fmi2FMUstate()
+        s.fmi2GetFMUstate(s.component, ctypes.byref(state))
+        self.states[slot] = state
+        self.saved_time[slot] = self.now
+
+    def op_set_state(self, slot):
+        s = self.slave
+        s.fmi2SetFMUstate(s.component, self.states.get(slot) or fmi2FMUstate())
+        self.now = self.saved_time.get(slot, self.now)
+
+    def op_free_state(self, slot):
+        s = self.slave
+        state = self.states.get(slot) or fmi2FMUstate()
+        s.fmi2FreeFMUstate(s.component, ctypes.byref(state))
+        self.states[slot] = state  # NULL after a successful free
+
+    def op_serialize(self, slot, blob):
+        self.blobs[blob] = self.slave.serializeFMUstate(self.states.get(slot) or fmi2FMUstate())
+        self.saved_time[("blob", blob)] = self.saved_time.get(slot, self.now)
+
+    def op_deserialize(self, blob, slot):
+        s = self.slave
+        data = self.blobs.get(blob, b"")
+        old = self.states.get(slot)
+        if old:  # the FMU allocates a new state: free the old one first, as a host would
+            s.fmi2FreeFMUstate(s.component, ctypes.byref(old))
+        state = fmi2FMUstate()
+        buffer = ctypes.create_string_buffer(data, size=max(len(data), 1))
+        s.fmi2DeSerializeFMUstate(s.component, buffer, len(data), ctypes.byref(state))
+        self.states[slot] = state
+        self.saved_time[slot] = self.saved_time.get(("blob", blob), self.now)
+
+    def op_garbage(self, nbytes, blob):
+        self.blobs[blob] = b"\xa5" * int(nbytes)
+        self.saved_time[("blob", blob)] = self.now
+
+
+def main() -> int:
+    batch = json.load(sys.stdin)
+    driver = Driver(batch["fmu"])
+    workdir = pathlib.Path(batch.get("workdir") or ".").resolve()
+    for index, ops in enumerate(batch["sequences"]):
+        # Each sequence in its own working directory: files an FMU writes there (the
+        # detector's signature) do not leak into the next sequence.
+        folder = workdir / f"seq{index}"
+        folder.mkdir(parents=True, exist_ok=True)
+        os.chdir(folder)
+        print(json.dumps({"begin": index}), flush=True)
+        driver.run(index, ops)
+    print(json.dumps({"done": True}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
