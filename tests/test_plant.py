@@ -3,6 +3,8 @@
 import math
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -381,3 +383,13 @@ def test_docs_parameter_table_is_generated_from_the_variable_table():
     from system.docs import DOCS, plant_table
 
     assert plant_table() in (DOCS / "plant.md").read_text(), "run: python -m system.docs"
+
+
+def test_build_without_a_compiler_fails_with_one_line(tmp_path, monkeypatch):
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no cc, gcc or clang on it
+    result = subprocess.run([sys.executable, "build_fmu.py", "plant"], capture_output=True, text=True,
+                            cwd=Path(__file__).resolve().parent.parent)
+    assert result.returncode == 1
+    assert result.stderr.strip() == ("build_fmu.py: error: no C compiler found: install gcc "
+                                     "(e.g. apt install gcc) or set CC")
