@@ -1,0 +1,209 @@
+"""tools/fmi2_host.c, a minimal C FMI host, compiled here with the system compiler: the native
+detector runs in it with an empty environment (env -i) and gives fmpy's outputs; so does the
+plant; and what the pythonfmu build needs in such a host is recorded as observed."""
+
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract
+
+from feekf_fmu import params
+from system.build import REPO, build_detector_native, find_compiler
+from system.detector_host import DetectorHost
+from system.fmu_host import FmuHost
+from system.scenario import Scenario
+from system.simulation import GateSystem
+
+HOST_SOURCE = REPO / "tools" / "fmi2_host.c"
+DETECTOR_OUTPUTS = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
+                    "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
+                    "t_detect_motor", "t_detect_inertial", "sensor_fault", "n_closings"]
+PLANT_OUTPUTS = ["i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "F_contact", "closed"]
+
+
+def compile_host(folder: Path) -> Path:
+    exe = folder / "fmi2_host"
+    subprocess.run([find_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
+                    "-I", str(REPO / "fmu_src" / "include"), "-o", str(exe), str(HOST_SOURCE),
+                    "-ldl"], check=True, capture_output=True, text=True)
+    return exe
+
+
+@pytest.fixture(scope="module")
+def host_exe(tmp_path_factory):
+    return compile_host(tmp_path_factory.mktemp("c_host"))
+
+
+@pytest.fixture(scope="module")
+def native_fmu(fmu_dir):
+    path = fmu_dir / "FeekfDetectorNative.fmu"
+    return path if path.exists() else build_detector_native(fmu_dir)
+
+
+@pytest.fixture(scope="module")
+def unzipped(tmp_path_factory):
+    folders = []
+
+    def unzip(fmu):
+        folder = extract(str(fmu), unzipdir=str(tmp_path_factory.mktemp(Path(fmu).stem)))
+        folders.append(folder)
+        return Path(folder)
+
+    yield unzip
+
+
+@pytest.fixture(scope="module")
+def traces(plant_fmu):
+    """Sensor traces of 3 impact-free closings and one soft impact."""
+    out = []
+    with GateSystem(plant_fmu) as system:
+        for scenario in [Scenario(impact="none", seed=s) for s in (41, 42, 43)] + [
+                Scenario(impact="soft", seed=44, x_obstacle=1.2, after_contact=0.3)]:
+            r = system.run(scenario)
+            out.append(np.column_stack([r["i_meas"], r["omega_meas"], r["a_meas"]]))
+    return out
+
+
+def write_inputs(path: Path, names, values, step=1e-3) -> Path:
+    with open(path, "w") as f:
+        f.write(",".join(["time", *names]) + "\n")
+        for k, row in enumerate(values):
+            f.write(",".join([repr(k * step), *(repr(float(x)) for x in row)]) + "\n")
+    return path
+
+
+def run_host(exe, fmu_dir, inputs, sets=(), outputs=None, env=None, timeout=60):
+    command = [str(exe), str(fmu_dir), str(inputs)]
+    for name, value in sets:
+        command += ["--set", f"{name}={value}"]
+    if outputs:
+        command += ["--outputs", ",".join(outputs)]
+    if env is not None:
+        command = ["env", "-i", *(f"{k}={v}" for k, v in env.items()), *command]
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout)
+
+
+def parse_csv(text):
+    lines = text.strip().splitlines()
+    return lines[0].split(","), np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+
+
+@pytest.fixture(scope="module")
+def small_signature(native_fmu, traces, tmp_path_factory):
+    """A native signature of 3 closings (armed with n_min = 3), learned through fmpy."""
+    path = tmp_path_factory.mktemp("host_sig") / "sig3.json"
+    with DetectorHost(native_fmu, "learn3") as host:
+        for trace in traces[:3]:
+            host.run_closing(*trace.T.tolist(), mode=params.MODE_LEARN, signature_file=str(path))
+    return path
+
+
+def fmpy_detector_rows(fmu, trace, **parameters):
+    with DetectorHost(fmu, "fmpy") as host:
+        reals = [n for n in DETECTOR_OUTPUTS if host.variables[n].type == "Real"]
+        out = host.run_closing(*trace.T.tolist(), record=reals, terminate=False, **parameters)
+        final = host.outputs()
+        host.terminate()
+        return out, final, reals
+
+
+def test_native_detector_learns_in_the_c_host_with_an_empty_environment_like_in_fmpy(
+        host_exe, native_fmu, unzipped, traces, tmp_path):
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0])
+    sig_host, sig_fmpy = tmp_path / "host.json", tmp_path / "fmpy.json"
+    res = run_host(host_exe, unzipped(native_fmu), inputs,
+                   [("mode", 0), ("signature_file", sig_host)], DETECTOR_OUTPUTS, env={})
+    assert res.returncode == 0, res.stderr
+    header, rows = parse_csv(res.stdout)
+    assert header == ["time", *DETECTOR_OUTPUTS] and len(rows) == len(traces[0]) + 1
+    out, final, reals = fmpy_detector_rows(native_fmu, traces[0], mode=0,
+                                           signature_file=str(sig_fmpy))
+    for name in reals:
+        np.testing.assert_array_equal(rows[1:, header.index(name)], out[name], err_msg=name)
+    # the same binary in two hosts: the same signature file, byte for byte
+    assert sig_host.read_text() == sig_fmpy.read_text()
+
+
+def test_native_detector_detects_in_the_c_host_like_in_fmpy(host_exe, native_fmu, unzipped,
+                                                            traces, small_signature, tmp_path):
+    impact = traces[3]
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], impact)
+    sets = [("mode", 1), ("n_min", 3), ("signature_file", small_signature)]
+    res = run_host(host_exe, unzipped(native_fmu), inputs, sets, DETECTOR_OUTPUTS, env={})
+    assert res.returncode == 0, res.stderr
+    header, rows = parse_csv(res.stdout)
+    out, final, reals = fmpy_detector_rows(native_fmu, impact, mode=1, n_min=3,
+                                           signature_file=str(small_signature))
+    for name in reals:
+        np.testing.assert_array_equal(rows[1:, header.index(name)], out[name], err_msg=name)
+    last = dict(zip(header, rows[-1]))
+    assert last["impact_feekf"] == 1 and last["t_detect_feekf"] == final["t_detect_feekf"] > 0
+    assert not np.isnan(rows[1:, header.index("threshold_feekf")]).all()  # armed
+
+
+def test_a_bad_signature_file_stops_the_c_host_with_the_fmus_message(host_exe, native_fmu,
+                                                                     unzipped, traces, tmp_path):
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:10])
+    missing = tmp_path / "missing.json"
+    res = run_host(host_exe, unzipped(native_fmu), inputs,
+                   [("mode", 1), ("signature_file", missing)], env={})
+    assert res.returncode == 1
+    assert f"signature file '{missing}' does not exist" in res.stderr
+    assert "fmi2ExitInitializationMode failed" in res.stderr
+
+
+def test_plant_runs_in_the_c_host_like_in_fmpy(host_exe, plant_fmu, unzipped, tmp_path):
+    n = 3000
+    stop = np.zeros((n, 1))
+    stop[2000:] = 1  # the stop input from 2 s on
+    inputs = write_inputs(tmp_path / "plant.csv", ["stop"], stop)
+    sets = [("seed", 7), ("obstacle", 1), ("x_obstacle", 0.25)]
+    res = run_host(host_exe, unzipped(plant_fmu), inputs, sets, PLANT_OUTPUTS, env={})
+    assert res.returncode == 0, res.stderr
+    header, rows = parse_csv(res.stdout)
+    with FmuHost(plant_fmu, "plant") as plant:
+        plant.start(dict(sets))
+        expected = [[plant.get(name) for name in PLANT_OUTPUTS]]
+        for k in range(n):
+            plant.set(stop=bool(stop[k, 0]))
+            plant.step(1e-3)
+            expected.append([plant.get(name) for name in PLANT_OUTPUTS])
+    np.testing.assert_array_equal(rows[:, 1:], np.array(expected, float))
+    assert rows[:, header.index("F_contact")].max() > 0  # the obstacle was reached
+
+
+def test_pythonfmu_build_needs_libpython_in_a_plain_c_host(host_exe, detector_fmu, unzipped,
+                                                           traces, tmp_path):
+    """What the pythonfmu build needs in a host that is not a Python process, as observed.
+
+    Without libpython in the process the binary does not even load (it leaves the Python C API
+    symbols to the host). With libpython preloaded it runs; the probe records the exit status
+    but asserts only what is deterministic: the rows printed (and flushed) before fmi2Terminate.
+    """
+    folder = unzipped(detector_fmu)
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:2000])
+    sig = tmp_path / "py.json"
+    sets = [("mode", 0), ("signature_file", sig)]
+    bare = run_host(host_exe, folder, inputs, sets, ["c_hat"], env={})
+    assert bare.returncode == 1
+    assert "undefined symbol: _Py" in bare.stderr
+
+    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
+    if not libpython.exists():
+        pytest.skip(f"this Python has no shared libpython ({libpython})")
+    env = {"LD_PRELOAD": str(libpython), "PYTHONHOME": sys.base_prefix}
+    preloaded = run_host(host_exe, folder, inputs, sets, ["c_hat"], env=env, timeout=120)
+    print(f"pythonfmu build in the C host with LD_PRELOAD={libpython}: exit status "
+          f"{preloaded.returncode}")
+    _, rows = parse_csv(preloaded.stdout)
+    assert len(rows) == 2001
+    with DetectorHost(detector_fmu, "py") as host:
+        out = host.run_closing(*traces[0][:2000].T.tolist(), record=["c_hat"], mode=0,
+                               signature_file=str(tmp_path / "py_fmpy.json"))
+    np.testing.assert_array_equal(rows[1:, 1], out["c_hat"])
