@@ -1,0 +1,192 @@
+"""Sensor faults injected in GatePlant (fault_kind) on impact-free closings: what the detector does.
+
+The detector (FeekfDetector.fmu, defaults) learns a signature on 15 clean closings, then runs in
+detect mode on impact-free closings with one injected fault each. Required of every fault: the
+closing still completes, and no false impact, whether the detector flags the sensor fault (it
+does when an input is non-finite or implausible) or rides through it (graceful degradation).
+
+The tables of docs/reliability.md are printed by (about 15 s each)::
+
+    python tests/test_sensor_faults.py [dist/GatePlant.fmu dist/FeekfDetector.fmu]
+    python tests/test_sensor_faults.py --scan      # amplitude scans of spikes and glitches
+"""
+from __future__ import annotations
+
+import math
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+if __name__ == "__main__":  # run as a script from the repository root
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from system.plant import FAULTS
+from system.scenario import Scenario
+from system.simulation import FLAGS, GateSystem
+
+LEARN_SEEDS = range(100, 115)     # 15 learning closings, as the campaign (n_min = 15)
+FAULT_SEEDS = (501, 502)          # impact-free closings per fault
+DETECT = 1
+
+#: Each injected fault: plant parameters (docs/plant.md) and what it models.
+CASES = {
+    "none": ({}, "no fault (reference)"),
+    "accel_dropout": ({"fault_kind": FAULTS["accel_dropout"], "fault_time": 5.0,
+                       "fault_duration": 1.0}, "a_meas = 0 for 1 s from t = 5 s (cruise)"),
+    "accel_stuck": ({"fault_kind": FAULTS["accel_stuck"], "fault_time": 5.0,
+                     "fault_duration": 1.0}, "a_meas frozen for 1 s from t = 5 s"),
+    "accel_saturation": ({"fault_kind": FAULTS["accel_saturation"], "fault_time": 0.0,
+                          "fault_duration": 30.0, "accel_range": 0.2},
+                         "a_meas clipped to +-0.2 m/s2 the whole closing (ramp-up is 0.4 m/s2)"),
+    "current_spikes": ({"fault_kind": FAULTS["current_spikes"], "fault_time": 3.0,
+                        "fault_duration": 4.0, "fault_period": 0.5, "current_spike": 20.0},
+                       "+20 A on i_meas, one sample every 0.5 s from t = 3 s to 7 s (8 spikes)"),
+    "current_spike_absurd": ({"fault_kind": FAULTS["current_spikes"], "fault_time": 5.0,
+                              "fault_duration": 0.001, "current_spike": 5000.0},
+                             "one +5 kA sample on i_meas at t = 5 s (beyond the 1 kA limit)"),
+    "resolver_glitch": ({"fault_kind": FAULTS["resolver_glitch"], "fault_time": 5.0,
+                         "resolver_glitch": 0.5},
+                        "resolver angle jumps by 0.5 rad at t = 5 s: one 500 rad/s speed spike"),
+    "lost_sample": ({"fault_kind": FAULTS["lost_sample"], "fault_time": 5.0,
+                     "fault_duration": 2.0, "fault_period": 0.1},
+                    "every sensor output holds its previous value, one sample every 0.1 s "
+                    "from t = 5 s to 7 s (20 lost samples)"),
+}
+
+
+@dataclass
+class Outcome:
+    fault: str
+    seed: int
+    sensor_fault: bool
+    impacts: dict           # method -> flag raised
+    margin: float           # min over armed samples of threshold_feekf - c_hat [N.s/m]
+    closed: bool
+    warnings: int
+
+
+def learn(system: GateSystem, signature: Path) -> None:
+    for seed in LEARN_SEEDS:
+        system.run(Scenario(impact="none", seed=seed),
+                   {"mode": 0, "signature_file": str(signature)})
+
+
+def run_fault(system: GateSystem, signature: Path, fault: str, seed: int) -> Outcome:
+    plant_values, _ = CASES[fault]
+    det = system.detector
+    start = len(det.messages)
+    r = system.run(Scenario(impact="none", seed=seed, plant=dict(plant_values)),
+                   {"mode": DETECT, "signature_file": str(signature)})
+    armed = np.isfinite(r["threshold_feekf"]) & (r["v_true"] > 0.05)
+    flagged = bool(det.get("sensor_fault"))
+    if flagged:
+        # After a sensor fault the detector stops detecting for the rest of the closing and
+        # holds threshold_feekf: the margin is measured before the fault.
+        armed &= r["time"] < plant_values.get("fault_time", math.inf)
+    margin = float(np.min(r["threshold_feekf"][armed] - r["c_hat"][armed])) if armed.any() \
+        else math.nan
+    warnings = sum(1 for status, _, _ in det.messages[start:] if status == "Warning")
+    return Outcome(fault, seed, flagged,
+                   {m: bool(r[flag][-1] > 0.5) for m, flag in FLAGS.items()}, margin,
+                   bool(system.plant.get("closed")), warnings)
+
+
+def fault_outcomes(plant_fmu, detector_fmu, folder: Path) -> list[Outcome]:
+    signature = folder / "signature.json"
+    with GateSystem(plant_fmu, detector_fmu) as system:
+        learn(system, signature)
+        return [run_fault(system, signature, fault, seed)
+                for fault in CASES for seed in FAULT_SEEDS]
+
+
+def markdown_table(outcomes: list[Outcome]) -> str:
+    rows = ["| fault | injected | seed | sensor_fault | false impact FEEKF / motor / inertial "
+            "| min margin thr - c_hat [N.s/m] | closed |",
+            "|---|---|---|---|---|---|---|"]
+    for o in outcomes:
+        flags = " / ".join("yes" if o.impacts[m] else "no" for m in ("feekf", "motor", "inertial"))
+        rows.append(f"| {o.fault} | {CASES[o.fault][1]} | {o.seed} | "
+                    f"{'yes' if o.sensor_fault else 'no'} | {flags} | {o.margin:.0f} | "
+                    f"{'yes' if o.closed else 'no'} |")
+    return "\n".join(rows) + "\n"
+
+
+# ----------------------------------------------------------------------------- tests
+
+@pytest.fixture(scope="module")
+def outcomes(plant_fmu, detector_fmu, tmp_path_factory):
+    return {(o.fault, o.seed): o
+            for o in fault_outcomes(plant_fmu, detector_fmu, tmp_path_factory.mktemp("faults"))}
+
+
+#: Faults that do raise a false FEEKF impact with the current detector (feekf_fmu/, not changed
+#: here): recorded in docs/reliability.md with their numbers. strict: an XPASS fails the run, so
+#: the docs are updated when the detector learns to ride through them.
+KNOWN_FALSE_IMPACTS = {
+    "current_spikes": "a single +20 A sample moves c_hat 320-410 N.s/m over the threshold for "
+                      "more than the 5-sample debounce; |i| < 1 kA is not flagged as a fault",
+    "resolver_glitch": "a 500 rad/s one-sample speed spike (below the 1e4 rad/s plausibility "
+                       "limit) moves c_hat about 4700 N.s/m over the threshold",
+}
+
+
+@pytest.mark.parametrize("fault", [
+    pytest.param(f, marks=pytest.mark.xfail(strict=True, reason=KNOWN_FALSE_IMPACTS[f]))
+    if f in KNOWN_FALSE_IMPACTS else f for f in CASES])
+def test_injected_sensor_fault_raises_no_false_impact(outcomes, fault):
+    for seed in FAULT_SEEDS:
+        o = outcomes[(fault, seed)]
+        assert o.closed, f"{fault}, seed {seed}: the gate did not close"
+        assert not o.impacts["feekf"], f"{fault}, seed {seed}: false FEEKF impact, {o}"
+
+
+def test_implausible_current_is_flagged_as_a_sensor_fault_with_a_warning(outcomes):
+    for seed in FAULT_SEEDS:
+        o = outcomes[("current_spike_absurd", seed)]
+        assert o.sensor_fault and o.warnings >= 1, o
+
+
+def test_reference_closing_without_fault_is_clean(outcomes):
+    for seed in FAULT_SEEDS:
+        o = outcomes[("none", seed)]
+        assert not o.sensor_fault and not any(o.impacts.values()) and o.margin > 0, o
+
+
+#: Amplitude scans (``--scan``): the largest fault that still raises no false FEEKF impact.
+SCANS = {
+    "current_spikes": ("current_spike", [2.0, 5.0, 10.0, 15.0, 20.0, 50.0]),
+    "resolver_glitch": ("resolver_glitch", [0.02, 0.05, 0.1, 0.2, 0.5]),
+}
+
+
+def scan(plant_fmu, detector_fmu, folder: Path, seed: int = FAULT_SEEDS[0]) -> str:
+    signature = folder / "signature.json"
+    rows = ["| fault | amplitude | sensor_fault | false impact FEEKF / motor / inertial | "
+            "min margin [N.s/m] |", "|---|---|---|---|---|"]
+    with GateSystem(plant_fmu, detector_fmu) as system:
+        learn(system, signature)
+        for fault, (name, amplitudes) in SCANS.items():
+            base = dict(CASES[fault][0])
+            for amplitude in amplitudes:
+                CASES["scan"] = ({**base, name: amplitude}, "")
+                o = run_fault(system, signature, "scan", seed)
+                flags = " / ".join("yes" if o.impacts[m] else "no"
+                                   for m in ("feekf", "motor", "inertial"))
+                rows.append(f"| {fault} | {name} = {amplitude:g} | "
+                            f"{'yes' if o.sensor_fault else 'no'} | {flags} | {o.margin:.0f} |")
+    return "\n".join(rows) + "\n"
+
+
+if __name__ == "__main__":
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    plant = args[0] if args else "dist/GatePlant.fmu"
+    detector = args[1] if len(args) > 1 else "dist/FeekfDetector.fmu"
+    with tempfile.TemporaryDirectory() as tmp:
+        if "--scan" in sys.argv:
+            print(scan(plant, detector, Path(tmp)), end="")
+        else:
+            print(markdown_table(fault_outcomes(plant, detector, Path(tmp))), end="")
