@@ -1,0 +1,59 @@
+"""Long runs, short version: 200 instantiate/reset/free cycles of each FMU in one process.
+
+Each FMU runs in its own subprocess (``bench/long_runs.py --json``), so a crash is a failed test,
+and the resident set size must not grow by more than MAX_GROWTH_KB from the end of the 50-cycle
+warm-up to the end. The 2,000-cycle figures are in docs/reliability.md
+(``python bench/long_runs.py``).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SCRIPT = REPO / "bench" / "long_runs.py"
+CYCLES = 200
+MAX_GROWTH_KB = 1024   # over 150 cycles after the warm-up: < 7 kB per cycle
+
+#: Measured leaks that are not ours to fix here (the detector's code is owned elsewhere).
+KNOWN_LEAKS = {
+    ("detector", "instance"): "pythonfmu 0.7: every fmi2Instantiate/fmi2FreeInstance cycle of "
+                              "FeekfDetector.fmu keeps about 40 kB (docs/reliability.md)",
+}
+
+
+def _native(request):
+    try:
+        return Path(request.getfixturevalue("native_detector_fmu"))
+    except pytest.FixtureLookupError:
+        candidate = REPO / "dist" / "FeekfDetectorNative.fmu"
+        return candidate if candidate.exists() else None
+
+
+def run(fmu: Path, kind: str) -> dict:
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--json", "--cycles", str(CYCLES),
+                           "--kind", kind, str(fmu)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, f"{fmu.name}, {kind} cycles: exit code {proc.returncode}\n" \
+                                 f"{proc.stderr[-2000:]}"
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+@pytest.mark.parametrize("kind", ["reset", "instance"])
+@pytest.mark.parametrize("which", ["plant", "detector", "native"])
+def test_many_cycles_neither_crash_nor_grow_memory(request, which, kind):
+    if which == "native":
+        fmu = _native(request)
+        if fmu is None:
+            pytest.skip("no FeekfDetectorNative.fmu (fixture native_detector_fmu or dist/)")
+    else:
+        fmu = request.getfixturevalue(f"{which}_fmu")
+    if (which, kind) in KNOWN_LEAKS:
+        request.applymarker(pytest.mark.xfail(strict=True, reason=KNOWN_LEAKS[(which, kind)]))
+    result = run(fmu, kind)
+    assert result["cycles"] == CYCLES
+    assert result["growth_kb"] < MAX_GROWTH_KB, result
