@@ -172,10 +172,13 @@ def test_detect_outputs_equal_sample_for_sample(native_fmu, detector_fmu, closin
     for name in RECORD:
         assert_close(nat[name], py[name], name)
     assert {k: nat[k] for k in FINAL} == {k: py[k] for k in FINAL}
-    if index >= 2:  # an impact: the FEEKF flags it, shortly after the contact
-        assert nat["impact_feekf"] and 0 < nat["t_detect_feekf"] - closing[3] < 0.1
-    else:
+    if index < 2:
         assert not (nat["impact_feekf"] or nat["impact_motor"] or nat["impact_inertial"])
+    else:  # an impact: the FEEKF flags it, shortly after the contact
+        assert nat["impact_feekf"] and 0 < nat["t_detect_feekf"] - closing[3] < 0.1
+    if index == 3:  # the soft impact: the FEEKF first (the Python build's end-to-end test)
+        for other in ("t_detect_motor", "t_detect_inertial"):
+            assert nat[other] < 0 or nat["t_detect_feekf"] <= nat[other]
 
 
 def test_each_build_reads_the_other_builds_signature_file(native_fmu, detector_fmu, closings,
@@ -243,6 +246,9 @@ def _bad_files(tmp_path, good):
     p = tmp_path / "params.json"
     p.write_text(json.dumps({**d, "parameters": {**d["parameters"], "J": 650.0}}))
     cases["parameters"] = (p, "learned with other parameters: J=650")
+    p = tmp_path / "indented.json"  # leading whitespace and indentation are still JSON
+    p.write_text("\n  " + json.dumps({**d, "format_version": 3}, indent=1))
+    cases["indented"] = (p, "format_version 3")
     p = tmp_path / "lengths.json"
     bad = json.loads(json.dumps(d))
     bad["signals"]["motor"]["S"] = bad["signals"]["motor"]["S"][:-1]
@@ -252,7 +258,7 @@ def _bad_files(tmp_path, good):
 
 
 @pytest.mark.parametrize("case", ["missing", "corrupt", "version", "format", "parameters",
-                                  "lengths"])
+                                  "indented", "lengths"])
 def test_bad_signature_file_in_detect_mode_fails_initialisation_naming_file_and_problem(
         native_fmu, learned, tmp_path, case):
     path, problem = _bad_files(tmp_path, learned["files"]["native"])[case]
@@ -321,3 +327,36 @@ def test_state_restore_and_serialisation_replay_identically(native_fmu, closings
         host.slave.freeFMUstate(state)
         host.slave.freeFMUstate(restored)
         assert 4e6 < len(blob) < 5e6  # the flat ModelData with its 30 000-sample arrays
+
+
+def test_two_instances_in_one_process_are_independent(native_fmu, closings, learned):
+    sig = str(learned["files"]["native"])
+    a, b = DetectorHost(native_fmu, "a"), DetectorHost(native_fmu, "b")
+    try:
+        a.start(mode=params.MODE_DETECT, signature_file=sig)
+        b.start(mode=params.MODE_DETECT, signature_file=sig)
+        (ia, wa, aa, _), (ib, wb, ab, _) = closings["detect"][0], closings["detect"][2]
+        wa_, wb_ = a.real_writer(["i_m", "omega_m", "a_l"]), b.real_writer(["i_m", "omega_m", "a_l"])
+        sa, sb = a.stepper(), b.stepper()
+        for k in range(min(len(ia), len(ib))):
+            wa_((ia[k], wa[k], aa[k]))
+            sa(k * 1e-3, 1e-3)
+            wb_((ib[k], wb[k], ab[k]))
+            sb(k * 1e-3, 1e-3)
+        assert not a.get("impact_feekf") and b.get("impact_feekf")
+        alone = run_detect(native_fmu, closings["detect"][2], sig, "alone")
+        assert b.get("t_detect_feekf") == alone["t_detect_feekf"]
+    finally:
+        a.close()
+        b.close()
+
+
+def test_fmpy_simulate_with_the_defaults_learns_into_the_working_directory(native_fmu, tmp_path,
+                                                                           monkeypatch):
+    from fmpy import simulate_fmu
+
+    monkeypatch.chdir(tmp_path)
+    result = simulate_fmu(str(native_fmu))
+    assert result["time"][-1] == pytest.approx(20.0)
+    saved = json.loads((tmp_path / "feekf_signature.json").read_text())
+    assert saved["n_closings"] == 1 and saved["format"] == "feekf-signature"

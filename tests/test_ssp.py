@@ -57,7 +57,8 @@ def _ssp(fmu_dir, tmp_path, name, signature, t_stop, plant_fmu, native_fmu):
 
 def test_ssp_holds_both_fmus_the_connections_and_the_scenario_bindings(fmu_dir, plant_fmu,
                                                                         native_fmu, tmp_path):
-    ssp = build_ssp(fmu_dir, IMPACTS["soft"], {"mode": 1, "signature_file": "/x/sig.json"},
+    ssp = build_ssp(fmu_dir, IMPACTS["soft"],
+                    {"mode": 1, "signature_file": "/x/sig.json", "use_accelerometer": False},
                     target=tmp_path / "g.ssp", plant_fmu=plant_fmu, detector_fmu=native_fmu)
     with zipfile.ZipFile(ssp) as zf:
         assert sorted(zf.namelist()) == ["SystemStructure.ssd", "resources/FeekfDetectorNative.fmu",
@@ -70,6 +71,7 @@ def test_ssp_holds_both_fmus_the_connections_and_the_scenario_bindings(fmu_dir, 
     bound = {p.name: p.value for p in bound_parameters(ssp).parameters}  # also schema-validates
     assert bound["plant.obstacle"] == 2 and bound["plant.x_obstacle"] == 1.2
     assert bound["detector.mode"] == 1 and bound["detector.signature_file"] == "/x/sig.json"
+    assert bound["detector.use_accelerometer"] is False  # typed: fmpy alone would set "false" true
     assert root.find(f"{{{SSD_NS}}}DefaultExperiment").get("stopTime") == "20.0"
     assert len(list(root.iter(f"{{{SSV_NS}}}ParameterSet"))) == 2
 

@@ -434,13 +434,14 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
     j.p = text;
     ws(&j);
     Top top = {0};
-    if (kind_at(&j) == V_OBJECT) members(&j, top_member, &top);
+    int is_object = kind_at(&j) == V_OBJECT;
+    if (is_object) members(&j, top_member, &top);
     char format[64] = "";
     if (top.format) {
         j.p = top.format;
         if (kind_at(&j) == V_STRING) string(&j, format, sizeof format);
     }
-    if (kind_at(&(Json){text, text + size, text, ""}) != V_OBJECT || strcmp(format, FEEKF_FORMAT_NAME)) {
+    if (!is_object || strcmp(format, FEEKF_FORMAT_NAME)) {
         set_error(error, error_size, "signature file '%s' is not a %s file", path, FEEKF_FORMAT_NAME);
         goto fail;
     }
