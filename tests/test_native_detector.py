@@ -249,6 +249,12 @@ def _bad_files(tmp_path, good):
     p = tmp_path / "indented.json"  # leading whitespace and indentation are still JSON
     p.write_text("\n  " + json.dumps({**d, "format_version": 3}, indent=1))
     cases["indented"] = (p, "format_version 3")
+    p = tmp_path / "too_long.json"
+    n = 30001  # one more than FEEKF_MAX_SAMPLES
+    long = {**d, "signals": {name: {c: [1.0] * n for c in ("W", "V2", "mean", "S")}
+                             for name in SIGNALS}}
+    p.write_text(json.dumps(long))
+    cases["too_long"] = (p, "longer than the 30000 samples")
     p = tmp_path / "lengths.json"
     bad = json.loads(json.dumps(d))
     bad["signals"]["motor"]["S"] = bad["signals"]["motor"]["S"][:-1]
@@ -258,7 +264,7 @@ def _bad_files(tmp_path, good):
 
 
 @pytest.mark.parametrize("case", ["missing", "corrupt", "version", "format", "parameters",
-                                  "indented", "lengths"])
+                                  "indented", "too_long", "lengths"])
 def test_bad_signature_file_in_detect_mode_fails_initialisation_naming_file_and_problem(
         native_fmu, learned, tmp_path, case):
     path, problem = _bad_files(tmp_path, learned["files"]["native"])[case]
@@ -360,3 +366,13 @@ def test_fmpy_simulate_with_the_defaults_learns_into_the_working_directory(nativ
     assert result["time"][-1] == pytest.approx(20.0)
     saved = json.loads((tmp_path / "feekf_signature.json").read_text())
     assert saved["n_closings"] == 1 and saved["format"] == "feekf-signature"
+
+
+def test_a_closing_longer_than_the_buffers_is_processed_but_not_learned(native_fmu, tmp_path):
+    n = 30010  # FEEKF_MAX_SAMPLES = 30 000
+    path = tmp_path / "sig.json"
+    with DetectorHost(native_fmu, "long") as host:
+        out = host.run_closing([0.0] * n, [0.0] * n, [0.0] * n, mode=0, signature_file=str(path))
+        assert not out["sensor_fault"] and not out["impact_feekf"]
+        assert any("longer than 30000 samples" in m for _, m in host.log)
+    assert not path.exists()
