@@ -80,7 +80,8 @@ def main() -> int:
             for seed in range(700, 700 + params.N_MIN):
                 system.run(Scenario(impact="none", seed=seed),
                            {"mode": params.MODE_LEARN, "signature_file": str(sig)})
-            r = system.run(Scenario(impact="none", seed=800))
+            r = system.run(Scenario(impact="none", seed=800),
+                           {"mode": params.MODE_DETECT, "signature_file": str(sig)})
         trace = (r["i_meas"].tolist(), r["omega_meas"].tolist(), r["a_meas"].tolist())
         n = len(trace[0])
         csv = tmp / "in.csv"
