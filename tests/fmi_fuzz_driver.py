@@ -5,10 +5,12 @@ is seen by the test as a dead or silent child, not as a dead test session::
 
     python tests/fmi_fuzz_driver.py < batch.json
 
-The batch is JSON: ``{"fmu": "path/to.fmu", "workdir": "folder", "sequences": [[op, ...], ...]}``.
+The batch is JSON: ``{"fmu": "path/to.fmu", "workdir": "folder", "sequences": [[op, ...], ...]}``
+(``workdir`` defaults to a new temporary folder).
 Each sequence is run on a fresh instance of the FMU (the shared library is loaded once per batch),
 in its own working directory ``workdir/seq<i>``, and ends with the instance freed; after an
-fmi2Fatal the sequence stops there (the standard allows no other call). An op is a list
+fmi2Fatal the sequence stops there (the standard allows no other call), unless the batch says
+``"continue_after_fatal": true`` (to reproduce what a careless host does). An op is a list
 ``[name, *args]``:
 
 =======================================  =====================================================
@@ -27,6 +29,7 @@ fmi2Fatal the sequence stops there (the standard allows no other call). An op is
 ``["serialize", slot, blob]``            fmi2SerializedFMUstateSize + fmi2SerializeFMUstate
 ``["deserialize", blob, slot]``          fmi2DeSerializeFMUstate of a blob into a slot
 ``["garbage", nbytes, blob]``            puts nbytes of 0xA5 in a blob (a bogus serialised state)
+``["null", function]``                   fmi2<function> with NULL arrays / out-pointers (C FMUs)
 ``["free"]``                             fmi2FreeInstance; ends the sequence
 =======================================  =====================================================
 
@@ -43,6 +46,7 @@ import json
 import os
 import pathlib
 import sys
+import tempfile
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
@@ -63,6 +67,7 @@ class Driver:
                                modelIdentifier=md.coSimulation.modelIdentifier,
                                instanceName="fuzz")
         self.alive = False
+        self.continue_after_fatal = False
 
     def _logger(self, env, instance, status, category, message):
         self.log.append([int(status), (message or b"").decode(errors="replace")])
@@ -82,7 +87,8 @@ class Driver:
                               "log": self.log}), flush=True)
             # The sequence ends with fmi2FreeInstance, a failed instantiation, or fmi2Fatal
             # (after which the standard allows no further call but freeing the instance).
-            if name == "free" or (name == "instantiate" and status != 0) or status == 4:
+            if name == "free" or (name == "instantiate" and status != 0) or \
+                    (status == 4 and not self.continue_after_fatal):
                 break
         if self.alive:  # sequences always end with the instance freed
             self._free()
@@ -191,6 +197,21 @@ class Driver:
         self.states[slot] = state
         self.saved_time[slot] = self.saved_time.get(("blob", blob), self.now)
 
+    def op_null(self, function):
+        """An FMI function called with NULL where it needs an array or an out-pointer."""
+        s, c = self.slave, self.slave.component
+        if function in ("GetReal", "SetReal", "GetInteger", "SetInteger", "GetBoolean",
+                        "SetBoolean", "GetString", "SetString"):
+            getattr(s, "fmi2" + function)(c, None, 1, None)
+        elif function == "GetFMUstate":
+            s.fmi2GetFMUstate(c, None)
+        elif function == "SerializedFMUstateSize":
+            s.fmi2SerializedFMUstateSize(c, fmi2FMUstate(), None)
+        elif function == "DeSerializeFMUstate":
+            s.fmi2DeSerializeFMUstate(c, None, 16, None)
+        else:
+            raise ValueError(function)
+
     def op_garbage(self, nbytes, blob):
         self.blobs[blob] = b"\xa5" * int(nbytes)
         self.saved_time[("blob", blob)] = self.now
@@ -199,7 +220,8 @@ class Driver:
 def main() -> int:
     batch = json.load(sys.stdin)
     driver = Driver(batch["fmu"])
-    workdir = pathlib.Path(batch.get("workdir") or ".").resolve()
+    driver.continue_after_fatal = bool(batch.get("continue_after_fatal"))
+    workdir = pathlib.Path(batch.get("workdir") or tempfile.mkdtemp(prefix="fuzz-")).resolve()
     for index, ops in enumerate(batch["sequences"]):
         # Each sequence in its own working directory: files an FMU writes there (the
         # detector's signature) do not leak into the next sequence.

@@ -74,6 +74,7 @@ class Target:
     name: str
     path: Path
     strict: bool                  # illegal calls must return Error/Discard; Fatal is a failure
+    null_pointers: bool = True    # also call with NULL arrays and out-pointers
     variables: list = field(default_factory=list)
     step: float = 1e-3
 
@@ -88,13 +89,17 @@ class Target:
 
 
 def _native_fmu(request) -> Path | None:
-    """The native C detector if the session provides it (fixture) or dist/ holds it."""
+    """The native C detector: the session's fixture if conftest has one, else built from the
+    current sources when system.build can (into a temporary folder), else dist/'s; None if none."""
     try:
         return Path(request.getfixturevalue("native_detector_fmu"))
     except pytest.FixtureLookupError:
         pass
-    except Exception as error:  # the fixture exists but could not build it
-        pytest.skip(f"native detector not buildable: {error}")
+    from system import build
+    if hasattr(build, "build_detector_native"):
+        folder = request.getfixturevalue("fmu_dir")
+        target = folder / "FeekfDetectorNative.fmu"
+        return target if target.exists() else build.build_detector_native(folder)
     candidate = REPO / "dist" / "FeekfDetectorNative.fmu"
     return candidate if candidate.exists() else None
 
@@ -104,8 +109,9 @@ def target(request) -> Target:
     if request.param == "plant":
         return Target("GatePlant", request.getfixturevalue("plant_fmu"), strict=True)
     if request.param == "detector":
+        # pythonfmu's C++ wrapper dereferences the arrays it is given: NULL is not fuzzed there.
         return Target("FeekfDetector (pythonfmu)", request.getfixturevalue("detector_fmu"),
-                      strict=False)
+                      strict=False, null_pointers=False)
     path = _native_fmu(request)
     if path is None:
         pytest.skip("no FeekfDetectorNative.fmu (fixture native_detector_fmu or dist/)")
@@ -181,6 +187,8 @@ class Oracle:
             return "legal"
         legal_everywhere = all(s in ALLOWED.get(name, ALL_STATES) for s in P)
         legal_somewhere = any(s in ALLOWED.get(name, ALL_STATES) for s in P)
+        if name == "null":
+            return "illegal"
         if name == "set":
             type_, vrs, values = args
             verdicts = []
@@ -344,6 +352,9 @@ STEPS = [None, None, None, None, 1e-4, 1e-2, 0.05, 0.0, -1e-3, float("nan"), flo
          1e300, 3.3e-4, 1e-15]  # None: the FMU's default step
 OFFSETS = [0.0] * 12 + [1e-3, -1e-3, float("nan")]
 TYPES = ["Real", "Integer", "Boolean", "String"]
+NULL_FUNCTIONS = ["GetReal", "SetReal", "GetInteger", "SetInteger", "GetBoolean", "SetBoolean",
+                  "GetString", "SetString", "GetFMUstate", "SerializedFMUstateSize",
+                  "DeSerializeFMUstate"]
 
 
 def sequences(target: Target):
@@ -402,6 +413,8 @@ def sequences(target: Target):
         st.builds(lambda b, s: ["deserialize", b, s], blob, slot),
         st.builds(lambda n, b: ["garbage", n, b], st.sampled_from([0, 1, 16, 808, 100000]), blob),
     )
+    if target.null_pointers:
+        op = st.one_of(op, st.builds(lambda f: ["null", f], st.sampled_from(NULL_FUNCTIONS)))
 
     def expand(ops):
         out = [["instantiate"]]
@@ -446,7 +459,8 @@ def regression_sequences(target: Target) -> list:
         [["instantiate"], ["setup", 0.0], ["enter"],
          ["set", "Real", [par.valueReference], [float("nan")]], ["exit"], ["step", 0.0, h],
          ["free"]],
-    ]
+    ] + ([init + [["null", f] for f in NULL_FUNCTIONS] + [["step", 0.0, h], ["free"]]]
+         if target.null_pointers else [])
 
 
 DEVIATIONS: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)

@@ -26,12 +26,20 @@ KNOWN_LEAKS = {
 }
 
 
-def _native(request):
+def _native(request) -> Path | None:
+    """The native C detector: the session's fixture if conftest has one, else built from the
+    current sources when system.build can (into a temporary folder), else dist/'s; None if none."""
     try:
         return Path(request.getfixturevalue("native_detector_fmu"))
     except pytest.FixtureLookupError:
-        candidate = REPO / "dist" / "FeekfDetectorNative.fmu"
-        return candidate if candidate.exists() else None
+        pass
+    from system import build
+    if hasattr(build, "build_detector_native"):
+        folder = request.getfixturevalue("fmu_dir")
+        target = folder / "FeekfDetectorNative.fmu"
+        return target if target.exists() else build.build_detector_native(folder)
+    candidate = REPO / "dist" / "FeekfDetectorNative.fmu"
+    return candidate if candidate.exists() else None
 
 
 def run(fmu: Path, kind: str) -> dict:

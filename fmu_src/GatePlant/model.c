@@ -358,6 +358,11 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
 
 fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
     const double dt = m->Ts / SUBSTEPS_PER_SAMPLE;
+    if (h / dt > (double)MAX_SUBSTEPS_PER_CALL + 0.5) { /* before llround, which would overflow */
+        fmu_log(inst, fmi2Error, "fmi2DoStep: step size %g s exceeds the limit of %g s per call",
+                h, MAX_SUBSTEPS_PER_CALL * dt);
+        return fmi2Error;
+    }
     const long long n = llround(h / dt);
     if (n < 1 || fabs((double)n * dt - h) > 1e-9 * h) {
         fmu_log(inst, fmi2Error,

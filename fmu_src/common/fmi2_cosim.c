@@ -86,6 +86,23 @@ static int allowed(FmuInstance *inst, const char *function, int states) {
     return 0;
 }
 
+/* A NULL value-reference or value array with nvr > 0 is a host error: refused with a message. */
+static int arrays_given(FmuInstance *inst, const char *function, size_t nvr, const void *vr,
+                        const void *value) {
+    if (nvr == 0 || (vr && value)) return 1;
+    fmu_log(inst, fmi2Error, "%s: NULL value-reference or value array for %zu variables",
+            function, nvr);
+    return 0;
+}
+
+/* A NULL out-pointer is a host error: refused with a message. */
+static int pointer_given(FmuInstance *inst, const char *function, const void *pointer,
+                         const char *what) {
+    if (pointer) return 1;
+    fmu_log(inst, fmi2Error, "%s: %s is NULL", function, what);
+    return 0;
+}
+
 static const FmuVariable *find_variable(FmuInstance *inst, fmi2ValueReference vr, FmuType type,
                                         const char *function) {
     if (vr < fmu_variable_count && fmu_variables[vr].vr == vr && fmu_variables[vr].type == type)
@@ -226,7 +243,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                        fmi2Real value[]) {
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2GetReal", CAN_GET)) return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmi2Error;
+    if (!arrays_given(inst, __func__, nvr, vr, value)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_REAL, "fmi2GetReal");
         if (!v) return fmi2Error;
@@ -239,7 +256,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
                           fmi2Integer value[]) {
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2GetInteger", CAN_GET)) return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmi2Error;
+    if (!arrays_given(inst, __func__, nvr, vr, value)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_INTEGER, "fmi2GetInteger");
         if (!v) return fmi2Error;
@@ -252,7 +269,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
                           fmi2Boolean value[]) {
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2GetBoolean", CAN_GET)) return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmi2Error;
+    if (!arrays_given(inst, __func__, nvr, vr, value)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_BOOLEAN, "fmi2GetBoolean");
         if (!v) return fmi2Error;
@@ -265,7 +282,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
                          fmi2String value[]) {
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2GetString", CAN_GET)) return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmi2Error;
+    if (!arrays_given(inst, __func__, nvr, vr, value)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_STRING, "fmi2GetString");
         if (!v) return fmi2Error;
@@ -278,7 +295,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                        const fmi2Real value[]) {
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2SetReal", BEFORE_INIT_DONE | STATE_STEP_COMPLETE)) return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmi2Error;
+    if (!arrays_given(inst, __func__, nvr, vr, value)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_REAL, "fmi2SetReal");
         if (!v || !can_set(inst, v, "fmi2SetReal")) return fmi2Error;
@@ -297,7 +314,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2SetInteger", BEFORE_INIT_DONE | STATE_STEP_COMPLETE))
         return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmi2Error;
+    if (!arrays_given(inst, __func__, nvr, vr, value)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_INTEGER, "fmi2SetInteger");
         if (!v || !can_set(inst, v, "fmi2SetInteger")) return fmi2Error;
@@ -311,7 +328,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2SetBoolean", BEFORE_INIT_DONE | STATE_STEP_COMPLETE))
         return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmi2Error;
+    if (!arrays_given(inst, __func__, nvr, vr, value)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_BOOLEAN, "fmi2SetBoolean");
         if (!v || !can_set(inst, v, "fmi2SetBoolean")) return fmi2Error;
@@ -325,7 +342,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     FmuInstance *inst = c;
     if (!allowed(inst, "fmi2SetString", BEFORE_INIT_DONE | STATE_STEP_COMPLETE))
         return fmi2Error;
-    if (nvr > 0 && (!vr || !value)) return fmi2Error;
+    if (!arrays_given(inst, __func__, nvr, vr, value)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_STRING, "fmi2SetString");
         if (!v || !can_set(inst, v, "fmi2SetString")) return fmi2Error;
@@ -344,7 +361,9 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     FmuInstance *inst = c;
-    if (!allowed(inst, "fmi2GetFMUstate", ANY_STATE) || !FMUstate) return fmi2Error;
+    if (!allowed(inst, "fmi2GetFMUstate", ANY_STATE) ||
+        !pointer_given(inst, "fmi2GetFMUstate", FMUstate, "FMUstate"))
+        return fmi2Error;
     FmuSnapshot *s = *FMUstate ? *FMUstate : malloc(sizeof *s);
     if (!s) {
         fmu_log(inst, fmi2Error, "fmi2GetFMUstate: out of memory");
@@ -385,7 +404,9 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     FmuInstance *inst = c;
     (void)FMUstate;
-    if (!allowed(inst, "fmi2SerializedFMUstateSize", ANY_STATE) || !size) return fmi2Error;
+    if (!allowed(inst, "fmi2SerializedFMUstateSize", ANY_STATE) ||
+        !pointer_given(inst, "fmi2SerializedFMUstateSize", size, "size"))
+        return fmi2Error;
     *size = sizeof(FmuSnapshot);
     return fmi2OK;
 }
@@ -407,7 +428,9 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     FmuInstance *inst = c;
-    if (!allowed(inst, "fmi2DeSerializeFMUstate", ANY_STATE) || !FMUstate) return fmi2Error;
+    if (!allowed(inst, "fmi2DeSerializeFMUstate", ANY_STATE) ||
+        !pointer_given(inst, "fmi2DeSerializeFMUstate", FMUstate, "FMUstate"))
+        return fmi2Error;
     /* On the heap: the snapshot may be too large for the host thread's stack. */
     if (!serializedState || size != sizeof(FmuSnapshot)) {
         fmu_log(inst, fmi2Error, "fmi2DeSerializeFMUstate: expected %zu bytes, got %zu",
