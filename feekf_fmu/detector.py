@@ -138,6 +138,9 @@ class Detector:
         self.t_detect_inertial = -1.0
         self.sensor_fault = False
         self.n_fault_samples = 0
+        self._gate = None  # i_m, omega_m the EKF used last; previous raw i_m, omega_m
+        self._i_jump = _p.I_SLEW_MAX * self.Ts  # [A per sample]
+        self._omega_jump = _p.OMEGA_SLEW_MAX * self.Ts  # [rad/s per sample]
 
     # ------------------------------------------------------------------------------
     def step(self, i_m: float, omega_m: float, a_l: float, t: float) -> Optional[str]:
@@ -167,13 +170,27 @@ class Detector:
                 and -_p.OMEGA_ABS_MAX <= omega_m <= _p.OMEGA_ABS_MAX
                 and (not use_acc or -_p.A_ABS_MAX <= a_l <= _p.A_ABS_MAX)):
             return self._fault(k, i_m, omega_m, a_l, t)
+        # --- glitch gate on the EKF's current and speed inputs ---
+        # A one-sample glitch (a current spike, a resolver jump) enters the EKF as a force or
+        # speed impulse and holds c over its band for longer than the debounce. A sample that
+        # jumps by more than the slew limit from both the value the EKF used last and the
+        # previous raw sample is replaced by the value used last, for that sample only: a real
+        # step is confirmed by the next sample and passes one sample late, a glitch never
+        # passes. The baselines keep the raw signals (their debounce ignores one sample).
+        g = self._gate
+        if g is None:
+            g = self._gate = [i_m, omega_m, i_m, omega_m]
+        di, dw = self._i_jump, self._omega_jump
+        i_ekf = g[0] if abs(i_m - g[0]) > di and abs(i_m - g[2]) > di else i_m
+        omega_ekf = g[1] if abs(omega_m - g[1]) > dw and abs(omega_m - g[3]) > dw else omega_m
+        g[0], g[1], g[2], g[3] = i_ekf, omega_ekf, i_m, omega_m
         # --- FEEKF: update with z(k), then predict with u(k) ---
         ekf = self.ekf
         v = self.tau * omega_m
-        if not ekf.update(a_l, v):
+        if not ekf.update(a_l, self.tau * omega_ekf):
             return self._fault(k, i_m, omega_m, a_l, t, "EKF update not finite")
         c = ekf.c
-        ekf.predict(self.K_t * i_m / self.tau)
+        ekf.predict(self.K_t * i_ekf / self.tau)
         self.c_hat = c
         T_m = self.K_t * i_m
         dec = -a_l if use_acc else _NAN
@@ -253,6 +270,7 @@ class Detector:
         s["deb"] = {n: [d.count, d.flag] for n, d in self.deb.items()}
         s["buf"] = {n: list(b) for n, b in self.buf.items()}
         s["sig_n"] = self.signature.n_closings
+        s["gate"] = None if self._gate is None else list(self._gate)
         return s
 
     def set_state(self, s: dict) -> None:
@@ -266,3 +284,4 @@ class Detector:
             self.deb[n].flag = bool(flag)
         for n, values in s["buf"].items():
             self.buf[n][:] = values
+        self._gate = None if s.get("gate") is None else list(s["gate"])

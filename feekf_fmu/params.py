@@ -55,6 +55,13 @@ I_ABS_MAX = 1.0e3          # motor current [A]
 OMEGA_ABS_MAX = 1.0e4      # motor speed [rad/s]
 A_ABS_MAX = 1.0e3          # leaf acceleration [m/s2]
 
+# --- glitch gate of the EKF's inputs (detector.py): larger sample-to-sample jumps are held ------
+# Impact-free closings on GatePlant jump by at most 2.8 A and 19 rad/s per 1 ms sample (speed
+# loops of 5-60 rad/s crossover). Impacts can jump more: such a real step passes one sample late.
+# A one-sample glitch beyond these slew rates never reaches the EKF.
+I_SLEW_MAX = 5.0e3         # motor current [A/s], 5 A per 1 ms sample
+OMEGA_SLEW_MAX = 5.0e4     # motor speed [rad/s^2], 50 rad/s (0.05 m/s) per 1 ms sample
+
 # --- modes of the FMU -----------------------------------------------------------------
 MODE_LEARN = 0
 MODE_DETECT = 1

@@ -166,6 +166,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->p12 = m->p13 = m->p23 = 0.0;
     m->k = 0;
     m->n_fault_samples = 0;
+    m->gate_n = 0;
     m->overflow = 0;
     m->buf_len = 0;
     for (int s = 0; s < N_SIGNALS; s++) m->deb_count[s] = m->deb_flag[s] = 0;
@@ -336,13 +337,26 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         sensor_fault(inst, m, k, t, "input not finite or outside plausible range");
         return;
     }
+    /* Glitch gate on the EKF's current and speed inputs, as feekf_fmu.detector: a sample that
+     * jumps beyond the slew limit from both the value used last and the previous raw sample is
+     * replaced by the value used last, for that sample only. The baselines keep raw signals. */
+    double *g = m->gate;
+    if (!m->gate_n) {
+        g[0] = g[2] = i_m, g[1] = g[3] = omega_m;
+        m->gate_n = 1;
+    }
+    const double di = FEEKF_I_SLEW_MAX * m->Ts, dw = FEEKF_OMEGA_SLEW_MAX * m->Ts;
+    const double i_ekf = (fabs(i_m - g[0]) > di && fabs(i_m - g[2]) > di) ? g[0] : i_m;
+    const double omega_ekf =
+        (fabs(omega_m - g[1]) > dw && fabs(omega_m - g[3]) > dw) ? g[1] : omega_m;
+    g[0] = i_ekf, g[1] = omega_ekf, g[2] = i_m, g[3] = omega_m;
     double v = m->tau * omega_m;
-    if (!ekf_update(m, a_l, v)) {
+    if (!ekf_update(m, a_l, m->tau * omega_ekf)) {
         sensor_fault(inst, m, k, t, "EKF update not finite");
         return;
     }
     double c = m->c;
-    ekf_predict(m, m->K_t * i_m / m->tau);
+    ekf_predict(m, m->K_t * i_ekf / m->tau);
     m->c_hat = c;
     double T_m = m->K_t * i_m;
     double dec = use_acc ? -a_l : NAN;
