@@ -33,6 +33,10 @@ fmi2Fatal the sequence stops there (the standard allows no other call), unless t
 ``["free"]``                             fmi2FreeInstance; ends the sequence
 =======================================  =====================================================
 
+After a sequence ended by fmi2Fatal the driver runs no further sequence (the standard allows no
+call to any instance of that FMU), prints ``{"fatal_stop": i}`` and exits normally; the caller
+runs the rest of the batch in a new process.
+
 Output, one JSON object per line, flushed: ``{"begin": i}`` before sequence i, then per op
 ``{"s": i, "i": j, "op": name, "status": code, "log": [[status, message], ...]}`` with the FMI
 status (0 OK .. 4 Fatal; -1: the FMU returned no instance / NULL) and the messages the FMU logged
@@ -92,6 +96,7 @@ class Driver:
                 break
         if self.alive:  # sequences always end with the instance freed
             self._free()
+        return status
 
     def _free(self) -> None:
         s = self.slave
@@ -229,7 +234,12 @@ def main() -> int:
         folder.mkdir(parents=True, exist_ok=True)
         os.chdir(folder)
         print(json.dumps({"begin": index}), flush=True)
-        driver.run(index, ops)
+        if driver.run(index, ops) == 4 and not driver.continue_after_fatal:
+            # fmi2Fatal: "not possible to call any other function for any of the FMU
+            # instances". This process stops using the FMU; the caller runs the remaining
+            # sequences in a new process.
+            print(json.dumps({"fatal_stop": index}), flush=True)
+            break
     print(json.dumps({"done": True}), flush=True)
     return 0
 

@@ -124,13 +124,27 @@ class BatchFailure(AssertionError):
     pass
 
 
-def run_batch(target: Target, sequences: list) -> list[list[dict]]:
-    """Runs sequences in one driver subprocess; returns per sequence the records of its ops.
+def run_batch(target: Target, sequences: list, deviations=None) -> list[list[dict]]:
+    """Runs sequences in driver subprocesses; returns per sequence the records of its ops.
 
-    Raises BatchFailure naming the sequence if the child crashes, hangs or prints garbage.
+    One subprocess runs the whole batch, except that after a sequence ended by fmi2Fatal the
+    remaining sequences go to a new subprocess (the standard allows no further call to any
+    instance of an FMU after fmi2Fatal). Raises BatchFailure naming the sequence if a child
+    crashes, hangs or prints garbage. One exception, for the lenient (pythonfmu) target only: a
+    process that got fmi2Fatal and then crashed at exit, after its last call, is counted in
+    `deviations` (a known pythonfmu 0.7 defect, docs/reliability.md), not raised.
     """
+    records: list[list[dict]] = [[] for _ in sequences]
+    first = 0
+    while first < len(sequences):
+        first = _run_part(target, sequences, first, records, deviations)
+    return records
+
+
+def _run_part(target: Target, sequences: list, first: int, records: list, deviations) -> int:
+    part = sequences[first:]
     with tempfile.TemporaryDirectory(prefix="fuzz-") as workdir:
-        batch = {"fmu": str(target.path), "workdir": workdir, "sequences": sequences}
+        batch = {"fmu": str(target.path), "workdir": workdir, "sequences": part}
         try:
             proc = subprocess.run([sys.executable, str(DRIVER)], input=json.dumps(batch),
                                   capture_output=True, text=True, timeout=BATCH_TIMEOUT,
@@ -140,25 +154,34 @@ def run_batch(target: Target, sequences: list) -> list[list[dict]]:
             stdout = (timeout.stdout or b"").decode() if isinstance(timeout.stdout, bytes) \
                 else (timeout.stdout or "")
             rc, stderr, hung = None, "", True
-    records: list[list[dict]] = [[] for _ in sequences]
-    current, done = None, False
+    current, done, next_first = None, False, len(sequences)
     for line in stdout.splitlines():
         d = json.loads(line)
         if "begin" in d:
-            current = d["begin"]
+            current = first + d["begin"]
+        elif "fatal_stop" in d:
+            next_first = first + d["fatal_stop"] + 1
         elif "done" in d:
             done = True
         else:
-            records[d["s"]].append(d)
+            records[first + d["s"]].append(d)
+    fatal = any(r["status"] == FATAL for rs in records[first:next_first] for r in rs)
+    if done and not hung and rc != 0 and fatal and not target.strict and deviations is not None:
+        deviations[("process", f"crashed at exit (code {rc}) after fmi2Fatal")] += 1
+        return next_first
     if hung or rc != 0 or not done:
         what = "hung (timeout)" if hung else f"crashed (exit code {rc})"
+        if done:
+            what += " at exit, after its last call"
         seq = sequences[current] if current is not None else None
         last = records[current][-1]["op"] if current is not None and records[current] else None
         raise BatchFailure(
             f"{target.name}: the host {what} in sequence {current}, after op "
             f"{len(records[current]) if current is not None else 0} ({last}).\n"
-            f"Sequence: {json.dumps(seq)}\nstderr: {stderr[-2000:]}")
-    return records
+            f"Sequence: {json.dumps(seq)}\n"
+            f"Sequences run by this process: {json.dumps(sequences[first:next_first])}\n"
+            f"stderr: {stderr[-2000:]}")
+    return next_first
 
 
 # ----------------------------------------------------------------------------- the oracle
@@ -449,6 +472,9 @@ def regression_sequences(target: Target) -> list:
         init + [["step", 0.0, h], ["step", 0.5, h], ["free"]],
         init + [["step", 0.0, 1e300], ["free"]],
         init + [["set", "Real", [par.valueReference], [2.0]], ["free"]],
+        # a refused call with one bad entry must not apply the entries before it
+        [["instantiate"], ["set", "Real", [par.valueReference, out.valueReference], [0.0, 0.0]],
+         ["setup", 0.0], ["enter"], ["exit"], ["step", 0.0, h], ["free"]],
         init + [["step", 0.0, h], ["get_state", 0], ["step", 0.0, h], ["set_state", 0],
                 ["serialize", 0, 0], ["deserialize", 0, 1], ["set_state", 1],
                 ["free_state", 0], ["free_state", 1], ["set_state", 0], ["free"]],
@@ -469,7 +495,7 @@ COUNTS: collections.Counter = collections.Counter()
 
 def test_hand_written_misuse_sequences_neither_crash_nor_hang(target):
     seqs = regression_sequences(target)
-    for seq, records in zip(seqs, run_batch(target, seqs)):
+    for seq, records in zip(seqs, run_batch(target, seqs, DEVIATIONS[target.name])):
         check_sequence(target, seq, records, DEVIATIONS[target.name])
 
 
@@ -481,7 +507,7 @@ def test_random_fmi_call_sequences_neither_crash_nor_hang(target):
     @given(st.lists(sequences(target), min_size=SEQUENCES_PER_BATCH,
                     max_size=SEQUENCES_PER_BATCH))
     def batch(seqs):
-        for seq, records in zip(seqs, run_batch(target, seqs)):
+        for seq, records in zip(seqs, run_batch(target, seqs, deviations)):
             check_sequence(target, seq, records, deviations)
         COUNTS[(target.name, "sequences")] += len(seqs)
         COUNTS[(target.name, "calls")] += sum(len(s) for s in seqs)

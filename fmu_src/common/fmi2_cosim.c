@@ -291,6 +291,9 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
+/* The setters check every entry before writing any: a refused call changes nothing (a host that
+ * gets fmi2Error for one bad entry must not find the entries before it applied). */
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
     FmuInstance *inst = c;
@@ -304,8 +307,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                     value[i]);
             return fmi2Error;
         }
-        *FIELD(inst, v, double) = value[i];
     }
+    for (size_t i = 0; i < nvr; i++) *FIELD(inst, &fmu_variables[vr[i]], double) = value[i];
     return fmi2OK;
 }
 
@@ -318,8 +321,8 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_INTEGER, "fmi2SetInteger");
         if (!v || !can_set(inst, v, "fmi2SetInteger")) return fmi2Error;
-        *FIELD(inst, v, int) = value[i];
     }
+    for (size_t i = 0; i < nvr; i++) *FIELD(inst, &fmu_variables[vr[i]], int) = value[i];
     return fmi2OK;
 }
 
@@ -332,8 +335,9 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_BOOLEAN, "fmi2SetBoolean");
         if (!v || !can_set(inst, v, "fmi2SetBoolean")) return fmi2Error;
-        *FIELD(inst, v, int) = value[i] != fmi2False;
     }
+    for (size_t i = 0; i < nvr; i++)
+        *FIELD(inst, &fmu_variables[vr[i]], int) = value[i] != fmi2False;
     return fmi2OK;
 }
 
@@ -346,13 +350,15 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     for (size_t i = 0; i < nvr; i++) {
         const FmuVariable *v = find_variable(inst, vr[i], FMU_STRING, "fmi2SetString");
         if (!v || !can_set(inst, v, "fmi2SetString")) return fmi2Error;
-        const char *s = value[i] ? value[i] : "";
-        if (strlen(s) >= v->size) {
+        if (strlen(value[i] ? value[i] : "") >= v->size) {
             fmu_log(inst, fmi2Error, "fmi2SetString: %s is longer than %zu characters", v->name,
                     v->size - 1);
             return fmi2Error;
         }
-        memcpy(FIELD(inst, v, char), s, strlen(s) + 1);
+    }
+    for (size_t i = 0; i < nvr; i++) {
+        const char *s = value[i] ? value[i] : "";
+        memcpy(FIELD(inst, &fmu_variables[vr[i]], char), s, strlen(s) + 1);
     }
     return fmi2OK;
 }
