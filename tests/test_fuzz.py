@@ -19,7 +19,9 @@ Every status of Discard or worse must come with a logged message. The C FMUs (Ga
 native detector once it exists) are held to all of this, and fmi2Fatal is a failure for them.
 The pythonfmu detector is held to the same rules except for illegal calls: pythonfmu 0.7 has no
 state machine and turns Python exceptions into fmi2Fatal, so there an illegal call may return OK
-or Fatal; those deviations are counted, printed and documented in docs/reliability.md.
+or Fatal, and a process that got fmi2Fatal may crash at exit (pythonfmu's double release); those
+deviations are counted, printed and documented in docs/reliability.md. Any other crash or hang
+fails the test, for every FMU.
 
 CI budget: ``FEEKF_FUZZ_EXAMPLES`` batches per FMU (default 20, 8 sequences each; about 10 s per
 FMU). Longer run::
