@@ -197,8 +197,8 @@ class Detector:
         self._buf_c.append(c)
         self._buf_T.append(T_m)
         self._buf_d.append(dec)
-        if self.sensor_fault:
-            return None
+        # A faulty sample was skipped above; the valid samples after it are still watched (the
+        # closing stays out of the signature): a sensor fault must not leave the gate blind.
         # --- thresholds at this sample (NaN: none) ---
         thr_c = self._thr_c[k] if k < len(self._thr_c) else _NAN
         thr_T = self._thr_T[k] if k < len(self._thr_T) else _NAN

@@ -302,3 +302,16 @@ def test_on_plant_traces_learn_15_then_detect_a_soft_impact_first_with_feekf(fmu
             assert out[other] < 0 or out["t_detect_feekf"] <= out[other]
     finally:
         h.close()
+
+
+def test_an_impact_after_a_sensor_fault_is_still_detected(host, learned):
+    path, _ = learned
+    hit = simulate_closings(1, seed=48, obstacle="stiff", x_obstacle=X_OBSTACLE,
+                            duration=DURATION, stroke=STROKE)
+    i, w, a = (list(x) for x in hit.closing(0))
+    i[600] = float("nan")  # long before the contact
+    out = host.run_closing(i, w, a, mode=params.MODE_DETECT, signature_file=str(path),
+                           **SYNTHETIC_K)
+    t_contact = hit.t[np.argmax(hit.F_contact[0] > 0)]
+    assert out["sensor_fault"]
+    assert out["impact_feekf"] and out["t_detect_feekf"] > t_contact

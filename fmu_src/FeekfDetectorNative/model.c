@@ -361,7 +361,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     double T_m = m->K_t * i_m;
     double dec = use_acc ? -a_l : NAN;
     buffer_sample(inst, m, c, T_m, dec);
-    if (m->sensor_fault) return;
+    /* Valid samples after a sensor fault are still watched, as in feekf_fmu.detector. */
     int in = k < m->thr_len;
     double thr_c = in ? m->thr[SIG_FEEKF][k] : NAN;
     double thr_T = in ? m->thr[SIG_MOTOR][k] : NAN;
