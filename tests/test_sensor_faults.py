@@ -83,10 +83,6 @@ def run_fault(system: GateSystem, signature: Path, fault: str, seed: int) -> Out
                    {"mode": DETECT, "signature_file": str(signature)})
     armed = np.isfinite(r["threshold_feekf"]) & (r["v_true"] > 0.05)
     flagged = bool(det.get("sensor_fault"))
-    if flagged:
-        # After a sensor fault the detector stops detecting for the rest of the closing and
-        # holds threshold_feekf: the margin is measured before the fault.
-        armed &= r["time"] < plant_values.get("fault_time", math.inf)
     margin = float(np.min(r["threshold_feekf"][armed] - r["c_hat"][armed])) if armed.any() \
         else math.nan
     warnings = sum(1 for status, _, _ in det.messages[start:] if status == "Warning")
@@ -127,10 +123,9 @@ def outcomes(plant_fmu, detector_fmu, tmp_path_factory):
 #: here): recorded in docs/reliability.md with their numbers. strict: an XPASS fails the run, so
 #: the docs are updated when the detector learns to ride through them.
 KNOWN_FALSE_IMPACTS = {
-    "current_spikes": "a single +20 A sample moves c_hat 320-410 N.s/m over the threshold for "
-                      "more than the 5-sample debounce; |i| < 1 kA is not flagged as a fault",
-    "resolver_glitch": "a 500 rad/s one-sample speed spike (below the 1e4 rad/s plausibility "
-                       "limit) moves c_hat about 4700 N.s/m over the threshold",
+    "resolver_glitch": "the drive's own speed loop reacts to the 500 rad/s spike (i_cmd -12 A "
+                       "then +12 A for 4 samples, leaf overspeed to 0.235 m/s): a real torque "
+                       "and speed transient that puts c_hat about 2900 N.s/m over the threshold",
 }
 
 
@@ -147,7 +142,15 @@ def test_injected_sensor_fault_raises_no_false_impact(outcomes, fault):
 def test_implausible_current_is_flagged_as_a_sensor_fault_with_a_warning(outcomes):
     for seed in FAULT_SEEDS:
         o = outcomes[("current_spike_absurd", seed)]
-        assert o.sensor_fault and o.warnings >= 1, o
+        assert o.sensor_fault and o.warnings >= 1 and o.margin > 0, o
+
+
+def test_plausible_faults_are_not_flagged_as_sensor_faults(outcomes):
+    """Within the plausibility limits a fault is ridden through, not flagged (the closing would
+    otherwise be lost for learning)."""
+    for fault in ("accel_dropout", "accel_stuck", "lost_sample", "current_spikes"):
+        for seed in FAULT_SEEDS:
+            assert not outcomes[(fault, seed)].sensor_fault, (fault, seed)
 
 
 def test_reference_closing_without_fault_is_clean(outcomes):
