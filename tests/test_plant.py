@@ -393,3 +393,12 @@ def test_build_without_a_compiler_fails_with_one_line(tmp_path, monkeypatch):
     assert result.returncode == 1
     assert result.stderr.strip() == ("build_fmu.py: error: no C compiler found: install gcc "
                                      "(e.g. apt install gcc) or set CC")
+
+
+def test_reversal_stops_at_the_open_position(host):
+    host.start({**QUIET, "reverse_delay": 0.0})
+    host.step(0.4)  # still in the ramp-up, 35 mm from the open position
+    host.set(stop=True)
+    host.step(3.0)
+    assert host.get("stopped")
+    assert host.get("x_leaf") > -0.005  # not run past the open position by the 0.2 m reversal

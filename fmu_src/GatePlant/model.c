@@ -272,9 +272,15 @@ static double speed_reference(ModelData *m, double t) {
             m->x_reverse0 = m->x_meas;
         }
         if (!m->reversing) return fmax(0.0, m->v_stop0 - m->stop_decel * (t - m->t_stop));
-        if (m->x_meas > m->x_reverse0 - m->reverse_distance)
-            return fmax(-m->reverse_speed, m->v_ref - m->stop_decel * m->Ts);
-        m->drive_on = 0; /* reversal done */
+        /* The reversal ends after reverse_distance, or at the open position (x = 0) if that
+         * comes first, braking at stop_decel so that the leaf stops there. */
+        const double to_go = m->x_meas - fmax(m->x_reverse0 - m->reverse_distance, 0.0);
+        if (to_go > 0) {
+            const double v_brake = fmax(sqrt(2.0 * m->stop_decel * to_go), m->v_creep);
+            return fmax(-fmin(m->reverse_speed, v_brake), m->v_ref - m->stop_decel * m->Ts);
+        }
+        /* Reversal done: hold still, then switch the drive off once the leaf is at rest. */
+        if (fabs(m->omega_meas * m->tau) < 0.5 * m->v_creep) m->drive_on = 0;
         return 0.0;
     }
     const double remaining = m->stroke - m->x_meas;
