@@ -28,7 +28,7 @@ import numpy as np
 from system.campaign import closing_metrics
 from system.plant import DEFAULTS
 from system.scenario import Scenario
-from system.sweep import _fmu_bytes, _system, collect, make_executor, run_tasks
+from system.sweep import _fmu_bytes, _system, collect, fmus_digest, make_executor, run_tasks
 
 METHODS = ("feekf", "motor", "inertial")
 LEARN, DETECT, DETECT_AND_UPDATE = 0, 1, 2
@@ -125,9 +125,9 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
     return rows
 
 
-def _chain_id(config: ReliabilityConfig, chain: dict) -> str:
+def _chain_id(config: ReliabilityConfig, chain: dict, fmus: str) -> str:
     settings = {k: v for k, v in asdict(config).items() if k not in ("workers", "scheduler", "chains")}
-    text = json.dumps({"config": settings, "chain": chain}, sort_keys=True)
+    text = json.dumps({"config": settings, "chain": chain, "fmus": fmus}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -136,11 +136,12 @@ def run_reliability(config: ReliabilityConfig, output: Path, plant_fmu: Path, de
     """Runs (or resumes) the scale campaign; writes ``runs.csv`` and ``summary.md``, returns it."""
     output = Path(output)
     chains = chain_plan(config)
-    ids = [_chain_id(config, c) for c in chains]
+    fmus = _fmu_bytes(plant_fmu, detector_fmu)
+    ids = [_chain_id(config, c, fmus_digest(fmus)) for c in chains]
     executor = make_executor(config.workers, config.scheduler)
     try:
         failed = run_tasks(run_chain, [(config, c) for c in chains], ids, output / "chains", executor,
-                           _fmu_bytes(plant_fmu, detector_fmu), progress, log, desc="chains")
+                           fmus, progress, log, desc="chains")
     finally:
         executor.close()
     rows = collect(ids, output / "chains", output / "runs.csv")

@@ -100,12 +100,21 @@ class SweepConfig:
                               en12453_mid_travel=tuple(self.en12453), en12453_before_closed=())
 
 
-def point_id(sweep: SweepConfig, point: dict) -> str:
-    """A name for a point that changes whenever anything that affects its results changes."""
+def fmus_digest(fmus: dict[str, bytes]) -> str:
+    """A hash of the FMUs a task runs, part of its id: a rebuilt FMU invalidates finished tasks."""
+    h = hashlib.sha256()
+    for name in sorted(fmus):
+        h.update(name.encode() + hashlib.sha256(fmus[name]).digest())
+    return h.hexdigest()[:16]
+
+
+def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
+    """A name for a point that changes whenever anything that affects its results changes:
+    the sweep's settings, the point's, and the FMUs (`fmus`: their :func:`fmus_digest`)."""
     settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler")}
     for axis in ("crossover", "phase_margin", "Kp", "Ki", "detector"):
         settings.pop(axis)
-    text = json.dumps({"sweep": settings, "point": point}, sort_keys=True, default=str)
+    text = json.dumps({"sweep": settings, "point": point, "fmus": fmus}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -214,7 +223,7 @@ def _maybe_crash(pid: str) -> None:
 
 def run_point(sweep: SweepConfig, point: dict, fmus: dict[str, bytes]) -> list[dict]:
     """Runs one sweep point in this worker; returns its rows (one per closing)."""
-    pid = point_id(sweep, point)
+    pid = point_id(sweep, point, fmus_digest(fmus))
     _maybe_crash(pid)
     system = _system(fmus)
     campaign = sweep.campaign(point)
@@ -377,11 +386,13 @@ def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: P
     """
     output = Path(output)
     points = sweep.points()
-    ids = [point_id(sweep, p) for p in points]
+    fmus = _fmu_bytes(plant_fmu, detector_fmu)
+    digest = fmus_digest(fmus)
+    ids = [point_id(sweep, p, digest) for p in points]
     executor = make_executor(sweep.workers, sweep.scheduler)
     try:
         failed = run_tasks(run_point, [(sweep, p) for p in points], ids, output / "points", executor,
-                           _fmu_bytes(plant_fmu, detector_fmu), progress, log, desc="sweep points")
+                           fmus, progress, log, desc="sweep points")
     finally:
         executor.close()
     rows = collect(ids, output / "points", output / "sweep.csv")
