@@ -122,10 +122,9 @@ def outcomes(plant_fmu, detector_fmu, tmp_path_factory):
 #: Faults that do raise a false FEEKF impact with the current detector (feekf_fmu/, not changed
 #: here): recorded in docs/reliability.md with their numbers. strict: an XPASS fails the run, so
 #: the docs are updated when the detector learns to ride through them.
-KNOWN_FALSE_IMPACTS = {
-    "resolver_glitch": "the drive's own speed loop reacts to the 500 rad/s spike (i_cmd -12 A "
-                       "then +12 A for 4 samples, leaf overspeed to 0.235 m/s): a real torque "
-                       "and speed transient that puts c_hat about 2900 N.s/m over the threshold",
+KNOWN_FALSE_IMPACTS: dict[str, str] = {
+    # none left: the current spike is held off the EKF by the detector's glitch gate, and the
+    # resolver glitch by the drive's speed plausibility check (plant parameter speed_slew_limit)
 }
 
 

@@ -69,6 +69,7 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     NON_NEGATIVE(Kp);
     NON_NEGATIVE(Ki);
     POSITIVE(i_max);
+    NON_NEGATIVE(speed_slew_limit);
     REQUIRE(isfinite(m->T_current) && m->T_current >= m->Ts / SUBSTEPS_PER_SAMPLE, T_current,
             "must be >= Ts/10, the integration step");
     NON_NEGATIVE(sigma_current);
@@ -300,8 +301,17 @@ static double speed_reference(ModelData *m, double t) {
 static void control_step(ModelData *m, double t) {
     m->v_ref = speed_reference(m, t);
     double command = 0.0;
+    /* Speed feedback with the drive's plausibility check: a one-sample resolver glitch beyond
+     * what the motor can physically do is ignored for that sample; a real step, confirmed by
+     * the next sample, passes one sample late. */
+    const double jump = m->speed_slew_limit * m->Ts;
+    double omega = m->omega_meas;
+    if (jump > 0 && fabs(omega - m->omega_control) > jump && fabs(omega - m->omega_previous) > jump)
+        omega = m->omega_control;
+    m->omega_previous = m->omega_meas;
+    m->omega_control = omega;
     if (m->drive_on) {
-        const double e = m->v_ref / m->tau - m->omega_meas;
+        const double e = m->v_ref / m->tau - omega;
         double integrator = m->integrator + m->Ki * m->Ts * e;
         command = m->Kp * e + integrator;
         if (command > m->i_max || command < -m->i_max) {
@@ -354,6 +364,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     for (int j = 0; j < N_STATES; j++) m->s[j] = 0.0;
     m->n_substeps = 0;
     m->integrator = m->i_applied = m->i_cmd = 0.0;
+    m->omega_control = m->omega_previous = 0.0;
     m->drive_on = 1;
     m->closed = m->stopped = m->reversing = 0;
     m->v_ref = 0.0;

@@ -60,6 +60,7 @@ typedef struct {
     double Ki;
     double i_max;
     double T_current;
+    double speed_slew_limit;
     int noise_enabled;
     int seed;
     double sigma_current;
@@ -117,6 +118,8 @@ typedef struct {
     double m_motor;             /* reflected motor mass J_motor / tau^2 [kg] */
     double i_applied;           /* current command held by the current loop this sample [A] */
     double integrator;          /* PI integral state [A] */
+    double omega_control;       /* speed feedback the controller used last [rad/s] */
+    double omega_previous;      /* previous sample of omega_meas [rad/s] */
     double theta_q_prev;        /* previous quantised resolver angle [rad] */
     double vib[2];              /* rolling vibration resonator, unit variance: y(k-1), y(k-2) */
     double vib_a1, vib_a2, vib_gain;
