@@ -24,3 +24,11 @@ def detector_fmu(fmu_dir) -> Path:
     from system.build import build_detector
 
     return build_detector(fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def native_fmu(fmu_dir) -> Path:
+    """dist/FeekfDetectorNative.fmu built from fmu_src/FeekfDetectorNative into a temporary folder."""
+    from system.build import build_detector_native
+
+    return build_detector_native(fmu_dir)

@@ -2,8 +2,6 @@
 detector runs in it with an empty environment (env -i) and gives fmpy's outputs; so does the
 plant; and what the pythonfmu build needs in such a host is recorded as observed."""
 
-import os
-import shutil
 import subprocess
 import sys
 import sysconfig
@@ -14,7 +12,7 @@ import pytest
 from fmpy import extract
 
 from feekf_fmu import params
-from system.build import REPO, build_detector_native, find_compiler
+from system.build import REPO, find_compiler
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuHost
 from system.scenario import Scenario
@@ -40,10 +38,6 @@ def host_exe(tmp_path_factory):
     return compile_host(tmp_path_factory.mktemp("c_host"))
 
 
-@pytest.fixture(scope="module")
-def native_fmu(fmu_dir):
-    path = fmu_dir / "FeekfDetectorNative.fmu"
-    return path if path.exists() else build_detector_native(fmu_dir)
 
 
 @pytest.fixture(scope="module")

@@ -90,22 +90,6 @@ class Target:
                             2**32 - 1]
 
 
-def _native_fmu(request) -> Path | None:
-    """The native C detector: the session's fixture if conftest has one, else built from the
-    current sources when system.build can (into a temporary folder), else dist/'s; None if none."""
-    try:
-        return Path(request.getfixturevalue("native_detector_fmu"))
-    except pytest.FixtureLookupError:
-        pass
-    from system import build
-    if hasattr(build, "build_detector_native"):
-        folder = request.getfixturevalue("fmu_dir")
-        target = folder / "FeekfDetectorNative.fmu"
-        return target if target.exists() else build.build_detector_native(folder)
-    candidate = REPO / "dist" / "FeekfDetectorNative.fmu"
-    return candidate if candidate.exists() else None
-
-
 @pytest.fixture(params=["plant", "detector", "native"])
 def target(request) -> Target:
     if request.param == "plant":
@@ -114,10 +98,7 @@ def target(request) -> Target:
         # pythonfmu's C++ wrapper dereferences the arrays it is given: NULL is not fuzzed there.
         return Target("FeekfDetector (pythonfmu)", request.getfixturevalue("detector_fmu"),
                       strict=False, null_pointers=False)
-    path = _native_fmu(request)
-    if path is None:
-        pytest.skip("no FeekfDetectorNative.fmu (fixture native_detector_fmu or dist/)")
-    return Target("FeekfDetectorNative", path, strict=True)
+    return Target("FeekfDetectorNative", request.getfixturevalue("native_fmu"), strict=True)
 
 
 # ----------------------------------------------------------------------------- running

@@ -26,22 +26,6 @@ KNOWN_LEAKS = {
 }
 
 
-def _native(request) -> Path | None:
-    """The native C detector: the session's fixture if conftest has one, else built from the
-    current sources when system.build can (into a temporary folder), else dist/'s; None if none."""
-    try:
-        return Path(request.getfixturevalue("native_detector_fmu"))
-    except pytest.FixtureLookupError:
-        pass
-    from system import build
-    if hasattr(build, "build_detector_native"):
-        folder = request.getfixturevalue("fmu_dir")
-        target = folder / "FeekfDetectorNative.fmu"
-        return target if target.exists() else build.build_detector_native(folder)
-    candidate = REPO / "dist" / "FeekfDetectorNative.fmu"
-    return candidate if candidate.exists() else None
-
-
 def run(fmu: Path, kind: str) -> dict:
     proc = subprocess.run([sys.executable, str(SCRIPT), "--json", "--cycles", str(CYCLES),
                            "--kind", kind, str(fmu)], capture_output=True, text=True,
@@ -54,12 +38,7 @@ def run(fmu: Path, kind: str) -> dict:
 @pytest.mark.parametrize("kind", ["reset", "instance"])
 @pytest.mark.parametrize("which", ["plant", "detector", "native"])
 def test_many_cycles_neither_crash_nor_grow_memory(request, which, kind):
-    if which == "native":
-        fmu = _native(request)
-        if fmu is None:
-            pytest.skip("no FeekfDetectorNative.fmu (fixture native_detector_fmu or dist/)")
-    else:
-        fmu = request.getfixturevalue(f"{which}_fmu")
+    fmu = request.getfixturevalue(f"{which}_fmu")
     if (which, kind) in KNOWN_LEAKS:
         request.applymarker(pytest.mark.xfail(strict=True, reason=KNOWN_LEAKS[(which, kind)]))
     result = run(fmu, kind)

@@ -20,7 +20,7 @@ from fmpy.validation import validate_fmu
 from feekf_fmu import params
 from feekf_fmu.signature import SIGNALS, SignatureSet
 from feekf_fmu.detector import learned_with
-from system.build import build_detector_native, detector_native_model
+from system.build import detector_native_model
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
 from system.scenario import Scenario
@@ -33,9 +33,6 @@ FINAL = ["impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf", "t
 LEARN_SEEDS = range(500, 500 + params.N_MIN)
 
 
-@pytest.fixture(scope="module")
-def native_fmu(fmu_dir):
-    return build_detector_native(fmu_dir)
 
 
 def record_closings(plant_fmu, scenarios):

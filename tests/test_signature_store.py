@@ -14,7 +14,6 @@ Guarantees tested here:
 from __future__ import annotations
 
 import json
-import os
 import random
 import shutil
 import signal

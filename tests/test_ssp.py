@@ -8,7 +8,7 @@ from xml.etree import ElementTree as ET
 import pytest
 
 from feekf_fmu import params
-from system.build import BUILDERS, build_detector_native
+from system.build import BUILDERS
 from system.scenario import Scenario
 from system.simulation import GateSystem, first_detection_time
 from system.ssp import (DETECTOR, PLANT, SSD_NS, STEP_SIZE, SSV_NS, build_ssp, bound_parameters,
@@ -18,10 +18,6 @@ IMPACTS = {"stiff": Scenario(impact="stiff", x_obstacle=1.5, seed=21, stop_on="f
            "soft": Scenario(impact="soft", x_obstacle=1.2, seed=22, stop_on="feekf")}
 
 
-@pytest.fixture(scope="module")
-def native_fmu(fmu_dir):
-    path = fmu_dir / "FeekfDetectorNative.fmu"
-    return path if path.exists() else build_detector_native(fmu_dir)
 
 
 @pytest.fixture(scope="module")
