@@ -46,7 +46,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 DRIVER = Path(__file__).with_name("fmi_fuzz_driver.py")
-REPO = Path(__file__).resolve().parent.parent
 EXAMPLES = int(os.environ.get("FEEKF_FUZZ_EXAMPLES", "20"))
 SEQUENCES_PER_BATCH = 8
 BATCH_TIMEOUT = 60.0  # s for one subprocess; far above a healthy batch (< 3 s)
