@@ -149,6 +149,14 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _executor_options(verb: argparse.ArgumentParser, output: Path) -> None:
+    """The options of the verbs that run on the sweep executor (system.sweep.run_tasks)."""
+    verb.add_argument("--workers", type=_positive_int, help="local worker processes (default: CPU count)")
+    verb.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    verb.add_argument("--output", type=Path, default=output, help=f"results folder (default {output})")
+    verb.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
@@ -196,10 +204,7 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--validate", type=_positive_int, help="validation closings per point")
     w.add_argument("--impacts", type=_positive_int, help="stiff and soft impacts per point")
     w.add_argument("--seed", type=int, help="seed of every point (common random numbers)")
-    w.add_argument("--workers", type=_positive_int, help="local worker processes (default: CPU count)")
-    w.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
-    w.add_argument("--output", type=Path, default=Path("results/sweep"), help="results folder")
-    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    _executor_options(w, Path("results/sweep"))
     w.set_defaults(run=cmd_sweep)
 
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
@@ -209,10 +214,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--impacts", type=_positive_int, default=20,
                    help="stiff and soft impacts per installation (default 20)")
     r.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
-    r.add_argument("--workers", type=_positive_int, help="local worker processes (default: CPU count)")
-    r.add_argument("--scheduler", help="address of an existing Dask scheduler")
-    r.add_argument("--output", type=Path, default=Path("results/reliability"), help="results folder")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    _executor_options(r, Path("results/reliability"))
     r.set_defaults(run=cmd_reliability)
     return top
 
