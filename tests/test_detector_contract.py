@@ -1,0 +1,149 @@
+"""The detector's contract, checked on both builds (pythonfmu and native C) through fmpy.
+
+Each test hands the FMU a signature file whose curves are chosen by the test, then feeds it sensor
+samples whose verdict is known from the documented rules alone (docs/detector.md):
+
+* the threshold output at sample k is ``mean(k) + k_factor * pooled_std(k)`` of that very sample;
+* a flag is raised only where the measured leaf speed ``tau * omega_m`` is at least ``v_min``;
+* in detect-and-update mode a closing flagged by *any* method leaves the signature file as it was;
+* a signature is saved atomically: the previous file is never written in place.
+
+Built this way, a slip made identically in both builds (which the build-equality tests of
+tests/test_native_detector.py cannot see) still fails here.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import pytest
+
+from feekf_fmu import params
+from feekf_fmu.detector import Detector, threshold_curves
+from feekf_fmu.signature import SIGNALS, SignatureSet
+from system.detector_host import DetectorHost
+
+N_SAMPLES = 1500          # samples of the signature and of the closings fed [-]
+CRUISE_V = 0.2            # leaf speed of the closings fed [m/s]
+SPREAD = (-2.0, -1.0, 0.0, 1.0, 2.0)  # per-closing offsets in units of the chosen std
+LOW, HIGH = "low", "high"  # a signature the fed closing is far over, or far under
+
+
+@pytest.fixture(params=["python", "native"])
+def build(request):
+    """The detector FMU of one build."""
+    return request.getfixturevalue({"python": "detector_fmu", "native": "native_fmu"}[request.param])
+
+
+@pytest.fixture
+def host(build):
+    with DetectorHost(build, "contract") as h:
+        yield h
+
+
+def write_signature(path, means: dict, stds: dict, n_closings: int = params.N_MIN) -> SignatureSet:
+    """A signature file whose per-sample mean and std of each signal are the given lists."""
+    sig = SignatureSet(Detector().learned_with)
+    offsets = [SPREAD[j % len(SPREAD)] for j in range(n_closings)]
+    centre = sum(offsets) / n_closings
+    scale = math.sqrt(sum((o - centre) ** 2 for o in offsets) / (n_closings - 1))
+    for o in offsets:
+        z = (o - centre) / scale
+        sig.add_closing({name: [m + z * s for m, s in zip(means[name], stds[name])] for name in SIGNALS})
+    sig.save(str(path))
+    return sig
+
+
+def level_signature(path, levels: dict) -> SignatureSet:
+    """A flat signature per signal: LOW lies far under a cruising closing, HIGH far over it."""
+    value = {LOW: {"feekf": -1e6, "motor": -1e3, "inertial": -1e3},
+             HIGH: {"feekf": 1e9, "motor": 1e6, "inertial": 1e6}}
+    means = {name: [value[levels[name]][name]] * N_SAMPLES for name in SIGNALS}
+    stds = {name: [1e-3] * N_SAMPLES for name in SIGNALS}
+    return write_signature(path, means, stds)
+
+
+def cruise(v: float, n: int = N_SAMPLES):
+    """Sensor traces of a gate moving at constant speed v [m/s] against 600 N*s/m of friction."""
+    force = 600.0 * v                                     # [N]
+    i_m = force * params.TAU / params.K_T                 # [A]
+    return [i_m] * n, [v / params.TAU] * n, [0.0] * n
+
+
+def flags(out: dict) -> dict:
+    return {name: out[f"impact_{name}"] for name in SIGNALS}
+
+
+# ------------------------------------------------------------------ threshold at sample k
+
+def test_threshold_output_at_sample_k_is_the_signature_curve_at_k(host, tmp_path):
+    """Curves that differ from sample to sample: an off-by-one index shows at every sample."""
+    path = tmp_path / "signature.json"
+    means = {"feekf": [600.0 + 150.0 * math.sin(0.7 * k) + 0.05 * k for k in range(N_SAMPLES)],
+             "motor": [0.3 + 0.1 * math.cos(1.3 * k) for k in range(N_SAMPLES)],
+             "inertial": [0.02 * math.sin(2.1 * k) - 1e-5 * k for k in range(N_SAMPLES)]}
+    stds = {"feekf": [20.0 + 15.0 * math.sin(0.4 * k) ** 2 for k in range(N_SAMPLES)],
+            "motor": [0.01 + 0.02 * (k % 7) for k in range(N_SAMPLES)],
+            "inertial": [0.005 + 0.004 * math.cos(0.9 * k) ** 2 for k in range(N_SAMPLES)]}
+    sig = write_signature(path, means, stds)
+    k_factors = {"feekf": 2.5, "motor": 1.5, "inertial": 3.5}
+    window = 3
+    expected = threshold_curves(sig, k_factors, window, params.N_MIN)
+    record = [f"threshold_{name}" for name in SIGNALS]
+    out = host.run_closing(*cruise(CRUISE_V, N_SAMPLES - 10), mode=params.MODE_DETECT,
+                           signature_file=str(path), std_window=window, record=record,
+                           **{f"k_{name}": k for name, k in k_factors.items()})
+    for name in SIGNALS:
+        got = out[f"threshold_{name}"]
+        want = expected[name][:len(got)]
+        assert all(math.isfinite(w) for w in want)
+        bad = [k for k, (g, w) in enumerate(zip(got, want))
+               if not math.isclose(g, w, rel_tol=1e-9, abs_tol=1e-12)]
+        assert not bad, (f"threshold_{name} differs from the signature curve at samples "
+                         f"{bad[:5]}: got {[got[k] for k in bad[:3]]}, want {[want[k] for k in bad[:3]]}")
+
+
+# ------------------------------------------------------------------ the low-speed mask
+
+@pytest.mark.parametrize("v_min", [params.V_MIN, 0.1])
+@pytest.mark.parametrize("ratio, moving", [(0.9, False), (1.1, True)])
+def test_every_method_is_masked_below_v_min_and_only_there(host, tmp_path, v_min, ratio, moving):
+    """Every signal is far over its signature; only the measured leaf speed [m/s] decides."""
+    path = tmp_path / "signature.json"
+    level_signature(path, {name: LOW for name in SIGNALS})
+    out = host.run_closing(*cruise(ratio * v_min), mode=params.MODE_DETECT,
+                           signature_file=str(path), v_min=v_min)
+    assert flags(out) == {name: moving for name in SIGNALS}
+
+
+# ------------------------------------------------------------------ detect and update
+
+@pytest.mark.parametrize("method", SIGNALS)
+def test_a_closing_flagged_by_any_one_method_leaves_the_signature_unchanged(host, tmp_path, method):
+    path = tmp_path / "signature.json"
+    level_signature(path, {name: LOW if name == method else HIGH for name in SIGNALS})
+    before, mtime = path.read_bytes(), path.stat().st_mtime_ns
+    out = host.run_closing(*cruise(CRUISE_V), mode=params.MODE_DETECT_AND_UPDATE,
+                           signature_file=str(path))
+    assert flags(out) == {name: name == method for name in SIGNALS}
+    assert path.read_bytes() == before and path.stat().st_mtime_ns == mtime
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["signature.json"]
+
+
+def test_an_unflagged_closing_is_merged_and_saved_atomically(host, tmp_path):
+    """The control of the test above, and the atomic save: the file is replaced by a new one
+    (rename), so a hard link to the old file still holds the old signature, byte for byte."""
+    path = tmp_path / "signature.json"
+    level_signature(path, {name: HIGH for name in SIGNALS})
+    before = path.read_bytes()
+    old = tmp_path / "old.json"
+    os.link(path, old)
+    out = host.run_closing(*cruise(CRUISE_V), mode=params.MODE_DETECT_AND_UPDATE,
+                           signature_file=str(path))
+    assert not any(flags(out).values())
+    saved = json.loads(path.read_text())
+    assert saved["n_closings"] == params.N_MIN + 1
+    assert old.read_bytes() == before, "the signature file was written in place, not replaced"
+    assert path.stat().st_ino != old.stat().st_ino
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.json", "signature.json"]
