@@ -402,3 +402,61 @@ def test_reversal_stops_at_the_open_position(host):
     host.step(3.0)
     assert host.get("stopped")
     assert host.get("x_leaf") > -0.005  # not run past the open position by the 0.2 m reversal
+
+
+# ---------------------------------------------------------------------- contact force law
+
+def documented_contact_force(kind: str, x, v, x_obstacle: float, p=plant.DEFAULTS):
+    """The obstacle's force law of docs/plant.md, on arrays of leaf position x [m] and speed v [m/s]."""
+    d = x - x_obstacle
+    if kind == "stiff":
+        f = p["k_stiff"] * d + p["d_stiff"] * v
+    else:
+        travel = p["bumper_travel"]
+        f = np.where(d <= travel, p["k_bumper"] * d + p["d_bumper"] * v,
+                     p["k_bumper"] * travel + p["k_stiff"] * (d - travel) + p["d_stiff"] * v)
+    return np.where(d > 0, np.maximum(f, 0.0), 0.0)
+
+
+@pytest.mark.parametrize("kind", ["stiff", "soft"])
+def test_contact_force_follows_the_documented_law_on_every_sample(plant_fmu, kind):
+    """F_contact against the piecewise law evaluated on the FMU's own x_leaf and v_true, through
+    touch-down, the bumper's compression, its bottoming-out and the push at the current limit."""
+    x_obstacle = 1.5
+    r = run(plant_fmu, 10.0, obstacle={"stiff": plant.OBSTACLE_STIFF, "soft": plant.OBSTACLE_SOFT}[kind], x_obstacle=x_obstacle, **QUIET)
+    want = documented_contact_force(kind, r["x_leaf"], r["v_true"], x_obstacle)
+    np.testing.assert_allclose(r["F_contact"], want, rtol=1e-9, atol=1e-9)
+    d = r["x_leaf"] - x_obstacle
+    assert (d > 0).sum() > 100  # in contact for the last part of the run
+    if kind == "soft":
+        travel = plant.DEFAULTS["bumper_travel"]
+        assert ((d > 0) & (d <= travel)).sum() > 10, "the bumper is never compressed"
+        assert (d > travel).sum() > 10, "the bumper never bottoms out"
+
+
+# ---------------------------------------------------------------------------- anti-windup
+
+def test_after_pushing_at_the_current_limit_a_stop_releases_the_obstacle_at_once(host):
+    """Held against a stiff obstacle for 2 s, the PI loop sits at the current limit. The clamping
+    anti-windup keeps its integrator there, so the stop's reversal pulls the leaf off within the
+    reversal delay plus a few samples and never presses again. A wound-up integrator would keep
+    the drive pushing long after the stop."""
+    i_max = plant.DEFAULTS["i_max"]
+    host.start({**QUIET, "obstacle": plant.OBSTACLE_STIFF, "x_obstacle": 1.5})
+    while host.get("F_contact") <= 0:
+        host.step(1e-3)
+    host.step(2.0)
+    assert host.get("i_cmd") == pytest.approx(i_max)  # pushing at the current limit
+    host.set(stop=True)
+    trace = []
+    for _ in range(3000):
+        host.step(1e-3)
+        trace.append((host.time, host.get("i_cmd"), host.get("F_contact")))
+    t0 = trace[0][0]
+    released = [t - t0 for t, _, F in trace if F == 0.0]
+    assert released and released[0] < plant.DEFAULTS["reverse_delay"] + 0.1
+    after = [F for t, _, F in trace if t - t0 >= released[0]]
+    assert max(after) == 0.0, "the leaf pressed on the obstacle again after the stop"
+    ramp_down = plant.DEFAULTS["v_max"] / plant.DEFAULTS["stop_decel"]  # v_ref reaches 0 [s]
+    held = [i for t, i, _ in trace if t - t0 >= ramp_down + 0.1]
+    assert held[0] < 0.75 * i_max, "the drive stays at the current limit after the stop"
