@@ -8,9 +8,10 @@ import pytest
 
 from system.sweep import CRASH_ONCE_ENV, SweepConfig, SweepError, load_sweep, run_sweep, summarise_sweep
 
-# A small sweep: two controller designs, signatures armed after 5 closings.
+# A small sweep: two controller designs at a phase margin other than the default 60 deg,
+# signatures armed after 5 closings.
 SMALL = SweepConfig(learn=5, validate=2, impacts=1, en12453=(), crossover=(10.0, 40.0),
-                    detector={"n_min": (5,)})
+                    phase_margin=(50.0,), detector={"n_min": (5,)})
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +32,22 @@ def test_sweep_has_one_row_per_closing_with_its_parameters(serial):
     per_point = 5 + 2 + 1 + 1  # learn, validate, stiff, soft
     assert len(lines) == 1 + 2 * per_point
     assert (out / "activation_vs_bandwidth.png").stat().st_size > 0
+
+
+def test_each_point_runs_the_controller_designed_for_its_crossover_and_phase_margin(serial):
+    import csv
+    import io
+
+    from system.controller import design_speed_controller
+
+    out, data = serial
+    rows = list(csv.DictReader(io.StringIO(data.decode())))
+    points = {(float(r["crossover"]), float(r["phase_margin"]), float(r["Kp"]), float(r["Ki"]))
+              for r in rows}
+    assert {p[:2] for p in points} == {(10.0, 50.0), (40.0, 50.0)}
+    for crossover, phase_margin, Kp, Ki in points:
+        design = design_speed_controller(crossover=crossover, phase_margin=phase_margin)
+        assert (Kp, Ki) == pytest.approx((design.Kp, design.Ki), rel=1e-12)
 
 
 def test_motor_side_slows_with_a_slower_speed_loop_while_feekf_does_not(serial):
