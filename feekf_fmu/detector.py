@@ -173,17 +173,21 @@ class Detector:
         # --- glitch gate on the EKF's current and speed inputs ---
         # A one-sample glitch (a current spike, a resolver jump) enters the EKF as a force or
         # speed impulse and holds c over its band for longer than the debounce. A sample that
-        # jumps by more than the slew limit from both the value the EKF used last and the
-        # previous raw sample is replaced by the value used last, for that sample only: a real
-        # step is confirmed by the next sample and passes one sample late, a glitch never
-        # passes. The baselines keep the raw signals (their debounce ignores one sample).
+        # jumps by more than the slew limit from the value the EKF used last and from each of
+        # the two previous raw samples is replaced by the value used last, for that sample only:
+        # a real step is confirmed by the next sample and passes one sample late, a glitch never
+        # passes. The sample after a glitch small enough to pass is a return to the sample before
+        # it, so it is not held (holding it would repeat the glitch). The baselines keep the raw
+        # signals (their debounce ignores one sample).
         g = self._gate
         if g is None:
-            g = self._gate = [i_m, omega_m, i_m, omega_m]
+            g = self._gate = [i_m, omega_m, i_m, omega_m, i_m, omega_m]
         di, dw = self._i_jump, self._omega_jump
-        i_ekf = g[0] if abs(i_m - g[0]) > di and abs(i_m - g[2]) > di else i_m
-        omega_ekf = g[1] if abs(omega_m - g[1]) > dw and abs(omega_m - g[3]) > dw else omega_m
-        g[0], g[1], g[2], g[3] = i_ekf, omega_ekf, i_m, omega_m
+        i_ekf = (g[0] if abs(i_m - g[0]) > di and abs(i_m - g[2]) > di and abs(i_m - g[4]) > di
+                 else i_m)
+        omega_ekf = (g[1] if abs(omega_m - g[1]) > dw and abs(omega_m - g[3]) > dw
+                     and abs(omega_m - g[5]) > dw else omega_m)
+        g[:] = i_ekf, omega_ekf, i_m, omega_m, g[2], g[3]
         # --- FEEKF: update with z(k), then predict with u(k) ---
         ekf = self.ekf
         v = self.tau * omega_m

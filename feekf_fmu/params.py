@@ -56,11 +56,13 @@ OMEGA_ABS_MAX = 1.0e4      # motor speed [rad/s]
 A_ABS_MAX = 1.0e3          # leaf acceleration [m/s2]
 
 # --- glitch gate of the EKF's inputs (detector.py): larger sample-to-sample jumps are held ------
-# Impact-free closings on GatePlant jump by at most 2.8 A and 19 rad/s per 1 ms sample (speed
-# loops of 5-60 rad/s crossover). Impacts can jump more: such a real step passes one sample late.
-# A one-sample glitch beyond these slew rates never reaches the EKF.
+# Impact-free closings on GatePlant jump by at most 2.8 A per 1 ms sample (speed loops of 5-60
+# rad/s crossover). The motor speed jumps by at most 9.6 rad/s per sample, impacts included
+# (bench/measure_speed_slew.py, docs/generated/speed_slew.md): the limit is twice that, so a
+# resolver glitch of more than 0.02 rad never reaches the EKF. A real step larger than a limit
+# passes one sample late.
 I_SLEW_MAX = 5.0e3         # motor current [A/s], 5 A per 1 ms sample
-OMEGA_SLEW_MAX = 5.0e4     # motor speed [rad/s^2], 50 rad/s (0.05 m/s) per 1 ms sample
+OMEGA_SLEW_MAX = 2.0e4     # motor speed [rad/s^2], 20 rad/s (0.02 m/s) per 1 ms sample
 
 # --- modes of the FMU -----------------------------------------------------------------
 MODE_LEARN = 0

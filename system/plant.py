@@ -116,12 +116,13 @@ PARAMETERS: tuple[Variable, ...] = (
        "designed by system.controller.design_speed_controller at build time"),
     _p("i_max", "A", 12.0, "Current limit of the drive"),
     _p("T_current", "s", 5.0e-4, "Time constant of the inner current loop (first-order lag)"),
-    _p("speed_slew_limit", "rad/s2", 3.0e5,
+    _p("speed_slew_limit", "rad/s2", 2.0e4,
        "Plausibility limit of the drive's speed feedback: a sample of omega_meas that jumps by "
-       "more than speed_slew_limit*Ts from both the value the controller used last and the "
-       "previous sample is ignored for that sample (a resolver glitch); 0 disables",
-       "20 times the motor's 1.4e4 rad/s2 at the current limit, twice the 1.5e5 rad/s2 seen "
-       "in stiff impacts"),
+       "more than speed_slew_limit*Ts from the value the controller used last and from each of "
+       "the two previous samples is ignored for that sample (a resolver glitch); 0 disables",
+       "Twice the largest jump of omega_meas measured in impact-free closings and stiff and "
+       "soft impacts, 9.6 rad/s per sample at crossovers of 5-60 rad/s with and without the stop "
+       "(bench/measure_speed_slew.py, docs/generated/speed_slew.md)"),
     # --- sensors ---------------------------------------------------------------------------------
     _p("noise_enabled", "", True,
        "false switches every random source off (sensor noise and rolling vibration)",

@@ -117,6 +117,80 @@ def test_every_method_is_masked_below_v_min_and_only_there(host, tmp_path, v_min
     assert flags(out) == {name: moving for name in SIGNALS}
 
 
+@pytest.mark.parametrize("debounce", [params.DEBOUNCE, 2])
+def test_a_flag_rises_on_the_debounce_th_consecutive_sample_over_the_threshold(host, tmp_path, debounce):
+    """Over from the first sample on: every flag is raised at sample debounce - 1, at its time."""
+    path = tmp_path / "signature.json"
+    level_signature(path, {name: LOW for name in SIGNALS})
+    out = host.run_closing(*cruise(CRUISE_V), mode=params.MODE_DETECT, signature_file=str(path),
+                           debounce=debounce)
+    for name in SIGNALS:
+        assert out[f"t_detect_{name}"] == pytest.approx((debounce - 1) * params.TS, abs=1e-12), name
+
+
+# ------------------------------------------------------------------ the glitch gate
+
+def gated(omega: list, limit: float) -> list:
+    """The speeds the EKF is documented to use (docs/detector.md): a sample farther than `limit`
+    from the value used last and from each of the two previous raw samples is replaced by the
+    value used last."""
+    used, out = omega[0], []
+    for k, w in enumerate(omega):
+        previous = omega[max(k - 1, 0)], omega[max(k - 2, 0)]
+        if abs(w - used) > limit and all(abs(w - p) > limit for p in previous):
+            w = used
+        out.append(w)
+        used = w
+    return out
+
+
+def speed_trace(events: dict, base: float = CRUISE_V / params.TAU, n: int = 1000) -> list:
+    """A cruise speed [rad/s] with `events` = {sample: value} applied from that sample on, or at
+    that sample only when the value is a 1-tuple."""
+    trace, level = [], base
+    for k in range(n):
+        value = events.get(k)
+        if isinstance(value, tuple):
+            trace.append(value[0])
+            continue
+        if value is not None:
+            level = value
+        trace.append(level)
+    return trace
+
+
+LIMIT = params.OMEGA_SLEW_MAX * params.TS  # [rad/s per sample]
+#: case -> (speed events, the samples the gate holds)
+GLITCHES = {
+    "a spike far beyond the limit is held": ({500: (200.0 + 5 * LIMIT,)}, [500]),
+    "a spike just beyond the limit is held": ({500: (200.0 + 1.05 * LIMIT,)}, [500]),
+    "a spike under the limit passes": ({500: (200.0 + 0.75 * LIMIT,)}, []),
+    "a real step passes one sample late": ({500: 200.0 + 1.5 * LIMIT}, [500]),
+    "the return after a small spike is not held": (
+        {500: 200.0 + 0.5 * LIMIT, 501: (200.0 + 1.45 * LIMIT,), 502: 200.0 + 0.25 * LIMIT}, []),
+}
+
+
+@pytest.mark.parametrize("case", GLITCHES)
+def test_glitch_gate_holds_one_sample_jumps_beyond_the_slew_limit_and_nothing_else(host, tmp_path, case):
+    """c_hat of the FMU equals the reference EKF (feekf_fmu.ekf) fed the documented gated speeds."""
+    from feekf_fmu.ekf import FeekfEKF
+
+    events, held = GLITCHES[case]
+    omega = speed_trace(events)
+    i_m, _, a_l = cruise(CRUISE_V, len(omega))
+    expected_omega = gated(omega, LIMIT)
+    assert [k for k, (w, e) in enumerate(zip(omega, expected_omega)) if w != e] == held
+    ekf = FeekfEKF()
+    expected = [ekf.step(i, w, a) for i, w, a in zip(i_m, expected_omega, a_l)]
+    out = host.run_closing(i_m, omega, a_l, mode=params.MODE_LEARN,
+                           signature_file=str(tmp_path / "signature.json"), record=["c_hat"])
+    assert out["c_hat"] == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    if held:  # the control: the raw speeds give another estimate
+        raw = FeekfEKF()
+        assert [raw.step(i, w, a) for i, w, a in zip(i_m, omega, a_l)] != pytest.approx(expected, rel=1e-6)
+
+
 # ------------------------------------------------------------------ detect and update
 
 @pytest.mark.parametrize("method", SIGNALS)

@@ -5,10 +5,10 @@ detect mode on impact-free closings with one injected fault each. Required of ev
 closing still completes, and no false impact, whether the detector flags the sensor fault (it
 does when an input is non-finite or implausible) or rides through it (graceful degradation).
 
-The tables of docs/reliability.md are printed by (about 15 s each)::
+The tables of docs/reliability.md are written to docs/generated/sensor_faults.md and
+sensor_fault_scan.md (the amplitude scans of spikes and glitches), and printed, by (about 30 s)::
 
     python tests/test_sensor_faults.py [dist/GatePlant.fmu dist/FeekfDetector.fmu]
-    python tests/test_sensor_faults.py --scan      # amplitude scans of spikes and glitches
 """
 from __future__ import annotations
 
@@ -51,6 +51,11 @@ CASES = {
     "resolver_glitch": ({"fault_kind": FAULTS["resolver_glitch"], "fault_time": 5.0,
                          "resolver_glitch": 0.5},
                         "resolver angle jumps by 0.5 rad at t = 5 s: one 500 rad/s speed spike"),
+    **{f"resolver_glitch_{g:g}": ({"fault_kind": FAULTS["resolver_glitch"], "fault_time": 5.0,
+                                   "resolver_glitch": g},
+                                  f"resolver angle jumps by {g:g} rad at t = 5 s: one "
+                                  f"{g * 1e3:.0f} rad/s speed spike")
+       for g in (0.05, 0.1, 0.2)},
     "lost_sample": ({"fault_kind": FAULTS["lost_sample"], "fault_time": 5.0,
                      "fault_duration": 2.0, "fault_period": 0.1},
                     "every sensor output holds its previous value, one sample every 0.1 s "
@@ -161,7 +166,7 @@ def test_reference_closing_without_fault_is_clean(outcomes):
 #: Amplitude scans (``--scan``): the largest fault that still raises no false FEEKF impact.
 SCANS = {
     "current_spikes": ("current_spike", [2.0, 5.0, 10.0, 15.0, 20.0, 50.0]),
-    "resolver_glitch": ("resolver_glitch", [0.02, 0.05, 0.1, 0.2, 0.5]),
+    "resolver_glitch": ("resolver_glitch", [0.01, 0.02, 0.025, 0.03, 0.05, 0.1, 0.2, 0.5]),
 }
 
 
@@ -184,11 +189,16 @@ def scan(plant_fmu, detector_fmu, folder: Path, seed: int = FAULT_SEEDS[0]) -> s
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    from system.docs import write_generated
+
+    args = sys.argv[1:]
     plant = args[0] if args else "dist/GatePlant.fmu"
     detector = args[1] if len(args) > 1 else "dist/FeekfDetector.fmu"
     with tempfile.TemporaryDirectory() as tmp:
-        if "--scan" in sys.argv:
-            print(scan(plant, detector, Path(tmp)), end="")
-        else:
-            print(markdown_table(fault_outcomes(plant, detector, Path(tmp))), end="")
+        folders = [Path(tmp) / name for name in ("faults", "scan")]  # one signature each
+        for folder in folders:
+            folder.mkdir()
+        for name, text in (("sensor_faults", markdown_table(fault_outcomes(plant, detector, folders[0]))),
+                           ("sensor_fault_scan", scan(plant, detector, folders[1]))):
+            write_generated(name, text)
+            print(text)

@@ -338,17 +338,21 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         return;
     }
     /* Glitch gate on the EKF's current and speed inputs, as feekf_fmu.detector: a sample that
-     * jumps beyond the slew limit from both the value used last and the previous raw sample is
-     * replaced by the value used last, for that sample only. The baselines keep raw signals. */
+     * jumps beyond the slew limit from the value used last and from each of the two previous
+     * raw samples is replaced by the value used last, for that sample only (the return after a
+     * glitch small enough to pass is not held). The baselines keep raw signals. */
     double *g = m->gate;
     if (!m->gate_n) {
-        g[0] = g[2] = i_m, g[1] = g[3] = omega_m;
+        g[0] = g[2] = g[4] = i_m, g[1] = g[3] = g[5] = omega_m;
         m->gate_n = 1;
     }
     const double di = FEEKF_I_SLEW_MAX * m->Ts, dw = FEEKF_OMEGA_SLEW_MAX * m->Ts;
-    const double i_ekf = (fabs(i_m - g[0]) > di && fabs(i_m - g[2]) > di) ? g[0] : i_m;
+    const double i_ekf =
+        (fabs(i_m - g[0]) > di && fabs(i_m - g[2]) > di && fabs(i_m - g[4]) > di) ? g[0] : i_m;
     const double omega_ekf =
-        (fabs(omega_m - g[1]) > dw && fabs(omega_m - g[3]) > dw) ? g[1] : omega_m;
+        (fabs(omega_m - g[1]) > dw && fabs(omega_m - g[3]) > dw && fabs(omega_m - g[5]) > dw)
+            ? g[1] : omega_m;
+    g[4] = g[2], g[5] = g[3];
     g[0] = i_ekf, g[1] = omega_ekf, g[2] = i_m, g[3] = omega_m;
     double v = m->tau * omega_m;
     if (!ekf_update(m, a_l, m->tau * omega_ekf)) {

@@ -86,7 +86,7 @@ typedef struct {
     int armed;
     int n_fault_samples;
     int gate_n;                  /* 0 until the first accepted sample */
-    double gate[4];              /* i_m, omega_m the EKF used last; previous raw i_m, omega_m */
+    double gate[6];              /* i_m, omega_m the EKF used last; the two previous raw i_m, omega_m */
     int deb_count[N_SIGNALS];
     int deb_flag[N_SIGNALS];
     int overflow;                /* closing longer than FEEKF_MAX_SAMPLES */

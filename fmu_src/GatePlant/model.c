@@ -303,11 +303,14 @@ static void control_step(ModelData *m, double t) {
     double command = 0.0;
     /* Speed feedback with the drive's plausibility check: a one-sample resolver glitch beyond
      * what the motor can physically do is ignored for that sample; a real step, confirmed by
-     * the next sample, passes one sample late. */
+     * the next sample, passes one sample late. A sample within the limit of the sample before
+     * the previous one is a return after a small glitch that passed, never held. */
     const double jump = m->speed_slew_limit * m->Ts;
     double omega = m->omega_meas;
-    if (jump > 0 && fabs(omega - m->omega_control) > jump && fabs(omega - m->omega_previous) > jump)
+    if (jump > 0 && fabs(omega - m->omega_control) > jump && fabs(omega - m->omega_previous) > jump
+        && fabs(omega - m->omega_previous2) > jump)
         omega = m->omega_control;
+    m->omega_previous2 = m->omega_previous;
     m->omega_previous = m->omega_meas;
     m->omega_control = omega;
     if (m->drive_on) {
@@ -364,7 +367,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     for (int j = 0; j < N_STATES; j++) m->s[j] = 0.0;
     m->n_substeps = 0;
     m->integrator = m->i_applied = m->i_cmd = 0.0;
-    m->omega_control = m->omega_previous = 0.0;
+    m->omega_control = m->omega_previous = m->omega_previous2 = 0.0;
     m->drive_on = 1;
     m->closed = m->stopped = m->reversing = 0;
     m->v_ref = 0.0;

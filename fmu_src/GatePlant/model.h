@@ -120,6 +120,7 @@ typedef struct {
     double integrator;          /* PI integral state [A] */
     double omega_control;       /* speed feedback the controller used last [rad/s] */
     double omega_previous;      /* previous sample of omega_meas [rad/s] */
+    double omega_previous2;     /* the sample of omega_meas before that [rad/s] */
     double theta_q_prev;        /* previous quantised resolver angle [rad] */
     double vib[2];              /* rolling vibration resonator, unit variance: y(k-1), y(k-2) */
     double vib_a1, vib_a2, vib_gain;

@@ -1,0 +1,104 @@
+"""Measures the largest sample-to-sample jump of the drive's speed feedback, to set
+GatePlant's ``speed_slew_limit`` from physics.
+
+For each speed-loop design (crossover 5, 30 and 60 rad/s, phase margin 60 deg) it learns a
+signature on impact-free closings, then runs impact-free closings and stiff and soft impacts at
+cruise, with the stop not wired and wired to the FEEKF, and records the largest
+``|omega_meas(k) - omega_meas(k-1)|`` [rad/s per sample] of each kind of run. The speed slew
+check is switched off (``speed_slew_limit = 0``) so that what is measured is the motor itself.
+
+Writes ``docs/generated/speed_slew.md`` (included by docs/plant.md and checked by the tests) and
+prints it::
+
+    python bench/measure_speed_slew.py            # about 1 minute on 2 cores
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from feekf_fmu import params as detector_params  # noqa: E402
+from system.build import build_detector_native, build_plant  # noqa: E402
+from system.controller import design_speed_controller  # noqa: E402
+from system.docs import write_generated  # noqa: E402
+from system.plant import DEFAULTS  # noqa: E402
+from system.scenario import Scenario  # noqa: E402
+from system.simulation import GateSystem  # noqa: E402
+
+CROSSOVERS = (5.0, 30.0, 60.0)   # rad/s
+LEARN, RUNS = 15, 6              # learning closings; runs of each kind per design
+X_OBSTACLES = (0.8, 1.5, 2.2)    # m, obstacle positions of the impacts (cruise)
+MARGIN = 2.0                     # chosen limit over the largest jump measured
+
+
+def largest_jump(result) -> float:
+    return float(np.max(np.abs(np.diff(result["omega_meas"]))))
+
+
+def measure(plant_fmu: Path, detector_fmu: Path, workdir: Path) -> list[dict]:
+    rows = []
+    with GateSystem(plant_fmu, detector_fmu) as system:
+        for crossover in CROSSOVERS:
+            design = design_speed_controller(crossover=crossover, phase_margin=60.0)
+            plant = {"Kp": design.Kp, "Ki": design.Ki, "speed_slew_limit": 0.0}
+            signature = workdir / f"signature_{crossover:g}.json"
+            learn = {"mode": 0, "signature_file": str(signature)}
+            detect = {"mode": 1, "signature_file": str(signature)}
+            for seed in range(100, 100 + LEARN):
+                system.run(Scenario(impact="none", seed=seed, plant=plant), learn)
+            kinds = [("impact-free", "none", "none", None)]
+            kinds += [(f"{impact}, stop {stop}", impact, stop, x)
+                      for impact in ("stiff", "soft") for stop in ("none", "feekf")
+                      for x in X_OBSTACLES]
+            jumps: dict[str, float] = {}
+            for label, impact, stop, x in kinds:
+                for seed in range(200, 200 + RUNS):
+                    scenario = Scenario(impact=impact, x_obstacle=x if x else 1.5, seed=seed,
+                                        stop_on=stop, after_contact=1.0 if x else 0.0, plant=plant)
+                    key = label.split(",")[0] if x else label
+                    key = f"{key}, stop {stop}" if x else key
+                    jumps[key] = max(jumps.get(key, 0.0), largest_jump(system.run(scenario, detect)))
+            rows += [{"crossover": crossover, "runs": kind, "jump": jump}
+                     for kind, jump in jumps.items()]
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    Ts = DEFAULTS["Ts"]
+    worst = max(r["jump"] for r in rows)
+    limit = MARGIN * worst / Ts
+    lines = ["| crossover [rad/s] | runs | largest jump of omega_meas [rad/s per sample] | as a rate [rad/s2] |",
+             "|---|---|---|---|"]
+    lines += [f"| {r['crossover']:g} | {r['runs']} | {r['jump']:.1f} | {r['jump'] / Ts:.3g} |"
+              for r in rows]
+    plant_limit = DEFAULTS["speed_slew_limit"]
+    detector_limit = detector_params.OMEGA_SLEW_MAX
+    lines += ["", f"Largest jump over every run: {worst:.1f} rad/s per {Ts * 1e3:g} ms sample "
+              f"({worst / Ts:.3g} rad/s2); {MARGIN:g} times that is {limit:.3g} rad/s2. The limits "
+              f"in force, GatePlant's speed_slew_limit = {plant_limit:g} rad/s2 and the detector's "
+              f"OMEGA_SLEW_MAX = {detector_limit:g} rad/s2, are {plant_limit * Ts / worst:.2f} and "
+              f"{detector_limit * Ts / worst:.2f} times the largest jump. "
+              f"Measured by `python bench/measure_speed_slew.py` ({LEARN} learning closings and "
+              f"{RUNS} runs of each kind per design, stiff and soft impacts at x = "
+              f"{', '.join(f'{x:g}' for x in X_OBSTACLES)} m, speed slew check off)."]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        rows = measure(build_plant(tmp), build_detector_native(tmp), tmp)
+    text = table(rows)
+    write_generated("speed_slew", text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
