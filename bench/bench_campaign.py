@@ -4,12 +4,16 @@
 
 Runs system.campaign.run_campaign on its defaults (15 learning, 100 validation, 30 + 30 impacts,
 24 closed-loop EN 12453 runs) into a temporary folder and prints the wall time, the number of
-closings and the simulated seconds per wall second.
+closings and the simulated seconds per wall second. Writes them to docs/generated/bench_campaign.md,
+and the campaign's own tables (activation times, false alarms, EN 12453) to
+docs/generated/campaign_*.md, which docs/campaign.md includes.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
 import tempfile
 import time
@@ -19,6 +23,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from system.build import DIST, build_all  # noqa: E402
 from system.campaign import CampaignConfig, run_campaign  # noqa: E402
+from system.docs import measured_on, write_generated  # noqa: E402
+
+
+def summary_tables(report: str) -> dict[str, str]:
+    """The Markdown tables of a campaign report, by section: activation, false_alarms, en12453."""
+    names = {"## Activation time": "activation", "## False alarms": "false_alarms",
+             "## Closed loop": "en12453"}
+    tables: dict[str, list[str]] = {}
+    current = None
+    for line in report.splitlines():
+        if line.startswith("## "):
+            current = next((v for k, v in names.items() if line.startswith(k)), None)
+        elif current and line.startswith("|"):
+            tables.setdefault(current, []).append(line)
+    return {name: "\n".join(lines) + "\n" for name, lines in tables.items()}
 
 
 def main() -> None:
@@ -26,13 +45,31 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None)
     args = parser.parse_args()
     build_all(DIST)
+    header = measured_on()
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         report = run_campaign(CampaignConfig(workers=args.workers), Path(out), DIST / "GatePlant.fmu",
                               DIST / "FeekfDetector.fmu", progress=False)
         wall = time.perf_counter() - t0
-    print(report.splitlines()[2])
+        closings = sum(1 for _ in open(Path(out) / "runs.csv")) - 1
+    for name, table in summary_tables(report).items():
+        write_generated(f"campaign_{name}", table)
+    summary = report.splitlines()[2]
+    print(summary)
     print(f"default campaign, end to end (figures included): {wall:.1f} s wall time")
+    simulated, run_wall = (float(x) for x in
+                           re.search(r"([\d.]+) s simulated in ([\d.]+) s of wall", summary).groups())
+    text = "\n".join([
+        f"`python bench/bench_campaign.py` (default campaign: 15 learning + 100 validation closings, "
+        f"30 stiff + 30 soft impacts, 24 closed-loop EN 12453 runs; {args.workers or os.cpu_count()} "
+        f"worker processes). {header}", "",
+        "| figure | value |", "|---|---:|",
+        f"| closings | {closings} |",
+        f"| simulated time | {simulated:.0f} s |",
+        f"| wall time of run_campaign | {run_wall:.1f} s |",
+        f"| simulated seconds per wall second | {simulated / run_wall:.0f} |",
+        f"| end to end, figures included | {wall:.1f} s |"]) + "\n"
+    write_generated("bench_campaign", text)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from feekf_fmu.detector import Detector                      # noqa: E402
 from feekf_fmu.ekf import FeekfEKF, make_filterpy_ekf        # noqa: E402
 from system.detector_host import DetectorHost                  # noqa: E402
 from feekf_fmu.synthetic import simulate_closings           # noqa: E402
+from system.docs import measured_on, write_generated        # noqa: E402
 
 REAL_OUTPUTS = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
                 "t_detect_feekf", "t_detect_motor", "t_detect_inertial"]
@@ -117,12 +118,15 @@ def main(argv=None):
     print(f"ratio FMU loop step / filterpy EKF step: {t_fmu / t_fp:.2f}")
     print(f"ratio closed-form EKF / filterpy EKF:    {t_fast / t_fp:.3f}")
     print(f"target <= 15 us per FMU step: {'met' if t_fmu * us <= 15 else 'NOT met'}")
+    lines = [f"`python bench/bench_detector.py` (best of 5, {n} samples). {measured_on()}", "",
+             "| Detector (FeekfDetector.fmu, fmpy) | time per sample [µs] |", "|---|---:|"]
+    lines += [f"| {name} | {t * us:.1f} |" for name, t in rows]
+    lines += [f"| ratio FMU loop step / filterpy EKF step | {t_fmu / t_fp:.2f} |",
+              f"| ratio closed-form EKF step / filterpy EKF step | {t_fast / t_fp:.3f} |"]
+    text = "\n".join(lines) + "\n"
+    write_generated("bench_detector", text)
     print()
-    print("| Detector (FeekfDetector.fmu, fmpy) | time per sample [us] |")
-    print("|---|---:|")
-    for name, t in rows:
-        print(f"| {name} | {t * us:.1f} |")
-    print(f"| ratio FMU loop step / filterpy EKF step | {t_fmu / t_fp:.2f} |")
+    print(text)
 
 
 if __name__ == "__main__":

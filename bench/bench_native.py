@@ -13,7 +13,6 @@ closings (armed), best of 5:
 """
 from __future__ import annotations
 
-import platform
 import re
 import subprocess
 import sys
@@ -28,6 +27,7 @@ from fmpy import extract  # noqa: E402
 from feekf_fmu import params  # noqa: E402
 from system.build import build_detector, build_detector_native, build_plant  # noqa: E402
 from system.detector_host import DetectorHost  # noqa: E402
+from system.docs import measured_on, write_generated  # noqa: E402
 from system.scenario import Scenario  # noqa: E402
 from system.simulation import GateSystem  # noqa: E402
 
@@ -71,6 +71,7 @@ def fmpy_loop(host: DetectorHost, trace, sig: Path, with_io: bool) -> float:
 
 
 def main() -> int:
+    header = measured_on()
     with tempfile.TemporaryDirectory(prefix="bench-native-") as tmp:
         tmp = Path(tmp)
         dist = tmp / "dist"
@@ -118,14 +119,16 @@ def main() -> int:
         ("FeekfDetector (pythonfmu), fmpy: loop step (setReal 3 + doStep + getReal 7)",
          figures["python"][1]),
     ]
-    print(f"# Native detector benchmark ({n} samples, one closing, detect mode, armed; best of "
-          f"{REPEATS}; Python {platform.python_version()}, {platform.machine()})")
-    print()
-    print("| Detector doStep | time per sample [us] |")
-    print("|---|---:|")
-    for name, t in rows:
-        print(f"| {name} | {t * us:.3f} |")
-    print()
+    lines = [f"`python bench/bench_native.py` (one closing of {n} samples, detect mode with an "
+             f"armed signature, best of {REPEATS}, every row in the same run). {header}", "",
+             "| Detector doStep | time per sample [µs] |", "|---|---:|"]
+    lines += [f"| {name} | {t * us:.3f} |" for name, t in rows]
+    lines += ["", f"The pythonfmu doStep in fmpy costs {figures['python'][0] / min(c_step):.0f} times "
+              f"the native doStep in the C host and {figures['python'][0] / figures['native'][0]:.0f} "
+              f"times the native doStep in fmpy."]
+    text = "\n".join(lines) + "\n"
+    write_generated("bench_native", text)
+    print(text)
     print(f"ratio pythonfmu / native doStep, both in fmpy: {figures['python'][0] / figures['native'][0]:.0f}")
     print(f"ratio pythonfmu doStep in fmpy / native doStep in the C host: "
           f"{figures['python'][0] / min(c_step):.0f}")

@@ -16,6 +16,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from system.build import DIST, build_plant  # noqa: E402
+from system.docs import measured_on, write_generated  # noqa: E402
 from system.fmu_host import FmuHost  # noqa: E402
 
 SENSORS = ["i_meas", "omega_meas", "a_meas", "F_contact"]
@@ -62,6 +63,17 @@ def main() -> None:
     print(f"getReal alone (fmpy ctypes floor):          {floor / STEPS * 1e6:.2f} us")
     print(f"model share of a step: {(best - floor) / STEPS * 1e6:.2f} us; "
           f"step / floor ratio {best / floor:.2f}")
+    us = 1e6 / STEPS
+    text = "\n".join([
+        f"`python bench/bench_plant.py` (best of {args.repeat}; {STEPS} steps at 1 ms, doStep plus "
+        f"getReal of {len(SENSORS)} sensor outputs per step). {measured_on()}", "",
+        "| figure | value |", "|---|---:|",
+        f"| one closing, {STEPS * H:g} s simulated | {best:.3f} s |",
+        f"| per communication step (doStep + getReal of {len(SENSORS)} outputs) | {best * us:.2f} µs |",
+        f"| getReal alone, fmpy's ctypes floor, same run | {floor * us:.2f} µs |",
+        f"| model share of a step (RK4 at Ts/10, 10 substeps) | {(best - floor) * us:.2f} µs |",
+        f"| step / floor ratio | {best / floor:.2f} |"]) + "\n"
+    write_generated("bench_plant", text)
 
 
 if __name__ == "__main__":

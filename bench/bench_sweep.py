@@ -20,6 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from system.build import DIST, build_all  # noqa: E402
+from system.docs import measured_on, write_generated  # noqa: E402
 from system.sweep import SweepConfig, run_sweep  # noqa: E402
 
 
@@ -38,6 +39,7 @@ def main() -> None:
     build_all(DIST)
     crossovers = tuple(float(x) for x in np.round(np.geomspace(5, 60, args.points), 2))
     base = dict(validate=10, impacts=5, en12453=(), crossover=crossovers)
+    header = measured_on()
     one, data_one = timed(SweepConfig(**base, workers=1))
     two, data_two = timed(SweepConfig(**base, workers=2))
     assert data_one == data_two, "1 and 2 workers gave different results"
@@ -45,6 +47,16 @@ def main() -> None:
     print(f"1 worker:  {one:.1f} s  ({one / args.points:.1f} s per point)")
     print(f"2 workers: {two:.1f} s  ({two / args.points:.1f} s per point)")
     print(f"speedup 2 workers / 1 worker: {one / two:.2f}")
+    text = "\n".join([
+        f"`python bench/bench_sweep.py` ({args.points} points, crossovers "
+        f"{', '.join(f'{x:g}' for x in crossovers)} rad/s; per point 15 learning + 10 validation "
+        f"closings and 5 + 5 impacts; each run from an empty results folder; the two runs gave "
+        f"identical CSVs). {header}", "",
+        "| workers | wall time | per point |", "|---|---:|---:|",
+        f"| 1 | {one:.1f} s | {one / args.points:.1f} s |",
+        f"| 2 | {two:.1f} s | {two / args.points:.1f} s |",
+        f"| speedup 2 / 1 | {one / two:.2f} | |"]) + "\n"
+    write_generated("bench_sweep", text)
 
 
 if __name__ == "__main__":
