@@ -460,3 +460,35 @@ def test_after_pushing_at_the_current_limit_a_stop_releases_the_obstacle_at_once
     ramp_down = plant.DEFAULTS["v_max"] / plant.DEFAULTS["stop_decel"]  # v_ref reaches 0 [s]
     held = [i for t, i, _ in trace if t - t0 >= ramp_down + 0.1]
     assert held[0] < 0.75 * i_max, "the drive stays at the current limit after the stop"
+
+
+# ------------------------------------------------------------------ the drive's speed check
+
+def glitch_run(plant_fmu, limit: float, glitch: float = 0.02):
+    """A closing with one resolver glitch at t = 5 s (seed 501, noise on) to t = 5.05 s."""
+    return run(plant_fmu, 5.05, seed=501, fault_kind=plant.FAULTS["resolver_glitch"], fault_time=5.0,
+               resolver_glitch=glitch, speed_slew_limit=limit)
+
+
+def test_drive_speed_check_holds_a_glitch_beyond_its_limit_and_not_the_return_after_one_below(plant_fmu):
+    Ts = plant.DEFAULTS["Ts"]
+    free = glitch_run(plant_fmu, 0.0)  # the check off: the drive reacts to the glitch
+    k = int(np.flatnonzero(np.abs(free["time"] - 5.0) < 1e-9)[0])
+    w = free["omega_meas"]
+    spike, back = w[k] - w[k - 1], w[k] - w[k + 1]
+    assert 0 < spike < back  # with this seed the return jump is the larger one
+    clean = run(plant_fmu, 5.05, seed=501)
+    assert not np.array_equal(free["i_cmd"], clean["i_cmd"])  # the glitch disturbs an unchecked drive
+    # a limit between the two jumps: the spike passes, and the return to the sample before it
+    # must pass too (holding it would give the drive a second kick)
+    between = glitch_run(plant_fmu, (spike + back) / 2 / Ts)
+    np.testing.assert_array_equal(between["i_cmd"], free["i_cmd"])
+    # a limit below both: the spike is held (the drive uses the previous speed for that sample), so
+    # the current command barely differs from a closing without the glitch
+    limit = 0.9 * spike / Ts
+    below = glitch_run(plant_fmu, limit)
+    clean_checked = run(plant_fmu, 5.05, seed=501, speed_slew_limit=limit)
+    window = slice(k, k + 5)
+    kick = np.max(np.abs(free["i_cmd"][window] - clean["i_cmd"][window]))
+    residue = np.max(np.abs(below["i_cmd"][window] - clean_checked["i_cmd"][window]))
+    assert kick > 2.0 and residue < 0.1 * kick
