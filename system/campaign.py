@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from system.atomic import atomic_path
-from system.plant import DEFAULTS
+from system.plant import DEFAULTS, closing_time
 from system.scenario import DETECTORS, Scenario
 from system.simulation import FLAGS, GateSystem, first_contact_time, write_csv
 
@@ -147,14 +147,17 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     learn_values = {**det, "mode": 0, "signature_file": str(signature)}
     detect_values = {**det, "mode": DETECT_MODE, "signature_file": str(signature)}
     positions = np.random.default_rng(position_ss).uniform(*config.x_range, size=(2, config.impacts))
+    # long enough for a whole closing of a slower profile (20 s, the Scenario default, on defaults)
+    duration = max(Scenario.duration, closing_time(config.plant))
     runs = {
-        "learn": [(Scenario(impact="none", seed=s, plant=config.plant), learn_values)
+        "learn": [(Scenario(impact="none", seed=s, duration=duration, plant=config.plant), learn_values)
                   for s in _seeds(learn_ss, config.learn)],
-        "validate": [(Scenario(impact="none", seed=s, plant=config.plant), detect_values)
+        "validate": [(Scenario(impact="none", seed=s, duration=duration, plant=config.plant),
+                      detect_values)
                      for s in _seeds(validate_ss, config.validate)],
     }
     for kind, ss, xs in (("stiff", stiff_ss, positions[0]), ("soft", soft_ss, positions[1])):
-        runs[kind] = [(Scenario(impact=kind, x_obstacle=round(float(x), 4), seed=s,
+        runs[kind] = [(Scenario(impact=kind, x_obstacle=round(float(x), 4), seed=s, duration=duration,
                                 after_contact=config.after_contact, plant=config.plant),
                        detect_values)
                       for s, x in zip(_seeds(ss, config.impacts), xs)]
@@ -163,7 +166,8 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     cases = [(k, x, m) for k in ("stiff", "soft") for x in positions for m in DETECTORS]
     runs["en12453"] = [
         (Scenario(impact=kind, x_obstacle=round(x, 4), seed=seed, stop_on=method,
-                  after_contact=T_END + 0.05, plant=config.plant), detect_values)
+                  duration=duration + T_END, after_contact=T_END + 0.05, plant=config.plant),
+         detect_values)
         for (kind, x, method), seed in zip(cases, _seeds(en_ss, len(cases)))]
     return runs
 

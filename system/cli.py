@@ -1,4 +1,4 @@
-"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | reliability``.
+"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | reliability``.
 
 Each verb mirrors a Python function: :func:`system.build.build_all`,
 :meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign`,
@@ -24,7 +24,8 @@ class CliError(RuntimeError):
 
 def ensure_fmus(dist: Path, rebuild: bool = False) -> dict[str, Path]:
     """The FMUs in `dist`, built first if missing (or if `rebuild`)."""
-    paths = {"plant": dist / "GatePlant.fmu", "detector": dist / "FeekfDetector.fmu"}
+    paths = {"plant": dist / "GatePlant.fmu", "detector": dist / "FeekfDetector.fmu",
+             "detector-native": dist / "FeekfDetectorNative.fmu"}
     missing = [name for name, path in paths.items() if rebuild or not path.exists()]
     if missing:
         build_all(dist, only=missing)
@@ -92,12 +93,43 @@ def cmd_campaign(args) -> int:
         print(f"speed controller for {args.crossover} rad/s, {args.phase_margin} deg: "
               f"Kp = {design.Kp:.4g} A.s/rad, Ki = {design.Ki:.4g} A/rad, "
               f"gain margin {design.gain_margin:.1f}")
+    if args.plant:
+        plant = {**read_plant_table(args.plant), **plant}
     config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
                             seed=args.seed, workers=args.workers, plant=plant)
     fmus = ensure_fmus(args.dist)
     report = run_campaign(config, args.output, fmus["plant"], fmus["detector"],
                           progress=not args.quiet)
     print(report)
+    return 0
+
+
+def read_plant_table(path: Path) -> dict:
+    """The [plant] table of a scenario file (e.g. a profile of `feekf envelope`), checked."""
+    from system.scenario import ScenarioError, load_scenario
+
+    try:
+        return dict(load_scenario(path).plant)
+    except ScenarioError as error:
+        raise CliError(str(error)) from None
+
+
+def cmd_envelope(args) -> int:
+    from system.envelope import EnvelopeConfig, run_envelope
+
+    changes = {key: getattr(args, key) for key in ("seeds", "refine", "workers")
+               if getattr(args, key) is not None}
+    if args.plant:
+        changes["plant"] = read_plant_table(args.plant)
+    try:
+        config = EnvelopeConfig(**changes)
+    except ValueError as error:
+        raise CliError(str(error)) from None
+    fmus = ensure_fmus(args.dist)
+    table = run_envelope(config, args.output, fmus["plant"], fmus["detector-native"],
+                         progress=not args.quiet)
+    print(table)
+    print(f"profiles and figure: {args.output}/")
     return 0
 
 
@@ -110,6 +142,13 @@ def cmd_sweep(args) -> int:
         changes.update(crossover=tuple(args.crossover), Kp=(), Ki=())
     if args.k_feekf:
         changes["detector"] = {**sweep.detector, "k_feekf": tuple(args.k_feekf)}
+    if args.plant:
+        from system.sweep import SweepError, plant_axes
+
+        try:
+            changes["plant"] = {**sweep.plant, **plant_axes(dict(args.plant))}
+        except SweepError as error:
+            raise CliError(f"--plant: {error}") from None
     for key in ("validate", "impacts", "workers", "scheduler", "seed"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
@@ -117,7 +156,7 @@ def cmd_sweep(args) -> int:
 
     sweep = dataclasses.replace(sweep, **changes)
     if not sweep.points() or sweep.points() == [{}]:
-        raise CliError("nothing to sweep: give a sweep file or --crossover/--k-feekf")
+        raise CliError("nothing to sweep: give a sweep file or --crossover/--k-feekf/--plant")
     fmus = ensure_fmus(args.dist)
     target = run_sweep(sweep, args.output, fmus["plant"], fmus["detector"], progress=not args.quiet)
     table = summarise_sweep(target)
@@ -149,6 +188,26 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _plant_axis(text: str) -> tuple[str, list]:
+    """NAME=V1,V2,... -> (NAME, [values]); numbers, or true/false for Boolean parameters."""
+    name, sep, values = text.partition("=")
+    if not sep or not name or not values:
+        raise argparse.ArgumentTypeError(f"expected NAME=V1,V2,..., got {text!r}")
+
+    def value(item: str):
+        if item.lower() in ("true", "false"):
+            return item.lower() == "true"
+        try:
+            return int(item)
+        except ValueError:
+            try:
+                return float(item)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{name}: {item!r} is not a number") from None
+
+    return name.strip(), [value(v.strip()) for v in values.split(",")]
+
+
 def _executor_options(verb: argparse.ArgumentParser, output: Path) -> None:
     """The options of the verbs that run on the sweep executor (system.sweep.run_tasks)."""
     verb.add_argument("--workers", type=_positive_int, help="local worker processes (default: CPU count)")
@@ -160,7 +219,7 @@ def _executor_options(verb: argparse.ArgumentParser, output: Path) -> None:
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
-    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,reliability}")
+    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,reliability}")
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
     b.add_argument("fmu", nargs="*", help="plant and/or detector (default: all)")
@@ -193,6 +252,9 @@ def parser() -> argparse.ArgumentParser:
                         "(default: the FMU's gains, 30 rad/s)")
     c.add_argument("--phase-margin", dest="phase_margin", type=float, default=60.0,
                    help="phase margin of that design [deg] (default 60)")
+    c.add_argument("--plant", type=Path, metavar="FILE",
+                   help="GatePlant parameters from the [plant] table of a TOML file, e.g. a profile "
+                        "written by feekf envelope")
     c.add_argument("--output", type=Path, default=Path("results/campaign"), help="results folder")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_campaign)
@@ -201,11 +263,25 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("sweep", nargs="?", type=Path, help="sweep TOML file (see system/sweep.py)")
     w.add_argument("--crossover", type=float, nargs="+", help="speed-loop crossovers to sweep [rad/s]")
     w.add_argument("--k-feekf", dest="k_feekf", type=float, nargs="+", help="FEEKF factors k to sweep")
+    w.add_argument("--plant", action="append", type=_plant_axis, metavar="NAME=V1,V2,...",
+                   help="a GatePlant parameter to sweep (docs/plant.md), e.g. v_max=0.1,0.15,0.2; "
+                        "may be repeated")
     w.add_argument("--validate", type=_positive_int, help="validation closings per point")
     w.add_argument("--impacts", type=_positive_int, help="stiff and soft impacts per point")
     w.add_argument("--seed", type=int, help="seed of every point (common random numbers)")
     _executor_options(w, Path("results/sweep"))
     w.set_defaults(run=cmd_sweep)
+
+    e = verbs.add_parser("envelope", help="EN 12453: the fastest closing each detector keeps within "
+                                          "the force limits, and a suggested closing profile")
+    e.add_argument("--plant", type=Path, metavar="FILE",
+                   help="the gate: GatePlant parameters from the [plant] table of a TOML file")
+    e.add_argument("--seeds", type=_positive_int, help="closed-loop runs per speed (default 2)")
+    e.add_argument("--refine", type=int, help="bisection steps after the speed grid (default 3)")
+    e.add_argument("--workers", type=_positive_int, help="worker processes (default: CPU count)")
+    e.add_argument("--output", type=Path, default=Path("results/envelope"), help="results folder")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.set_defaults(run=cmd_envelope)
 
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
     r.add_argument("--chains", type=_positive_int, default=10, help="installations (default 10)")

@@ -225,6 +225,19 @@ def equivalent_mass(params: dict | None = None) -> float:
     return p["m_leaf"] + p["J_motor"] / tau**2
 
 
+def closing_time(params: dict | None = None) -> float:
+    """An upper bound on the duration of an impact-free closing of the speed profile [s].
+
+    The ramp-up, the travel at v_max, the extra time of the ramp-down sqrt(2*a_decel*remaining)
+    (v_max / (2*a_decel)) and of the creep at v_creep at its end, plus 2 s for the controller's lag
+    and the friction spread. 19.6 s on defaults (the closing takes 17.3 s).
+    """
+    p = {**DEFAULTS, **(params or {})}
+    v, a = p["v_max"], p["a_decel"]
+    creep = min(p["v_creep"] ** 2 / (2 * a), p["stroke"]) / p["v_creep"]
+    return p["t_ramp"] + p["stroke"] / v + v / (2 * a) + creep + 2.0
+
+
 def variable_table_markdown(start_overrides: dict | None = None) -> str:
     """The Markdown table of docs/plant.md, generated from this module (a test keeps them equal).
 

@@ -6,7 +6,8 @@ Defaults mirror the paper's benchmark, a closing at maximum speed::
     impact = "stiff"        # none | stiff | soft
     x_obstacle = 1.5        # m, position of the obstacle's face along the travel
     seed = 1                # seeds the plant's noise and per-closing variation
-    stop_on = "none"        # none | feekf | motor | inertial: detector flag wired to plant stop
+    stop_on = "none"        # none | feekf | motor | inertial: detector flag wired to plant stop;
+                            # contact: the ideal stop at the first sample of contact
     duration = 20.0         # s, simulated time at most
     after_contact = 0.0     # s; > 0 ends the run this long after the first contact
 
@@ -31,6 +32,9 @@ from system import plant
 
 IMPACTS = {"none": plant.OBSTACLE_NONE, "stiff": plant.OBSTACLE_STIFF, "soft": plant.OBSTACLE_SOFT}
 DETECTORS = ("feekf", "motor", "inertial")
+#: The ideal stop: the plant's stop raised at the first sample with a contact force (a bound on
+#: what any detector could achieve, system/envelope.py).
+STOP_AT_CONTACT = "contact"
 
 
 class ScenarioError(ValueError):
@@ -48,8 +52,9 @@ class Scenario:
         Obstacle position along the travel [m].
     seed : int
         Seed of the plant's random sources.
-    stop_on : {"none", "feekf", "motor", "inertial"}
-        Which detector flag drives the plant's stop input.
+    stop_on : {"none", "feekf", "motor", "inertial", "contact"}
+        Which detector flag drives the plant's stop input; ``"contact"``: the first sample with a
+        contact force does (the ideal stop).
     duration : float
         Simulated time at most [s]; an impact-free run also ends shortly after the gate closes.
     after_contact : float
@@ -87,8 +92,9 @@ def _check(s: Scenario, where: str = "scenario") -> None:
 
     if s.impact not in IMPACTS:
         fail("impact", f"must be one of {', '.join(IMPACTS)}, got {s.impact!r}")
-    if s.stop_on not in ("none", *DETECTORS):
-        fail("stop_on", f"must be one of none, {', '.join(DETECTORS)}, got {s.stop_on!r}")
+    if s.stop_on not in ("none", *DETECTORS, STOP_AT_CONTACT):
+        fail("stop_on", f"must be one of none, {', '.join(DETECTORS)}, {STOP_AT_CONTACT}, "
+                        f"got {s.stop_on!r}")
     for key in ("x_obstacle", "duration", "after_contact"):
         value = getattr(s, key)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):

@@ -21,7 +21,7 @@ import numpy as np
 
 from system.atomic import atomic_path
 from system.fmu_host import FmuHost
-from system.scenario import Scenario
+from system.scenario import STOP_AT_CONTACT, Scenario
 
 PLANT_TO_DETECTOR = {"i_meas": "i_m", "omega_meas": "omega_m", "a_meas": "a_l"}
 PLANT_RECORDED = ("i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "a_true", "F_contact",
@@ -89,6 +89,7 @@ class GateSystem:
         if det:
             det.start({**scenario.detector, **(detector_values or {})})
         stop_flag = list(FLAGS).index(scenario.stop_on) if det and scenario.stop_on in FLAGS else None
+        stop_at_contact = scenario.stop_on == STOP_AT_CONTACT
         n_max = int(round(scenario.duration / h)) + 1
         rows = np.empty((n_max, len(self.columns)))
         n_plant, n_det = len(PLANT_RECORDED), len(DETECTOR_RECORDED)
@@ -112,6 +113,9 @@ class GateSystem:
                 if stop_flag is not None and flags[stop_flag] and not stop_sent:
                     plant.set(stop=True)
                     stop_sent = True
+            if stop_at_contact and not stop_sent and y[i_contact] > 0:
+                plant.set(stop=True)
+                stop_sent = True
             if not ending:
                 if scenario.after_contact > 0 and y[i_contact] > 0:
                     t_end, ending = min(t_end, t + scenario.after_contact), True

@@ -19,6 +19,9 @@ the controller, then the validation closings and the impacts run. Declared in TO
     [detector]           # any FeekfDetector parameter, each a list
     k_feekf = [6.0]
 
+    [plant]              # any GatePlant parameter (docs/plant.md), each a list
+    v_max = [0.1, 0.2]   # m/s
+
 Execution: a local process pool by default, or an existing Dask cluster (``scheduler``), with
 identical results bit for bit. Each point's rows are written to ``points/<id>.csv`` as soon as it
 finishes; a rerun of the same sweep skips the points already on disk. A point whose worker dies
@@ -63,6 +66,7 @@ class SweepConfig:
     Kp: tuple[float, ...] = ()
     Ki: tuple[float, ...] = ()
     detector: dict = field(default_factory=dict)  # name -> tuple of values
+    plant: dict = field(default_factory=dict)     # GatePlant parameter name -> tuple of values
     workers: int | None = None
     scheduler: str | None = None
 
@@ -80,20 +84,28 @@ class SweepConfig:
             axes["Kp"], axes["Ki"] = self.Kp, self.Ki
         for name, values in sorted(self.detector.items()):
             axes[f"detector.{name}"] = values
+        for name, values in sorted(self.plant.items()):
+            if name in ("Kp", "Ki") and (self.crossover or self.Kp):
+                raise SweepError(f"[plant] {name}: the controller gains are swept in [controller]")
+            axes[f"plant.{name}"] = values
         names = list(axes)
         return [dict(zip(names, combo)) for combo in itertools.product(*axes.values())]
 
     def campaign(self, point: dict) -> CampaignConfig:
-        """The campaign of one point (controller designed here, with python-control)."""
-        plant = {}
+        """The campaign of one point (controller designed here, with python-control).
+
+        The signatures are learned again at every point, so a plant parameter that changes what
+        they learn (the speed profile, the mass, the friction) is always matched by its signature.
+        """
+        plant = {k.removeprefix("plant."): v for k, v in point.items() if k.startswith("plant.")}
         if "crossover" in point:
             from system.controller import design_speed_controller
 
-            design = design_speed_controller(crossover=point["crossover"],
+            design = design_speed_controller(plant, crossover=point["crossover"],
                                              phase_margin=point["phase_margin"])
-            plant = {"Kp": design.Kp, "Ki": design.Ki}
+            plant.update(Kp=design.Kp, Ki=design.Ki)
         elif "Kp" in point:
-            plant = {"Kp": point["Kp"], "Ki": point["Ki"]}
+            plant.update(Kp=point["Kp"], Ki=point["Ki"])
         detector = {k.removeprefix("detector."): v for k, v in point.items() if k.startswith("detector.")}
         return CampaignConfig(learn=self.learn, validate=self.validate, impacts=self.impacts,
                               seed=self.seed, plant=plant, detector=detector,
@@ -112,7 +124,7 @@ def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
     """A name for a point that changes whenever anything that affects its results changes:
     the sweep's settings, the point's, and the FMUs (`fmus`: their :func:`fmus_digest`)."""
     settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler")}
-    for axis in ("crossover", "phase_margin", "Kp", "Ki", "detector"):
+    for axis in ("crossover", "phase_margin", "Kp", "Ki", "detector", "plant"):
         settings.pop(axis)
     text = json.dumps({"sweep": settings, "point": point, "fmus": fmus}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -142,8 +154,9 @@ def load_sweep(path: str | Path) -> SweepConfig:
     except tomllib.TOMLDecodeError as error:
         raise SweepError(f"{path}: not valid TOML: {error}") from None
     for table in data:
-        if table not in ("sweep", "controller", "detector"):
-            raise SweepError(f"{path}: unknown table [{table}]; expected [sweep], [controller], [detector]")
+        if table not in ("sweep", "controller", "detector", "plant"):
+            raise SweepError(f"{path}: unknown table [{table}]; expected [sweep], [controller], "
+                             "[detector], [plant]")
     kwargs: dict = {}
     for key, value in data.get("sweep", {}).items():
         if key not in _SWEEP_KEYS:
@@ -169,12 +182,35 @@ def load_sweep(path: str | Path) -> SweepConfig:
         values = value if isinstance(value, list) else [value]
         detector[key] = tuple(values)
     kwargs["detector"] = detector
+    try:
+        kwargs["plant"] = plant_axes(data.get("plant", {}))
+    except SweepError as error:
+        raise SweepError(f"{path}: {error}") from None
     config = SweepConfig(**kwargs)
     try:
         config.points()
     except SweepError as error:
         raise SweepError(f"{path}: {error}") from None
     return config
+
+
+def plant_axes(table: dict) -> dict[str, tuple]:
+    """GatePlant parameters to sweep, name -> tuple of values, each checked as a scenario's
+    [plant] entry is (a known parameter of the right type); SweepError naming a bad one."""
+    from system.scenario import Scenario, ScenarioError
+
+    axes = {}
+    for key, value in table.items():
+        values = tuple(value if isinstance(value, list) else [value])
+        if not values:
+            raise SweepError(f"[plant] {key}: give at least one value")
+        for v in values:
+            try:
+                Scenario(impact="none", plant={key: v})
+            except ScenarioError as error:
+                raise SweepError(str(error).removeprefix("scenario: ")) from None
+        axes[key] = values
+    return axes
 
 
 # --------------------------------------------------------------------------- worker side
@@ -408,7 +444,8 @@ def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: P
 def summarise_sweep(csv_path: Path) -> str:
     """Markdown: per point, activation time per algorithm and impact type, and false alarms."""
     rows = _read_point(csv_path)
-    axes = [k for k in rows[0] if k in ("crossover", "phase_margin", "Kp", "Ki") or k.startswith("detector.")]
+    axes = [k for k in rows[0] if k in ("crossover", "phase_margin", "Kp", "Ki")
+            or k.startswith(("detector.", "plant."))]
     by_point: dict[str, list[dict]] = {}
     for row in rows:
         by_point.setdefault(row["point"], []).append(row)

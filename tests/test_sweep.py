@@ -137,3 +137,51 @@ def test_example_files_are_valid():
     assert [p["crossover"] for p in sweep.points()] == [5.0, 10.0, 20.0, 40.0, 60.0]
     scenario = load_scenario(examples / "soft_impact.toml")
     assert scenario.impact == "soft" and scenario.stop_on == "feekf"
+
+
+# ------------------------------------------------------------------------- plant parameters
+
+def test_a_swept_plant_parameter_reaches_the_plant_and_its_signature(plant_fmu, detector_fmu, tmp_path):
+    import csv
+
+    sweep = SweepConfig(learn=5, validate=1, impacts=1, en12453=(), plant={"v_max": (0.1, 0.2)},
+                        detector={"n_min": (5,)}, workers=1)
+    target = run_sweep(sweep, tmp_path, plant_fmu, detector_fmu, progress=False)
+    rows = list(csv.DictReader(open(target)))
+    assert {r["plant.v_max"] for r in rows} == {"0.1", "0.2"}
+    for r in rows:
+        if r["phase"] in ("stiff", "soft"):  # contact at cruise speed: the swept one
+            assert float(r["v_contact"]) == pytest.approx(float(r["plant.v_max"]), rel=0.05)
+            assert r["activation_ms_feekf"] != "nan", "a signature learned at another speed?"
+        if r["phase"] == "validate":
+            assert r["t_detect_feekf"] == "nan"
+    slow, fast = (max(float(r["t_end"]) for r in rows if r["phase"] == "learn" and r["plant.v_max"] == v)
+                  for v in ("0.1", "0.2"))
+    assert slow > 1.7 * fast  # learning closings of the slow profile take about twice as long
+    table = summarise_sweep(target)
+    assert "plant.v_max" in table.splitlines()[0]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[plant]\nv_maxx = [0.1]\n", "[plant] v_maxx is not a GatePlant parameter"),
+    ("[plant]\nreverse_enabled = [1.0]\n", "[plant] reverse_enabled must be true or false"),
+    ("[plant]\nx_obstacle = [1.0]\n", "[plant] x_obstacle is set by the [scenario] table"),
+    ("[controller]\ncrossover = [10.0]\n[plant]\nKp = [0.1]\n", "[plant] Kp: the controller gains are swept in [controller]"),
+])
+def test_bad_plant_axis_fails_with_one_line_naming_it(tmp_path, text, message):
+    path = tmp_path / "sweep.toml"
+    path.write_text(text)
+    with pytest.raises(SweepError) as error:
+        load_sweep(path)
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def test_cli_plant_axis_with_a_bad_name_exits_with_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-m", "system.cli", "sweep", "--plant", "m_leaff=600,700",
+                             "--output", str(tmp_path)], capture_output=True, text=True)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "m_leaff" in lines[0]

@@ -1,0 +1,57 @@
+"""Benchmark: wall time of the default EN 12453 envelope (``feekf envelope``).
+
+    python bench/bench_envelope.py [--workers N]
+
+Runs system.envelope.run_envelope on its defaults into a temporary folder, prints its table and
+writes the wall time to docs/generated/bench_envelope.md and the table to
+docs/generated/envelope_defaults.md (docs/envelope.md and docs/benchmarks.md include them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from system.build import DIST, build_all  # noqa: E402
+from system.docs import measured_on, write_generated  # noqa: E402
+from system.envelope import EnvelopeConfig, run_envelope  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=None)
+    args = parser.parse_args()
+    build_all(DIST, only=["plant", "detector-native"])
+    header = measured_on()
+    config = EnvelopeConfig(workers=args.workers)
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        table = run_envelope(config, Path(out), DIST / "GatePlant.fmu", DIST / "FeekfDetectorNative.fmu",
+                             progress=False)
+        wall = time.perf_counter() - t0
+        tried = sum(1 for _ in open(Path(out) / "envelope.csv")) - 1
+        profiles = {stop: (Path(out) / f"profile_{stop}.toml").read_text() for stop in config.stops}
+    print(table)
+    write_generated("envelope_defaults", table)
+    write_generated("envelope_profiles", "".join(
+        f"`profile_{stop}.toml`:\n\n```toml\n{text}```\n\n" for stop, text in profiles.items()))
+    text = "\n".join([
+        f"`python bench/bench_envelope.py` (the default `feekf envelope`: {len(config.points)} points, "
+        f"{len(config.obstacles)} obstacles, {len(config.stops)} stop methods, a grid of "
+        f"{len(config.speeds)} speeds refined {config.refine} times, {config.seeds} seeds per speed; "
+        f"native detector; {args.workers or os.cpu_count()} worker processes). {header}", "",
+        "| figure | value |", "|---|---:|",
+        f"| speeds tried (stop method x obstacle x point x speed) | {tried} |",
+        f"| wall time | {wall:.0f} s |"]) + "\n"
+    write_generated("bench_envelope", text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

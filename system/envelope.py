@@ -1,0 +1,380 @@
+"""The EN 12453 design envelope: the fastest closing each detector keeps within the force limits.
+
+For each stop method (each detector with the plant's stop wired to it, and the ideal stop at the
+first sample of contact, which bounds what any detector could achieve) and each obstacle (stiff
+500 N/mm, soft bumper), it finds the largest contact speed that meets, on every seed:
+
+* F_d <= 1400 N in the impact zone (mid-travel, the cruise speed) and <= 400 N in the crush zone
+  (the measuring points 500, 300 and 50 mm before the closed position);
+* t_d <= 0.75 s (below 150 N) and F_e <= 25 N (5 s after contact).
+
+How the contact speed is set, in the plant's own profile ``min(v_max, v_up, max(sqrt(2 a_decel
+remaining), v_creep))``: at the cruise point the obstacle is at mid-travel and ``v_max`` is the
+speed; at a measuring point d before closed the gate decelerates to the speed v there, with
+``a_decel = v**2 / (2 d)`` (and ``v_max`` raised to v if needed). To keep slow closings cheap,
+each run's travel is shortened to ``approach`` (default 0.4 m) before the obstacle plus, at the
+cruise point, as much after it (at a crush point, d after it): the leaf reaches the obstacle at
+the same speed and deceleration as on the full travel, after its ramp-up. The signatures are
+learned again for every profile (they depend on it), on impact-free closings of that profile.
+
+Search: a geometric grid of speeds, then bisection between the largest compliant grid speed and
+the next one (the compliant speeds are not always an interval from 0: below the detectors' mask
+v_min nothing is detected, and the drive pushes at its current limit). Seeds are fixed.
+
+The limits are those of trade bodies' summaries of EN 12453 (system.campaign); the model is not
+certified, and a gate's own test on its own obstacles is what counts.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from system.atomic import atomic_path
+from system.campaign import (F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE,
+                             closing_metrics)
+from system.plant import DEFAULTS
+from system.scenario import DETECTORS, Scenario
+from system.simulation import GateSystem
+
+#: The ideal stop: the plant's stop input raised at the first sample with a contact force.
+IDEAL = "contact"
+STOPS = (*DETECTORS, IDEAL)
+OBSTACLES = ("stiff", "soft")
+CRUISE = "cruise"
+LEARN_MODE, DETECT_MODE = 0, 1
+
+
+@dataclass(frozen=True)
+class EnvelopeConfig:
+    """What the envelope searches.
+
+    Attributes
+    ----------
+    stops : tuple of str
+        Stop methods: detectors of ``system.scenario.DETECTORS`` and ``"contact"`` (ideal).
+    obstacles : tuple of str
+        ``"stiff"`` and/or ``"soft"``.
+    points : tuple
+        ``"cruise"`` (mid-travel, impact zone) and distances before the closed position [m]
+        (crush zone).
+    speeds : tuple of float
+        The grid of contact speeds [m/s], ascending.
+    refine : int
+        Bisection steps after the grid.
+    seeds : int
+        Closed-loop runs per speed; a speed is compliant only if every run is.
+    learn : int
+        Learning closings per speed profile (at least the detector's n_min).
+    approach : float
+        Travel before the obstacle [m].
+    seed : int
+        Root of every seed.
+    workers : int, optional
+        Worker processes (default: CPU count).
+    plant, detector : dict
+        GatePlant and FeekfDetector parameters of the gate (docs/plant.md, docs/detector.md).
+    """
+
+    stops: tuple[str, ...] = STOPS
+    obstacles: tuple[str, ...] = OBSTACLES
+    points: tuple = (CRUISE, 0.5, 0.3, 0.05)
+    speeds: tuple[float, ...] = (0.02, 0.03, 0.045, 0.065, 0.1, 0.15, 0.22)
+    refine: int = 2
+    seeds: int = 2
+    learn: int = 15
+    approach: float = 0.4
+    seed: int = 2026
+    workers: int | None = None
+    plant: dict = field(default_factory=dict)
+    detector: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for stop in self.stops:
+            if stop not in STOPS:
+                raise ValueError(f"stops: {stop!r} is not one of {', '.join(STOPS)}")
+        for obstacle in self.obstacles:
+            if obstacle not in OBSTACLES:
+                raise ValueError(f"obstacles: {obstacle!r} is not one of {', '.join(OBSTACLES)}")
+        for point in self.points:
+            if point != CRUISE and not (isinstance(point, (int, float)) and 0 < point < 5.0):
+                raise ValueError(f"points: {point!r} must be 'cruise' or a distance in (0, 5) m")
+        if not 0.1 <= self.approach <= 5.0:
+            raise ValueError(f"approach: {self.approach!r} must be in [0.1, 5] m")
+        if not self.speeds or list(self.speeds) != sorted(self.speeds) or self.speeds[0] <= 0:
+            raise ValueError("speeds: give positive speeds in ascending order [m/s]")
+        Scenario(impact="none", plant=dict(self.plant))  # names every bad [plant] key
+
+
+def limit(point) -> float:
+    """The dynamic-force limit at a point [N]: impact zone at cruise, crush zone near closed."""
+    return F_DYNAMIC_IMPACT if point == CRUISE else F_DYNAMIC_CRUSH
+
+
+def profile(config: EnvelopeConfig, point, speed: float) -> tuple[dict, float, float]:
+    """GatePlant parameters that bring the leaf to `point` at `speed` [m/s], the obstacle's
+    position x [m] there, and a simulated time that covers any closing of that profile [s]."""
+    plant = dict(config.plant)
+    x = config.approach
+    if point == CRUISE:
+        plant.update(v_max=speed, stroke=2 * x)
+        # the ramp-down starts after the obstacle: contact at cruise speed
+        plant["a_decel"] = max(plant.get("a_decel", DEFAULTS["a_decel"]), speed ** 2 / (2 * 0.5 * x))
+    else:
+        plant.update(a_decel=speed ** 2 / (2 * point), stroke=x + point)
+        plant["v_max"] = max(plant.get("v_max", DEFAULTS["v_max"]), speed)
+        plant["v_creep"] = min(plant.get("v_creep", DEFAULTS["v_creep"]), speed / 2)
+    duration = 5.0 + 4.0 * plant["stroke"] / min(speed, plant["v_creep"] if "v_creep" in plant
+                                                 else DEFAULTS["v_creep"] * 5)
+    return plant, x, duration
+
+
+def _seeds(key: str, root: int, n: int) -> list[int]:
+    ss = np.random.SeedSequence([root, int(hashlib.sha256(key.encode()).hexdigest()[:8], 16)])
+    return [int(s.generate_state(1)[0] & 0x7FFFFFFF) for s in ss.spawn(n)]
+
+
+# --------------------------------------------------------------------------- worker side
+
+_SYSTEM: GateSystem | None = None
+_SIGNATURES = Path(tempfile.gettempdir())
+
+
+def _init_worker(plant_fmu: str, detector_fmu: str, folder: str) -> None:
+    global _SYSTEM, _SIGNATURES
+    _SYSTEM = GateSystem(plant_fmu, detector_fmu)
+    _SIGNATURES = Path(folder)
+
+
+def _signature(config: EnvelopeConfig, plant: dict, duration: float) -> Path:
+    """The signature of a speed profile, learned once per worker and profile."""
+    key = json.dumps({"plant": plant, "detector": config.detector, "learn": config.learn,
+                      "seed": config.seed}, sort_keys=True)
+    path = _SIGNATURES / f"{os.getpid()}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.json"
+    if not path.exists():
+        values = {**config.detector, "mode": LEARN_MODE, "signature_file": str(path)}
+        for seed in _seeds("learn", config.seed, config.learn):
+            _SYSTEM.run(Scenario(impact="none", seed=seed, duration=duration, plant=plant), values)
+    return path
+
+
+def evaluate(config: EnvelopeConfig, point, obstacle: str, stop: str, speed: float) -> dict:
+    """The closed-loop runs of one speed: the worst F_d, t_d and F_e over the seeds."""
+    plant, x, duration = profile(config, point, speed)
+    if stop == IDEAL:  # no detector in the loop: nothing to learn, nothing learned (an impact)
+        values = {**config.detector, "mode": LEARN_MODE,
+                  "signature_file": str(_SIGNATURES / f"{os.getpid()}-ideal.json")}
+    else:
+        signature = _signature(config, plant, duration)
+        values = {**config.detector, "mode": DETECT_MODE, "signature_file": str(signature)}
+    rows = []
+    for seed in _seeds(f"{point}/{obstacle}", config.seed, config.seeds):
+        scenario = Scenario(impact=obstacle, x_obstacle=round(x, 6), seed=seed, stop_on=stop,
+                            duration=duration + T_END, after_contact=T_END + 0.05, plant=plant)
+        rows.append(closing_metrics(scenario, _SYSTEM.run(scenario, values)))
+    if any("F_peak" not in r for r in rows):
+        raise RuntimeError(f"{point}, {obstacle}, {speed:g} m/s: the leaf never reached the obstacle")
+    worst = {"v_contact": min(r["v_contact"] for r in rows),
+             "F_peak": max(r["F_peak"] for r in rows),
+             "t_release": max((r["t_release"] for r in rows), key=lambda t: math.inf if t != t else t),
+             "F_end": max(r["F_end"] for r in rows)}
+    worst["compliant"] = bool(worst["F_peak"] <= limit(point) and worst["t_release"] <= T_RELEASE
+                              and worst["F_end"] <= F_END)
+    return {"point": point, "obstacle": obstacle, "stop": stop, "speed": speed, **worst}
+
+
+def bracket(compliant, speeds, refine: int) -> tuple[float, float]:
+    """The largest compliant speed and the next speed that is not, by a grid then bisection.
+
+    Parameters
+    ----------
+    compliant : callable
+        speed [m/s] -> bool.
+    speeds : sequence of float
+        The grid, ascending [m/s].
+    refine : int
+        Bisection steps (geometric midpoints) between the largest compliant grid speed and the
+        grid speed above it.
+
+    Returns
+    -------
+    (float, float)
+        NaN for the first if no grid speed complies, NaN for the second if the fastest does.
+    """
+    ok = [compliant(v) for v in speeds]
+    passing = [i for i, good in enumerate(ok) if good]
+    if not passing:
+        return math.nan, math.nan
+    if passing[-1] == len(speeds) - 1:
+        return speeds[-1], math.nan
+    lo, hi = speeds[passing[-1]], speeds[passing[-1] + 1]
+    for _ in range(refine):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if compliant(mid) else (lo, mid)
+    return lo, hi
+
+
+def search(task) -> list[dict]:
+    """:func:`bracket` for one point, every obstacle and stop method (they share the signatures
+    learned for each speed); returns every speed tried."""
+    config, point = task
+    rows = []
+
+    def compliant(obstacle, stop, speed):
+        rows.append(evaluate(config, point, obstacle, stop, speed))
+        return rows[-1]["compliant"]
+
+    for obstacle in config.obstacles:
+        for stop in config.stops:
+            bracket(lambda v: compliant(obstacle, stop, v), config.speeds, config.refine)
+    return rows
+
+
+# ----------------------------------------------------------------------------- results
+
+def largest_compliant(rows: list[dict], point, obstacle: str, stop: str) -> tuple[float, float]:
+    """(largest compliant speed, smallest speed above it that is not) [m/s]; NaN where none."""
+    mine = sorted((r for r in rows if r["point"] == point and r["obstacle"] == obstacle
+                   and r["stop"] == stop), key=lambda r: r["speed"])
+    ok = [r["speed"] for r in mine if r["compliant"]]
+    if not ok:
+        return math.nan, math.nan
+    above = [r["speed"] for r in mine if r["speed"] > ok[-1] and not r["compliant"]]
+    return ok[-1], (above[0] if above else math.nan)
+
+
+def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str) -> tuple[dict | None, list]:
+    """A closing profile for `stop`: the cruise speed, and the speed held from the first crush-zone
+    point to the closed position, meeting the limits at every point for the obstacles that allow
+    one. Returns (GatePlant parameters, those obstacles); (None, []) if no obstacle does."""
+    crush_points = [p for p in config.points if p != CRUISE]
+    covered, cruise, crush = [], [], []
+    for obstacle in config.obstacles:
+        speeds = {p: largest_compliant(rows, p, obstacle, stop)[0] for p in config.points}
+        if all(v == v for v in speeds.values()):
+            covered.append(obstacle)
+            cruise.append(speeds.get(CRUISE, math.inf))
+            crush += [speeds[p] for p in crush_points]
+    if not covered:
+        return None, []
+    plant = dict(config.plant)
+    v_max = min(cruise) if math.isfinite(min(cruise)) else plant.get("v_max", DEFAULTS["v_max"])
+    plant["v_max"] = v_max
+    if crush:
+        v_crush = min(min(crush), v_max)
+        plant.update(a_decel=v_crush ** 2 / (2 * max(crush_points)), v_creep=v_crush)
+    return plant, covered
+
+
+def markdown(config: EnvelopeConfig, rows: list[dict]) -> str:
+    names = {"feekf": "FEEKF", "motor": "Motor-side", "inertial": "Pure inertial",
+             IDEAL: "ideal: stop at contact"}
+    heads = ["cruise (impact zone)" if p == CRUISE else f"{p * 1e3:.0f} mm before closed"
+             for p in config.points]
+    lines = ["| stop on | obstacle | " + " | ".join(f"{h} [m/s]" for h in heads) + " |",
+             "|---|---|" + "---|" * len(heads)]
+    for stop in config.stops:
+        for obstacle in config.obstacles:
+            cells = []
+            for point in config.points:
+                ok, bad = largest_compliant(rows, point, obstacle, stop)
+                cells.append("none" if ok != ok else f"{ok:.3f}" + (f" (< {bad:.3f})" if bad == bad else ""))
+            lines.append(f"| {names[stop]} | {obstacle} | " + " | ".join(cells) + " |")
+    lines += ["", "Largest contact speed meeting F_d <= 1400 N (impact zone) or <= 400 N (crush zone), "
+              f"t_d <= {T_RELEASE} s and F_e <= {F_END:.0f} N on all {config.seeds} seeds; in "
+              "brackets the next speed tried, which fails. \"none\": no speed of the grid "
+              f"({', '.join(f'{v:g}' for v in config.speeds)} m/s) complies."]
+    return "\n".join(lines) + "\n"
+
+
+def profile_toml(profile_values: dict | None, covered: list, config: EnvelopeConfig, stop: str) -> str:
+    if profile_values is None:
+        return (f"# No closing profile meets the limits with the stop on {stop}, for any obstacle:\n"
+                "# at some point no speed of the grid complies (see envelope.md).\n[plant]\n")
+    left = [o for o in config.obstacles if o not in covered]
+    lines = [f"# Suggested closing profile, stop on {stop}: within the limits for {' and '.join(covered)}"
+             " obstacles" + (f"; NOT for {' and '.join(left)} obstacles, for which no speed complies"
+                             " at some point" if left else "") + ".",
+             "# Cruise at v_max, slow to v_creep (reached at the first crush-zone point) until closed.",
+             "# Check it with the campaign's closed-loop runs:  feekf campaign --plant THIS_FILE",
+             "[plant]"]
+    lines += [f"{k} = {json.dumps(v)}" for k, v in profile_values.items()]
+    return "\n".join(lines) + "\n"
+
+
+def run_envelope(config: EnvelopeConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
+                 progress: bool = True) -> str:
+    """Runs the envelope and writes ``output/``: envelope.csv (every speed tried), envelope.md,
+    peak_force.png and one suggested profile per stop method (``profile_<stop>.toml``).
+    Returns the Markdown table."""
+    from tqdm import tqdm
+
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    tasks = [(config, point) for point in config.points]
+    workers = min(config.workers or os.cpu_count() or 1, len(tasks))
+    rows: list[dict] = []
+    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+    with tempfile.TemporaryDirectory(prefix="feekf-envelope-") as folder:
+        with context.Pool(workers, initializer=_init_worker,
+                          initargs=(str(plant_fmu), str(detector_fmu), folder)) as pool:
+            for result in tqdm(pool.imap(search, tasks), total=len(tasks), desc="envelope",
+                               disable=not progress):
+                rows += result
+    write_csv(output / "envelope.csv", rows)
+    table = markdown(config, rows)
+    with atomic_path(output / "envelope.md", ".md") as tmp:
+        tmp.write_text(table)
+    for stop in config.stops:
+        with atomic_path(output / f"profile_{stop}.toml", ".toml") as tmp:
+            tmp.write_text(profile_toml(*suggested_profile(config, rows, stop), config, stop))
+    plot_peak_force(rows, config, output / "peak_force.png")
+    return table
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    keys = list(rows[0]) if rows else ["point"]
+    with atomic_path(path, ".csv") as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def plot_peak_force(rows: list[dict], config: EnvelopeConfig, path: Path) -> None:
+    """Peak force against contact speed, one panel per obstacle, one line per stop and point."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(config.obstacles), figsize=(6 * len(config.obstacles), 4.5),
+                             squeeze=False)
+    for ax, obstacle in zip(axes[0], config.obstacles):
+        for stop in config.stops:
+            for point in config.points:
+                mine = sorted((r for r in rows if r["obstacle"] == obstacle and r["stop"] == stop
+                               and r["point"] == point), key=lambda r: r["speed"])
+                if mine:
+                    label = f"{stop}, {'cruise' if point == CRUISE else f'{point * 1e3:.0f} mm'}"
+                    ax.plot([r["v_contact"] for r in mine], [r["F_peak"] for r in mine], ".-",
+                            label=label, linewidth=0.8)
+        for value, name in ((F_DYNAMIC_IMPACT, "impact zone"), (F_DYNAMIC_CRUSH, "crush zone")):
+            ax.axhline(value, color="k", linestyle="--", linewidth=0.8)
+            ax.text(0.0, value, f" {name} {value:.0f} N", va="bottom", fontsize=8)
+        ax.set(title=f"{obstacle} obstacle", xlabel="contact speed [m/s]", ylabel="peak force F_d [N]",
+               yscale="log")
+        ax.grid(True, which="both", linewidth=0.3)
+    axes[0][-1].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
