@@ -16,7 +16,8 @@ libcosim or fmpy's ``simulate_ssp`` hands the flag to the plant one communicatio
 
 ParameterBindings (inline ``ssv:ParameterSet`` per component) carry the scenario: the plant's
 start values (obstacle, position, seed and any overrides) and the detector's (mode, signature file,
-any overrides). A DefaultExperiment gives the stop time and an OSP annotation the 1 ms base step.
+any overrides). A DefaultExperiment gives the stop time and, in its Annotations, the OSP
+annotation of the 1 ms base step (where libcosim reads it).
 
 Runners::
 
@@ -125,9 +126,12 @@ def generate_ssd(plant_fmu: Path, detector_fmu: Path, scenario: Scenario, detect
         ET.SubElement(connections, _q(SSD_NS, "Connection"),
                       {"startElement": DETECTOR, "startConnector": f"impact_{stop_on}",
                        "endElement": PLANT, "endConnector": "stop"})
-    ET.SubElement(root, _q(SSD_NS, "DefaultExperiment"),
-                  {"startTime": "0.0", "stopTime": repr(float(stop_time))})
-    annotations = ET.SubElement(root, _q(SSD_NS, "Annotations"))
+    experiment = ET.SubElement(root, _q(SSD_NS, "DefaultExperiment"),
+                               {"startTime": "0.0", "stopTime": repr(float(stop_time))})
+    # The OSP step annotation belongs to the experiment: libcosim's SSP parser reads
+    # osp:FixedStepAlgorithm only under ssd:DefaultExperiment/ssd:Annotations (at the SSD's root
+    # it is ignored, and from_ssp_file without a step size then crashes).
+    annotations = ET.SubElement(experiment, _q(SSD_NS, "Annotations"))
     annotation = ET.SubElement(annotations, _q(SSC_NS, "Annotation"),
                                {"type": "com.opensimulationplatform"})
     algorithm = ET.SubElement(annotation, _q(OSP_NS, "Algorithm"))
@@ -184,10 +188,12 @@ def _detections(t_detect: dict) -> dict:
     return {m: (t if t >= 0 else float("nan")) for m, t in t_detect.items()}
 
 
-def run_libcosim(ssp: Path, stop_time: float, step_size: float = STEP_SIZE) -> dict:
+def run_libcosim(ssp: Path, stop_time: float, step_size: float | None = STEP_SIZE) -> dict:
     """Runs the archive in libcosim (libcosimpy) to `stop_time`; detection times by method [s].
 
-    libcosim reads the SSD's connections and ParameterBindings itself.
+    libcosim reads the SSD's connections and ParameterBindings itself. With ``step_size=None``
+    it also takes the step from the SSD (the OSP FixedStepAlgorithm annotation of the
+    DefaultExperiment), as a user's ``CosimExecution.from_ssp_file(folder)`` does.
     """
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -198,7 +204,8 @@ def run_libcosim(ssp: Path, stop_time: float, step_size: float = STEP_SIZE) -> d
         folder = Path(tmp)
         with zipfile.ZipFile(ssp) as zf:
             zf.extractall(folder)
-        execution = CosimExecution.from_ssp_file(str(folder), step_size=int(round(step_size * 1e9)))
+        execution = CosimExecution.from_ssp_file(
+            str(folder), step_size=None if step_size is None else int(round(step_size * 1e9)))
         observer = CosimObserver.create_last_value()
         execution.add_observer(observer)
         index = execution.slave_index_from_instance_name(DETECTOR)

@@ -1,8 +1,13 @@
 """GateSystem.ssp (SSP 1.0): its content, and the same detection time in libcosim, in fmpy's
 simulate_ssp and in the project's own master (system.simulation.GateSystem)."""
 
+import json
 import math
+import os
+import subprocess
+import sys
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
@@ -14,10 +19,9 @@ from system.simulation import GateSystem, first_detection_time
 from system.ssp import (DETECTOR, PLANT, SSD_NS, STEP_SIZE, SSV_NS, build_ssp, bound_parameters,
                         run_fmpy, run_libcosim)
 
+ROOT = Path(__file__).resolve().parents[1]
 IMPACTS = {"stiff": Scenario(impact="stiff", x_obstacle=1.5, seed=21, stop_on="feekf"),
            "soft": Scenario(impact="soft", x_obstacle=1.2, seed=22, stop_on="feekf")}
-
-
 
 
 @pytest.fixture(scope="module")
@@ -89,3 +93,37 @@ def test_libcosim_and_fmpy_detect_at_the_time_of_the_project_master(fmu_dir, pla
     print(f"{name}: GateSystem {t_ref:.4f} s, libcosim {t_cosim:.4f} s, fmpy {t_fmpy:.4f} s")
     assert abs(t_cosim - t_ref) <= STEP_SIZE + 1e-9
     assert abs(t_fmpy - t_ref) <= STEP_SIZE + 1e-9
+
+
+def _in_subprocess(call: str, tmp_path, timeout: float = 300.0):
+    """Runs `call` (Python source evaluating to a JSON-able value) in a fresh interpreter and
+    returns its value: a host that crashes (segfault) fails the test instead of killing pytest."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    code = f"import json, system.ssp as s; print(json.dumps({call}))"
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, timeout=timeout,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, (f"exit status {done.returncode}\n{done.stdout[-2000:]}"
+                                  f"\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_ssd_puts_the_osp_step_annotation_under_the_default_experiment(fmu_dir, plant_fmu,
+                                                                       native_fmu, tmp_path):
+    ssp = build_ssp(fmu_dir, target=tmp_path / "g.ssp", plant_fmu=plant_fmu,
+                    detector_fmu=native_fmu)
+    with zipfile.ZipFile(ssp) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    osp = "{http://opensimulationplatform.com/SSP/OSPAnnotations}FixedStepAlgorithm"
+    step = root.find(f"{{{SSD_NS}}}DefaultExperiment/{{{SSD_NS}}}Annotations//{osp}")
+    assert step is not None and float(step.get("baseStepSize")) == STEP_SIZE
+    assert root.find(f"{{{SSD_NS}}}Annotations") is None  # nothing left at the root
+
+
+def test_libcosim_from_ssp_file_without_a_step_size_takes_the_step_from_the_ssd(
+        fmu_dir, plant_fmu, native_fmu, signature, reference, tmp_path):
+    """What a user does first: CosimExecution.from_ssp_file(folder), no step given."""
+    t_ref = reference["stiff"]
+    t_stop = round(t_ref + 0.2, 3)
+    ssp = _ssp(fmu_dir, tmp_path, "stiff", signature, t_stop, plant_fmu, native_fmu)
+    t = _in_subprocess(f"s.run_libcosim({str(ssp)!r}, {t_stop!r}, step_size=None)", tmp_path)
+    assert abs(t["feekf"] - t_ref) <= STEP_SIZE + 1e-9, t
