@@ -62,6 +62,19 @@ A_ABS_MAX = 1.0e3          # leaf acceleration [m/s2]
 I_SLEW_MAX = 5.0e3         # motor current [A/s], 5 A per 1 ms sample
 OMEGA_SLEW_MAX = 5.0e4     # motor speed [rad/s^2], 50 rad/s (0.05 m/s) per 1 ms sample
 
+# --- the step rule of the FMU, as fmu_src/common/fmu.h (docs/toolchains.md, "Step sizes") ---
+# A doStep ends on the sample (k * Ts) nearest the host's time t_c + h; hosts that add up their
+# time in floating point land within a tolerance of it, a step ending farther off is refused.
+TIME_RTOL = 1.0e-9             # relative tolerance on the host's time [1], FMU_TIME_RTOL
+GRID_TOLERANCE_MAX = 1.0e-3    # the tolerance never exceeds this fraction of Ts [1]
+MAX_SAMPLES_PER_STEP = 10_000_000  # refuse steps that would hang the host
+
+
+def grid_tolerance(t: float, grid: float) -> float:
+    """Tolerance on a host's time `t` [s] against a grid of period `grid` [s] (FMU_GRID_TOLERANCE)."""
+    return min(TIME_RTOL * max(1.0, abs(t)), GRID_TOLERANCE_MAX * grid)
+
+
 # --- modes of the FMU -----------------------------------------------------------------
 MODE_LEARN = 0
 MODE_DETECT = 1

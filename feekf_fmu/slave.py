@@ -66,6 +66,7 @@ class FeekfDetector(Fmi2Slave):
         super().__init__(**kwargs)
         self._det = None
         self._warned_step = False
+        self._t0 = 0.0          # start time of fmi2SetupExperiment [s]
         self._terminated = False
         for name, typ, causality, unit, desc, default in VARIABLES:
             setattr(self, name, default)
@@ -131,6 +132,9 @@ class FeekfDetector(Fmi2Slave):
             self._fail("parameter signature_file is empty")
         return os.path.abspath(path)
 
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t0 = float(start_time)    # detection times are start_time + k * Ts
+
     def exit_initialization_mode(self):
         if self.mode not in (_p.MODE_LEARN, _p.MODE_DETECT, _p.MODE_DETECT_AND_UPDATE):
             self._fail(f"parameter mode={self.mode} is not 0 (learn), 1 (detect) or "
@@ -186,23 +190,52 @@ class FeekfDetector(Fmi2Slave):
         self._sig_path = path
         self._copy_outputs()
 
+    def _samples_in_step(self, current_time, step_size):
+        """The step rule of fmu_src/common/fmu.h: the samples to process so that the step ends
+        on the sample nearest the host's time (0 for a sub-tolerance step), or None (logged)."""
+        det = self._det
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            self.log(f"fmi2DoStep: step size {step_size!r} s must be positive and finite",
+                     Fmi2Status.error)
+            return None
+        t_end = current_time + step_size - self._t0
+        periods = t_end / det.Ts
+        if not periods <= det.k + _p.MAX_SAMPLES_PER_STEP + 0.5:
+            self.log(f"fmi2DoStep: step size {step_size:g} s exceeds the limit of "
+                     f"{_p.MAX_SAMPLES_PER_STEP * det.Ts:g} s per call", Fmi2Status.error)
+            return None
+        target = math.floor(periods + 0.5)  # llround for the t_end >= 0 that reach here
+        off, tolerance = abs(target * det.Ts - t_end), _p.grid_tolerance(t_end, det.Ts)
+        if not (target >= det.k and off <= tolerance):
+            self.log(f"fmi2DoStep: step size {step_size!r} s from t = {current_time!r} s is not a "
+                     f"multiple of the sample period Ts of {det.Ts:g} s: it ends {off:.3g} s off "
+                     f"that grid (tolerance {tolerance:.3g} s)", Fmi2Status.error)
+            return None
+        return target - det.k
+
     def do_step(self, current_time, step_size):
         det = self._det
         if det is None:
             self.log("doStep before initialisation", Fmi2Status.error)
             return False
-        if not self._warned_step and abs(step_size - det.Ts) > 1e-9 * det.Ts:
+        n = self._samples_in_step(current_time, step_size)
+        if n is None:
+            return False
+        if n != 1 and n > 0 and not self._warned_step:
             self._warned_step = True
-            self.log(f"communication step {step_size!r} s differs from Ts={det.Ts!r} s; "
-                     f"the detector processes one sample per doStep", Fmi2Status.warning)
-        try:
-            msg = det.step(float(self.i_m), float(self.omega_m), float(self.a_l),
-                           current_time)
-        except Exception as e:                  # never let an exception escape
-            msg = f"detector step failed at t={current_time!r}: {e!r}"
-            det.sensor_fault = True
-        if msg is not None:
-            self.log(msg, Fmi2Status.warning)
+            self.log(f"communication step {step_size!r} s is {n} samples of Ts={det.Ts!r} s; "
+                     f"they are processed on the inputs held over the step", Fmi2Status.warning)
+        for _ in range(n):
+            # the time is the integer sample count: start_time + k * Ts, as the native build
+            t = self._t0 + det.k * det.Ts
+            try:
+                msg = det.step(float(self.i_m), float(self.omega_m), float(self.a_l), t)
+            except Exception as e:                  # never let an exception escape
+                self.log(f"detector step failed at t={t!r}: {e!r}", Fmi2Status.warning)
+                det.sensor_fault = True
+                break
+            if msg is not None:
+                self.log(msg, Fmi2Status.warning)
         self.c_hat = det.c_hat
         self.threshold_feekf = det.thr_feekf
         self.threshold_motor = det.thr_motor
@@ -245,7 +278,7 @@ class FeekfDetector(Fmi2Slave):
     # -- FMU state: every variable plus the detector's whole internal state --------
     def _get_fmu_state(self):
         state = {"vars": {name: getattr(self, name) for name, *_ in VARIABLES},
-                 "warned_step": self._warned_step}
+                 "warned_step": self._warned_step, "t0": self._t0}
         if self._det is not None:
             state["det"] = self._det.get_state()
         return state
@@ -254,6 +287,7 @@ class FeekfDetector(Fmi2Slave):
         for name, value in state["vars"].items():
             setattr(self, name, value)
         self._warned_step = state["warned_step"]
+        self._t0 = state["t0"]
         if "det" in state:
             if self._det is None:
                 raise RuntimeError("FMU state holds a detector but this instance is "

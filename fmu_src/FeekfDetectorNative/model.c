@@ -24,9 +24,9 @@
 #include "signature_file.h"
 
 
-double model_time(const ModelData *m) {
-    return m->variable_h ? m->t_accum : (double)m->n_steps * m->h_first;
-}
+/* The time is the integer sample count times Ts (fmu.h's step rule), so detection times are
+ * startTime + k * Ts in every host, also in hosts that add up their time in floating point. */
+double model_time(const ModelData *m) { return (double)m->k * m->Ts; }
 
 /* ----------------------------------------------------------------------- threshold curves */
 
@@ -170,7 +170,6 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->overflow = 0;
     m->buf_len = 0;
     for (int s = 0; s < N_SIGNALS; s++) m->deb_count[s] = m->deb_flag[s] = 0;
-    m->n_steps = 0, m->h_first = 0.0, m->variable_h = 0, m->t_accum = 0.0;
     m->warned_step = 0;
     m->terminated = 0;
 
@@ -387,20 +386,26 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
 
 fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
     if (!m->initialized) FAIL("doStep before initialisation");
-    if (!m->warned_step && fabs(h - m->Ts) > 1e-9 * m->Ts) {
+    /* The shared step rule (fmu.h) on the Ts grid: a step of n Ts processes n samples, each on
+     * the inputs the host set before the step (held, as the host holds them); a sub-tolerance
+     * step processes none; a step off the grid is refused. */
+    const int64_t n = fmu_grid_periods(inst, m->Ts, m->k, h, FEEKF_MAX_SAMPLES_PER_STEP,
+                                       "sample period Ts");
+    if (n < 0) return fmi2Error;
+    if (n == 0) {
+        fmu_log(inst, fmi2OK, "step of %.3g s ends on the current sample (t = %.17g s): no sample",
+                h, fmu_start_time(inst) + model_time(m));
+        return fmi2OK;
+    }
+    if (n != 1 && !m->warned_step) {
         m->warned_step = 1;
         fmu_log(inst, fmi2Warning,
-                "communication step %.17g s differs from Ts=%.17g s; the detector processes one "
-                "sample per doStep",
-                h, m->Ts);
+                "communication step %.17g s is %lld samples of Ts=%.17g s; they are processed on "
+                "the inputs held over the step",
+                h, (long long)n, m->Ts);
     }
-    double t = fmu_start_time(inst) + model_time(m);
-    detector_step(inst, m, t);
-    /* advance the time as the host counts it: k * h while the step size is constant */
-    if (m->n_steps == 0) m->h_first = h;
-    else if (!m->variable_h && h != m->h_first) m->variable_h = 1;
-    m->t_accum = model_time(m) + h;
-    m->n_steps++;
+    for (int64_t j = 0; j < n; j++)
+        detector_step(inst, m, fmu_start_time(inst) + model_time(m));
     return fmi2OK;
 }
 

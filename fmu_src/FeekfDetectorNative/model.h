@@ -23,6 +23,7 @@
 #define FMU_NONFINITE_INPUTS 1  /* NaN / inf inputs reach the detector: a sensor fault */
 
 #define FEEKF_MAX_SAMPLES 30000 /* samples per closing and per signature */
+#define FEEKF_MAX_SAMPLES_PER_STEP 10000000LL /* refuse steps that would hang the host */
 #define FEEKF_PATH_MAX 4096     /* bytes of signature_file, terminating NUL included */
 
 enum { SIG_FEEKF, SIG_MOTOR, SIG_INERTIAL, N_SIGNALS }; /* feekf_fmu.signature.SIGNALS order */
@@ -69,11 +70,7 @@ typedef struct {
     int n_closings;
 
     /* ---- internal state ---- */
-    /* time: n_steps * h while every step had the same size h (as a host computes k * h) */
-    int64_t n_steps;
-    double h_first;
-    int variable_h;
-    double t_accum;
+    /* time: k * Ts since the start time, k the samples processed (the step rule of fmu.h) */
     int warned_step;
     int initialized;
     int terminated;
@@ -82,7 +79,7 @@ typedef struct {
     double c, wd, w;
     double p11, p12, p13, p22, p23, p33;
     /* detector */
-    int64_t k;                   /* samples processed this closing */
+    int64_t k;                   /* samples processed this closing: the time is k * Ts */
     int armed;
     int n_fault_samples;
     int gate_n;                  /* 0 until the first accepted sample */

@@ -374,25 +374,13 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
 }
 
 fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
+    /* The shared step rule (fmu.h): the step ends on the Ts/10 grid nearest the host's time;
+     * a sub-tolerance step integrates nothing. */
+    const int64_t n = fmu_grid_periods(inst, m->Ts / SUBSTEPS_PER_SAMPLE, m->n_substeps, h,
+                                       MAX_SUBSTEPS_PER_CALL, "integration step Ts/10");
+    if (n < 0) return fmi2Error;
     const double dt = m->Ts / SUBSTEPS_PER_SAMPLE;
-    if (h / dt > (double)MAX_SUBSTEPS_PER_CALL + 0.5) { /* before llround, which would overflow */
-        fmu_log(inst, fmi2Error, "fmi2DoStep: step size %g s exceeds the limit of %g s per call",
-                h, MAX_SUBSTEPS_PER_CALL * dt);
-        return fmi2Error;
-    }
-    const long long n = llround(h / dt);
-    if (n < 1 || fabs((double)n * dt - h) > 1e-9 * h) {
-        fmu_log(inst, fmi2Error,
-                "fmi2DoStep: step size %g s is not a multiple of the integration step Ts/10 = %g s",
-                h, dt);
-        return fmi2Error;
-    }
-    if (n > MAX_SUBSTEPS_PER_CALL) {
-        fmu_log(inst, fmi2Error, "fmi2DoStep: step size %g s exceeds the limit of %g s per call",
-                h, MAX_SUBSTEPS_PER_CALL * dt);
-        return fmi2Error;
-    }
-    for (long long k = 0; k < n; k++) {
+    for (int64_t k = 0; k < n; k++) {
         rk4_step(m, dt);
         m->n_substeps++;
         if (m->n_substeps % SUBSTEPS_PER_SAMPLE == 0) sample(m);

@@ -27,6 +27,7 @@ struct FmuInstance {
     fmi2Boolean logging_on;
     FmuState state;
     double start_time;
+    double step_point; /* currentCommunicationPoint of the doStep in progress [s] */
     ModelData model;
 };
 
@@ -500,11 +501,36 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                 currentCommunicationPoint, t);
         return fmi2Error;
     }
+    inst->step_point = currentCommunicationPoint;
     if (model_do_step(inst, &inst->model, communicationStepSize) != fmi2OK) {
         inst->state = STATE_ERROR;
         return fmi2Error;
     }
     return fmi2OK;
+}
+
+int64_t fmu_grid_periods(FmuInstance *inst, double grid, int64_t count, double h,
+                         int64_t max_periods, const char *what) {
+    /* The host's time at the end of the step, since the start time. */
+    const double t_end = inst->step_point + h - inst->start_time;
+    const double periods = t_end / grid;
+    /* The limit first: llround of a huge quotient would overflow. */
+    if (!(periods <= (double)count + (double)max_periods + 0.5)) {
+        fmu_log(inst, fmi2Error, "fmi2DoStep: step size %g s exceeds the limit of %g s per call",
+                h, (double)max_periods * grid);
+        return -1;
+    }
+    const int64_t target = (int64_t)llround(periods);
+    const double off = fabs((double)target * grid - t_end);
+    const double tolerance = FMU_GRID_TOLERANCE(t_end, grid);
+    if (target < count || off > tolerance) {
+        fmu_log(inst, fmi2Error,
+                "fmi2DoStep: step size %.17g s from t = %.17g s is not a multiple of the %s "
+                "of %g s: it ends %.3g s off that grid (tolerance %.3g s)",
+                h, inst->step_point, what, grid, off, tolerance);
+        return -1;
+    }
+    return target - count;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {

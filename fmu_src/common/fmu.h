@@ -10,7 +10,9 @@
 #ifndef FMU_H
 #define FMU_H
 
+#include <math.h>
 #include <stddef.h>
+#include <stdint.h>
 #include "fmi2Functions.h"
 #include "model.h"
 
@@ -55,6 +57,27 @@ double model_time(const ModelData *m);
 /* The start time of fmi2SetupExperiment [s]; the time of the current communication point is
  * fmu_start_time(inst) + model_time(m). */
 double fmu_start_time(const FmuInstance *inst);
+
+/* The step rule of every C model (docs/toolchains.md, "Step sizes").
+ *
+ * A model's time is an integer count of periods of its grid (the plant: its integration step
+ * Ts/10; the detector: its sample period Ts) since the start time. A doStep from the host's
+ * communication point t_c of size h ends at t_end = t_c + h - startTime, and the model advances
+ * to the grid point N nearest t_end, provided |N grid - t_end| <= FMU_GRID_TOLERANCE(t_end, grid).
+ * The tolerance absorbs what a host loses adding up its time in floating point (1 ms steps added
+ * 18 000 times reach 17.999999999999016 s): the FMU's time stays on the grid, the host's drift
+ * never accumulates in the FMU. A step that ends on the current grid point (a sub-tolerance step,
+ * such as the 9.84e-13 s a host adds to reach its stop time) advances nothing. A step that ends
+ * off the grid is a real mismatch.
+ *
+ * fmu_grid_periods returns N - count, the periods to advance (0 for a sub-tolerance step), or -1
+ * after logging why (the step ends off the grid, or more than max_periods ahead); the model then
+ * returns fmi2Error. `count` is the model's current count, `what` names the grid in messages. */
+#define FMU_TIME_RTOL 1e-9 /* relative tolerance on the host's time, as on the communication point */
+#define FMU_GRID_TOLERANCE(t, grid) \
+    fmin(FMU_TIME_RTOL * fmax(1.0, fabs(t)), 1e-3 * (grid)) /* s; far below half a period */
+int64_t fmu_grid_periods(FmuInstance *inst, double grid, int64_t count, double h,
+                         int64_t max_periods, const char *what);
 
 /* Optional, opted into by defining these macros in model.h (models without them are unchanged):
  *   FMU_HAS_TERMINATE       the model provides model_terminate, called by fmi2Terminate;

@@ -1,0 +1,141 @@
+"""The step rule of the C FMUs (fmu_src/common/fmu.h) in hosts that add up their time.
+
+A host that adds 1 ms steps in floating point (t += 0.001) reaches 17.999999999999016 s after
+18 000 steps, and a host that then steps to its stop time of 18 s adds a last step of 9.84e-13 s.
+Both C FMUs round the host's time to their grid (GatePlant: Ts/10, the detector: Ts) within a
+tolerance, add no sample for the sub-tolerance step, and refuse a step that ends off the grid.
+The detection time is start + k * Ts in both detector builds, so they agree to the bit there.
+"""
+
+import json
+import math
+
+import pytest
+
+from feekf_fmu import params
+from system.fmu_host import FmuError, FmuHost
+from system.scenario import Scenario
+from system.simulation import GateSystem
+
+H = 1e-3         # s, the communication step, = Ts of both FMUs
+T_STOP = 18.0    # s, the host's stop time: 18 000 steps
+SENSORS = (("i_meas", "i_m"), ("omega_meas", "omega_m"), ("a_meas", "a_l"))
+STIFF = Scenario(impact="stiff", x_obstacle=1.5, seed=21)
+
+
+def closing(plant: FmuHost, detector: FmuHost, scenario: Scenario, detector_values: dict,
+            accumulate: bool) -> dict:
+    """Plant and detector coupled through fmpy at 1 ms up to T_STOP; the detector's outputs.
+
+    accumulate: the host's time is t += H and it ends with the step left to T_STOP (9.84e-13 s);
+    else t = k * H and no last step.
+    """
+    plant.start(scenario.plant_start_values())
+    detector.start({**scenario.detector, **detector_values})
+    read = plant.real_reader([p for p, _ in SENSORS])
+    write = detector.real_writer([d for _, d in SENSORS])
+    step_plant, step_detector = plant.stepper(), detector.stepper()
+    t = 0.0
+    n = round(T_STOP / H)
+    for k in range(n):
+        if not accumulate:
+            t = k * H
+        write(list(read()))
+        step_detector(t, H)
+        step_plant(t, H)
+        t += H
+    if accumulate:
+        last = T_STOP - t
+        assert t == 17.999999999999016 and 0 < last < 1e-12  # the host of issue 13
+        write(list(read()))
+        step_detector(t, last)
+        step_plant(t, last)
+    out = {name: detector.get(name) for name in
+           ("t_detect_feekf", "t_detect_motor", "t_detect_inertial", "c_hat", "n_closings")}
+    out["x_leaf"] = plant.get("x_leaf")
+    detector.terminate()
+    plant.terminate()
+    return out
+
+
+@pytest.fixture(scope="module")
+def hosts(plant_fmu, native_fmu, detector_fmu):
+    hs = {"plant": FmuHost(plant_fmu, "plant"), "native": FmuHost(native_fmu, "native"),
+          "pythonfmu": FmuHost(detector_fmu, "pythonfmu")}
+    yield hs
+    for h in hs.values():
+        h.close()
+
+
+def _signature_length(path) -> int:
+    signals = json.loads(path.read_text())["signals"]
+    lengths = {len(s["W"]) for s in signals.values()}
+    assert len(lengths) == 1
+    return lengths.pop()
+
+
+@pytest.mark.parametrize("build", ["native", "pythonfmu"])
+def test_float_accumulated_1ms_steps_are_accepted_and_learn_as_many_samples_as_integer_time(
+        hosts, tmp_path, build):
+    results, lengths = {}, {}
+    for accumulate in (False, True):
+        path = tmp_path / f"sig_{accumulate}.json"
+        results[accumulate] = closing(hosts["plant"], hosts[build],
+                                      Scenario(impact="none", seed=5),
+                                      {"mode": params.MODE_LEARN, "signature_file": str(path)},
+                                      accumulate)
+        lengths[accumulate] = _signature_length(path)
+    assert lengths[True] == lengths[False] == round(T_STOP / H)  # no sample for 9.84e-13 s
+    # the plant's trajectory does not see the host's rounding either
+    assert results[True]["x_leaf"] == results[False]["x_leaf"]
+    assert results[True]["c_hat"] == results[False]["c_hat"]
+
+
+@pytest.fixture(scope="module")
+def signature(plant_fmu, native_fmu, tmp_path_factory):
+    """A signature learned by the native detector on n_min GatePlant closings."""
+    path = tmp_path_factory.mktemp("host_time") / "signature.json"
+    with GateSystem(plant_fmu, native_fmu) as system:
+        for seed in range(500, 500 + params.N_MIN):
+            system.run(Scenario(impact="none", seed=seed),
+                       {"mode": params.MODE_LEARN, "signature_file": str(path)})
+    return path
+
+
+def test_both_detector_builds_give_the_same_detection_time_in_a_host_that_adds_up_time(
+        hosts, signature):
+    values = {"mode": params.MODE_DETECT, "signature_file": str(signature)}
+    t = {(build, accumulate): closing(hosts["plant"], hosts[build], STIFF, values, accumulate)
+         for build in ("native", "pythonfmu") for accumulate in (False, True)}
+    for method in ("feekf", "motor", "inertial"):
+        name = f"t_detect_{method}"
+        times = {key: r[name] for key, r in t.items()}
+        print(method, times)
+        assert len(set(times.values())) == 1, times  # bit-identical, builds and hosts alike
+    t_feekf = t[("native", True)]["t_detect_feekf"]
+    assert math.isfinite(t_feekf) and t_feekf > 0
+    assert t_feekf == round(t_feekf / H) * H  # k * Ts, not the host's accumulated time
+
+
+@pytest.mark.parametrize("build", ["native", "pythonfmu"])
+def test_a_step_of_two_samples_advances_two_samples(hosts, tmp_path, build):
+    det = hosts[build]
+    path = tmp_path / "sig.json"
+    det.start({"mode": params.MODE_LEARN, "signature_file": str(path)})
+    step = det.stepper()
+    for k in range(10):
+        step(k * 2 * H, 2 * H)
+    step(20 * H, H)  # the communication point 20 ms is the detector's time
+    det.terminate()
+    assert _signature_length(path) == 21
+
+
+@pytest.mark.parametrize("fmu, h", [("plant", 1.5e-4), ("native", 1.5e-3), ("native", 5e-4),
+                                    ("pythonfmu", 1.5e-3)])
+def test_a_step_ending_off_the_grid_is_refused_with_a_logged_message(hosts, tmp_path, fmu, h):
+    host = hosts[fmu]
+    host.start({} if fmu == "plant" else {"signature_file": str(tmp_path / "sig.json")})
+    step = host.stepper()
+    step(0.0, H)
+    with pytest.raises(FmuError, match="is not a multiple of the .* off that grid"):
+        step(H, h)
