@@ -14,7 +14,8 @@ direct feedthrough (``dependencies=""``), so every master can order it. A Jacobi
 libcosim or fmpy's ``simulate_ssp`` hands the flag to the plant one communication step later than
 :class:`system.simulation.GateSystem`; the detection time itself is unaffected.
 
-ParameterBindings (inline ``ssv:ParameterSet`` per component) carry the scenario: the plant's
+ParameterBindings (inline ``ssv:ParameterSet`` per component, all named :data:`PARAMETER_SET`)
+carry the scenario: the plant's
 start values (obstacle, position, seed and any overrides) and the detector's (mode, signature file,
 any overrides). A DefaultExperiment gives the stop time and, in its Annotations, the OSP
 annotation of the 1 ms base step (where libcosim reads it).
@@ -23,8 +24,9 @@ Runners::
 
     run_libcosim(ssp, stop_time)   # libcosimpy (C++ libcosim on the FMI Library)
     run_fmpy(ssp, stop_time)       # fmpy.ssp.simulation.simulate_ssp, bindings passed explicitly
+    run_ecos(ssp, stop_time)       # ecospy (the Ecos engine), parameter set PARAMETER_SET
 
-Both return the detector's detection times; ``dist/GateSystem.ssp`` as built by ``build_fmu.py``
+All return the detector's detection times; ``dist/GateSystem.ssp`` as built by ``build_fmu.py``
 binds the default :class:`system.scenario.Scenario` (a stiff impact at 1.5 m) and the detector in
 learn mode, so it runs standalone; for detection, rebind ``mode`` and ``signature_file`` (or call
 :func:`build_ssp` with ``detector_values``).
@@ -49,6 +51,10 @@ FMU_MIME = "application/x-fmu-sharedlibrary"
 SYSTEM_NAME = "GateSystem"
 PLANT, DETECTOR = "plant", "detector"
 STEP_SIZE = 1e-3  # s, the plant's sample time Ts and the detector's
+#: The name of every component's ParameterSet. Ecos applies the sets of one name per run (the
+#: name given to its init), libcosim and fmpy apply them all: with one name, the same bindings
+#: reach every component in the three hosts.
+PARAMETER_SET = "scenario"
 
 #: (plant output, detector input), as system.simulation.PLANT_TO_DETECTOR
 SENSOR_CONNECTIONS = (("i_meas", "i_m"), ("omega_meas", "omega_m"), ("a_meas", "a_l"))
@@ -90,7 +96,8 @@ def _component(elements, name, source, variables, connectors, values):
         bindings = ET.SubElement(comp, _q(SSD_NS, "ParameterBindings"))
         binding = ET.SubElement(bindings, _q(SSD_NS, "ParameterBinding"))
         pv = ET.SubElement(binding, _q(SSD_NS, "ParameterValues"))
-        pset = ET.SubElement(pv, _q(SSV_NS, "ParameterSet"), {"version": "1.0", "name": name})
+        pset = ET.SubElement(pv, _q(SSV_NS, "ParameterSet"),
+                             {"version": "1.0", "name": PARAMETER_SET})
         params = ET.SubElement(pset, _q(SSV_NS, "Parameters"))
         for pname, value in values.items():
             if pname not in variables:
@@ -182,6 +189,67 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
 
 
 # -------------------------------------------------------------------------------- runners
+
+def load_ecospy():
+    """Imports ecospy (the Ecos engine), first loading the ``libtbb.so.12`` its library needs.
+
+    ``libecosc.so`` links against oneTBB without shipping it nor declaring it; the ``tbb`` wheel
+    (PyPI) installs ``libtbb.so.12`` into ``<prefix>/lib``, which is not on the loader's path.
+    Loading it with RTLD_GLOBAL first lets ``libecosc.so`` resolve it (the same as
+    ``LD_PRELOAD=<prefix>/lib/libtbb.so.12`` or ``LD_LIBRARY_PATH=<prefix>/lib`` before Python
+    starts). Raises ImportError with the reason when either package is missing.
+    """
+    import ctypes
+    import importlib.metadata
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            files = importlib.metadata.files("tbb") or []
+        except importlib.metadata.PackageNotFoundError:
+            files = []
+        libs = [f.locate() for f in files if f.name == "libtbb.so.12"]
+        if not libs:
+            raise ImportError("ecospy needs libtbb.so.12: pip install tbb")
+        ctypes.CDLL(str(Path(libs[0]).resolve()), mode=ctypes.RTLD_GLOBAL)
+    import ecospy
+
+    return ecospy
+
+
+def _ecos_get(sim, name: str, type_: str):
+    getter = {"Real": sim.get_real, "Integer": sim.get_integer, "Boolean": sim.get_bool,
+              "String": sim.get_string}[type_]
+    return getter(name)
+
+
+def run_ecos(ssp: Path, stop_time: float, step_size: float = STEP_SIZE) -> dict:
+    """Runs the archive in Ecos (ecospy) to `stop_time`; detection times by method [s].
+
+    Ecos reads the connections and applies the ParameterBindings of the set named
+    :data:`PARAMETER_SET`; every bound value is read back after initialisation, and a binding
+    that did not arrive raises RuntimeError (Ecos applies a set of an unknown name silently).
+    """
+    ecospy = load_ecospy()
+    ecospy.EcosLib.set_log_level("err")
+    bindings = bound_parameters(ssp).parameters
+    sim = ecospy.EcosSimulation(ssp_path=str(ssp), step_size=step_size)
+    try:
+        if not sim.init(parameter_set=PARAMETER_SET):
+            raise RuntimeError(f"Ecos failed to initialise {ssp}: {ecospy.EcosLib.get_last_error()}")
+        for p in bindings:
+            name = p.name.replace(".", "::", 1)
+            value = _ecos_get(sim, name, p.type)
+            if value != p.value:
+                raise RuntimeError(f"Ecos did not apply the binding {p.name} = {p.value!r} of "
+                                   f"{ssp} (it reads {value!r})")
+        sim.step_until(stop_time)
+        values = [sim.get_real(f"{DETECTOR}::t_detect_{m}") for m in METHODS]
+        sim.terminate()
+    finally:
+        sim.free()
+    return _detections(dict(zip(METHODS, values)))
+
 
 def _detections(t_detect: dict) -> dict:
     """Detection times by method [s], NaN where none."""
@@ -279,4 +347,5 @@ def run_fmpy(ssp: Path, stop_time: float, step_size: float = STEP_SIZE) -> dict:
     return _detections({m: float(result[f"{DETECTOR}.t_detect_{m}"][-1]) for m in METHODS})
 
 
-__all__ = ["build_ssp", "generate_ssd", "run_libcosim", "run_fmpy", "bound_parameters"]
+__all__ = ["build_ssp", "generate_ssd", "run_libcosim", "run_fmpy", "run_ecos", "load_ecospy",
+           "bound_parameters", "PARAMETER_SET"]

@@ -1,5 +1,8 @@
 """GateSystem.ssp (SSP 1.0): its content, and the same detection time in libcosim, in fmpy's
-simulate_ssp and in the project's own master (system.simulation.GateSystem)."""
+simulate_ssp, in Ecos and in the project's own master (system.simulation.GateSystem).
+
+libcosim without a step size and Ecos run in a subprocess: a host that crashes fails the test
+instead of killing pytest."""
 
 import json
 import math
@@ -16,8 +19,8 @@ from feekf_fmu import params
 from system.build import BUILDERS
 from system.scenario import Scenario
 from system.simulation import GateSystem, first_detection_time
-from system.ssp import (DETECTOR, PLANT, SSD_NS, STEP_SIZE, SSV_NS, build_ssp, bound_parameters,
-                        run_fmpy, run_libcosim)
+from system.ssp import (DETECTOR, PARAMETER_SET, PLANT, SSD_NS, STEP_SIZE, SSV_NS, build_ssp,
+                        bound_parameters, run_fmpy, run_libcosim)
 
 ROOT = Path(__file__).resolve().parents[1]
 IMPACTS = {"stiff": Scenario(impact="stiff", x_obstacle=1.5, seed=21, stop_on="feekf"),
@@ -82,17 +85,43 @@ def test_build_fmu_builds_the_ssp_from_the_dist_folder(fmu_dir, plant_fmu, nativ
 
 
 @pytest.mark.parametrize("name", list(IMPACTS))
-def test_libcosim_and_fmpy_detect_at_the_time_of_the_project_master(fmu_dir, plant_fmu, native_fmu,
-                                                                     signature, reference, tmp_path,
-                                                                     name):
+def test_every_host_detects_at_the_same_time_on_the_same_unmodified_ssp(
+        fmu_dir, plant_fmu, native_fmu, signature, reference, tmp_path, name):
+    """fmpy, libcosim (with and without an explicit step) and Ecos: one archive, one time."""
     t_ref = reference[name]
     t_stop = round(t_ref + 0.2, 3)
     ssp = _ssp(fmu_dir, tmp_path, name, signature, t_stop, plant_fmu, native_fmu)
-    t_cosim = run_libcosim(ssp, t_stop)["feekf"]
-    t_fmpy = run_fmpy(ssp, t_stop)["feekf"]
-    print(f"{name}: GateSystem {t_ref:.4f} s, libcosim {t_cosim:.4f} s, fmpy {t_fmpy:.4f} s")
-    assert abs(t_cosim - t_ref) <= STEP_SIZE + 1e-9
-    assert abs(t_fmpy - t_ref) <= STEP_SIZE + 1e-9
+    t = {"libcosim": run_libcosim(ssp, t_stop)["feekf"],
+         "libcosim, step from the SSD": _in_subprocess(
+             f"s.run_libcosim({str(ssp)!r}, {t_stop!r}, step_size=None)", tmp_path)["feekf"],
+         "ecos": _in_subprocess(f"s.run_ecos({str(ssp)!r}, {t_stop!r})", tmp_path)["feekf"],
+         "fmpy": run_fmpy(ssp, t_stop)["feekf"]}
+    print(f"{name}: GateSystem {t_ref!r} s, " + ", ".join(f"{k} {v!r} s" for k, v in t.items()))
+    # Ecos adds up its time, libcosim counts it in ns, fmpy multiplies: the detector's time is
+    # its sample count, so all agree to the bit.
+    assert len(set(t.values())) == 1, t
+    # the project's master delivers the stop flag one step earlier; the detection is the same
+    assert abs(t["fmpy"] - t_ref) <= STEP_SIZE + 1e-9
+
+
+def test_ecos_applies_the_bindings_of_both_components(fmu_dir, plant_fmu, native_fmu, tmp_path):
+    """Ecos applies one ParameterSet name per run: with the plant's and the detector's sets under
+    one name, the stiff impact and the signature file both arrive (learn mode: the unarmed
+    detector still detects it on c_max)."""
+    sig = tmp_path / "sig.json"
+    ssp = build_ssp(fmu_dir, IMPACTS["stiff"], {"mode": params.MODE_LEARN,
+                                                 "signature_file": str(sig)},
+                    target=tmp_path / "learn.ssp", plant_fmu=plant_fmu, detector_fmu=native_fmu,
+                    stop_time=9.0)
+    run = tmp_path / "cwd"
+    run.mkdir()
+    t_ecos = _in_subprocess(f"s.run_ecos({str(ssp)!r}, 9.0)", run)
+    t_cosim = run_libcosim(ssp, 9.0)
+    assert math.isfinite(t_ecos["feekf"]) and t_ecos["feekf"] == t_cosim["feekf"]
+    assert list(run.iterdir()) == []  # nothing written to the working directory
+    names = {p.get("name") for p in ET.fromstring(zipfile.ZipFile(ssp).read(
+        "SystemStructure.ssd")).iter(f"{{{SSV_NS}}}ParameterSet")}
+    assert names == {PARAMETER_SET}
 
 
 def _in_subprocess(call: str, tmp_path, timeout: float = 300.0):
