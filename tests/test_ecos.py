@@ -2,8 +2,8 @@
 give, sample for sample, what fmpy gives under the project's master (system.simulation).
 
 Ecos is a fixed-step Jacobi master that adds up its time in floating point (after 9 000 steps of
-1 ms its clock reads 9.000000000000...x s); both C FMUs follow it by their step rule, and the
-detection time is the detector's sample count times Ts. GateSystem.ssp in Ecos: tests/test_ssp.py.
+1 ms its clock is not exactly 9 s); both C FMUs follow it by their step rule, and the detection
+time is the detector's sample count times Ts. GateSystem.ssp in Ecos: tests/test_ssp.py.
 """
 
 import numpy as np
