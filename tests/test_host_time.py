@@ -139,3 +139,18 @@ def test_a_step_ending_off_the_grid_is_refused_with_a_logged_message(hosts, tmp_
     step(0.0, H)
     with pytest.raises(FmuError, match="is not a multiple of the .* off that grid"):
         step(H, h)
+
+
+def test_the_pythonfmu_build_uses_the_tolerance_of_the_c_plumbing():
+    """One rule: feekf_fmu.params transcribes fmu_src/common/fmu.h's constants."""
+    import re
+    from pathlib import Path
+
+    header = (Path(__file__).resolve().parents[1] / "fmu_src/common/fmu.h").read_text()
+    rtol = re.search(r"#define FMU_TIME_RTOL ([0-9.e+-]+)", header).group(1)
+    fraction = re.search(r"fmin\(FMU_TIME_RTOL \* fmax\(1\.0, fabs\(t\)\), ([0-9.e+-]+) \* \(grid\)\)",
+                         header).group(1)
+    assert float(rtol) == params.TIME_RTOL and float(fraction) == params.GRID_TOLERANCE_MAX
+    limit = re.search(r"#define FEEKF_MAX_SAMPLES_PER_STEP (\d+)LL", (
+        Path(__file__).resolve().parents[1] / "fmu_src/FeekfDetectorNative/model.h").read_text())
+    assert int(limit.group(1)) == params.MAX_SAMPLES_PER_STEP
