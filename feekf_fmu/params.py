@@ -62,6 +62,12 @@ A_ABS_MAX = 1.0e3          # leaf acceleration [m/s2]
 I_SLEW_MAX = 5.0e3         # motor current [A/s], 5 A per 1 ms sample
 OMEGA_SLEW_MAX = 5.0e4     # motor speed [rad/s^2], 50 rad/s (0.05 m/s) per 1 ms sample
 
+# --- outputs where a method is not armed ------------------------------------------------
+# Where a method has no learned threshold at the current sample (signature of fewer than n_min
+# closings, or past the samples n_min closings reached), its armed_<method> output is false and
+# its threshold_<method> output reads this value: hosts reject non-finite outputs (NaN before).
+THRESHOLD_UNARMED = 0.0    # [unit of the threshold]
+
 # --- the step rule of the FMU, as fmu_src/common/fmu.h (docs/toolchains.md, "Step sizes") ---
 # A doStep ends on the sample (k * Ts) nearest the host's time t_c + h; hosts that add up their
 # time in floating point land within a tolerance of it, a step ending farther off is refused.

@@ -21,15 +21,11 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from feekf_fmu import params as _p
 from feekf_fmu.detector import Detector, threshold_curves
 from feekf_fmu.signature import SignatureError, SignatureSet
-from feekf_fmu.variables import UNITS, VARIABLES
+from feekf_fmu.variables import THRESHOLD_OUTPUTS, UNITS, VARIABLES
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
-_OUTPUT_ATTRS = ("c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
-                 "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
+_OUTPUT_ATTRS = ("c_hat", "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
                  "t_detect_motor", "t_detect_inertial", "sensor_fault", "n_closings")
-_DET_ATTRS = ("c_hat", "thr_feekf", "thr_motor", "thr_inertial", "impact_feekf",
-              "impact_motor", "impact_inertial", "t_detect_feekf", "t_detect_motor",
-              "t_detect_inertial", "sensor_fault", "n_closings")
 
 
 #: Signatures read in detect mode, with their threshold curves, by file identity and settings.
@@ -237,9 +233,7 @@ class FeekfDetector(Fmi2Slave):
             if msg is not None:
                 self.log(msg, Fmi2Status.warning)
         self.c_hat = det.c_hat
-        self.threshold_feekf = det.thr_feekf
-        self.threshold_motor = det.thr_motor
-        self.threshold_inertial = det.thr_inertial
+        self._copy_thresholds()
         self.impact_feekf = det.impact_feekf
         self.impact_motor = det.impact_motor
         self.impact_inertial = det.impact_inertial
@@ -249,10 +243,21 @@ class FeekfDetector(Fmi2Slave):
         self.sensor_fault = det.sensor_fault
         return True
 
+    def _copy_thresholds(self):
+        """The detector's thresholds as finite outputs: NaN (none at this sample) becomes
+        THRESHOLD_UNARMED with armed_<method> false, as the native build."""
+        det = self._det
+        for out, armed, attr in THRESHOLD_OUTPUTS:
+            value = getattr(det, attr)
+            ok = math.isfinite(value)
+            setattr(self, out, value if ok else _p.THRESHOLD_UNARMED)
+            setattr(self, armed, ok)
+
     def _copy_outputs(self):
         det = self._det
-        for out, attr in zip(_OUTPUT_ATTRS, _DET_ATTRS):
-            setattr(self, out, getattr(det, attr))
+        for attr in _OUTPUT_ATTRS:
+            setattr(self, attr, getattr(det, attr))
+        self._copy_thresholds()
 
     def terminate(self):
         det = self._det

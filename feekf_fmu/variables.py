@@ -86,13 +86,14 @@ VARIABLES = [
     ("c_hat", "Real", OUTPUT, "N.s/m", "FEEKF estimate of the global viscous coefficient c",
      _p.C0),
     ("threshold_feekf", "Real", OUTPUT, "N.s/m",
-     "Current FEEKF threshold mean + k*std (NaN where not armed)", float("nan")),
+     "Current FEEKF threshold mean + k*std; 0 where armed_feekf is false",
+     _p.THRESHOLD_UNARMED),
     ("threshold_motor", "Real", OUTPUT, "N.m",
-     "Current motor-side threshold on the motor torque (NaN where not armed)",
-     float("nan")),
+     "Current motor-side threshold on the motor torque; 0 where armed_motor is false",
+     _p.THRESHOLD_UNARMED),
     ("threshold_inertial", "Real", OUTPUT, "m/s2",
-     "Current pure-inertial threshold on the deceleration -a_l (NaN where not armed)",
-     float("nan")),
+     "Current pure-inertial threshold on the deceleration -a_l; 0 where armed_inertial is "
+     "false", _p.THRESHOLD_UNARMED),
     ("impact_feekf", "Boolean", OUTPUT, None, "Impact flag of the FEEKF (latched)", False),
     ("impact_motor", "Boolean", OUTPUT, None,
      "Impact flag of the motor-side baseline (latched)", False),
@@ -108,6 +109,22 @@ VARIABLES = [
      "Sensor fault seen in this closing (latched; the closing is not learned)", False),
     ("n_closings", "Integer", OUTPUT, None,
      "Impact-free closings in the signature in use", 0),
+    # appended, so that the value references above stay those of earlier builds
+    ("armed_feekf", "Boolean", OUTPUT, None,
+     "threshold_feekf is the signature's threshold at this sample (false: none here; with fewer "
+     "than n_min closings learned the FEEKF watches c against c_max, past them it does not "
+     "detect)", False),
+    ("armed_motor", "Boolean", OUTPUT, None,
+     "threshold_motor is the signature's threshold at this sample (false: none here, the "
+     "motor-side baseline does not detect)", False),
+    ("armed_inertial", "Boolean", OUTPUT, None,
+     "threshold_inertial is the signature's threshold at this sample (false: none here, the "
+     "pure-inertial baseline does not detect)", False),
 ]
+
+#: (threshold output, armed output, Detector attribute) per method
+THRESHOLD_OUTPUTS = (("threshold_feekf", "armed_feekf", "thr_feekf"),
+                     ("threshold_motor", "armed_motor", "thr_motor"),
+                     ("threshold_inertial", "armed_inertial", "thr_inertial"))
 
 NAMES = [row[0] for row in VARIABLES]

@@ -415,6 +415,7 @@ def generate_detector_params_h() -> str:
         f"#define FEEKF_A_ABS_MAX {real(p.A_ABS_MAX)}   /* plausible |a_l| [m/s2] */",
         f"#define FEEKF_I_SLEW_MAX {real(p.I_SLEW_MAX)} /* glitch gate on i_m [A/s] */",
         f"#define FEEKF_OMEGA_SLEW_MAX {real(p.OMEGA_SLEW_MAX)} /* glitch gate on omega_m [rad/s2] */",
+        f"#define FEEKF_THRESHOLD_UNARMED {real(p.THRESHOLD_UNARMED)} /* threshold output where not armed */",
         f"#define FEEKF_MODE_LEARN {int(p.MODE_LEARN)}",
         f"#define FEEKF_MODE_DETECT {int(p.MODE_DETECT)}",
         f"#define FEEKF_MODE_DETECT_AND_UPDATE {int(p.MODE_DETECT_AND_UPDATE)}",

@@ -24,6 +24,16 @@ def save_figure(fig, path: str | Path) -> Path:
     return Path(path)
 
 
+def armed_only(result: np.ndarray, method: str) -> np.ndarray:
+    """threshold_<method> where armed_<method>, NaN elsewhere: a gap in the plot, not a drop
+    to the FMU's finite placeholder (0)."""
+    threshold = np.asarray(result[f"threshold_{method}"], dtype=float)
+    armed = f"armed_{method}"
+    if armed not in result.dtype.names:  # a result of an FMU built before the armed outputs
+        return threshold
+    return np.where(np.asarray(result[armed]) > 0.5, threshold, np.nan)
+
+
 def plot_closing(result: np.ndarray, path: str | Path, title: str = "") -> Path:
     """Speed, current, acceleration, contact force and (if present) the FEEKF estimate."""
     names = result.dtype.names
@@ -44,7 +54,7 @@ def plot_closing(result: np.ndarray, path: str | Path, title: str = "") -> Path:
     ax[3].set_ylabel("load cell [N]")
     if has_detector:
         ax[4].plot(t, result["c_hat"], lw=1, label="c (FEEKF)")
-        ax[4].plot(t, result["threshold_feekf"], "r--", lw=1, label="signature threshold")
+        ax[4].plot(t, armed_only(result, "feekf"), "r--", lw=1, label="signature threshold")
         flag = result["impact_feekf"] > 0.5
         if flag.any():
             ax[4].axvline(t[np.argmax(flag)], color="g", lw=1, label="FEEKF trigger")
@@ -76,9 +86,10 @@ def plot_signature(result: np.ndarray, path: str | Path) -> Path:
     window, t0 = _contact_window(result, before=1.0, after=0.2)
     t = result["time"][window]
     ax.plot(t, result["c_hat"][window], "b-.", lw=1, label="c estimated by the FEEKF")
-    ax.plot(t, result["threshold_feekf"][window], "r--", lw=1, label="signature (mean + k·std)")
-    top = np.nanmax(result["threshold_feekf"][window]) * 2 if np.isfinite(
-        result["threshold_feekf"][window]).any() else np.nanmax(result["c_hat"][window])
+    threshold = armed_only(result, "feekf")[window]
+    ax.plot(t, threshold, "r--", lw=1, label="signature (mean + k·std)")
+    top = np.nanmax(threshold) * 2 if np.isfinite(threshold).any() else np.nanmax(
+        result["c_hat"][window])
     ax.plot(t, result["impact_feekf"][window] * top * 0.9, "g-", lw=1.5, label="trigger")
     ax.set_ylim(0, top)
     ax.axvline(t0, color="k", lw=0.8, ls=":", label="first contact")

@@ -28,6 +28,8 @@ PLANT_RECORDED = ("i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "a_true"
                   "v_ref", "i_cmd")
 DETECTOR_RECORDED = ("c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial")
 FLAGS = {"feekf": "impact_feekf", "motor": "impact_motor", "inertial": "impact_inertial"}
+#: whether each threshold_<method> column is the signature's threshold (else it reads 0)
+ARMED = {"feekf": "armed_feekf", "motor": "armed_motor", "inertial": "armed_inertial"}
 CLOSED_MARGIN = 0.1  # s simulated after the gate reports closed
 
 
@@ -58,14 +60,15 @@ class GateSystem:
             d = self.detector
             self._write_detector = d.real_writer(list(PLANT_TO_DETECTOR.values()))
             self._read_detector = d.real_reader(DETECTOR_RECORDED)
-            self._read_flags = d.boolean_reader(list(FLAGS.values()))
+            # one call for the flags and the armed outputs (the flags first)
+            self._read_flags = d.boolean_reader([*FLAGS.values(), *ARMED.values()])
             self._step_detector = d.stepper()
 
     @property
     def columns(self) -> list[str]:
         names = ["time", *PLANT_RECORDED]
         if self.detector:
-            names += [*DETECTOR_RECORDED, *FLAGS.values()]
+            names += [*DETECTOR_RECORDED, *FLAGS.values(), *ARMED.values()]
         return names
 
     def run(self, scenario: Scenario, detector_values: dict | None = None) -> np.ndarray:

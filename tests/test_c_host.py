@@ -21,7 +21,8 @@ from system.simulation import GateSystem
 HOST_SOURCE = REPO / "tools" / "fmi2_host.c"
 DETECTOR_OUTPUTS = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
                     "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
-                    "t_detect_motor", "t_detect_inertial", "sensor_fault", "n_closings"]
+                    "t_detect_motor", "t_detect_inertial", "sensor_fault", "n_closings",
+                    "armed_feekf"]
 PLANT_OUTPUTS = ["i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "F_contact", "closed"]
 
 
@@ -138,7 +139,8 @@ def test_native_detector_detects_in_the_c_host_like_in_fmpy(host_exe, native_fmu
         np.testing.assert_array_equal(rows[1:, header.index(name)], out[name], err_msg=name)
     last = dict(zip(header, rows[-1]))
     assert last["impact_feekf"] == 1 and last["t_detect_feekf"] == final["t_detect_feekf"] > 0
-    assert not np.isnan(rows[1:, header.index("threshold_feekf")]).all()  # armed
+    assert rows[1:, header.index("armed_feekf")].any()  # armed
+    assert np.isfinite(rows[1:, [header.index(n) for n in reals]]).all()
 
 
 def test_a_bad_signature_file_stops_the_c_host_with_the_fmus_message(host_exe, native_fmu,

@@ -111,7 +111,7 @@ def test_detect_mode_raises_no_false_alarm_and_leaves_the_file_alone(host, learn
                                **SYNTHETIC_K)
         assert not (out["impact_feekf"] or out["impact_motor"] or out["impact_inertial"])
         assert out["t_detect_feekf"] == -1.0 and out["n_closings"] == params.N_MIN
-        assert np.isfinite(out["threshold_feekf"][2000])
+        assert out["threshold_feekf"][2000] > 0  # armed there: the signature's threshold
     assert path.read_bytes() == before
 
 

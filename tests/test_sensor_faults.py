@@ -81,7 +81,7 @@ def run_fault(system: GateSystem, signature: Path, fault: str, seed: int) -> Out
     start = len(det.messages)
     r = system.run(Scenario(impact="none", seed=seed, plant=dict(plant_values)),
                    {"mode": DETECT, "signature_file": str(signature)})
-    armed = np.isfinite(r["threshold_feekf"]) & (r["v_true"] > 0.05)
+    armed = (r["armed_feekf"] > 0.5) & (r["v_true"] > 0.05)
     flagged = bool(det.get("sensor_fault"))
     margin = float(np.min(r["threshold_feekf"][armed] - r["c_hat"][armed])) if armed.any() \
         else math.nan

@@ -171,7 +171,8 @@ def test_cli_bad_input_gives_one_line_and_nonzero_exit(tmp_path):
 def test_master_loop_equals_the_same_run_through_fmpy_api(plant_fmu, detector_fmu, campaign):
     """GateSystem's fast FMI accessors give exactly what fmpy's getReal/setReal/doStep give."""
     from system.fmu_host import FmuHost
-    from system.simulation import DETECTOR_RECORDED, FLAGS, PLANT_RECORDED, PLANT_TO_DETECTOR
+    from system.simulation import (ARMED, DETECTOR_RECORDED, FLAGS, PLANT_RECORDED,
+                                   PLANT_TO_DETECTOR)
 
     out, _, _ = campaign
     scenario = Scenario(impact="stiff", x_obstacle=0.4, seed=11, duration=3.0, stop_on="feekf")
@@ -190,7 +191,8 @@ def test_master_loop_equals_the_same_run_through_fmpy_api(plant_fmu, detector_fm
                 det.set(**{d_name: plant.get(p_name)})
             det.slave.doStep(t, 1e-3)
             flags = [float(det.get(f)) for f in FLAGS.values()]
-            reference.append([t, *y, *(det.get(n) for n in DETECTOR_RECORDED), *flags])
+            armed = [float(det.get(a)) for a in ARMED.values()]
+            reference.append([t, *y, *(det.get(n) for n in DETECTOR_RECORDED), *flags, *armed])
             if flags[0] and not stopped:
                 plant.set(stop=True)
                 stopped = True

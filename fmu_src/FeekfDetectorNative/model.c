@@ -85,6 +85,17 @@ static int compute_thresholds(FmuInstance *inst, ModelData *m) {
     return 1;
 }
 
+/* The threshold outputs at this sample: finite always (hosts reject NaN outputs); where a
+ * method has no threshold, armed_<method> is 0 and threshold_<method> FEEKF_THRESHOLD_UNARMED. */
+static void set_threshold_outputs(ModelData *m, double thr_c, double thr_T, double thr_d) {
+    m->armed_feekf = isfinite(thr_c);
+    m->armed_motor = isfinite(thr_T);
+    m->armed_inertial = isfinite(thr_d);
+    m->threshold_feekf = m->armed_feekf ? thr_c : FEEKF_THRESHOLD_UNARMED;
+    m->threshold_motor = m->armed_motor ? thr_T : FEEKF_THRESHOLD_UNARMED;
+    m->threshold_inertial = m->armed_inertial ? thr_d : FEEKF_THRESHOLD_UNARMED;
+}
+
 /* ------------------------------------------------------------------------ initialization */
 
 #define FAIL(...)                                 \
@@ -174,7 +185,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->terminated = 0;
 
     m->c_hat = m->c;
-    m->threshold_feekf = m->threshold_motor = m->threshold_inertial = NAN;
+    set_threshold_outputs(m, NAN, NAN, NAN);
     m->impact_feekf = m->impact_motor = m->impact_inertial = 0;
     m->t_detect_feekf = m->t_detect_motor = m->t_detect_inertial = -1.0;
     m->sensor_fault = 0;
@@ -365,9 +376,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     double thr_c = in ? m->thr[SIG_FEEKF][k] : NAN;
     double thr_T = in ? m->thr[SIG_MOTOR][k] : NAN;
     double thr_d = in ? m->thr[SIG_INERTIAL][k] : NAN;
-    m->threshold_feekf = thr_c;
-    m->threshold_motor = thr_T;
-    m->threshold_inertial = thr_d;
+    set_threshold_outputs(m, thr_c, thr_T, thr_d);
     int moving = v >= m->v_min;
     if (!m->armed) thr_c = m->c_max;
     if (!m->deb_flag[SIG_FEEKF] && debounce(m, SIG_FEEKF, moving && c > thr_c)) {

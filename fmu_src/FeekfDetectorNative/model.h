@@ -68,6 +68,9 @@ typedef struct {
     double t_detect_inertial;
     int sensor_fault;
     int n_closings;
+    int armed_feekf;
+    int armed_motor;
+    int armed_inertial;
 
     /* ---- internal state ---- */
     /* time: k * Ts since the start time, k the samples processed (the step rule of fmu.h) */
@@ -94,7 +97,8 @@ typedef struct {
     double sig_V2[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_mean[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_S[N_SIGNALS][FEEKF_MAX_SAMPLES];
-    /* threshold curves mean + k*std, NaN where not armed; thr_len 0 when not armed */
+    /* threshold curves mean + k*std, NaN where not armed; thr_len 0 when not armed (the
+     * outputs never carry the NaN: threshold_* reads FEEKF_THRESHOLD_UNARMED, armed_* 0) */
     int32_t thr_len;
     double thr[N_SIGNALS][FEEKF_MAX_SAMPLES];
     /* this closing's signals: c(k|k), T_m, -a_l */
