@@ -60,15 +60,17 @@ class GateSystem:
             d = self.detector
             self._write_detector = d.real_writer(list(PLANT_TO_DETECTOR.values()))
             self._read_detector = d.real_reader(DETECTOR_RECORDED)
-            # one call for the flags and the armed outputs (the flags first)
-            self._read_flags = d.boolean_reader([*FLAGS.values(), *ARMED.values()])
+            # one call for the flags and the armed outputs (the flags first); an FMU built
+            # before the armed outputs existed is still run, without those columns
+            self._armed = [a for a in ARMED.values() if a in d.vr]
+            self._read_flags = d.boolean_reader([*FLAGS.values(), *self._armed])
             self._step_detector = d.stepper()
 
     @property
     def columns(self) -> list[str]:
         names = ["time", *PLANT_RECORDED]
         if self.detector:
-            names += [*DETECTOR_RECORDED, *FLAGS.values(), *ARMED.values()]
+            names += [*DETECTOR_RECORDED, *FLAGS.values(), *self._armed]
         return names
 
     def run(self, scenario: Scenario, detector_values: dict | None = None) -> np.ndarray:
