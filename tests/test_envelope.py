@@ -100,3 +100,18 @@ def test_no_profile_is_suggested_where_no_speed_complies():
     rows = [{"point": CRUISE, "obstacle": "stiff", "stop": "feekf", "speed": 0.1, "compliant": False}]
     config = EnvelopeConfig(stops=("feekf",), obstacles=("stiff",), points=(CRUISE,))
     assert suggested_profile(config, rows, "feekf") == (None, [])
+
+
+@pytest.mark.parametrize("verb", ["campaign", "envelope"])
+def test_a_bad_plant_file_gives_one_line_naming_the_key(tmp_path, verb):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "gate.toml"
+    bad.write_text("[plant]\nv_maxx = 0.1\n")
+    result = subprocess.run([sys.executable, "-m", "system.cli", verb, "--plant", str(bad),
+                             "--output", str(tmp_path / "out")], capture_output=True, text=True)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "v_maxx" in lines[0], result.stderr
+    assert not (tmp_path / "out").exists()
