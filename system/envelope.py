@@ -52,6 +52,7 @@ STOPS = (*DETECTORS, IDEAL)
 OBSTACLES = ("stiff", "soft")
 CRUISE = "cruise"
 LEARN_MODE, DETECT_MODE = 0, 1
+SIGNATURE_AFTER_CONTACT = 3.0  # s of signature learned past the obstacle's position
 
 
 @dataclass(frozen=True)
@@ -120,9 +121,24 @@ def limit(point) -> float:
     return F_DYNAMIC_IMPACT if point == CRUISE else F_DYNAMIC_CRUSH
 
 
+def time_to_reach(x: float, plant: dict) -> float:
+    """When the speed reference of the profile reaches position x [s]: the ramp-up, then
+    dx / v_ref(x) integrated (the leaf lags the reference by a few ms)."""
+    p = {**DEFAULTS, **plant}
+    xs = np.linspace(0.0, x, 2001)
+    v = np.minimum(p["v_max"], np.maximum(np.sqrt(2 * p["a_decel"] * np.maximum(p["stroke"] - xs, 0)),
+                                          p["v_creep"]))
+    ramp = 0.5 * p["t_ramp"]  # the ramp-up covers v_max * t_ramp / 2 in t_ramp
+    dt = 0.5 * (1.0 / v[1:] + 1.0 / v[:-1]) * np.diff(xs)  # the trapezoidal rule
+    return ramp + float(dt.sum())
+
+
 def profile(config: EnvelopeConfig, point, speed: float) -> tuple[dict, float, float]:
     """GatePlant parameters that bring the leaf to `point` at `speed` [m/s], the obstacle's
-    position x [m] there, and a simulated time that covers any closing of that profile [s]."""
+    position x [m] there, and how long the learning closings run [s]: until the leaf is
+    SIGNATURE_AFTER_CONTACT past the obstacle's position. The signature need not cover the rest
+    of a slow closing (at 0.02 m/s, 500 mm before closed take 50 s more): beyond its end no
+    method is armed, and the runs end 5 s after contact."""
     plant = dict(config.plant)
     x = config.approach
     if point == CRUISE:
@@ -133,9 +149,7 @@ def profile(config: EnvelopeConfig, point, speed: float) -> tuple[dict, float, f
         plant.update(a_decel=speed ** 2 / (2 * point), stroke=x + point)
         plant["v_max"] = max(plant.get("v_max", DEFAULTS["v_max"]), speed)
         plant["v_creep"] = min(plant.get("v_creep", DEFAULTS["v_creep"]), speed / 2)
-    duration = 5.0 + 4.0 * plant["stroke"] / min(speed, plant["v_creep"] if "v_creep" in plant
-                                                 else DEFAULTS["v_creep"] * 5)
-    return plant, x, duration
+    return plant, x, time_to_reach(x, plant) + SIGNATURE_AFTER_CONTACT
 
 
 def _seeds(key: str, root: int, n: int) -> list[int]:
@@ -179,7 +193,7 @@ def evaluate(config: EnvelopeConfig, point, obstacle: str, stop: str, speed: flo
     rows = []
     for seed in _seeds(f"{point}/{obstacle}", config.seed, config.seeds):
         scenario = Scenario(impact=obstacle, x_obstacle=round(x, 6), seed=seed, stop_on=stop,
-                            duration=duration + T_END, after_contact=T_END + 0.05, plant=plant)
+                            duration=duration + T_END + 1.0, after_contact=T_END + 0.05, plant=plant)
         rows.append(closing_metrics(scenario, _SYSTEM.run(scenario, values)))
     if any("F_peak" not in r for r in rows):
         raise RuntimeError(f"{point}, {obstacle}, {speed:g} m/s: the leaf never reached the obstacle")

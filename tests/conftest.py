@@ -32,3 +32,19 @@ def native_fmu(fmu_dir) -> Path:
     from system.build import build_detector_native
 
     return build_detector_native(fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def native_signature(plant_fmu, native_fmu, tmp_path_factory) -> Path:
+    """A signature learned by the native detector on n_min impact-free GatePlant closings."""
+    from feekf_fmu import params
+    from system.scenario import Scenario
+    from system.simulation import GateSystem
+
+    path = tmp_path_factory.mktemp("native_signature") / "signature.json"
+    with GateSystem(plant_fmu, native_fmu) as system:
+        for seed in range(300, 300 + params.N_MIN):
+            system.run(Scenario(impact="none", seed=seed),
+                       {"mode": params.MODE_LEARN, "signature_file": str(path)})
+            assert system.detector.get("n_closings") == seed - 299
+    return path

@@ -15,7 +15,6 @@ import pytest
 from feekf_fmu import params
 from system.fmu_host import FmuError, FmuHost
 from system.scenario import Scenario
-from system.simulation import GateSystem
 
 H = 1e-3         # s, the communication step, = Ts of both FMUs
 T_STOP = 18.0    # s, the host's stop time: 18 000 steps
@@ -91,20 +90,9 @@ def test_float_accumulated_1ms_steps_are_accepted_and_learn_as_many_samples_as_i
     assert results[True]["c_hat"] == results[False]["c_hat"]
 
 
-@pytest.fixture(scope="module")
-def signature(plant_fmu, native_fmu, tmp_path_factory):
-    """A signature learned by the native detector on n_min GatePlant closings."""
-    path = tmp_path_factory.mktemp("host_time") / "signature.json"
-    with GateSystem(plant_fmu, native_fmu) as system:
-        for seed in range(500, 500 + params.N_MIN):
-            system.run(Scenario(impact="none", seed=seed),
-                       {"mode": params.MODE_LEARN, "signature_file": str(path)})
-    return path
-
-
 def test_both_detector_builds_give_the_same_detection_time_in_a_host_that_adds_up_time(
-        hosts, signature):
-    values = {"mode": params.MODE_DETECT, "signature_file": str(signature)}
+        hosts, native_signature):
+    values = {"mode": params.MODE_DETECT, "signature_file": str(native_signature)}
     t = {(build, accumulate): closing(hosts["plant"], hosts[build], STIFF, values, accumulate)
          for build in ("native", "pythonfmu") for accumulate in (False, True)}
     for method in ("feekf", "motor", "inertial"):

@@ -28,32 +28,20 @@ IMPACTS = {"stiff": Scenario(impact="stiff", x_obstacle=1.5, seed=21, stop_on="f
 
 
 @pytest.fixture(scope="module")
-def signature(plant_fmu, native_fmu, tmp_path_factory):
-    """A signature learned by the native detector on 15 GatePlant closings."""
-    path = tmp_path_factory.mktemp("ssp_sig") / "signature.json"
-    with GateSystem(plant_fmu, native_fmu) as system:
-        for seed in range(300, 300 + params.N_MIN):
-            system.run(Scenario(impact="none", seed=seed),
-                       {"mode": params.MODE_LEARN, "signature_file": str(path)})
-            assert system.detector.get("n_closings") == seed - 299
-    return path
-
-
-@pytest.fixture(scope="module")
-def reference(plant_fmu, native_fmu, signature):
+def reference(plant_fmu, native_fmu, native_signature):
     """Detection times of the project's master on each impact scenario [s]."""
     out = {}
     with GateSystem(plant_fmu, native_fmu) as system:
         for name, scenario in IMPACTS.items():
-            r = system.run(scenario, {"mode": params.MODE_DETECT, "signature_file": str(signature)})
+            r = system.run(scenario, {"mode": params.MODE_DETECT, "signature_file": str(native_signature)})
             out[name] = first_detection_time(r, "feekf")
             assert math.isfinite(out[name]), name
     return out
 
 
-def _ssp(fmu_dir, tmp_path, name, signature, t_stop, plant_fmu, native_fmu):
+def _ssp(fmu_dir, tmp_path, name, native_signature, t_stop, plant_fmu, native_fmu):
     return build_ssp(fmu_dir, IMPACTS[name],
-                     {"mode": params.MODE_DETECT, "signature_file": str(signature)},
+                     {"mode": params.MODE_DETECT, "signature_file": str(native_signature)},
                      target=tmp_path / f"{name}.ssp", plant_fmu=plant_fmu,
                      detector_fmu=native_fmu, stop_time=t_stop)
 
@@ -86,11 +74,11 @@ def test_build_fmu_builds_the_ssp_from_the_dist_folder(fmu_dir, plant_fmu, nativ
 
 @pytest.mark.parametrize("name", list(IMPACTS))
 def test_every_host_detects_at_the_same_time_on_the_same_unmodified_ssp(
-        fmu_dir, plant_fmu, native_fmu, signature, reference, tmp_path, name):
+        fmu_dir, plant_fmu, native_fmu, native_signature, reference, tmp_path, name):
     """fmpy, libcosim (with and without an explicit step) and Ecos: one archive, one time."""
     t_ref = reference[name]
     t_stop = round(t_ref + 0.2, 3)
-    ssp = _ssp(fmu_dir, tmp_path, name, signature, t_stop, plant_fmu, native_fmu)
+    ssp = _ssp(fmu_dir, tmp_path, name, native_signature, t_stop, plant_fmu, native_fmu)
     t = {"libcosim": run_libcosim(ssp, t_stop)["feekf"],
          "libcosim, step from the SSD": _in_subprocess(
              f"s.run_libcosim({str(ssp)!r}, {t_stop!r}, step_size=None)", tmp_path)["feekf"],
@@ -149,10 +137,10 @@ def test_ssd_puts_the_osp_step_annotation_under_the_default_experiment(fmu_dir, 
 
 
 def test_libcosim_from_ssp_file_without_a_step_size_takes_the_step_from_the_ssd(
-        fmu_dir, plant_fmu, native_fmu, signature, reference, tmp_path):
+        fmu_dir, plant_fmu, native_fmu, native_signature, reference, tmp_path):
     """What a user does first: CosimExecution.from_ssp_file(folder), no step given."""
     t_ref = reference["stiff"]
     t_stop = round(t_ref + 0.2, 3)
-    ssp = _ssp(fmu_dir, tmp_path, "stiff", signature, t_stop, plant_fmu, native_fmu)
+    ssp = _ssp(fmu_dir, tmp_path, "stiff", native_signature, t_stop, plant_fmu, native_fmu)
     t = _in_subprocess(f"s.run_libcosim({str(ssp)!r}, {t_stop!r}, step_size=None)", tmp_path)
     assert abs(t["feekf"] - t_ref) <= STEP_SIZE + 1e-9, t

@@ -111,6 +111,11 @@ def test_a_dying_worker_is_reported_and_its_point_retried(plant_fmu, detector_fm
     ("[controller]\ncrossover = [10.0]\nKp = [0.1]\nKi = [1.0]\n", "not both"),
     ("[controller]\nKp = [0.1]\n", "Kp and Ki go together"),
     ("[grid]\nx = 1\n", "unknown table [grid]"),
+    ("[plant]\nv_maxx = [0.1]\n", "[plant] v_maxx is not a GatePlant parameter"),
+    ("[plant]\nreverse_enabled = [1.0]\n", "[plant] reverse_enabled must be true or false"),
+    ("[plant]\nx_obstacle = [1.0]\n", "[plant] x_obstacle is set by the [scenario] table"),
+    ("[controller]\ncrossover = [10.0]\n[plant]\nKp = [0.1]\n",
+     "[plant] Kp: the controller gains are swept in [controller]"),
 ])
 def test_bad_sweep_file_fails_with_one_line_naming_the_key(tmp_path, text, message):
     path = tmp_path / "bad.toml"
@@ -160,20 +165,6 @@ def test_a_swept_plant_parameter_reaches_the_plant_and_its_signature(plant_fmu, 
     assert slow > 1.7 * fast  # learning closings of the slow profile take about twice as long
     table = summarise_sweep(target)
     assert "plant.v_max" in table.splitlines()[0]
-
-
-@pytest.mark.parametrize("text, message", [
-    ("[plant]\nv_maxx = [0.1]\n", "[plant] v_maxx is not a GatePlant parameter"),
-    ("[plant]\nreverse_enabled = [1.0]\n", "[plant] reverse_enabled must be true or false"),
-    ("[plant]\nx_obstacle = [1.0]\n", "[plant] x_obstacle is set by the [scenario] table"),
-    ("[controller]\ncrossover = [10.0]\n[plant]\nKp = [0.1]\n", "[plant] Kp: the controller gains are swept in [controller]"),
-])
-def test_bad_plant_axis_fails_with_one_line_naming_it(tmp_path, text, message):
-    path = tmp_path / "sweep.toml"
-    path.write_text(text)
-    with pytest.raises(SweepError) as error:
-        load_sweep(path)
-    assert message in str(error.value) and "\n" not in str(error.value)
 
 
 def test_cli_plant_axis_with_a_bad_name_exits_with_one_line(tmp_path):
