@@ -49,8 +49,8 @@ def measure(plant_fmu: Path, detector_fmu: Path, workdir: Path) -> list[dict]:
             design = design_speed_controller(crossover=crossover, phase_margin=60.0)
             plant = {"Kp": design.Kp, "Ki": design.Ki, "speed_slew_limit": 0.0}
             signature = workdir / f"signature_{crossover:g}.json"
-            learn = {"mode": 0, "signature_file": str(signature)}
-            detect = {"mode": 1, "signature_file": str(signature)}
+            learn = {"mode": detector_params.Mode.LEARN, "signature_file": str(signature)}
+            detect = {"mode": detector_params.Mode.DETECT, "signature_file": str(signature)}
             for seed in range(100, 100 + LEARN):
                 system.run(Scenario(impact="none", seed=seed, plant=plant), learn)
             kinds = [("impact-free", "none", "none", None)]

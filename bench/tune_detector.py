@@ -21,11 +21,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from feekf_fmu import params  # noqa: E402
 from feekf_fmu.detector import Detector  # noqa: E402
+from feekf_fmu.signature import SIGNALS  # noqa: E402
 from system.build import DIST, build_plant  # noqa: E402
 from system.campaign import CampaignConfig, plan  # noqa: E402
 from system.simulation import GateSystem, first_contact_time  # noqa: E402
 
-METHODS = ("feekf", "motor", "inertial")
+METHODS = SIGNALS
 
 
 def record(runs, system):

@@ -16,6 +16,8 @@ defaults from here.
 """
 from __future__ import annotations
 
+from enum import IntEnum
+
 # --- drive and plant (fixed interface with the plant FMU) ---------------------------
 K_T = 0.12                 # motor torque constant [N*m/A]
 TAU = 1.0e-3               # transmission ratio, pinion radius / gear ratio [m/rad]
@@ -84,6 +86,12 @@ def grid_tolerance(t: float, grid: float) -> float:
 
 
 # --- modes of the FMU -----------------------------------------------------------------
-MODE_LEARN = 0
-MODE_DETECT = 1
-MODE_DETECT_AND_UPDATE = 2
+class Mode(IntEnum):
+    """The FMU's ``mode`` parameter (docs/detector.md)."""
+
+    LEARN = 0                # learn: every clean closing is merged into the signature file
+    DETECT = 1               # detect with a fixed signature
+    DETECT_AND_UPDATE = 2    # detect, and merge every closing without a flag or a fault
+
+
+MODE_LEARN, MODE_DETECT, MODE_DETECT_AND_UPDATE = Mode  # the names the C header and the FMU use

@@ -37,3 +37,16 @@ def atomic_path(target: str | Path, suffix: str = ".tmp"):
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_rows(path: Path, rows: list[dict]) -> None:
+    """One CSV row per run, with the union of the rows' keys as columns, atomically."""
+    import csv
+
+    keys: list[str] = []
+    for row in rows:
+        keys += [k for k in row if k not in keys]
+    with atomic_path(path, ".csv") as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)

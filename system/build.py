@@ -327,11 +327,12 @@ def build_c_fmu(model: CModel, dist: Path = DIST) -> Path:
 
 # --------------------------------------------------------------------------------- models
 
-def gate_plant_model(crossover: float = 30.0, phase_margin: float = 60.0) -> CModel:
-    """The GatePlant C model, with the PI gains designed by python-control as start values."""
+def gate_plant_model() -> CModel:
+    """The GatePlant C model, with the PI gains designed by python-control for the design point
+    (system.controller.DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN) as start values."""
     from system.controller import design_speed_controller
 
-    design = design_speed_controller(crossover=crossover, phase_margin=phase_margin)
+    design = design_speed_controller()
     return CModel(
         identifier=plant.MODEL_IDENTIFIER,
         description=("Automatic sliding gate (620 kg) with two-mass drivetrain, PI speed "

@@ -18,15 +18,14 @@ Steps
 
 from __future__ import annotations
 
-import multiprocessing
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from system.atomic import atomic_path
+from feekf_fmu.params import Mode
+from system.atomic import write_rows
 from system.plant import DEFAULTS, closing_time
 from system.scenario import DETECTORS, Scenario
 from system.simulation import FLAGS, GateSystem, first_contact_time, write_csv
@@ -46,7 +45,6 @@ T_RELEASE = 0.75          # s
 F_END = 25.0              # N, end force within T_END
 T_END = 5.0               # s
 
-DETECT_MODE = 1
 
 
 @dataclass(frozen=True)
@@ -75,6 +73,13 @@ class CampaignConfig:
         GatePlant parameters for every run (e.g. controller gains Kp, Ki).
     detector : dict
         FeekfDetector parameters for every run.
+    crossover, phase_margin : float, optional
+        A speed controller to design for the plant (python-control,
+        :func:`system.controller.design_speed_controller`): gain crossover [rad/s] and phase
+        margin [deg, default 60]. Its gains Kp, Ki go into every run's plant parameters
+        (:attr:`plant_values`); None keeps the FMU's gains, or the plant's Kp, Ki.
+    scheduler : str, optional
+        Address of a Dask scheduler for the validation and impact runs (system.executor).
     """
 
     learn: int = 15
@@ -88,16 +93,31 @@ class CampaignConfig:
     en12453_before_closed: tuple[float, ...] = (0.5, 0.3, 0.05)
     plant: dict = field(default_factory=dict)
     detector: dict = field(default_factory=dict)
+    crossover: float | None = None
+    phase_margin: float | None = None
+    scheduler: str | None = None
 
+    def __post_init__(self):
+        if self.crossover is not None and ("Kp" in self.plant or "Ki" in self.plant):
+            raise ValueError("give a crossover to design the speed controller, or plant Kp/Ki, not both")
+        if self.phase_margin is not None and self.crossover is None:
+            raise ValueError("a phase_margin needs a crossover to design the speed controller for")
 
-# --------------------------------------------------------------------------- worker side
+    @property
+    def design(self):
+        """The speed controller designed for `crossover` and `phase_margin`, or None."""
+        if self.crossover is None:
+            return None
+        from system.controller import DESIGN_PHASE_MARGIN, design_speed_controller
 
-_SYSTEM: GateSystem | None = None
+        margin = DESIGN_PHASE_MARGIN if self.phase_margin is None else self.phase_margin
+        return design_speed_controller(self.plant, crossover=self.crossover, phase_margin=margin)
 
-
-def _init_worker(plant_fmu: str, detector_fmu: str) -> None:
-    global _SYSTEM
-    _SYSTEM = GateSystem(plant_fmu, detector_fmu)
+    @property
+    def plant_values(self) -> dict:
+        """The GatePlant parameters of every run: `plant`, with the designed gains if any."""
+        design = self.design
+        return dict(self.plant) if design is None else {**self.plant, "Kp": design.Kp, "Ki": design.Ki}
 
 
 def closing_metrics(scenario: Scenario, result: np.ndarray) -> dict:
@@ -127,10 +147,18 @@ def closing_metrics(scenario: Scenario, result: np.ndarray) -> dict:
     return row
 
 
-def _run(task) -> dict:
-    scenario, detector_values = task
-    result = _SYSTEM.run(scenario, detector_values)
-    return closing_metrics(scenario, result)
+def run_closings(tasks: list[tuple[Scenario, dict]], fmus: dict[str, bytes], signature: bytes) -> list[dict]:
+    """The metrics of detect-mode closings, in this worker (system.executor): the FMUs and the
+    signature travel with the task, so a Dask worker needs no shared disk."""
+    from system.executor import ship_file, worker_system
+
+    system = worker_system(fmus)
+    path = str(ship_file(signature, "signature.json"))
+    rows = []
+    for scenario, values in tasks:
+        values = {**values, "signature_file": path}
+        rows.append(closing_metrics(scenario, system.run(scenario, values)))
+    return rows
 
 
 # ----------------------------------------------------------------------------- campaign
@@ -141,38 +169,40 @@ def _seeds(sequence: np.random.SeedSequence, n: int) -> list[int]:
 
 def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenario, dict]]]:
     """Every run of the campaign, as (scenario, detector start values), from the seed alone."""
+    plant = config.plant_values
     root = np.random.SeedSequence(config.seed)
     learn_ss, validate_ss, stiff_ss, soft_ss, position_ss, en_ss = root.spawn(6)
     det = dict(config.detector)
-    learn_values = {**det, "mode": 0, "signature_file": str(signature)}
-    detect_values = {**det, "mode": DETECT_MODE, "signature_file": str(signature)}
+    learn_values = {**det, "mode": Mode.LEARN, "signature_file": str(signature)}
+    detect_values = {**det, "mode": Mode.DETECT, "signature_file": str(signature)}
     positions = np.random.default_rng(position_ss).uniform(*config.x_range, size=(2, config.impacts))
     # long enough for a whole closing of a slower profile (20 s, the Scenario default, on defaults)
-    duration = max(Scenario.duration, closing_time(config.plant))
+    duration = max(Scenario.duration, closing_time(plant))
     runs = {
-        "learn": [(Scenario(impact="none", seed=s, duration=duration, plant=config.plant), learn_values)
+        "learn": [(Scenario(impact="none", seed=s, duration=duration, plant=plant), learn_values)
                   for s in _seeds(learn_ss, config.learn)],
-        "validate": [(Scenario(impact="none", seed=s, duration=duration, plant=config.plant),
+        "validate": [(Scenario(impact="none", seed=s, duration=duration, plant=plant),
                       detect_values)
                      for s in _seeds(validate_ss, config.validate)],
     }
     for kind, ss, xs in (("stiff", stiff_ss, positions[0]), ("soft", soft_ss, positions[1])):
         runs[kind] = [(Scenario(impact=kind, x_obstacle=round(float(x), 4), seed=s, duration=duration,
-                                after_contact=config.after_contact, plant=config.plant),
+                                after_contact=config.after_contact, plant=plant),
                        detect_values)
                       for s, x in zip(_seeds(ss, config.impacts), xs)]
-    stroke = config.plant.get("stroke", DEFAULTS["stroke"])
+    stroke = plant.get("stroke", DEFAULTS["stroke"])
     positions = [*config.en12453_mid_travel, *(stroke - d for d in config.en12453_before_closed)]
     cases = [(k, x, m) for k in ("stiff", "soft") for x in positions for m in DETECTORS]
     runs["en12453"] = [
         (Scenario(impact=kind, x_obstacle=round(x, 4), seed=seed, stop_on=method,
-                  duration=duration + T_END, after_contact=T_END + 0.05, plant=config.plant),
+                  duration=duration + T_END, after_contact=T_END + 0.05, plant=plant),
          detect_values)
         for (kind, x, method), seed in zip(cases, _seeds(en_ss, len(cases)))]
     return runs
 
 
 DETECT_PHASES = ("validate", "stiff", "soft", "en12453")
+CHUNK = 8  # closings per task of the parallel phase
 
 
 def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: bool = False) -> list[dict]:
@@ -211,8 +241,6 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     side-by-side table with the paper and the EN 12453 table), ``fig7_signature.png``,
     ``fig8_stiff.png``, ``fig9_soft.png``.
     """
-    from tqdm import tqdm
-
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     signature = (output / "signature.json").resolve()
@@ -225,15 +253,20 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
         rows += learn_signature(system, runs, signature, progress)
         examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0])) for kind in ("stiff", "soft")}
 
+    from system.executor import make_executor, run_in_order, ship_fmus
+
     tasks = [(phase, task) for phase in DETECT_PHASES for task in runs[phase]]
-    workers = config.workers or os.cpu_count() or 1
-    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    with context.Pool(workers, initializer=_init_worker,
-                      initargs=(str(plant_fmu), str(detector_fmu))) as pool:
-        results = pool.imap(_run, [task for _, task in tasks], chunksize=4)
-        for (phase, _), row in tqdm(zip(tasks, results), total=len(tasks), desc="campaign",
-                                    disable=not progress):
-            rows.append({"phase": phase, **row})
+    chunks = [tasks[i:i + CHUNK] for i in range(0, len(tasks), CHUNK)]
+    fmus, signed = ship_fmus(plant_fmu, detector_fmu), signature.read_bytes()
+    executor = make_executor(config.workers, config.scheduler)
+    try:
+        results = run_in_order(executor, run_closings,
+                               [([task for _, task in chunk], fmus, signed) for chunk in chunks],
+                               progress=progress, desc="campaign")
+    finally:
+        executor.close()
+    rows += [{"phase": phase, **row} for chunk, chunk_rows in zip(chunks, results)
+             for (phase, _), row in zip(chunk, chunk_rows)]
     wall = time.perf_counter() - started
 
     write_rows(output / "runs.csv", rows)
@@ -247,19 +280,6 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
         plot_triggers(result, output / figure, title=f"{kind} impact at x = {scenario.x_obstacle} m")
         write_csv(output / f"example_{kind}.csv", result)
     return report
-
-
-def write_rows(path: Path, rows: list[dict]) -> None:
-    """One CSV row per run, with the union of the rows' keys as columns, atomically."""
-    import csv
-
-    keys: list[str] = []
-    for row in rows:
-        keys += [k for k in row if k not in keys]
-    with atomic_path(path, ".csv") as tmp, open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=keys)
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 # ------------------------------------------------------------------------------ report

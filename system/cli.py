@@ -2,7 +2,8 @@
 
 Each verb mirrors a Python function: :func:`system.build.build_all`,
 :meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign`,
-:func:`system.sweep.run_sweep` and :func:`system.reliability.run_reliability`.
+:func:`system.sweep.run_sweep`, :func:`system.envelope.run_envelope` and
+:func:`system.reliability.run_reliability`.
 Errors print one line and exit with status 1 (bad options: status 2, from argparse).
 """
 
@@ -12,7 +13,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from feekf_fmu.params import Mode
 from system.build import DIST, BuildError, build_all
+from system.controller import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
 from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
 from system.sweep import SweepError
@@ -58,10 +61,10 @@ def cmd_simulate(args) -> int:
     if args.signature:
         if not Path(args.signature).exists():
             raise CliError(f"--signature {args.signature}: no such file")
-        detector_values = {"mode": 1, "signature_file": str(Path(args.signature).resolve())}
+        detector_values = {"mode": Mode.DETECT, "signature_file": str(Path(args.signature).resolve())}
     else:
         # Without a signature the detector only estimates c (learn mode writing nowhere useful).
-        detector_values = {"mode": 0, "signature_file": str((args.output / "signature.json").resolve())}
+        detector_values = {"mode": Mode.LEARN, "signature_file": str((args.output / "signature.json").resolve())}
     with GateSystem(fmus["plant"], fmus["detector"]) as system:
         result = system.run(scenario, detector_values)
     stem = args.output / args.name
@@ -80,23 +83,19 @@ def cmd_simulate(args) -> int:
 def cmd_campaign(args) -> int:
     from system.campaign import CampaignConfig, run_campaign
 
-    plant = {}
-    if args.crossover is not None:
-        from system.controller import design_speed_controller
-
-        try:
-            design = design_speed_controller(crossover=args.crossover,
-                                             phase_margin=args.phase_margin)
-        except ValueError as error:
-            raise CliError(f"--crossover/--phase-margin: {error}") from None
-        plant = {"Kp": design.Kp, "Ki": design.Ki}
-        print(f"speed controller for {args.crossover} rad/s, {args.phase_margin} deg: "
+    plant = read_plant_table(args.plant) if args.plant else {}
+    try:
+        config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
+                                seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                                plant=plant, crossover=args.crossover,
+                                phase_margin=args.phase_margin if args.crossover is not None else None)
+        design = config.design
+    except ValueError as error:
+        raise CliError(f"--crossover/--phase-margin: {error}") from None
+    if design is not None:
+        print(f"speed controller for {design.crossover:.4g} rad/s, {design.phase_margin:.4g} deg: "
               f"Kp = {design.Kp:.4g} A.s/rad, Ki = {design.Ki:.4g} A/rad, "
               f"gain margin {design.gain_margin:.1f}")
-    if args.plant:
-        plant = {**read_plant_table(args.plant), **plant}
-    config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
-                            seed=args.seed, workers=args.workers, plant=plant)
     fmus = ensure_fmus(args.dist)
     report = run_campaign(config, args.output, fmus["plant"], fmus["detector"],
                           progress=not args.quiet)
@@ -209,7 +208,7 @@ def _plant_axis(text: str) -> tuple[str, list]:
 
 
 def _executor_options(verb: argparse.ArgumentParser, output: Path) -> None:
-    """The options of the verbs that run on the sweep executor (system.sweep.run_tasks)."""
+    """The options of the verbs that run on system.executor: campaign, sweep, reliability."""
     verb.add_argument("--workers", type=_positive_int, help="local worker processes (default: CPU count)")
     verb.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
     verb.add_argument("--output", type=Path, default=output, help=f"results folder (default {output})")
@@ -245,18 +244,15 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--impacts", type=_positive_int, default=30,
                    help="impacts of each kind, stiff and soft (default 30)")
     c.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
-    c.add_argument("--workers", type=_positive_int, default=None,
-                   help="parallel processes (default: CPU count)")
     c.add_argument("--crossover", type=float, default=None,
                    help="redesign the speed controller for this crossover [rad/s] "
-                        "(default: the FMU's gains, 30 rad/s)")
-    c.add_argument("--phase-margin", dest="phase_margin", type=float, default=60.0,
-                   help="phase margin of that design [deg] (default 60)")
+                        f"(default: the FMU's gains, {DESIGN_CROSSOVER:g} rad/s)")
+    c.add_argument("--phase-margin", dest="phase_margin", type=float, default=DESIGN_PHASE_MARGIN,
+                   help=f"phase margin of that design [deg] (default {DESIGN_PHASE_MARGIN:g})")
     c.add_argument("--plant", type=Path, metavar="FILE",
                    help="GatePlant parameters from the [plant] table of a TOML file, e.g. a profile "
                         "written by feekf envelope")
-    c.add_argument("--output", type=Path, default=Path("results/campaign"), help="results folder")
-    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    _executor_options(c, Path("results/campaign"))
     c.set_defaults(run=cmd_campaign)
 
     w = verbs.add_parser("sweep", help="sweep controller gains / detector settings against detection time")

@@ -89,8 +89,13 @@ def pi_controller(Kp: float, Ki: float, Ts: float) -> ct.TransferFunction:
     return Kp + Ki * Ts * z / (z - 1)
 
 
-def design_speed_controller(params: dict | None = None, crossover: float = 30.0,
-                            phase_margin: float = 60.0) -> SpeedControllerDesign:
+#: The speed loop the plant FMU is built with: gain crossover [rad/s] and phase margin [deg].
+DESIGN_CROSSOVER = 30.0
+DESIGN_PHASE_MARGIN = 60.0
+
+
+def design_speed_controller(params: dict | None = None, crossover: float = DESIGN_CROSSOVER,
+                            phase_margin: float = DESIGN_PHASE_MARGIN) -> SpeedControllerDesign:
     """Discrete PI speed-controller gains for a crossover frequency and phase margin.
 
     Parameters

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from feekf_fmu.params import Mode
 from system.atomic import atomic_path
 from system.campaign import (F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE,
                              closing_metrics)
@@ -51,7 +52,6 @@ IDEAL = "contact"
 STOPS = (*DETECTORS, IDEAL)
 OBSTACLES = ("stiff", "soft")
 CRUISE = "cruise"
-LEARN_MODE, DETECT_MODE = 0, 1
 SIGNATURE_AFTER_CONTACT = 3.0  # s of signature learned past the obstacle's position
 
 
@@ -175,7 +175,7 @@ def _signature(config: EnvelopeConfig, plant: dict, duration: float) -> Path:
                       "seed": config.seed}, sort_keys=True)
     path = _SIGNATURES / f"{os.getpid()}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.json"
     if not path.exists():
-        values = {**config.detector, "mode": LEARN_MODE, "signature_file": str(path)}
+        values = {**config.detector, "mode": Mode.LEARN, "signature_file": str(path)}
         for seed in _seeds("learn", config.seed, config.learn):
             _SYSTEM.run(Scenario(impact="none", seed=seed, duration=duration, plant=plant), values)
     return path
@@ -185,11 +185,11 @@ def evaluate(config: EnvelopeConfig, point, obstacle: str, stop: str, speed: flo
     """The closed-loop runs of one speed: the worst F_d, t_d and F_e over the seeds."""
     plant, x, duration = profile(config, point, speed)
     if stop == IDEAL:  # no detector in the loop: nothing to learn, nothing learned (an impact)
-        values = {**config.detector, "mode": LEARN_MODE,
+        values = {**config.detector, "mode": Mode.LEARN,
                   "signature_file": str(_SIGNATURES / f"{os.getpid()}-ideal.json")}
     else:
         signature = _signature(config, plant, duration)
-        values = {**config.detector, "mode": DETECT_MODE, "signature_file": str(signature)}
+        values = {**config.detector, "mode": Mode.DETECT, "signature_file": str(signature)}
     rows = []
     for seed in _seeds(f"{point}/{obstacle}", config.seed, config.seeds):
         scenario = Scenario(impact=obstacle, x_obstacle=round(x, 6), seed=seed, stop_on=stop,

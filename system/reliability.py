@@ -25,13 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from feekf_fmu.params import Mode
 from system.campaign import closing_metrics
 from system.plant import DEFAULTS
-from system.scenario import Scenario
-from system.sweep import _fmu_bytes, _system, collect, fmus_digest, make_executor, run_tasks
+from system.scenario import DETECTORS, Scenario
+from system.executor import collect, fmus_digest, make_executor, run_tasks, ship_fmus, worker_system
 
-METHODS = ("feekf", "motor", "inertial")
-LEARN, DETECT, DETECT_AND_UPDATE = 0, 1, 2
+METHODS = DETECTORS
 CLOSING_LIMIT = 40.0  # s: a closing at the slowest cruise speed takes about 30 s
 
 
@@ -100,7 +100,7 @@ def _plant(chain: dict, closing: int) -> dict:
 
 def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) -> list[dict]:
     """One installation, start to end, in this worker; one row per closing."""
-    system = _system(fmus)
+    system = worker_system(fmus)
     rows = []
     with tempfile.TemporaryDirectory(prefix=f"feekf-chain-{chain['chain']}-") as workdir:
         signature = str(Path(workdir) / "signature.json")
@@ -115,7 +115,7 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
                 x = chain["x_obstacle"][n - config.learn - config.free]
                 scenario = Scenario(impact=phase, x_obstacle=x, seed=seed, duration=CLOSING_LIMIT,
                                     after_contact=config.after_contact, plant=_plant(chain, drift_index))
-            mode = {"learn": LEARN, "free": DETECT_AND_UPDATE}.get(phase, DETECT)
+            mode = {"learn": Mode.LEARN, "free": Mode.DETECT_AND_UPDATE}.get(phase, Mode.DETECT)
             result = system.run(scenario, {"mode": mode, "signature_file": signature,
                                            "forgetting": config.forgetting})
             rows.append({"chain": chain["chain"], "phase": phase, "closing": n,
@@ -136,7 +136,7 @@ def run_reliability(config: ReliabilityConfig, output: Path, plant_fmu: Path, de
     """Runs (or resumes) the scale campaign; writes ``runs.csv`` and ``summary.md``, returns it."""
     output = Path(output)
     chains = chain_plan(config)
-    fmus = _fmu_bytes(plant_fmu, detector_fmu)
+    fmus = ship_fmus(plant_fmu, detector_fmu)
     ids = [_chain_id(config, c, fmus_digest(fmus)) for c in chains]
     executor = make_executor(config.workers, config.scheduler)
     try:

@@ -28,10 +28,12 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from feekf_fmu.signature import SIGNALS
 from system import plant
 
 IMPACTS = {"none": plant.OBSTACLE_NONE, "stiff": plant.OBSTACLE_STIFF, "soft": plant.OBSTACLE_SOFT}
-DETECTORS = ("feekf", "motor", "inertial")
+#: The detection methods, as the detector defines them (feekf_fmu.signature.SIGNALS).
+DETECTORS = SIGNALS
 #: The ideal stop: the plant's stop raised at the first sample with a contact force (a bound on
 #: what any detector could achieve, system/envelope.py).
 STOP_AT_CONTACT = "contact"
@@ -115,6 +117,13 @@ def _check(s: Scenario, where: str = "scenario") -> None:
         if key in ("obstacle", "x_obstacle", "seed"):
             fail(f"[plant] {key}", "is set by the [scenario] table (impact, x_obstacle, seed)")
         _check_type(fail, f"[plant] {key}", names[key].type, value)
+    from feekf_fmu.variables import PARAMETER, VARIABLES
+
+    detector = {row[0]: row[1] for row in VARIABLES if row[2] == PARAMETER}
+    for key, value in s.detector.items():
+        if key not in detector:
+            fail(f"[detector] {key}", "is not a FeekfDetector parameter (see docs/detector.md)")
+        _check_type(fail, f"[detector] {key}", detector[key], value)
 
 
 def _check_type(fail, key, type_, value):

@@ -40,8 +40,9 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from feekf_fmu.params import Mode
 from system.atomic import atomic_path
-from system.scenario import Scenario
+from system.scenario import DETECTORS, Scenario
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -61,7 +62,7 @@ SENSOR_CONNECTIONS = (("i_meas", "i_m"), ("omega_meas", "omega_m"), ("a_meas", "
 PLANT_OUTPUTS = ("i_meas", "omega_meas", "a_meas", "x_leaf", "F_contact")
 DETECTOR_OUTPUTS = ("c_hat", "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
                     "t_detect_motor", "t_detect_inertial", "sensor_fault")
-METHODS = ("feekf", "motor", "inertial")
+METHODS = DETECTORS
 
 for _prefix, _ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_NS)):
     ET.register_namespace(_prefix, _ns)
@@ -175,7 +176,7 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
     if not detector_fmu.exists():
         build_detector_native(dist)
     scenario = scenario or Scenario()
-    values = {"mode": 0} if detector_values is None else dict(detector_values)
+    values = {"mode": Mode.LEARN} if detector_values is None else dict(detector_values)
     ssd = generate_ssd(plant_fmu, detector_fmu, scenario, values,
                        stop_time if stop_time is not None else scenario.duration, stop_on)
     target = Path(target) if target else dist / f"{SYSTEM_NAME}.ssp"

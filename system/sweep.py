@@ -30,22 +30,18 @@ is reported and retried once. ``sweep.csv`` has one row per closing with every p
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import csv
 import hashlib
 import itertools
 import json
 import math
-import os
-import sys
 import tempfile
-import threading
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from system.atomic import atomic_path
-from system.campaign import CampaignConfig, run_in_process, write_rows
+from system.campaign import CampaignConfig, run_in_process
+from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
+                             run_tasks, ship_fmus, worker_system)
 
 
 class SweepError(ValueError):
@@ -98,26 +94,13 @@ class SweepConfig:
         they learn (the speed profile, the mass, the friction) is always matched by its signature.
         """
         plant = {k.removeprefix("plant."): v for k, v in point.items() if k.startswith("plant.")}
-        if "crossover" in point:
-            from system.controller import design_speed_controller
-
-            design = design_speed_controller(plant, crossover=point["crossover"],
-                                             phase_margin=point["phase_margin"])
-            plant.update(Kp=design.Kp, Ki=design.Ki)
-        elif "Kp" in point:
+        if "Kp" in point:
             plant.update(Kp=point["Kp"], Ki=point["Ki"])
         detector = {k.removeprefix("detector."): v for k, v in point.items() if k.startswith("detector.")}
         return CampaignConfig(learn=self.learn, validate=self.validate, impacts=self.impacts,
                               seed=self.seed, plant=plant, detector=detector,
+                              crossover=point.get("crossover"), phase_margin=point.get("phase_margin"),
                               en12453_mid_travel=tuple(self.en12453), en12453_before_closed=())
-
-
-def fmus_digest(fmus: dict[str, bytes]) -> str:
-    """A hash of the FMUs a task runs, part of its id: a rebuilt FMU invalidates finished tasks."""
-    h = hashlib.sha256()
-    for name in sorted(fmus):
-        h.update(name.encode() + hashlib.sha256(fmus[name]).digest())
-    return h.hexdigest()[:16]
 
 
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
@@ -215,194 +198,21 @@ def plant_axes(table: dict) -> dict[str, tuple]:
 
 # --------------------------------------------------------------------------- worker side
 
-_LOCAL = threading.local()  # one GateSystem per worker thread (Dask workers may run threads)
-_FMU_CACHE = Path(tempfile.gettempdir()) / "feekf-sweep-fmus"
-CRASH_ONCE_ENV = "FEEKF_SWEEP_CRASH_ONCE"  # fault injection for the tests: see _maybe_crash
-
-
-def _materialise(fmus: dict[str, bytes]) -> dict[str, Path]:
-    """Writes the FMUs shipped with a task to this machine's cache, once per content hash."""
-    paths = {}
-    for name, blob in fmus.items():
-        digest = hashlib.sha256(blob).hexdigest()[:16]
-        path = _FMU_CACHE / digest / f"{name}.fmu"
-        if not path.exists():
-            with atomic_path(path, ".fmu") as tmp:
-                tmp.write_bytes(blob)
-        paths[name] = path
-    return paths
-
-
-def _system(fmus: dict[str, bytes]):
-    from system.simulation import GateSystem
-
-    paths = _materialise(fmus)
-    key = tuple(sorted((k, str(v)) for k, v in paths.items()))
-    if getattr(_LOCAL, "key", None) != key:
-        if getattr(_LOCAL, "system", None) is not None:
-            _LOCAL.system.close()
-        _LOCAL.system = GateSystem(paths["GatePlant"], paths["FeekfDetector"])
-        _LOCAL.key = key
-    return _LOCAL.system
-
-
-def _maybe_crash(pid: str) -> None:
-    """If $FEEKF_SWEEP_CRASH_ONCE names a folder, the first attempt of each point kills its worker."""
-    folder = os.environ.get(CRASH_ONCE_ENV)
-    if folder:
-        marker = Path(folder) / pid
-        if not marker.exists():
-            marker.parent.mkdir(parents=True, exist_ok=True)
-            marker.touch()
-            os._exit(70)
-
-
 def run_point(sweep: SweepConfig, point: dict, fmus: dict[str, bytes]) -> list[dict]:
     """Runs one sweep point in this worker; returns its rows (one per closing)."""
     pid = point_id(sweep, point, fmus_digest(fmus))
-    _maybe_crash(pid)
-    system = _system(fmus)
+    maybe_crash(pid)
+    system = worker_system(fmus)
     campaign = sweep.campaign(point)
     with tempfile.TemporaryDirectory(prefix=f"feekf-point-{pid}-") as workdir:
         rows = run_in_process(campaign, system, Path(workdir))
-    settings = {"point": pid, **point, "Kp": campaign.plant.get("Kp", float("nan")),
-                "Ki": campaign.plant.get("Ki", float("nan"))}
+    plant = campaign.plant_values
+    settings = {"point": pid, **point, "Kp": plant.get("Kp", float("nan")),
+                "Ki": plant.get("Ki", float("nan"))}
     return [{**settings, **row} for row in rows]
 
 
-# ----------------------------------------------------------------------------- executors
-
-class LocalExecutor:
-    """A process pool on this machine; rebuilt if a worker dies."""
-
-    def __init__(self, workers: int | None):
-        import multiprocessing
-
-        self.workers = workers or os.cpu_count() or 1
-        self._context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-        self._pool = None
-
-    def submit(self, fn, *args):
-        if self._pool is None:
-            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=self._context)
-        return self._pool.submit(fn, *args)
-
-    def is_worker_death(self, error: BaseException) -> bool:
-        if isinstance(error, cf.process.BrokenProcessPool):
-            if self._pool is not None:
-                self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
-            return True
-        return False
-
-    def as_completed(self, futures):
-        return cf.as_completed(futures)
-
-    def close(self):
-        if self._pool is not None:
-            self._pool.shutdown()
-
-
-class DaskExecutor:
-    """An existing Dask distributed cluster, reached through its scheduler address."""
-
-    def __init__(self, address: str):
-        try:
-            from distributed import Client
-        except ImportError:
-            raise SweepError("--scheduler needs dask.distributed: pip install -e '.[dask]'") from None
-        try:
-            self.client = Client(address, timeout="10s")
-        except OSError as error:
-            raise SweepError(f"cannot reach the Dask scheduler at {address}: {error}") from None
-
-    def submit(self, fn, *args):
-        return self.client.submit(fn, *args, pure=False, retries=0)
-
-    def is_worker_death(self, error: BaseException) -> bool:
-        from distributed import KilledWorker
-
-        return isinstance(error, KilledWorker) or "worker" in type(error).__name__.lower()
-
-    def as_completed(self, futures):
-        from distributed import as_completed
-
-        return as_completed(futures)
-
-    def close(self):
-        self.client.close()
-
-
 # ---------------------------------------------------------------------------------- sweep
-
-def _fmu_bytes(plant_fmu: Path, detector_fmu: Path) -> dict[str, bytes]:
-    return {"GatePlant": Path(plant_fmu).read_bytes(), "FeekfDetector": Path(detector_fmu).read_bytes()}
-
-
-def _read_point(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def run_tasks(fn, tasks: list[tuple], ids: list[str], points_dir: Path, executor, fmus: dict,
-              progress: bool = True, log=None, desc: str = "points") -> list[str]:
-    """Runs ``fn(*task, fmus)`` for every task not yet in `points_dir`; returns the failed ids.
-
-    The shared machinery of sweeps and reliability campaigns: each finished task's rows are
-    written to ``points_dir/<id>.csv`` at once (atomically), tasks already there are skipped, a
-    task whose worker dies is retried once, and a tqdm bar shows tasks done, rate and ETA.
-    """
-    from tqdm import tqdm
-
-    log = log or (lambda line: print(line, file=sys.stderr))
-    points_dir.mkdir(parents=True, exist_ok=True)
-    todo = [i for i, pid in enumerate(ids) if not (points_dir / f"{pid}.csv").exists()]
-    if len(todo) < len(ids):
-        log(f"resuming: {len(ids) - len(todo)} of {len(ids)} points already done in {points_dir}")
-    failed: list[str] = []
-    attempts = dict.fromkeys(todo, 0)
-    bar = tqdm(total=len(ids), initial=len(ids) - len(todo), desc=desc, unit="point",
-               disable=not progress)
-    pending = {executor.submit(fn, *tasks[i], fmus): i for i in todo}
-    while pending:
-        for future in executor.as_completed(list(pending)):
-            i = pending.pop(future)
-            try:
-                rows = future.result()
-            except BaseException as error:  # noqa: BLE001 - reported, retried once
-                died = executor.is_worker_death(error)
-                what = "its worker died" if died else f"{type(error).__name__}: {error}"
-                if attempts[i] == 0:
-                    attempts[i] = 1
-                    log(f"point {ids[i]} {tasks[i][-1]}: {what}; retrying once")
-                    if died:  # a dead pool took the other pending tasks with it
-                        for other in list(pending):
-                            j = pending.pop(other)
-                            pending[executor.submit(fn, *tasks[j], fmus)] = j
-                    pending[executor.submit(fn, *tasks[i], fmus)] = i
-                else:
-                    log(f"point {ids[i]} {tasks[i][-1]}: {what} again; giving up on it")
-                    failed.append(ids[i])
-                    bar.update(1)
-                break  # the set of futures changed: wait on the new set
-            write_rows(points_dir / f"{ids[i]}.csv", rows)
-            bar.update(1)
-    bar.close()
-    return failed
-
-
-def make_executor(workers: int | None, scheduler: str | None):
-    """A DaskExecutor on `scheduler` if given, else a LocalExecutor of `workers` processes."""
-    return DaskExecutor(scheduler) if scheduler else LocalExecutor(workers)
-
-
-def collect(ids: list[str], points_dir: Path, target: Path) -> list[dict]:
-    """Concatenates the finished tasks' rows, in task order, into `target` (atomically)."""
-    rows = [row for pid in ids if (points_dir / f"{pid}.csv").exists()
-            for row in _read_point(points_dir / f"{pid}.csv")]
-    write_rows(target, rows)
-    return rows
-
 
 def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
               progress: bool = True, log=None) -> Path:
@@ -422,7 +232,7 @@ def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: P
     """
     output = Path(output)
     points = sweep.points()
-    fmus = _fmu_bytes(plant_fmu, detector_fmu)
+    fmus = ship_fmus(plant_fmu, detector_fmu)
     digest = fmus_digest(fmus)
     ids = [point_id(sweep, p, digest) for p in points]
     executor = make_executor(sweep.workers, sweep.scheduler)
@@ -443,7 +253,7 @@ def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: P
 
 def summarise_sweep(csv_path: Path) -> str:
     """Markdown: per point, activation time per algorithm and impact type, and false alarms."""
-    rows = _read_point(csv_path)
+    rows = read_rows(csv_path)
     axes = [k for k in rows[0] if k in ("crossover", "phase_margin", "Kp", "Ki")
             or k.startswith(("detector.", "plant."))]
     by_point: dict[str, list[dict]] = {}

@@ -15,8 +15,8 @@ and classifies every call:
 * ``either``: depends on the values (e.g. initialising after parameters were set to 1e300 or
   NaN, a step size the model may refuse): any status.
 
-Every status of Discard or worse must come with a logged message. The C FMUs (GatePlant, and the
-native detector once it exists) are held to all of this, and fmi2Fatal is a failure for them.
+Every status of Discard or worse must come with a logged message. The C FMUs (GatePlant and the
+native detector) are held to all of this, and fmi2Fatal is a failure for them.
 The pythonfmu detector is held to the same rules except for illegal calls: pythonfmu 0.7 has no
 state machine and turns Python exceptions into fmi2Fatal, so there an illegal call may return OK
 or Fatal, and a process that got fmi2Fatal may crash at exit (pythonfmu's double release); those

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from system.sweep import CRASH_ONCE_ENV, SweepConfig, SweepError, load_sweep, run_sweep, summarise_sweep
+from system.executor import CRASH_ONCE_ENV
+from system.sweep import SweepConfig, SweepError, load_sweep, run_sweep, summarise_sweep
 
 # A small sweep: two controller designs at a phase margin other than the default 60 deg,
 # signatures armed after 5 closings.

@@ -6,7 +6,8 @@
  *   signals c(k|k), T_m = K_t*i_m, -a_l buffered and compared with mean + k*std of their
  *   signature at sample k, masked below v_min, debounced, latched.
  * fmi2Terminate merges a clean closing into the signature and rewrites the file atomically
- * (modes 0 and 2). The signature file is feekf_fmu.signature's JSON format, read by json.c.
+ * (modes 0 and 2). The signature file is feekf_fmu.signature's JSON format, read and written by
+ * signature_file.c.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <errno.h>
