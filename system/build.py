@@ -4,6 +4,10 @@ A C model is a folder of ``fmu_src/`` (``model.h``, ``model.c``) plus its variab
 from the table this module generates ``variables.c`` (value references mapped onto the fields of
 ``ModelData``, and the start values) and ``modelDescription.xml``, compiles the shared FMI plumbing
 of ``fmu_src/common`` with the model, and zips the FMU with its ``sources/``.
+
+The C models are built twice from the same sources and the same table: FMI 2.0 into ``dist/``
+(``fmi2_cosim.c``) and FMI 3.0 into ``dist/fmi3/`` (``fmi3_cosim.c``), as Reference-FMUs selects
+its FMI plumbing at build time.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from system.atomic import atomic_path
 REPO = Path(__file__).resolve().parent.parent
 FMU_SRC = REPO / "fmu_src"
 DIST = REPO / "dist"
+#: The FMI 3.0 builds go to this subfolder of dist/, under the same file names as FMI 2.0.
+FMI3_SUBDIR = "fmi3"
 
 #: SI base-unit exponents of the units the FMUs use (FMI 2.0 UnitDefinitions).
 SI_UNITS: dict[str, dict[str, int]] = {
@@ -167,6 +173,23 @@ def _format_start(v, value) -> str:
         return "true" if value else "false"
     return str(value)
 
+#: FMI 3.0 type element of each type of the variable tables.
+_FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+
+
+def _unit_definitions(parent, model: CModel) -> None:
+    units = ET.SubElement(parent, "UnitDefinitions")
+    for name in sorted({v.unit for v in model.variables if v.type == "Real"}):
+        if name not in SI_UNITS:
+            raise BuildError(f"{model.identifier}: unit {name!r} has no SI definition in system/build.py")
+        unit = ET.SubElement(units, "Unit", {"name": name})
+        ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in SI_UNITS[name].items()})
+
+
+_LOG_CATEGORIES = (("logStatusWarning", "Warnings"), ("logStatusDiscard", "Discarded calls"),
+                   ("logStatusError", "Errors, e.g. invalid parameters or calls"),
+                   ("logStatusFatal", "Fatal errors"))
+
 
 def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
     """modelDescription.xml (FMI 2.0, co-simulation) from the variable table."""
@@ -196,17 +219,9 @@ def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
         if name.endswith(".c"):
             ET.SubElement(files, "File", {"name": name})
 
-    units = ET.SubElement(root, "UnitDefinitions")
-    for name in sorted({v.unit for v in model.variables if v.type == "Real"}):
-        if name not in SI_UNITS:
-            raise BuildError(f"{model.identifier}: unit {name!r} has no SI definition in system/build.py")
-        unit = ET.SubElement(units, "Unit", {"name": name})
-        ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in SI_UNITS[name].items()})
-
+    _unit_definitions(root, model)
     categories = ET.SubElement(root, "LogCategories")
-    for name, text in (("logStatusWarning", "Warnings"), ("logStatusDiscard", "Discarded calls"),
-                       ("logStatusError", "Errors, e.g. invalid parameters or calls"),
-                       ("logStatusFatal", "Fatal errors")):
+    for name, text in _LOG_CATEGORIES:
         ET.SubElement(categories, "Category", {"name": name, "description": text})
 
     ET.SubElement(root, "DefaultExperiment", {
@@ -244,6 +259,92 @@ def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
 
+
+def generate_model_description_fmi3(model: CModel) -> bytes:
+    """modelDescription.xml (FMI 3.0, co-simulation) from the same variable table as FMI 2.0.
+
+    The table's value references are kept; FMI 3 requires one independent variable, ``time``,
+    which takes the next reference (``len(model.variables)``, served by fmi3_cosim.c). The
+    source files are listed in ``sources/buildDescription.xml`` (FMI 3 moved them there).
+    """
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0",
+        "modelName": model.identifier,
+        "instantiationToken": model.instantiation_token(),
+        "description": model.description,
+        "generationTool": "feekf-gate build_fmu.py",
+        "variableNamingConvention": "flat",
+    })
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": model.identifier,
+        "needsExecutionTool": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUState": "true",
+        "canSerializeFMUState": "true",
+        "providesDirectionalDerivatives": "false",
+        "providesAdjointDerivatives": "false",
+        "providesPerElementDependencies": "false",
+        "canHandleVariableCommunicationStepSize": "true",
+        "maxOutputDerivativeOrder": "0",
+        "providesIntermediateUpdate": "false",
+        # doStep always completes the step or fails: no early return, no event mode.
+        "mightReturnEarlyFromDoStep": "false",
+        "canReturnEarlyAfterIntermediateUpdate": "false",
+        "hasEventMode": "false",
+        "providesEvaluateDiscreteStates": "false",
+    })
+    _unit_definitions(root, model)
+    categories = ET.SubElement(root, "LogCategories")
+    for name, text in _LOG_CATEGORIES:
+        ET.SubElement(categories, "Category", {"name": name, "description": text})
+    ET.SubElement(root, "DefaultExperiment", {
+        "startTime": "0.0", "stopTime": repr(model.stop_time), "stepSize": repr(model.step_size)})
+
+    variables = ET.SubElement(root, "ModelVariables")
+    time_vr = len(model.variables)
+    ET.SubElement(variables, "Float64", {
+        "name": "time", "valueReference": str(time_vr), "causality": "independent",
+        "variability": "continuous", "unit": "s", "description": "Simulation time"})
+    outputs = []
+    for vr, v in enumerate(model.variables):
+        attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.causality == "parameter" or (v.causality == "output" and model.outputs_initial_exact):
+            attrs["initial"] = "exact"
+        if v.type == "Real":
+            attrs["unit"] = v.unit
+        start = model.start(v)
+        with_start = (v.causality != "output" or model.outputs_initial_exact) and start is not None
+        if with_start and v.type != "String":
+            attrs["start"] = _format_start(v, start)
+        element = ET.SubElement(variables, _FMI3_TYPE[v.type], attrs)
+        if with_start and v.type == "String":
+            ET.SubElement(element, "Start", {"value": str(start)})
+        if v.causality == "output":
+            outputs.append(vr)
+
+    structure = ET.SubElement(root, "ModelStructure")
+    for vr in outputs:
+        # Sampled outputs: no direct feedthrough from any input within a step.
+        ET.SubElement(structure, "Output", {"valueReference": str(vr), "dependencies": ""})
+    if not model.outputs_initial_exact:
+        for vr in outputs:
+            ET.SubElement(structure, "InitialUnknown", {"valueReference": str(vr)})
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+
+
+def generate_build_description(model: CModel, c_files: list[str]) -> bytes:
+    """sources/buildDescription.xml (FMI 3.0): the C files that rebuild the FMU."""
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    config = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": model.identifier})
+    files = ET.SubElement(config, "SourceFileSet", {"language": "C99"})
+    for name in c_files:
+        ET.SubElement(files, "SourceFile", {"name": name})
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+
+
 # ----------------------------------------------------------------------------- compilation
 
 def find_compiler() -> str:
@@ -264,6 +365,18 @@ def platform_folder() -> str:
     raise BuildError(f"unsupported platform {sys.platform}")
 
 
+def platform_tuple() -> str:
+    """The FMI 3.0 binaries folder of this platform (FMI 3 names it <arch>-<os>)."""
+    import platform
+
+    machine = platform.machine().lower()
+    arch = {"amd64": "x86_64", "x86_64": "x86_64", "arm64": "aarch64", "aarch64": "aarch64"}.get(machine)
+    system = {"linux64": "linux", "darwin64": "darwin", "win64": "windows"}[platform_folder()]
+    if arch is None:
+        raise BuildError(f"unsupported machine {machine}")
+    return f"{arch}-{system}"
+
+
 def _shared_library_suffix() -> str:
     return {"linux64": ".so", "darwin64": ".dylib", "win64": ".dll"}[platform_folder()]
 
@@ -279,8 +392,21 @@ def _write_zip_atomically(folder: Path, target: Path) -> None:
                 zf.writestr(info, path.read_bytes())
 
 
-def build_c_fmu(model: CModel, dist: Path = DIST) -> Path:
-    """Generates, compiles and zips the C model into ``dist/<identifier>.fmu``.
+def _plumbing_file(name: str, fmi_version: int) -> bool:
+    """Whether a file of fmu_src/include or fmu_src/common belongs to the FMI `fmi_version` build.
+
+    FMI 2 takes the fmi2 headers and fmi2_cosim.c, as before FMI 3 existed. FMI 3 takes the fmi3
+    headers and fmi3_cosim.c, plus the fmi2 type headers for the status type of the model
+    callbacks (fmu.h), not fmi2Functions.h, so that it exports no fmi2 function.
+    """
+    if fmi_version == 2:
+        return not name.startswith("fmi3")
+    return name != "fmi2_cosim.c" and name != "fmi2Functions.h"
+
+
+def build_c_fmu(model: CModel, dist: Path = DIST, fmi_version: int = 2) -> Path:
+    """Generates, compiles and zips the C model into ``dist/<identifier>.fmu`` (FMI 2.0), or
+    into ``dist/fmi3/<identifier>.fmu`` with ``fmi_version=3`` (FMI 3.0).
 
     Returns
     -------
@@ -297,14 +423,19 @@ def build_c_fmu(model: CModel, dist: Path = DIST) -> Path:
         root = Path(tmp)
         sources = root / "sources"
         sources.mkdir()
-        for folder in (FMU_SRC / "include", FMU_SRC / "common", model.folder):
+        if fmi_version not in (2, 3):
+            raise BuildError(f"FMI version {fmi_version!r}: choose 2 or 3")
+        for folder in (FMU_SRC / "include", FMU_SRC / "common"):
             for path in sorted(folder.glob("*.[ch]")):
-                shutil.copy2(path, sources / path.name)
+                if _plumbing_file(path.name, fmi_version):
+                    shutil.copy2(path, sources / path.name)
+        for path in sorted(model.folder.glob("*.[ch]")):
+            shutil.copy2(path, sources / path.name)
         (sources / "variables.c").write_text(generate_variables_c(model))
         for name, text in model.generated_sources.items():
             (sources / name).write_text(text)
         c_files = sorted(p.name for p in sources.glob("*.c"))
-        binaries = root / "binaries" / platform_folder()
+        binaries = root / "binaries" / (platform_folder() if fmi_version == 2 else platform_tuple())
         binaries.mkdir(parents=True)
         library = binaries / (model.identifier + _shared_library_suffix())
         command = [cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
@@ -314,13 +445,19 @@ def build_c_fmu(model: CModel, dist: Path = DIST) -> Path:
         if result.returncode != 0:
             first = (result.stderr.strip().splitlines() or ["(no output)"])[0]
             raise BuildError(f"compiling {model.identifier} failed: {first}")
-        (root / "modelDescription.xml").write_bytes(generate_model_description(model, c_files))
+        if fmi_version == 2:
+            description = generate_model_description(model, c_files)
+        else:
+            description = generate_model_description_fmi3(model)
+            (sources / "buildDescription.xml").write_bytes(generate_build_description(model, c_files))
+        (root / "modelDescription.xml").write_bytes(description)
         docs = root / "documentation"
         docs.mkdir()
         readme = REPO / "docs" / f"{model.identifier.lower()}.md"
         if readme.exists():
             shutil.copy2(readme, docs / "index.md")
-        target = dist / f"{model.identifier}.fmu"
+        target = (dist if fmi_version == 2 else dist / FMI3_SUBDIR) / f"{model.identifier}.fmu"
+        target.parent.mkdir(parents=True, exist_ok=True)
         _write_zip_atomically(root, target)
     return target
 
@@ -346,6 +483,11 @@ def gate_plant_model(crossover: float = 30.0, phase_margin: float = 60.0) -> CMo
 def build_plant(dist: Path = DIST) -> Path:
     """Builds ``dist/GatePlant.fmu``."""
     return build_c_fmu(gate_plant_model(), dist)
+
+
+def build_plant_fmi3(dist: Path = DIST) -> Path:
+    """Builds ``dist/fmi3/GatePlant.fmu`` (FMI 3.0) from the same sources as the FMI 2.0 one."""
+    return build_c_fmu(gate_plant_model(), dist, fmi_version=3)
 
 
 def build_detector(dist: Path = DIST) -> Path:
@@ -447,6 +589,11 @@ def build_detector_native(dist: Path = DIST) -> Path:
     return build_c_fmu(detector_native_model(), dist)
 
 
+def build_detector_native_fmi3(dist: Path = DIST) -> Path:
+    """Builds ``dist/fmi3/FeekfDetectorNative.fmu`` (FMI 3.0) from the same sources."""
+    return build_c_fmu(detector_native_model(), dist, fmi_version=3)
+
+
 def build_system_ssp(dist: Path = DIST) -> Path:
     """Builds ``dist/GateSystem.ssp`` (plant + native detector), building missing FMUs first."""
     from system.ssp import build_ssp
@@ -455,7 +602,8 @@ def build_system_ssp(dist: Path = DIST) -> Path:
 
 
 BUILDERS = {"plant": build_plant, "detector": build_detector,
-            "detector-native": build_detector_native, "ssp": build_system_ssp}
+            "detector-native": build_detector_native, "ssp": build_system_ssp,
+            "plant-fmi3": build_plant_fmi3, "detector-native-fmi3": build_detector_native_fmi3}
 
 
 def build_all(dist: Path = DIST, only: list[str] | None = None) -> list[Path]:

@@ -11,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fmi2Functions.h"
 #include "fmu.h"
 
 typedef enum {

@@ -1,4 +1,5 @@
-/* Shared FMI 2.0 co-simulation plumbing: the contract between fmi2_cosim.c and one model.
+/* Shared FMI co-simulation plumbing: the contract between one model and the interface it is
+ * compiled with, fmi2_cosim.c (FMI 2.0) or fmi3_cosim.c (FMI 3.0), chosen by build_fmu.py.
  *
  * A model provides, in its own folder:
  *   model.h      - `typedef struct {...} ModelData;` a flat struct (no pointers), so that the
@@ -11,7 +12,9 @@
 #define FMU_H
 
 #include <stddef.h>
-#include "fmi2Functions.h"
+/* The model callbacks return fmi2Status in both builds (its OK..Fatal equal fmi3Status's): the
+ * types only, so that the FMI 3 build exports no fmi2 function. */
+#include "fmi2FunctionTypes.h"
 #include "model.h"
 
 typedef enum { FMU_REAL, FMU_INTEGER, FMU_BOOLEAN, FMU_STRING } FmuType;
