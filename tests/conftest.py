@@ -32,3 +32,19 @@ def native_fmu(fmu_dir) -> Path:
     from system.build import build_detector_native
 
     return build_detector_native(fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def plant_fmu3(fmu_dir) -> Path:
+    """dist/fmi3/GatePlant.fmu (FMI 3.0) built from the same sources into a temporary folder."""
+    from system.build import build_plant_fmi3
+
+    return build_plant_fmi3(fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def native_fmu3(fmu_dir) -> Path:
+    """dist/fmi3/FeekfDetectorNative.fmu (FMI 3.0) built into a temporary folder."""
+    from system.build import build_detector_native_fmi3
+
+    return build_detector_native_fmi3(fmu_dir)
