@@ -1,4 +1,4 @@
-"""Runs FMI call sequences on one FMU through fmpy's FMU2Slave and prints every status.
+"""Runs FMI call sequences on one FMU through fmpy's FMU2Slave or FMU3Slave, printing every status.
 
 Used by tests/test_fuzz.py in a subprocess, so that a crash (segfault, abort) or a hang of the FMU
 is seen by the test as a dead or silent child, not as a dead test session::
@@ -33,6 +33,12 @@ fmi2Fatal the sequence stops there (the standard allows no other call), unless t
 ``["free"]``                             fmi2FreeInstance; ends the sequence
 =======================================  =====================================================
 
+An FMI 3.0 FMU (read from its model description) runs the same ops with the fmi3 functions; the
+types keep their FMI 2 names in the ops (Real is Float64, Integer is Int32). FMI 3 has no
+fmi2SetupExperiment: ``["setup", t]`` only records the start time that the next ``["enter"]``
+passes to fmi3EnterInitializationMode (no FMU call, status OK), and ``["null", "DoStep"]`` calls
+fmi3DoStep with NULL out-pointers.
+
 After a sequence ended by fmi2Fatal the driver runs no further sequence (the standard allows no
 call to any instance of that FMU), prints ``{"fatal_stop": i}`` and exits normally; the caller
 runs the rest of the batch in a new process.
@@ -56,6 +62,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2FMUstate)
+from fmpy.fmi3 import (FMU3Slave, fmi3Byte, fmi3FMUState, fmi3IntermediateUpdateCallback,
+                       fmi3LogMessageCallback)
 
 
 class Driver:
@@ -222,9 +230,129 @@ class Driver:
         self.saved_time[("blob", blob)] = self.now
 
 
+class Driver3(Driver):
+    """The same ops on an FMI 3.0 co-simulation FMU."""
+
+    TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+
+    def __init__(self, fmu: str):
+        md = read_model_description(fmu)
+        self.unzipdir = extract(fmu)
+        self.log: list = []
+        self._log_message = fmi3LogMessageCallback(self._logger3)
+        self._no_update = fmi3IntermediateUpdateCallback()
+        self.slave = FMU3Slave(guid=md.guid, unzipDirectory=self.unzipdir,
+                               modelIdentifier=md.coSimulation.modelIdentifier,
+                               instanceName="fuzz")
+        self.alive = False
+        self.continue_after_fatal = False
+        self.pending_start = 0.0
+
+    def _logger3(self, env, status, category, message):
+        self.log.append([int(status), (message or b"").decode(errors="replace")])
+
+    def _free(self) -> None:
+        s = self.slave
+        for state in self.states.values():
+            if state:
+                try:
+                    s.fmi3FreeFMUState(s.component, ctypes.byref(state))
+                except FMICallException:
+                    pass
+        self.states = {}
+        s.fmi3FreeInstance(s.component)
+        self.alive = False
+
+    def op_instantiate(self):
+        s = self.slave
+        resources = os.path.join(self.unzipdir, "resources") + os.path.sep
+        s.component = s.fmi3InstantiateCoSimulation(
+            b"fuzz", s.guid.encode(), resources.encode(), False, True, False, False, None, 0,
+            None, self._log_message, self._no_update)
+        if not s.component:
+            raise FMICallException("fmi3InstantiateCoSimulation", -1)
+        self.alive = True
+        self.pending_start = 0.0
+
+    def op_debug(self, on):
+        self.slave.fmi3SetDebugLogging(self.slave.component, bool(on), 0, None)
+
+    def op_setup(self, start_time):
+        self.pending_start = float(start_time)  # no FMU call: FMI 3 passes it to Enter...
+
+    def op_enter(self):
+        self.slave.enterInitializationMode(startTime=self.pending_start)
+        self.start = self.now = self.pending_start
+
+    def op_reset(self):
+        self.slave.reset()
+        self.start = self.now = self.pending_start = 0.0
+
+    def op_set(self, type_, vrs, values):
+        convert = {"Real": float, "Integer": int, "Boolean": bool, "String": str}[type_]
+        getattr(self.slave, "set" + self.TYPES[type_])(vrs, [convert(v) for v in values])
+
+    def op_get(self, type_, vrs):
+        getattr(self.slave, "get" + self.TYPES[type_])(vrs)
+
+    def op_get_state(self, slot):
+        s = self.slave
+        state = self.states.get(slot) or fmi3FMUState()
+        s.fmi3GetFMUState(s.component, ctypes.byref(state))
+        self.states[slot] = state
+        self.saved_time[slot] = self.now
+
+    def op_set_state(self, slot):
+        s = self.slave
+        s.fmi3SetFMUState(s.component, self.states.get(slot) or fmi3FMUState())
+        self.now = self.saved_time.get(slot, self.now)
+
+    def op_free_state(self, slot):
+        s = self.slave
+        state = self.states.get(slot) or fmi3FMUState()
+        s.fmi3FreeFMUState(s.component, ctypes.byref(state))
+        self.states[slot] = state
+
+    def op_serialize(self, slot, blob):
+        self.blobs[blob] = self.slave.serializeFMUState(self.states.get(slot) or fmi3FMUState())
+        self.saved_time[("blob", blob)] = self.saved_time.get(slot, self.now)
+
+    def op_deserialize(self, blob, slot):
+        s = self.slave
+        data = self.blobs.get(blob, b"")
+        old = self.states.get(slot)
+        if old:
+            s.fmi3FreeFMUState(s.component, ctypes.byref(old))
+        state = fmi3FMUState()
+        buffer = ctypes.create_string_buffer(data, size=max(len(data), 1))
+        s.fmi3DeserializeFMUState(s.component, ctypes.cast(buffer, ctypes.POINTER(fmi3Byte)),
+                                  len(data), ctypes.byref(state))
+        self.states[slot] = state
+        self.saved_time[slot] = self.saved_time.get(("blob", blob), self.now)
+
+    def op_null(self, function):
+        s, c = self.slave, self.slave.component
+        accessors = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean",
+                     "String": "String"}
+        verb, type_ = function[:3], function[3:]
+        if type_ in accessors and verb in ("Get", "Set"):
+            getattr(s, f"fmi3{verb}{accessors[type_]}")(c, None, 1, None, 1)
+        elif function == "GetFMUstate":
+            s.fmi3GetFMUState(c, None)
+        elif function == "SerializedFMUstateSize":
+            s.fmi3SerializedFMUStateSize(c, fmi3FMUState(), None)
+        elif function == "DeSerializeFMUstate":
+            s.fmi3DeserializeFMUState(c, None, 16, None)
+        elif function == "DoStep":
+            s.fmi3DoStep(c, self.now, 1e-3, True, None, None, None, None)
+        else:
+            raise ValueError(function)
+
+
 def main() -> int:
     batch = json.load(sys.stdin)
-    driver = Driver(batch["fmu"])
+    fmi3 = read_model_description(batch["fmu"]).fmiVersion.startswith("3")
+    driver = (Driver3 if fmi3 else Driver)(batch["fmu"])
     driver.continue_after_fatal = bool(batch.get("continue_after_fatal"))
     workdir = pathlib.Path(batch.get("workdir") or tempfile.mkdtemp(prefix="fuzz-")).resolve()
     for index, ops in enumerate(batch["sequences"]):

@@ -15,8 +15,11 @@ and classifies every call:
 * ``either``: depends on the values (e.g. initialising after parameters were set to 1e300 or
   NaN, a step size the model may refuse): any status.
 
-Every status of Discard or worse must come with a logged message. The C FMUs (GatePlant, and the
-native detector once it exists) are held to all of this, and fmi2Fatal is a failure for them.
+Every status of Discard or worse must come with a logged message. The C FMUs (GatePlant and the
+native detector, in their FMI 2.0 and FMI 3.0 builds) are held to all of this, and Fatal is a
+failure for them. The FMI 3 builds run the same sequences with the fmi3 functions; FMI 3 has no
+fmi2SetupExperiment, so there ``setup`` is the host choosing the start time that the next
+``enter`` (fmi3EnterInitializationMode) passes, and the oracle judges ``enter`` by it.
 The pythonfmu detector is held to the same rules except for illegal calls: pythonfmu 0.7 has no
 state machine and turns Python exceptions into fmi2Fatal, so there an illegal call may return OK
 or Fatal, and a process that got fmi2Fatal may crash at exit (pythonfmu's double release); those
@@ -64,6 +67,7 @@ ALLOWED = {
 }
 SET_ALLOWED = {"parameter": {INST, INIT}, "input": {INST, INIT, STEP}}
 AFTER = {"setup": INST, "enter": INIT, "exit": STEP, "terminate": TERM, "reset": INST}
+FMI2_TYPE_NAMES = {"Float64": "Real", "Int32": "Integer"}
 
 
 # ----------------------------------------------------------------------------- the FMUs
@@ -78,10 +82,15 @@ class Target:
     null_pointers: bool = True    # also call with NULL arrays and out-pointers
     variables: list = field(default_factory=list)
     step: float = 1e-3
+    fmi3: bool = False
 
     def __post_init__(self):
         md = read_model_description(str(self.path))
+        self.fmi3 = md.fmiVersion.startswith("3")
         self.variables = [v for v in md.modelVariables]
+        if self.fmi3:  # the ops and the oracle name the types as FMI 2 does
+            for v in self.variables:
+                v.type = FMI2_TYPE_NAMES.get(v.type, v.type)
         if md.defaultExperiment and md.defaultExperiment.stepSize:
             self.step = float(md.defaultExperiment.stepSize)
         self.by_vr = {(v.valueReference, v.type): v for v in self.variables}
@@ -89,10 +98,15 @@ class Target:
                             2**32 - 1]
 
 
-@pytest.fixture(params=["plant", "detector", "native"])
+@pytest.fixture(params=["plant", "detector", "native", "plant-fmi3", "native-fmi3"])
 def target(request) -> Target:
     if request.param == "plant":
         return Target("GatePlant", request.getfixturevalue("plant_fmu"), strict=True)
+    if request.param == "plant-fmi3":
+        return Target("GatePlant (FMI 3.0)", request.getfixturevalue("plant_fmu3"), strict=True)
+    if request.param == "native-fmi3":
+        return Target("FeekfDetectorNative (FMI 3.0)", request.getfixturevalue("native_fmu3"),
+                      strict=True)
     if request.param == "detector":
         # pythonfmu's C++ wrapper dereferences the arrays it is given: NULL is not fuzzed there.
         return Target("FeekfDetector (pythonfmu)", request.getfixturevalue("detector_fmu"),
@@ -184,6 +198,7 @@ class Oracle:
         self.dirty = False      # a parameter was set to another value in this sequence
         self.time_ok = True     # the host's time is finite
         self.logging_on = True  # the driver instantiates with loggingOn
+        self.start_finite = True  # FMI 3: the start time the next enter passes is finite
 
     def classify(self, op) -> str:
         name, args = op[0], op[1:]
@@ -194,6 +209,10 @@ class Oracle:
         legal_somewhere = any(s in ALLOWED.get(name, ALL_STATES) for s in P)
         if name == "null":
             return "illegal"
+        if self.t.fmi3 and name == "setup":
+            return "legal"  # host-side only in FMI 3
+        if self.t.fmi3 and name == "enter" and not self.start_finite:
+            return "either" if legal_somewhere else "illegal"
         if name == "set":
             type_, vrs, values = args
             verdicts = []
@@ -253,6 +272,11 @@ class Oracle:
             return
         if status == FATAL:
             return
+        if self.t.fmi3 and name == "setup":
+            self.start_finite = _finite([args[0]])
+            return
+        if self.t.fmi3 and name == "reset" and status in (OK, WARNING):
+            self.start_finite = True  # the driver's start time is 0 again
         if status >= ERROR or status == DISCARD:
             if verdict == "either":  # the FMU may have entered its error state
                 self.states = self.states | {ERR}
@@ -419,7 +443,8 @@ def sequences(target: Target):
         st.builds(lambda n, b: ["garbage", n, b], st.sampled_from([0, 1, 16, 808, 100000]), blob),
     )
     if target.null_pointers:
-        op = st.one_of(op, st.builds(lambda f: ["null", f], st.sampled_from(NULL_FUNCTIONS)))
+        nulls = NULL_FUNCTIONS + (["DoStep"] if target.fmi3 else [])
+        op = st.one_of(op, st.builds(lambda f: ["null", f], st.sampled_from(nulls)))
 
     def expand(ops):
         out = [["instantiate"]]
@@ -467,7 +492,8 @@ def regression_sequences(target: Target) -> list:
         [["instantiate"], ["setup", 0.0], ["enter"],
          ["set", "Real", [par.valueReference], [float("nan")]], ["exit"], ["step", 0.0, h],
          ["free"]],
-    ] + ([init + [["null", f] for f in NULL_FUNCTIONS] + [["step", 0.0, h], ["free"]]]
+    ] + ([init + [["null", f] for f in NULL_FUNCTIONS + (["DoStep"] if target.fmi3 else [])] +
+          [["step", 0.0, h], ["free"]]]
          if target.null_pointers else [])
 
 
