@@ -4,7 +4,7 @@ against the pythonfmu build (FeekfDetector.fmu), in the same run.
 One full GatePlant closing (about 17 000 samples), detect mode on a signature learned from 15
 closings (armed), best of 5:
 
-* C host (tools/fmi2_host.c, compiled here): time inside fmi2DoStep, and the whole loop per step
+* C host (tools/fmi_host.c, compiled here): time inside fmi2DoStep, and the whole loop per step
   (setReal of the 3 inputs + doStep), outputs not printed;
 * fmpy, each build: doStep alone, and the loop step (setReal 3 + doStep + getReal 7) through the
   FMI functions called on reused buffers (system.fmu_host.FmuHost's fast accessors).
@@ -40,9 +40,9 @@ REPEATS = 5
 def compile_host(folder: Path) -> Path:
     from system.build import find_compiler
 
-    exe = folder / "fmi2_host"
+    exe = folder / "fmi_host"
     subprocess.run([find_compiler(), "-std=c99", "-O2", "-I", str(REPO / "fmu_src" / "include"),
-                    "-o", str(exe), str(REPO / "tools" / "fmi2_host.c"), "-ldl"], check=True)
+                    "-o", str(exe), str(REPO / "tools" / "fmi_host.c"), "-ldl"], check=True)
     return exe
 
 

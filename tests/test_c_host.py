@@ -1,6 +1,7 @@
-"""tools/fmi2_host.c, a minimal C FMI host, compiled here with the system compiler: the native
-detector runs in it with an empty environment (env -i) and gives fmpy's outputs; so does the
-plant; and what the pythonfmu build needs in such a host is recorded as observed."""
+"""tools/fmi_host.c, a minimal C FMI 2.0 / 3.0 host, compiled here with the system compiler: the
+native detector runs in it with an empty environment (env -i) and gives fmpy's outputs; so does
+the plant; the FMI 3.0 builds give in it what their FMI 2.0 twins give; and what the pythonfmu
+build needs in such a host is recorded as observed."""
 
 import subprocess
 import sys
@@ -18,7 +19,7 @@ from system.fmu_host import FmuHost
 from system.scenario import Scenario
 from system.simulation import GateSystem
 
-HOST_SOURCE = REPO / "tools" / "fmi2_host.c"
+HOST_SOURCE = REPO / "tools" / "fmi_host.c"
 DETECTOR_OUTPUTS = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
                     "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
                     "t_detect_motor", "t_detect_inertial", "sensor_fault", "n_closings"]
@@ -26,7 +27,7 @@ PLANT_OUTPUTS = ["i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "F_contac
 
 
 def compile_host(folder: Path) -> Path:
-    exe = folder / "fmi2_host"
+    exe = folder / "fmi_host"
     subprocess.run([find_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
                     "-I", str(REPO / "fmu_src" / "include"), "-o", str(exe), str(HOST_SOURCE),
                     "-ldl"], check=True, capture_output=True, text=True)
@@ -201,3 +202,49 @@ def test_pythonfmu_build_needs_libpython_in_a_plain_c_host(host_exe, detector_fm
         out = host.run_closing(*traces[0][:2000].T.tolist(), record=["c_hat"], mode=0,
                                signature_file=str(tmp_path / "py_fmpy.json"))
     np.testing.assert_array_equal(rows[1:, 1], out["c_hat"])
+
+
+# ------------------------------------------------------------------------ the FMI 3.0 builds
+
+def test_native_detector_fmi3_learns_and_detects_in_the_c_host_as_its_fmi2_twin(
+        host_exe, native_fmu, native_fmu3, unzipped, traces, small_signature, tmp_path):
+    learn = write_inputs(tmp_path / "learn.csv", ["i_m", "omega_m", "a_l"], traces[0])
+    impact = write_inputs(tmp_path / "impact.csv", ["i_m", "omega_m", "a_l"], traces[3])
+    out = {}
+    for version, fmu in ((2, native_fmu), (3, native_fmu3)):
+        folder = unzipped(fmu)
+        signature = tmp_path / f"fmi{version}.json"
+        learned = run_host(host_exe, folder, learn, [("mode", 0), ("signature_file", signature)],
+                           DETECTOR_OUTPUTS, env={})
+        assert learned.returncode == 0, learned.stderr
+        detected = run_host(host_exe, folder, impact, [("mode", 1), ("n_min", 3),
+                                                       ("signature_file", small_signature)],
+                            DETECTOR_OUTPUTS, env={})
+        assert detected.returncode == 0, detected.stderr
+        out[version] = (learned.stdout, signature.read_text(), detected.stdout)
+    assert out[3] == out[2]  # every printed digit, and the signature file byte for byte
+    header, rows = parse_csv(out[3][2])
+    assert rows[-1, header.index("impact_feekf")] == 1  # the soft impact is detected
+
+
+def test_plant_fmi3_runs_in_the_c_host_as_its_fmi2_twin(host_exe, plant_fmu, plant_fmu3,
+                                                         unzipped, tmp_path):
+    stop = np.zeros((3000, 1))
+    stop[2000:] = 1
+    inputs = write_inputs(tmp_path / "plant.csv", ["stop"], stop)
+    sets = [("seed", 7), ("obstacle", 1), ("x_obstacle", 0.25)]
+    runs = [run_host(host_exe, unzipped(fmu), inputs, sets, PLANT_OUTPUTS, env={})
+            for fmu in (plant_fmu, plant_fmu3)]
+    assert all(r.returncode == 0 for r in runs), [r.stderr for r in runs]
+    assert runs[1].stdout == runs[0].stdout
+
+
+def test_a_bad_signature_file_stops_the_c_host_with_the_fmi3_fmus_message(
+        host_exe, native_fmu3, unzipped, traces, tmp_path):
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:10])
+    missing = tmp_path / "missing.json"
+    res = run_host(host_exe, unzipped(native_fmu3), inputs,
+                   [("mode", 1), ("signature_file", missing)], env={})
+    assert res.returncode == 1
+    assert f"signature file '{missing}' does not exist" in res.stderr
+    assert "fmi3ExitInitializationMode failed" in res.stderr
