@@ -163,7 +163,8 @@ def parser() -> argparse.ArgumentParser:
     verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,reliability}")
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
-    b.add_argument("fmu", nargs="*", help="plant and/or detector (default: all)")
+    b.add_argument("fmu", nargs="*", help="any of plant, detector, detector-native, ssp, "
+                   "plant-fmi3, detector-native-fmi3 (default: all)")
     b.set_defaults(run=cmd_build)
 
     s = verbs.add_parser("simulate", help="simulate one closing; write a CSV and a PNG")

@@ -50,6 +50,16 @@ def test_fmpy_validate_reports_no_problems(twins):
     assert validate_fmu(str(twins[1])) == []
 
 
+def test_fmutool_check_passes_against_fmi3(twins):
+    exe = shutil.which("fmutool")
+    assert exe, "fmutool (fmu-manipulation-toolbox) is a test dependency"
+    res = subprocess.run([exe, "-input", str(twins[1]), "-check"], capture_output=True, text=True,
+                         timeout=120)
+    text = res.stdout + res.stderr
+    assert res.returncode == 0, text
+    assert "compliant with FMI-3.0" in text and "No semantic error against the FMI-3" in text
+
+
 def _start(v):
     return None if v.start is None else str(v.start).lower()
 
