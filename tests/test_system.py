@@ -146,7 +146,10 @@ def test_cli_build_and_simulate_write_fmus_csv_and_png(tmp_path):
     dist = tmp_path / "dist"
     assert feekf("--dist", str(dist), "build").returncode == 0
     assert {p.name for p in dist.iterdir()} == {"GatePlant.fmu", "FeekfDetector.fmu",
-                                               "FeekfDetectorNative.fmu", "GateSystem.ssp"}
+                                               "FeekfDetectorNative.fmu", "GateSystem.ssp",
+                                               "fmi3"}
+    assert {p.name for p in (dist / "fmi3").iterdir()} == {"GatePlant.fmu",
+                                                          "FeekfDetectorNative.fmu"}
     out = tmp_path / "sim"
     result = feekf("--dist", str(dist), "simulate", "--impact", "soft", "--duration", "3",
                    "--x-obstacle", "0.3", "--output", str(out))
