@@ -12,6 +12,7 @@ import ctypes
 import shutil
 import subprocess
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -132,11 +133,10 @@ def _steps(fmu, n):
 
 
 def test_the_fmi3_binary_exports_fmi3_functions_only(twins, tmp_path):
-    folder = extract(str(twins[1]), unzipdir=str(tmp_path / "x"))
+    folder = Path(extract(str(twins[1]), unzipdir=str(tmp_path / "x")))
     md = read_model_description(str(twins[1]))
-    lib = ctypes.CDLL(str(tmp_path / "x" / "binaries" / platform_tuple() /
+    lib = ctypes.CDLL(str(folder / "binaries" / platform_tuple() /
                           f"{md.coSimulation.modelIdentifier}.so"))
-    assert folder
     for name in ("fmi3InstantiateCoSimulation", "fmi3DoStep", "fmi3GetFMUState",
                  "fmi3SerializeFMUState", "fmi3Reset", "fmi3InstantiateModelExchange"):
         assert hasattr(lib, name), name
