@@ -402,3 +402,93 @@ def test_reversal_stops_at_the_open_position(host):
     host.step(3.0)
     assert host.get("stopped")
     assert host.get("x_leaf") > -0.005  # not run past the open position by the 0.2 m reversal
+
+
+# ---------------------------------------------------------------------- contact force law
+
+def documented_contact_force(kind: str, x, v, x_obstacle: float, p=plant.DEFAULTS):
+    """The obstacle's force law of docs/plant.md, on arrays of leaf position x [m] and speed v [m/s]."""
+    d = x - x_obstacle
+    if kind == "stiff":
+        f = p["k_stiff"] * d + p["d_stiff"] * v
+    else:
+        travel = p["bumper_travel"]
+        f = np.where(d <= travel, p["k_bumper"] * d + p["d_bumper"] * v,
+                     p["k_bumper"] * travel + p["k_stiff"] * (d - travel) + p["d_stiff"] * v)
+    return np.where(d > 0, np.maximum(f, 0.0), 0.0)
+
+
+@pytest.mark.parametrize("kind", ["stiff", "soft"])
+def test_contact_force_follows_the_documented_law_on_every_sample(plant_fmu, kind):
+    """F_contact against the piecewise law evaluated on the FMU's own x_leaf and v_true, through
+    touch-down, the bumper's compression, its bottoming-out and the push at the current limit."""
+    x_obstacle = 1.5
+    r = run(plant_fmu, 10.0, obstacle={"stiff": plant.OBSTACLE_STIFF, "soft": plant.OBSTACLE_SOFT}[kind], x_obstacle=x_obstacle, **QUIET)
+    want = documented_contact_force(kind, r["x_leaf"], r["v_true"], x_obstacle)
+    np.testing.assert_allclose(r["F_contact"], want, rtol=1e-9, atol=1e-9)
+    d = r["x_leaf"] - x_obstacle
+    assert (d > 0).sum() > 100  # in contact for the last part of the run
+    if kind == "soft":
+        travel = plant.DEFAULTS["bumper_travel"]
+        assert ((d > 0) & (d <= travel)).sum() > 10, "the bumper is never compressed"
+        assert (d > travel).sum() > 10, "the bumper never bottoms out"
+
+
+# ---------------------------------------------------------------------------- anti-windup
+
+def test_after_pushing_at_the_current_limit_a_stop_releases_the_obstacle_at_once(host):
+    """Held against a stiff obstacle for 2 s, the PI loop sits at the current limit. The clamping
+    anti-windup keeps its integrator there, so the stop's reversal pulls the leaf off within the
+    reversal delay plus a few samples and never presses again. A wound-up integrator would keep
+    the drive pushing long after the stop."""
+    i_max = plant.DEFAULTS["i_max"]
+    host.start({**QUIET, "obstacle": plant.OBSTACLE_STIFF, "x_obstacle": 1.5})
+    while host.get("F_contact") <= 0:
+        host.step(1e-3)
+    host.step(2.0)
+    assert host.get("i_cmd") == pytest.approx(i_max)  # pushing at the current limit
+    host.set(stop=True)
+    trace = []
+    for _ in range(3000):
+        host.step(1e-3)
+        trace.append((host.time, host.get("i_cmd"), host.get("F_contact")))
+    t0 = trace[0][0]
+    released = [t - t0 for t, _, F in trace if F == 0.0]
+    assert released and released[0] < plant.DEFAULTS["reverse_delay"] + 0.1
+    after = [F for t, _, F in trace if t - t0 >= released[0]]
+    assert max(after) == 0.0, "the leaf pressed on the obstacle again after the stop"
+    ramp_down = plant.DEFAULTS["v_max"] / plant.DEFAULTS["stop_decel"]  # v_ref reaches 0 [s]
+    held = [i for t, i, _ in trace if t - t0 >= ramp_down + 0.1]
+    assert held[0] < 0.75 * i_max, "the drive stays at the current limit after the stop"
+
+
+# ------------------------------------------------------------------ the drive's speed check
+
+def glitch_run(plant_fmu, limit: float, glitch: float = 0.02):
+    """A closing with one resolver glitch at t = 5 s (seed 501, noise on) to t = 5.05 s."""
+    return run(plant_fmu, 5.05, seed=501, fault_kind=plant.FAULTS["resolver_glitch"], fault_time=5.0,
+               resolver_glitch=glitch, speed_slew_limit=limit)
+
+
+def test_drive_speed_check_holds_a_glitch_beyond_its_limit_and_not_the_return_after_one_below(plant_fmu):
+    Ts = plant.DEFAULTS["Ts"]
+    free = glitch_run(plant_fmu, 0.0)  # the check off: the drive reacts to the glitch
+    k = int(np.flatnonzero(np.abs(free["time"] - 5.0) < 1e-9)[0])
+    w = free["omega_meas"]
+    spike, back = w[k] - w[k - 1], w[k] - w[k + 1]
+    assert 0 < spike < back  # with this seed the return jump is the larger one
+    clean = run(plant_fmu, 5.05, seed=501)
+    assert not np.array_equal(free["i_cmd"], clean["i_cmd"])  # the glitch disturbs an unchecked drive
+    # a limit between the two jumps: the spike passes, and the return to the sample before it
+    # must pass too (holding it would give the drive a second kick)
+    between = glitch_run(plant_fmu, (spike + back) / 2 / Ts)
+    np.testing.assert_array_equal(between["i_cmd"], free["i_cmd"])
+    # a limit below both: the spike is held (the drive uses the previous speed for that sample), so
+    # the current command barely differs from a closing without the glitch
+    limit = 0.9 * spike / Ts
+    below = glitch_run(plant_fmu, limit)
+    clean_checked = run(plant_fmu, 5.05, seed=501, speed_slew_limit=limit)
+    window = slice(k, k + 5)
+    kick = np.max(np.abs(free["i_cmd"][window] - clean["i_cmd"][window]))
+    residue = np.max(np.abs(below["i_cmd"][window] - clean_checked["i_cmd"][window]))
+    assert kick > 2.0 and residue < 0.1 * kick
