@@ -257,6 +257,14 @@ def test_reset_returns_to_the_start_values(plant_fmu3):
         assert host.get("x_obstacle") == start and host.get("time") == 0.0
 
 
+def test_do_step_completes_with_no_event_no_termination_and_no_early_return(native_fmu3):
+    with FmuHost(native_fmu3) as host:
+        host.start()
+        for k in range(3):
+            assert host.slave.doStep(k * 1e-3, 1e-3) == (False, False, False,
+                                                         pytest.approx((k + 1) * 1e-3, abs=1e-15))
+
+
 # ------------------------------------------------------------------------ refused calls
 
 def _raw(host, function, *args):
