@@ -21,13 +21,15 @@ import numpy as np
 
 from system.atomic import atomic_path
 from system.fmu_host import FmuHost
-from system.scenario import Scenario
+from system.scenario import STOP_AT_CONTACT, Scenario
 
 PLANT_TO_DETECTOR = {"i_meas": "i_m", "omega_meas": "omega_m", "a_meas": "a_l"}
 PLANT_RECORDED = ("i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "a_true", "F_contact",
                   "v_ref", "i_cmd")
 DETECTOR_RECORDED = ("c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial")
 FLAGS = {"feekf": "impact_feekf", "motor": "impact_motor", "inertial": "impact_inertial"}
+#: whether each threshold_<method> column is the signature's threshold (else it reads 0)
+ARMED = {"feekf": "armed_feekf", "motor": "armed_motor", "inertial": "armed_inertial"}
 CLOSED_MARGIN = 0.1  # s simulated after the gate reports closed
 
 
@@ -58,14 +60,17 @@ class GateSystem:
             d = self.detector
             self._write_detector = d.real_writer(list(PLANT_TO_DETECTOR.values()))
             self._read_detector = d.real_reader(DETECTOR_RECORDED)
-            self._read_flags = d.boolean_reader(list(FLAGS.values()))
+            # one call for the flags and the armed outputs (the flags first); an FMU built
+            # before the armed outputs existed is still run, without those columns
+            self._armed = [a for a in ARMED.values() if a in d.vr]
+            self._read_flags = d.boolean_reader([*FLAGS.values(), *self._armed])
             self._step_detector = d.stepper()
 
     @property
     def columns(self) -> list[str]:
         names = ["time", *PLANT_RECORDED]
         if self.detector:
-            names += [*DETECTOR_RECORDED, *FLAGS.values()]
+            names += [*DETECTOR_RECORDED, *FLAGS.values(), *self._armed]
         return names
 
     def run(self, scenario: Scenario, detector_values: dict | None = None) -> np.ndarray:
@@ -89,6 +94,7 @@ class GateSystem:
         if det:
             det.start({**scenario.detector, **(detector_values or {})})
         stop_flag = list(FLAGS).index(scenario.stop_on) if det and scenario.stop_on in FLAGS else None
+        stop_at_contact = scenario.stop_on == STOP_AT_CONTACT
         n_max = int(round(scenario.duration / h)) + 1
         rows = np.empty((n_max, len(self.columns)))
         n_plant, n_det = len(PLANT_RECORDED), len(DETECTOR_RECORDED)
@@ -112,6 +118,9 @@ class GateSystem:
                 if stop_flag is not None and flags[stop_flag] and not stop_sent:
                     plant.set(stop=True)
                     stop_sent = True
+            if stop_at_contact and not stop_sent and y[i_contact] > 0:
+                plant.set(stop=True)
+                stop_sent = True
             if not ending:
                 if scenario.after_contact > 0 and y[i_contact] > 0:
                     t_end, ending = min(t_end, t + scenario.after_contact), True

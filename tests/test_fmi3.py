@@ -187,7 +187,7 @@ def test_detecting_is_equal_sample_for_sample_and_flags_the_stiff_and_soft_impac
     a, b = runs[2]["detect"][name], runs[3]["detect"][name]
     _assert_equal(a, b, name)
     flagged = np.flatnonzero(b["impact_feekf"] > 0.5)
-    assert not np.isnan(b["threshold_feekf"]).all()  # armed: the closings were learned
+    assert b["armed_feekf"].any()  # armed: the closings were learned
     if name == "clean":
         assert flagged.size == 0
     else:
