@@ -5,6 +5,7 @@ A host that adds 1 ms steps in floating point (t += 0.001) reaches 17.9999999999
 Both C FMUs round the host's time to their grid (GatePlant: Ts/10, the detector: Ts) within a
 tolerance, add no sample for the sub-tolerance step, and refuse a step that ends off the grid.
 The detection time is start + k * Ts in both detector builds, so they agree to the bit there.
+The FMI 3.0 builds (dist/fmi3/) follow the same rule, computed by fmi3_cosim.c.
 """
 
 import json
@@ -59,9 +60,10 @@ def closing(plant: FmuHost, detector: FmuHost, scenario: Scenario, detector_valu
 
 
 @pytest.fixture(scope="module")
-def hosts(plant_fmu, native_fmu, detector_fmu):
+def hosts(plant_fmu, native_fmu, detector_fmu, plant_fmu3, native_fmu3):
     hs = {"plant": FmuHost(plant_fmu, "plant"), "native": FmuHost(native_fmu, "native"),
-          "pythonfmu": FmuHost(detector_fmu, "pythonfmu")}
+          "pythonfmu": FmuHost(detector_fmu, "pythonfmu"),
+          "plant-fmi3": FmuHost(plant_fmu3, "plant3"), "native-fmi3": FmuHost(native_fmu3, "native3")}
     yield hs
     for h in hs.values():
         h.close()
@@ -74,13 +76,14 @@ def _signature_length(path) -> int:
     return lengths.pop()
 
 
-@pytest.mark.parametrize("build", ["native", "pythonfmu"])
+@pytest.mark.parametrize("plant, build", [("plant", "native"), ("plant", "pythonfmu"),
+                                          ("plant-fmi3", "native-fmi3")])
 def test_float_accumulated_1ms_steps_are_accepted_and_learn_as_many_samples_as_integer_time(
-        hosts, tmp_path, build):
+        hosts, tmp_path, plant, build):
     results, lengths = {}, {}
     for accumulate in (False, True):
         path = tmp_path / f"sig_{accumulate}.json"
-        results[accumulate] = closing(hosts["plant"], hosts[build],
+        results[accumulate] = closing(hosts[plant], hosts[build],
                                       Scenario(impact="none", seed=5),
                                       {"mode": params.MODE_LEARN, "signature_file": str(path)},
                                       accumulate)
@@ -105,8 +108,9 @@ def signature(plant_fmu, native_fmu, tmp_path_factory):
 def test_both_detector_builds_give_the_same_detection_time_in_a_host_that_adds_up_time(
         hosts, signature):
     values = {"mode": params.MODE_DETECT, "signature_file": str(signature)}
-    t = {(build, accumulate): closing(hosts["plant"], hosts[build], STIFF, values, accumulate)
-         for build in ("native", "pythonfmu") for accumulate in (False, True)}
+    pairs = {"native": "plant", "pythonfmu": "plant", "native-fmi3": "plant-fmi3"}
+    t = {(build, accumulate): closing(hosts[plant], hosts[build], STIFF, values, accumulate)
+         for build, plant in pairs.items() for accumulate in (False, True)}
     for method in ("feekf", "motor", "inertial"):
         name = f"t_detect_{method}"
         times = {key: r[name] for key, r in t.items()}
@@ -131,14 +135,17 @@ def test_a_step_of_two_samples_advances_two_samples(hosts, tmp_path, build):
 
 
 @pytest.mark.parametrize("fmu, h", [("plant", 1.5e-4), ("native", 1.5e-3), ("native", 5e-4),
-                                    ("pythonfmu", 1.5e-3)])
+                                    ("pythonfmu", 1.5e-3), ("plant-fmi3", 1.5e-4),
+                                    ("native-fmi3", 1.5e-3)])
 def test_a_step_ending_off_the_grid_is_refused_with_a_logged_message(hosts, tmp_path, fmu, h):
     host = hosts[fmu]
-    host.start({} if fmu == "plant" else {"signature_file": str(tmp_path / "sig.json")})
+    host.start({} if fmu.startswith("plant") else {"signature_file": str(tmp_path / "sig.json")})
     step = host.stepper()
     step(0.0, H)
     with pytest.raises(FmuError, match="is not a multiple of the .* off that grid"):
         step(H, h)
+    if host.fmi_version == 3:  # the message names the call the host made
+        assert host.last_error().startswith("fmi3DoStep: step size")
 
 
 def test_the_pythonfmu_build_uses_the_tolerance_of_the_c_plumbing():
