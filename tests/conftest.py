@@ -35,6 +35,22 @@ def native_fmu(fmu_dir) -> Path:
 
 
 @pytest.fixture(scope="session")
+def plant_fmu3(fmu_dir) -> Path:
+    """dist/fmi3/GatePlant.fmu (FMI 3.0) built from the same sources into a temporary folder."""
+    from system.build import build_plant_fmi3
+
+    return build_plant_fmi3(fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def native_fmu3(fmu_dir) -> Path:
+    """dist/fmi3/FeekfDetectorNative.fmu (FMI 3.0) built into a temporary folder."""
+    from system.build import build_detector_native_fmi3
+
+    return build_detector_native_fmi3(fmu_dir)
+
+
+@pytest.fixture(scope="session")
 def native_signature(plant_fmu, native_fmu, tmp_path_factory) -> Path:
     """A signature learned by the native detector on n_min impact-free GatePlant closings."""
     from feekf_fmu import params
