@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from feekf_fmu import params as detector_params
 from system import plant
 from system.atomic import atomic_path
 
@@ -476,8 +477,9 @@ def gate_plant_model() -> CModel:
                      "controller, sensors and stiff/soft obstacle; gate linear frame, SI units"),
         variables=plant.VARIABLES,
         stop_time=20.0,
-        step_size=1e-3,
+        step_size=plant.DEFAULTS["Ts"],
         start_overrides={"Kp": design.Kp, "Ki": design.Ki},
+        generated_sources={"gateplant_params.h": plant.plant_params_h()},
     )
 
 
@@ -580,7 +582,7 @@ def detector_native_model() -> CModel:
                      "pure-inertial baselines"),
         variables=detector_variables(),
         stop_time=20.0,
-        step_size=1e-3,
+        step_size=detector_params.TS,
         outputs_initial_exact=True,
         generated_sources={"feekf_params.h": generate_detector_params_h()},
     )

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from typing import Dict, Sequence
 
+from feekf_fmu.params import TS
 from system.fmu_host import STATUS_NAMES, FmuHost
 
 
@@ -46,7 +47,7 @@ class DetectorHost(FmuHost):
         return out
 
     def run_closing(self, i_m: Sequence[float], omega_m: Sequence[float], a_l: Sequence[float],
-                    Ts: float = 1e-3, record: Sequence[str] = (), terminate: bool = True,
+                    Ts: float = TS, record: Sequence[str] = (), terminate: bool = True,
                     **parameters) -> Dict[str, object]:
         """Simulates one closing on the given traces [A, rad/s, m/s2], one sample per step.
 

@@ -31,7 +31,7 @@ from pathlib import Path
 from feekf_fmu.signature import SIGNALS
 from system import plant
 
-IMPACTS = {"none": plant.OBSTACLE_NONE, "stiff": plant.OBSTACLE_STIFF, "soft": plant.OBSTACLE_SOFT}
+IMPACTS = plant.OBSTACLES  # impact kind -> the plant's obstacle parameter
 #: The detection methods, as the detector defines them (feekf_fmu.signature.SIGNALS).
 DETECTORS = SIGNALS
 #: The ideal stop: the plant's stop raised at the first sample with a contact force (a bound on

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from system.atomic import atomic_path
+from system.plant import DEFAULTS
 from system.fmu_host import FmuHost
 from system.scenario import DETECTORS, STOP_AT_CONTACT, Scenario
 
@@ -43,10 +44,11 @@ class GateSystem:
     detector_fmu : path, optional
         FeekfDetector.fmu; without it only the plant runs.
     step : float
-        Communication step [s].
+        Communication step [s]; by default the plant's sample time Ts, which the detector's
+        sampling time equals (tests/test_definitions.py).
     """
 
-    def __init__(self, plant_fmu, detector_fmu=None, step: float = 1e-3):
+    def __init__(self, plant_fmu, detector_fmu=None, step: float = DEFAULTS["Ts"]):
         self.step_size = step
         self.plant = FmuHost(plant_fmu, "plant")
         self.detector = FmuHost(detector_fmu, "detector") if detector_fmu else None

@@ -42,6 +42,7 @@ from xml.etree import ElementTree as ET
 
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
+from system.plant import DEFAULTS
 from system.scenario import DETECTORS, Scenario
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -51,7 +52,7 @@ OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 FMU_MIME = "application/x-fmu-sharedlibrary"
 SYSTEM_NAME = "GateSystem"
 PLANT, DETECTOR = "plant", "detector"
-STEP_SIZE = 1e-3  # s, the plant's sample time Ts and the detector's
+STEP_SIZE = DEFAULTS["Ts"]  # s, the plant's sample time Ts and the detector's
 #: The name of every component's ParameterSet. Ecos applies the sets of one name per run (the
 #: name given to its init), libcosim and fmpy apply them all: with one name, the same bindings
 #: reach every component in the three hosts.

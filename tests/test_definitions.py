@@ -52,3 +52,17 @@ def test_scenario_detector_keys_are_detector_parameters():
     with pytest.raises(ScenarioError, match=r"\[detector\] c_hat is not a FeekfDetector parameter"):
         Scenario(detector={"c_hat": 3.0})
     Scenario(detector={"k_feekf": 3.0, "mode": params.Mode.DETECT})
+
+
+def test_the_plants_enumerations_reach_its_c_source_generated():
+    """obstacle and fault_kind values are defined in system/plant.py; model.c reads the generated
+    header, and no bare number stands for a kind."""
+    header = plant.plant_params_h()
+    for prefix, table in (("OBSTACLE", plant.OBSTACLES), ("FAULT", plant.FAULTS)):
+        for name, value in table.items():
+            assert f"{prefix}_{name.upper()} = {value}," in header
+        assert f"{prefix}_KINDS = {len(table)}" in header
+    source = (NATIVE.parent / "GatePlant" / "model.c").read_text()
+    assert not re.search(r"\b(obstacle|fault_kind)\s*[=!]=\s*\d", source)
+    assert not re.search(r"\bcase\s+\d", source)
+    assert scenario.IMPACTS == plant.OBSTACLES

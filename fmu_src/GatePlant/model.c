@@ -83,8 +83,9 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     REQUIRE(isfinite(m->vibration_damping) && m->vibration_damping > 0 &&
                 m->vibration_damping < 1,
             vibration_damping, "must be in (0, 1)");
-    REQUIRE(m->obstacle >= 0 && m->obstacle <= 2, obstacle, "must be 0 (none), 1 (stiff) or 2 (soft)");
-    if (m->obstacle != 0)
+    REQUIRE(m->obstacle >= 0 && m->obstacle < OBSTACLE_KINDS, obstacle,
+            "must be 0 (none), 1 (stiff) or 2 (soft)");
+    if (m->obstacle != OBSTACLE_NONE)
         REQUIRE(isfinite(m->x_obstacle) && m->x_obstacle > 0 && m->x_obstacle <= m->stroke,
                 x_obstacle, "must lie within the stroke, (0, stroke]");
     POSITIVE(k_stiff);
@@ -117,9 +118,9 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
 /* Load-cell force of the obstacle on the leaf at position x [m], speed v [m/s]; >= 0. */
 static double contact_force(const ModelData *m, double x, double v) {
     const double d = x - m->x_obstacle;
-    if (m->obstacle == 0 || d <= 0) return 0.0;
+    if (m->obstacle == OBSTACLE_NONE || d <= 0) return 0.0;
     double f;
-    if (m->obstacle == 1) {
+    if (m->obstacle == OBSTACLE_STIFF) {
         f = m->k_stiff * d + m->d_stiff * v;
     } else if (d <= m->bumper_travel) { /* the bumper compresses */
         f = m->k_bumper * d + m->d_bumper * v;

@@ -18,18 +18,9 @@ enum { S_X_MOTOR, S_V_MOTOR, S_X_LEAF, S_V_LEAF, S_CURRENT, N_STATES };
 
 #define SUBSTEPS_PER_SAMPLE 10
 
-/* Injected sensor faults, the values of the fault_kind parameter (docs/plant.md). None of them
- * draws a random number, so the noise stream is the same with and without a fault. */
-enum {
-    FAULT_NONE = 0,
-    FAULT_ACCEL_DROPOUT = 1,    /* a_meas reads 0 in the window */
-    FAULT_ACCEL_STUCK = 2,      /* a_meas holds its value of the window's first sample */
-    FAULT_ACCEL_SATURATION = 3, /* a_meas clipped to +-accel_range in the window */
-    FAULT_CURRENT_SPIKES = 4,   /* i_meas + current_spike on one sample every fault_period */
-    FAULT_RESOLVER_GLITCH = 5,  /* resolver angle jumps by resolver_glitch at fault_time */
-    FAULT_LOST_SAMPLE = 6,      /* all sensor outputs hold their previous value, one sample */
-    FAULT_KINDS = 7
-};
+/* OBSTACLE_* (the obstacle parameter) and FAULT_* (fault_kind, docs/plant.md), generated from
+ * system/plant.py. */
+#include "gateplant_params.h"
 
 typedef struct {
     /* parameters */
