@@ -128,3 +128,11 @@ THRESHOLD_OUTPUTS = (("threshold_feekf", "armed_feekf", "thr_feekf"),
                      ("threshold_inertial", "armed_inertial", "thr_inertial"))
 
 NAMES = [row[0] for row in VARIABLES]
+
+
+def variable_table_markdown() -> str:
+    """The table of docs/detector.md: every variable with its type, causality, unit and default."""
+    lines = ["| name | type | causality | unit | default | description |", "|---|---|---|---|---|---|"]
+    for name, type_, causality, unit, description, default in VARIABLES:
+        lines.append(f"| `{name}` | {type_} | {causality} | {unit or ''} | {default} | {description} |")
+    return "\n".join(lines) + "\n"

@@ -4,6 +4,7 @@ Two kinds of generated block, each between ``<!-- generated: NAME -->`` and
 ``<!-- end generated -->`` in a Markdown file of docs/:
 
 * ``variables``: the plant's parameter table, from the variable table of :mod:`system.plant`;
+* ``detector_variables``: the detector's, from :mod:`feekf_fmu.variables`;
 * any other NAME: the file ``docs/generated/NAME.md``, written by the script that measured it
   (a benchmark in bench/, the campaign). A figure that a doc quotes is copied from there, never
   typed by hand, and ``tests/test_docs.py`` checks every block against its source.
@@ -37,6 +38,10 @@ def block_source(name: str) -> str:
     """What the block NAME must hold."""
     if name == "variables":
         return plant_table()
+    if name == "detector_variables":
+        from feekf_fmu.variables import variable_table_markdown as detector_table
+
+        return detector_table()
     path = GENERATED / f"{name}.md"
     if not path.exists():
         raise FileNotFoundError(f"docs block '{name}' has no source {path}: run the script that writes it")
@@ -84,7 +89,7 @@ def update_docs() -> list[Path]:
         text = path.read_text()
         new = text
         for name, _ in blocks(text):
-            if name == "variables" or (GENERATED / f"{name}.md").exists():
+            if name in ("variables", "detector_variables") or (GENERATED / f"{name}.md").exists():
                 new = replace_block(new, block_source(name), name)
         if new != text:
             path.write_text(new)
