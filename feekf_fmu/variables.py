@@ -9,24 +9,10 @@ from __future__ import annotations
 
 from . import detector as _d
 from . import params as _p
+from .units import UNITS as _UNITS
 
-#: unit name -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
-UNITS = {
-    "1": {},
-    "A": {"A": 1},
-    "rad/s": {"rad": 1, "s": -1},
-    "m/s": {"m": 1, "s": -1},
-    "m/s2": {"m": 1, "s": -2},
-    "m/rad": {"m": 1, "rad": -1},
-    "kg": {"kg": 1},
-    "s": {"s": 1},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-    "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1},
-    "N.s/m": {"kg": 1, "s": -1},
-    "(N.s/m)2": {"kg": 2, "s": -2},
-    "m2/s4": {"m": 2, "s": -4},
-    "m2/s2": {"m": 2, "s": -2},
-}
+#: unit name -> SI base-unit exponents (FMI BaseUnit attributes), the project's one table
+UNITS = _UNITS
 
 INPUT, OUTPUT, PARAMETER = "input", "output", "parameter"
 

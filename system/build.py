@@ -25,6 +25,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from feekf_fmu import params as detector_params
+from feekf_fmu.units import UNITS
 from system import plant
 from system.atomic import atomic_path
 
@@ -34,32 +35,9 @@ DIST = REPO / "dist"
 #: The FMI 3.0 builds go to this subfolder of dist/, under the same file names as FMI 2.0.
 FMI3_SUBDIR = "fmi3"
 
-#: SI base-unit exponents of the units the FMUs use (FMI 2.0 UnitDefinitions).
-SI_UNITS: dict[str, dict[str, int]] = {
-    "1": {},
-    "s": {"s": 1},
-    "m": {"m": 1},
-    "kg": {"kg": 1},
-    "A": {"A": 1},
-    "rad": {"rad": 1},
-    "Hz": {"s": -1},
-    "m/s": {"m": 1, "s": -1},
-    "m/s2": {"m": 1, "s": -2},
-    "rad/s": {"rad": 1, "s": -1},
-    "rad/s2": {"rad": 1, "s": -2},
-    "N": {"kg": 1, "m": 1, "s": -2},
-    "N/m": {"kg": 1, "s": -2},
-    "N.s/m": {"kg": 1, "s": -1},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-    "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1},
-    "kg.m2": {"kg": 1, "m": 2},
-    "m/rad": {"m": 1, "rad": -1},
-    "A.s/rad": {"A": 1, "s": 1, "rad": -1},
-    "A/rad": {"A": 1, "rad": -1},
-    "(N.s/m)2": {"kg": 2, "s": -2},
-    "m2/s4": {"m": 2, "s": -4},
-    "m2/s2": {"m": 2, "s": -2},
-}
+#: SI base-unit exponents of the units the FMUs use (FMI UnitDefinitions): one table, in
+#: feekf_fmu (the detector FMU carries that package).
+SI_UNITS = UNITS
 
 
 class BuildError(RuntimeError):

@@ -66,3 +66,12 @@ def test_the_plants_enumerations_reach_its_c_source_generated():
     assert not re.search(r"\b(obstacle|fault_kind)\s*[=!]=\s*\d", source)
     assert not re.search(r"\bcase\s+\d", source)
     assert scenario.IMPACTS == plant.OBSTACLES
+
+
+def test_every_unit_of_every_fmu_variable_is_in_the_one_unit_table():
+    from feekf_fmu.units import UNITS
+
+    used = {v.unit for v in (*plant.PARAMETERS, *plant.INPUTS, *plant.OUTPUTS) if v.unit}
+    used |= {row[3] for row in variables.VARIABLES if row[3]}
+    assert used <= set(UNITS), sorted(used - set(UNITS))
+    assert variables.UNITS is UNITS
