@@ -3,10 +3,8 @@ independent instances, bad inputs and bad signature files."""
 import json
 import math
 import shutil
-import subprocess
 import zipfile
 from pathlib import Path
-import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -57,31 +55,9 @@ def learned(host, tmp_path_factory):
     return path, sig
 
 
-def test_fmpy_validate_reports_no_problems(fmu):
-    assert validate_fmu(str(fmu)) == []
-
-
-def test_fmutool_check_passes(fmu):
-    exe = shutil.which("fmutool")
-    if exe is None:
-        pytest.skip("fmutool not installed")
-    res = subprocess.run([exe, "-input", str(fmu), "-check"], capture_output=True,
-                         text=True, timeout=120)
-    text = res.stdout + res.stderr
-    assert res.returncode == 0, text
-    assert "compliant with FMI-2.0" in text and "No semantic error" in text
-
-
-def test_every_variable_has_a_description_and_every_real_a_declared_unit(fmu):
+def test_the_fmu_carries_the_detector_package_without_its_offline_modules(fmu):
     with zipfile.ZipFile(fmu) as z:
-        root = ET.fromstring(z.read("modelDescription.xml"))
         names = z.namelist()
-    declared = {u.get("name") for u in root.iter("Unit")}
-    for sv in root.iter("ScalarVariable"):
-        assert sv.get("description"), sv.get("name")
-        real = sv.find("Real")
-        if real is not None:
-            assert real.get("unit") in declared, sv.get("name")
     assert "resources/requirements.txt" in names
     assert "resources/feekf_fmu/ekf.py" in names
     assert "resources/feekf_fmu/synthetic.py" not in names

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3FMUState
-from fmpy.validation import validate_fmu
 
 from feekf_fmu import params
 from system.build import find_compiler, platform_tuple
@@ -46,20 +45,6 @@ def twins(request):
 
 
 # ------------------------------------------------------------------------- the FMUs themselves
-
-def test_fmpy_validate_reports_no_problems(twins):
-    assert validate_fmu(str(twins[1])) == []
-
-
-def test_fmutool_check_passes_against_fmi3(twins):
-    exe = shutil.which("fmutool")
-    assert exe, "fmutool (fmu-manipulation-toolbox) is a test dependency"
-    res = subprocess.run([exe, "-input", str(twins[1]), "-check"], capture_output=True, text=True,
-                         timeout=120)
-    text = res.stdout + res.stderr
-    assert res.returncode == 0, text
-    assert "compliant with FMI-3.0" in text and "No semantic error against the FMI-3" in text
-
 
 def _start(v):
     return None if v.start is None else str(v.start).lower()

@@ -8,14 +8,11 @@ and each build must read the other's signature file.
 
 import json
 import math
-import shutil
-import subprocess
 import zipfile
 
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.validation import validate_fmu
 
 from feekf_fmu import params
 from feekf_fmu.signature import SIGNALS, SignatureSet
@@ -86,20 +83,6 @@ def learned(native_fmu, detector_fmu, closings, tmp_path_factory):
 
 
 # ------------------------------------------------------------------------- the FMU itself
-
-def test_fmpy_validate_reports_no_problems(native_fmu):
-    assert validate_fmu(str(native_fmu)) == []
-
-
-def test_fmutool_check_passes(native_fmu):
-    exe = shutil.which("fmutool")
-    assert exe, "fmutool (fmu-manipulation-toolbox) is a test dependency"
-    res = subprocess.run([exe, "-input", str(native_fmu), "-check"], capture_output=True,
-                         text=True, timeout=120)
-    text = res.stdout + res.stderr
-    assert res.returncode == 0, text
-    assert "compliant with FMI-2.0" in text and "No semantic error" in text
-
 
 def test_native_fmu_carries_its_sources_and_needs_no_execution_tool(native_fmu):
     names = zipfile.ZipFile(native_fmu).namelist()

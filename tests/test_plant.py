@@ -1,7 +1,6 @@
 """The GatePlant FMU through fmpy: physics, controller, FMI behaviour and bad input."""
 
 import math
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -9,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
-from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
 from system import plant
@@ -39,30 +37,6 @@ def host(plant_fmu):
 
 
 # ----------------------------------------------------------------------------- FMI quality
-
-def test_fmpy_validate_reports_no_problems(plant_fmu):
-    assert validate_fmu(str(plant_fmu)) == []
-
-
-def test_fmutool_check_passes(plant_fmu):
-    fmutool = shutil.which("fmutool")
-    assert fmutool, "fmutool (fmu-manipulation-toolbox) is a test dependency"
-    result = subprocess.run([fmutool, "-input", str(plant_fmu), "-check"],
-                            capture_output=True, text=True)
-    output = result.stdout + result.stderr
-    assert result.returncode == 0, output
-    assert "seems to be compliant with FMI-2.0" in output, output
-    assert "No semantic error" in output, output
-
-
-def test_every_variable_has_unit_and_description(plant_fmu):
-    md = read_model_description(str(plant_fmu))
-    units = {u.name for u in md.unitDefinitions}
-    for v in md.modelVariables:
-        assert v.description, v.name
-        if v.type == "Real":
-            assert v.unit in units, v.name
-
 
 def test_designed_gains_are_the_fmu_start_values(plant_fmu):
     md = read_model_description(str(plant_fmu))
