@@ -24,7 +24,7 @@ from pathlib import Path
 MODEL_NAME = "FeekfDetector"
 PACKAGE_DIR = Path(__file__).resolve().parent
 #: modules left out of the FMU (offline tools that need numpy / build tools)
-EXCLUDED = {"synthetic.py", "build.py"}
+EXCLUDED = {"synthetic.py", "build.py", "shim.py"}
 REQUIREMENTS = "# FeekfDetector runs on the Python standard library plus pythonfmu's\n" \
                "# runtime (bundled in resources/pythonfmu).\npythonfmu>=0.7,<0.8\n"
 
@@ -46,6 +46,8 @@ def build_detector_fmu(dist_dir: Path) -> Path:
         Path of the FMU.
     """
     from pythonfmu.builder import FmuBuilder
+
+    from feekf_fmu.shim import install_shim
 
     dist_dir = Path(dist_dir).resolve()
     dist_dir.mkdir(parents=True, exist_ok=True)
@@ -79,6 +81,8 @@ def build_detector_fmu(dist_dir: Path) -> Path:
             sys.path[:] = saved_path
             sys.modules.pop(MODEL_NAME, None)
             sys.modules.update(saved_mods)
+        # the binary becomes the shim that loads libpython itself (feekf_fmu/shim.py)
+        install_shim(Path(built))
         fd, tmp_target = tempfile.mkstemp(prefix=f".{MODEL_NAME}_", suffix=".fmu",
                                           dir=dist_dir)
         os.close(fd)

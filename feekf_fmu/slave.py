@@ -10,6 +10,7 @@ package, so the slave imports the package from the FMU's resources.
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -36,16 +37,39 @@ _DETECT_CACHE: dict = {}
 _DETECT_CACHE_SIZE = 4
 
 
-def _balance_pythonfmu_release(*objects):
-    try:
-        import ctypes
-        incref = ctypes.pythonapi.Py_IncRef
-        incref.argtypes = [ctypes.py_object]
-        incref.restype = None
-        for obj in objects:
-            incref(obj)
-    except Exception:            # pragma: no cover - no ctypes: at worst a crash later
-        pass
+class _Refused(Exception):
+    """A call refused after its Error message was logged (see _guarded)."""
+
+
+def _guarded(default):
+    """Decorates a method pythonfmu calls: no exception escapes it.
+
+    pythonfmu 0.7 turns an exception escaping a slave method into fmi2Fatal and releases the
+    instance's Python objects, once then and once more in fmi2FreeInstance. The FMU's binary
+    (fmu_src/PythonShim) returns fmi2Error for a call during which the slave logged an Error, so
+    a refused or failed call logs its message and returns ``default(*args)`` instead: the host
+    gets fmi2Error and the instance stays usable (fmi2Reset, get, free), as in the native build.
+    """
+    def wrap(method):
+        @functools.wraps(method)
+        def guarded(self, *args):
+            try:
+                return method(self, *args)
+            except _Refused:
+                return default(*args)
+            except Exception as e:  # a bug or a bad value: Error with the exception named
+                self.log(f"{method.__name__} failed: {e!r}", Fmi2Status.error)
+                return default(*args)
+        return guarded
+    return wrap
+
+
+def _none(*args):
+    return None
+
+
+def _false(*args):
+    return False
 
 
 class FeekfDetector(Fmi2Slave):
@@ -112,15 +136,21 @@ class FeekfDetector(Fmi2Slave):
 
     # -- life cycle ---------------------------------------------------------------
     def _fail(self, message: str):
-        """Log an error and raise: pythonfmu turns the exception into fmi2Fatal.
-
-        pythonfmu 0.7 releases its references to the instance, its log queue and the
-        class once in its exception handler and once more in fmi2FreeInstance; one
-        extra reference on each keeps the double release balanced (no crash).
-        """
+        """Log an Error and abandon the call: the host gets fmi2Error (see _guarded)."""
         self.log(message, Fmi2Status.error)
-        _balance_pythonfmu_release(self, self.log_queue, type(self))
-        raise RuntimeError(message)
+        raise _Refused(message)
+
+    # pythonfmu's accessors raise on a wrong type or an unknown reference (the binary checks
+    # those first); guarded all the same, returning placeholders of the right length.
+    get_real = _guarded(lambda vrs: [0.0] * len(vrs))(Fmi2Slave.get_real)
+    get_integer = _guarded(lambda vrs: [0] * len(vrs))(Fmi2Slave.get_integer)
+    get_boolean = _guarded(lambda vrs: [False] * len(vrs))(Fmi2Slave.get_boolean)
+    get_string = _guarded(lambda vrs: [""] * len(vrs))(Fmi2Slave.get_string)
+    set_real = _guarded(_none)(Fmi2Slave.set_real)
+    set_integer = _guarded(_none)(Fmi2Slave.set_integer)
+    set_boolean = _guarded(_none)(Fmi2Slave.set_boolean)
+    set_string = _guarded(_none)(Fmi2Slave.set_string)
+    enter_initialization_mode = _guarded(_none)(Fmi2Slave.enter_initialization_mode)
 
     def _signature_path(self) -> str:
         path = str(self.signature_file)
@@ -128,9 +158,11 @@ class FeekfDetector(Fmi2Slave):
             self._fail("parameter signature_file is empty")
         return os.path.abspath(path)
 
+    @_guarded(_none)
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._t0 = float(start_time)    # detection times are start_time + k * Ts
 
+    @_guarded(_none)
     def exit_initialization_mode(self):
         if self.mode not in (_p.MODE_LEARN, _p.MODE_DETECT, _p.MODE_DETECT_AND_UPDATE):
             self._fail(f"parameter mode={self.mode} is not 0 (learn), 1 (detect) or "
@@ -209,10 +241,18 @@ class FeekfDetector(Fmi2Slave):
             return None
         return target - det.k
 
+    @_guarded(_false)
     def do_step(self, current_time, step_size):
         det = self._det
         if det is None:
             self.log("doStep before initialisation", Fmi2Status.error)
+            return False
+        # As fmu_src/common: the step must start at the FMU's time (a host that adds up its
+        # time drifts by far less than the tolerance)
+        t_now = self._t0 + det.k * det.Ts
+        if not abs(current_time - t_now) <= _p.TIME_RTOL * max(1.0, abs(t_now)):
+            self.log(f"fmi2DoStep: communication point {current_time:.12g} differs from the "
+                     f"FMU's time {t_now:.12g}", Fmi2Status.error)
             return False
         n = self._samples_in_step(current_time, step_size)
         if n is None:
@@ -259,6 +299,7 @@ class FeekfDetector(Fmi2Slave):
             setattr(self, attr, getattr(det, attr))
         self._copy_thresholds()
 
+    @_guarded(_none)
     def terminate(self):
         det = self._det
         if det is None or self._terminated or self.mode == _p.MODE_DETECT:
@@ -281,6 +322,7 @@ class FeekfDetector(Fmi2Slave):
                  Fmi2Status.ok)
 
     # -- FMU state: every variable plus the detector's whole internal state --------
+    @_guarded(_none)
     def _get_fmu_state(self):
         state = {"vars": {name: getattr(self, name) for name, *_ in VARIABLES},
                  "warned_step": self._warned_step, "t0": self._t0}
@@ -288,7 +330,20 @@ class FeekfDetector(Fmi2Slave):
             state["det"] = self._det.get_state()
         return state
 
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes):
+        # Called on the class, which cannot log: bytes that do not decode become a state that
+        # _set_fmu_state refuses with a message.
+        try:
+            return Fmi2Slave._fmu_state_from_bytes(state)
+        except Exception as e:
+            return {"invalid": repr(e)}
+
+    @_guarded(_none)
     def _set_fmu_state(self, state):
+        if not isinstance(state, dict) or "invalid" in state or "vars" not in state:
+            self._fail(f"fmi2SetFMUstate: not a state of this FMU "
+                       f"({state.get('invalid', '') if isinstance(state, dict) else type(state)})")
         for name, value in state["vars"].items():
             setattr(self, name, value)
         self._warned_step = state["warned_step"]
