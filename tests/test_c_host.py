@@ -1,6 +1,6 @@
-"""tools/fmi2_host.c, a minimal C FMI host, compiled here with the system compiler: the native
-detector runs in it with an empty environment (env -i) and gives fmpy's outputs; so does the
-plant; and what the pythonfmu build needs in such a host is recorded as observed."""
+"""tools/fmi2_host.c, a minimal C FMI host, compiled here with the system compiler: both detector
+builds run in it with an empty environment (env -i) and give fmpy's outputs (the Python build's
+binary is the shim of fmu_src/PythonShim, which loads libpython itself); so does the plant."""
 
 import subprocess
 import sys
@@ -174,32 +174,94 @@ def test_plant_runs_in_the_c_host_like_in_fmpy(host_exe, plant_fmu, unzipped, tm
     assert rows[:, header.index("F_contact")].max() > 0  # the obstacle was reached
 
 
-def test_pythonfmu_build_needs_libpython_in_a_plain_c_host(host_exe, detector_fmu, unzipped,
-                                                           traces, tmp_path):
-    """What the pythonfmu build needs in a host that is not a Python process, as observed.
+def _python_build_version():
+    return f"{sys.version_info.major}.{sys.version_info.minor}"
 
-    Without libpython in the process the binary does not even load (it leaves the Python C API
-    symbols to the host). With libpython preloaded it runs; the probe records the exit status
-    but asserts only what is deterministic: the rows printed (and flushed) before fmi2Terminate.
-    """
+
+@pytest.mark.parametrize("mode", ["learn", "detect"])
+def test_python_build_runs_in_the_c_host_with_an_empty_environment_like_native_and_fmpy(
+        mode, host_exe, detector_fmu, native_fmu, unzipped, traces, small_signature, tmp_path):
+    """No LD_PRELOAD, PYTHONHOME or PYTHONPATH: the FMU's shim finds libpython itself."""
+    trace = traces[0] if mode == "learn" else traces[3]
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], trace)
+    if mode == "learn":
+        params_of = {b: {"mode": 0, "signature_file": tmp_path / f"{b}.json"}
+                     for b in ("py_host", "native_host", "py_fmpy")}
+    else:
+        params_of = {b: {"mode": 1, "n_min": 3, "signature_file": small_signature}
+                     for b in ("py_host", "native_host", "py_fmpy")}
+    rows = {}
+    for build, fmu in (("py_host", detector_fmu), ("native_host", native_fmu)):
+        res = run_host(host_exe, unzipped(fmu), inputs, list(params_of[build].items()),
+                       DETECTOR_OUTPUTS, env={}, timeout=300)
+        assert res.returncode == 0, res.stderr
+        header, rows[build] = parse_csv(res.stdout)
+        assert len(rows[build]) == len(trace) + 1
+    out, final, reals = fmpy_detector_rows(
+        detector_fmu, trace, **{k: str(v) if k == "signature_file" else v
+                                for k, v in params_of["py_fmpy"].items()})
+    for name in reals:
+        column = header.index(name)
+        # the same Python code in two hosts: equal to the bit
+        np.testing.assert_array_equal(rows["py_host"][1:, column], out[name], err_msg=name)
+        # the two builds: as tests/test_native_detector.py
+        np.testing.assert_allclose(rows["py_host"][:, column], rows["native_host"][:, column],
+                                   rtol=1e-9, atol=0, err_msg=name)
+    flags = [header.index(n) for n in DETECTOR_OUTPUTS if n.startswith(("impact", "t_detect"))]
+    np.testing.assert_array_equal(rows["py_host"][:, flags], rows["native_host"][:, flags])
+    if mode == "learn":
+        assert (tmp_path / "py_host.json").read_text() == (tmp_path / "py_fmpy.json").read_text()
+    else:
+        last = dict(zip(header, rows["py_host"][-1]))
+        assert last["impact_feekf"] == 1 and last["t_detect_feekf"] == final["t_detect_feekf"] > 0
+
+
+def test_python_build_without_libpython_returns_null_from_instantiate_with_what_was_searched(
+        host_exe, detector_fmu, unzipped, traces, tmp_path):
     folder = unzipped(detector_fmu)
-    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:2000])
-    sig = tmp_path / "py.json"
-    sets = [("mode", 0), ("signature_file", sig)]
-    bare = run_host(host_exe, folder, inputs, sets, ["c_hat"], env={})
-    assert bare.returncode == 1
-    assert "undefined symbol: _Py" in bare.stderr
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:10])
+    missing = tmp_path / "nowhere" / "libpython.so"
+    res = run_host(host_exe, folder, inputs, env={"FEEKF_LIBPYTHON": missing})
+    assert res.returncode == 1, res.stderr  # a clean exit of the host, not a signal
+    assert (f"fmi2Instantiate: no libpython{_python_build_version()} found; searched: "
+            f"{missing} ($FEEKF_LIBPYTHON)") in res.stderr
+    assert "fmi2_host: fmi2Instantiate failed" in res.stderr
+    # a library that is not libpython: refused by its version, not loaded as one
+    libc = next(Path(p) for p in ("/lib/x86_64-linux-gnu/libc.so.6", "/usr/lib/libc.so.6",
+                                  "/lib64/libc.so.6") if Path(p).exists())
+    res = run_host(host_exe, folder, inputs, env={"FEEKF_LIBPYTHON": libc})
+    assert res.returncode == 1 and f"not {_python_build_version()}" in res.stderr, res.stderr
 
-    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
-    if not libpython.exists():
-        pytest.skip(f"this Python has no shared libpython ({libpython})")
-    env = {"LD_PRELOAD": str(libpython), "PYTHONHOME": sys.base_prefix}
-    preloaded = run_host(host_exe, folder, inputs, sets, ["c_hat"], env=env, timeout=120)
-    print(f"pythonfmu build in the C host with LD_PRELOAD={libpython}: exit status "
-          f"{preloaded.returncode}")
-    _, rows = parse_csv(preloaded.stdout)
-    assert len(rows) == 2001
+
+def test_python_build_refuses_a_bad_signature_file_with_fmi2error_in_the_c_host(
+        host_exe, detector_fmu, unzipped, traces, tmp_path):
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:10])
+    missing = tmp_path / "missing.json"
+    res = run_host(host_exe, unzipped(detector_fmu), inputs,
+                   [("mode", 1), ("signature_file", missing)], env={})
+    assert res.returncode == 1
+    assert f"signature file '{missing}' does not exist" in res.stderr
+    assert "fmi2ExitInitializationMode failed (status 3)" in res.stderr  # Error, not Fatal
+
+
+def test_python_build_runs_on_another_python_of_its_minor_version(host_exe, detector_fmu,
+                                                                   unzipped, traces, tmp_path):
+    """The FMU needs a CPython of its minor version, not the one it was built with: here the
+    distribution's, if this machine has one besides the build's (a pyenv or venv build)."""
+    version = _python_build_version()
+    built_with = Path(sysconfig.get_config_var("LIBDIR") or "/").resolve()
+    others = [p for p in (Path(f"/usr/lib/x86_64-linux-gnu/libpython{version}.so.1.0"),
+                          Path(f"/usr/lib64/libpython{version}.so.1.0"))
+              if p.exists() and p.resolve().parent != built_with]
+    if not others:
+        pytest.skip(f"no second libpython{version} on this machine")
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:2000])
+    sets = [("mode", 0), ("signature_file", tmp_path / "other.json")]
+    res = run_host(host_exe, unzipped(detector_fmu), inputs, sets, ["c_hat"],
+                   env={"FEEKF_LIBPYTHON": others[0]}, timeout=120)
+    assert res.returncode == 0, res.stderr
+    _, rows = parse_csv(res.stdout)
     with DetectorHost(detector_fmu, "py") as host:
         out = host.run_closing(*traces[0][:2000].T.tolist(), record=["c_hat"], mode=0,
-                               signature_file=str(tmp_path / "py_fmpy.json"))
+                               signature_file=str(tmp_path / "fmpy.json"))
     np.testing.assert_array_equal(rows[1:, 1], out["c_hat"])
