@@ -1,4 +1,4 @@
-"""Ecos (PyPI ``ecospy``) as a third FMI host: GatePlant and the native detector coupled in Ecos
+"""Ecos (PyPI ``ecospy``) as a third FMI host: GatePlant and each detector build coupled in Ecos
 give, sample for sample, what fmpy gives under the project's master (system.simulation).
 
 Ecos is a fixed-step Jacobi master that adds up its time in floating point (after 9 000 steps of
@@ -32,22 +32,26 @@ def ecospy():
     return load_ecospy()
 
 
-def test_plant_and_native_detector_in_ecos_equal_fmpy_sample_for_sample(ecospy, plant_fmu,
-                                                                         native_fmu, tmp_path):
+@pytest.mark.parametrize("build", ["native", "python"])
+def test_plant_and_detector_in_ecos_equal_fmpy_sample_for_sample(ecospy, plant_fmu, build,
+                                                                 request, tmp_path):
+    """Both detector builds: the Python one runs inside this process's interpreter, loaded by
+    Ecos's own FMI loader (its shim finds the Python C API already in the process)."""
+    detector = request.getfixturevalue("native_fmu" if build == "native" else "detector_fmu")
     detector_values = {"mode": params.MODE_LEARN, "signature_file": str(tmp_path / "sig.json")}
-    with GateSystem(plant_fmu, native_fmu) as system:
+    with GateSystem(plant_fmu, detector) as system:
         reference = system.run(SCENARIO, detector_values)
     n = len(reference) - 1
 
     ecospy.EcosLib.set_log_level("err")
     structure = ecospy.EcosSimulationStructure()
     structure.add_model("plant", str(plant_fmu))
-    structure.add_model("detector", str(native_fmu))
+    structure.add_model("detector", str(detector))
     for out, inp in PLANT_TO_DETECTOR.items():
         structure.make_real_connection(f"plant::{out}", f"detector::{inp}")
     structure.add_parameter_set("run", {
         **_typed(plant_fmu, "plant", SCENARIO.plant_start_values()),
-        **_typed(native_fmu, "detector", {**SCENARIO.detector, **detector_values})})
+        **_typed(detector, "detector", {**SCENARIO.detector, **detector_values})})
     sim = ecospy.EcosSimulation(structure=structure, step_size=H)
     try:
         assert sim.init(parameter_set="run"), ecospy.EcosLib.get_last_error()

@@ -94,9 +94,10 @@ def target(request) -> Target:
     if request.param == "plant":
         return Target("GatePlant", request.getfixturevalue("plant_fmu"), strict=True)
     if request.param == "detector":
-        # pythonfmu's C++ wrapper dereferences the arrays it is given: NULL is not fuzzed there.
+        # Held to the native build's rules: its binary (fmu_src/PythonShim) enforces the state
+        # machine and the argument checks, NULL arrays included, before pythonfmu's library.
         return Target("FeekfDetector (pythonfmu)", request.getfixturevalue("detector_fmu"),
-                      strict=False, null_pointers=False)
+                      strict=True)
     return Target("FeekfDetectorNative", request.getfixturevalue("native_fmu"), strict=True)
 
 
