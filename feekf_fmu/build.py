@@ -1,7 +1,7 @@
 """Build ``FeekfDetector.fmu`` (FMI 2.0 co-simulation) from the package sources.
 
-The FMU bundles, under ``resources/``: the slave script ``FeekfDetector.py`` (a copy of
-:mod:`feekf_fmu.slave`), the ``feekf_fmu`` package without its offline-only modules, the
+The FMU bundles, under ``resources/``: the slave script ``FeekfDetector.py`` (one import of
+:mod:`feekf_fmu.slave`, see ``SLAVE_SCRIPT``), the ``feekf_fmu`` package without its offline-only modules, the
 pythonfmu runtime (added by pythonfmu), and ``requirements.txt``.  The detector's hot
 path needs no third-party package; the host needs a Python 3 with pythonfmu's runtime
 library (pythonfmu FMUs always do: needsExecutionTool="true").
@@ -27,6 +27,26 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 EXCLUDED = {"synthetic.py", "build.py", "shim.py"}
 REQUIREMENTS = "# FeekfDetector runs on the Python standard library plus pythonfmu's\n" \
                "# runtime (bundled in resources/pythonfmu).\npythonfmu>=0.7,<0.8\n"
+
+#: resources/FeekfDetector.py, the script pythonfmu runs. pythonfmu 0.7's binary imports it once,
+#: then at every fmi2Instantiate compiles and executes it again (globals: the module's dict, locals:
+#: a new dict), takes the deepest Fmi2Slave subclass bound in the locals, and releases the module's
+#: dict once (a borrowed reference: one Py_DECREF too many per instantiate). With the whole slave
+#: here, a copy of slave.py as before, each cycle defined a new class and kept about 55 kB.
+#: Reduced to one import, the class is defined once per process, and one Py_IncRef of the globals
+#: per execution balances that Py_DECREF (without it the dict is freed after the first instances:
+#: "module has no attribute 'FeekfDetector'", or a crash).
+SLAVE_SCRIPT = '''"""FeekfDetector: the FMU's slave is feekf_fmu.slave.FeekfDetector (resources/feekf_fmu).
+
+pythonfmu executes this file at every fmi2Instantiate; feekf_fmu/build.py (SLAVE_SCRIPT) says
+why it is one import and one reference.
+"""
+import ctypes as _ctypes
+
+from feekf_fmu.slave import FeekfDetector  # noqa: F401
+
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
+'''
 
 
 def build_detector_fmu(dist_dir: Path) -> Path:
@@ -61,7 +81,7 @@ def build_detector_fmu(dist_dir: Path) -> Path:
             if f.name not in EXCLUDED:
                 shutil.copy2(f, pkg / f.name)
         script = stage / f"{MODEL_NAME}.py"
-        shutil.copy2(PACKAGE_DIR / "slave.py", script)
+        script.write_text(SLAVE_SCRIPT)
         req = stage / "requirements.txt"
         req.write_text(REQUIREMENTS)
         out = tmp / "out"
