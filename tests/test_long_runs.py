@@ -19,11 +19,10 @@ SCRIPT = REPO / "bench" / "long_runs.py"
 CYCLES = 200
 MAX_GROWTH_KB = 1024   # over 150 cycles after the warm-up: < 7 kB per cycle
 
-#: Measured leaks that are not ours to fix here (the detector's code is owned elsewhere).
-KNOWN_LEAKS = {
-    ("detector", "instance"): "pythonfmu 0.7: every fmi2Instantiate/fmi2FreeInstance cycle of "
-                              "FeekfDetector.fmu keeps about 40 kB (docs/reliability.md)",
-}
+#: Measured leaks that are not ours to fix here, as strict xfails (a fix shows up as XPASS).
+#: Empty: the pythonfmu build's instantiate/free cycle kept about 40 kB until its binary became
+#: the shim of fmu_src/PythonShim (docs/reliability.md, "Long runs").
+KNOWN_LEAKS: dict = {}
 
 
 def run(fmu: Path, kind: str) -> dict:

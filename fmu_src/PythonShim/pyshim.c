@@ -29,7 +29,11 @@
  *        instead of raising, feekf_fmu/slave.py); Errors are always passed to the host, other
  *        messages with debug logging on;
  *      - FMU states wrapped with the shim's state (and serialised with a checked header), so a
- *        bogus or foreign state is refused before pickle sees it.
+ *        bogus or foreign state is refused before pickle sees it;
+ *      - a pool of freed instances: fmi2FreeInstance resets the slave's instance (a new Python
+ *        object, the old one released) and keeps it; fmi2Instantiate with the same resources and
+ *        GUID reuses it. Each new pythonfmu instance keeps about 1.4 kB that nothing releases
+ *        (its class lookup; docs/reliability.md), a reset about 0.3 kB.
  */
 #define _GNU_SOURCE /* dladdr */
 #include <dlfcn.h>
@@ -50,6 +54,8 @@
 #define PATH_BYTES 4096
 #define MESSAGE_BYTES 8192
 #define INSTANCE_MAGIC 0x50595348u /* "PYSH" */
+#define POOLED_MAGIC 0x50595350u   /* "PYSP": freed by the host, kept for reuse */
+#define POOL_MAX 16                /* freed instances kept at most */
 #define STATE_MAGIC 0x50595354u    /* "PYST" */
 #define BLOB_MAGIC "PYSHIMv1"
 
@@ -89,6 +95,8 @@ typedef struct {
 
 static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
 static int loaded;         /* Python and the slave library are ready */
+static struct Shim *pool;  /* freed instances for reuse (load_lock) */
+static int pooled;
 static SlaveApi slave;
 static Var *table;
 static size_t n_table;
@@ -107,9 +115,13 @@ enum {
 #define CAN_GET (ST_INITIALIZATION | ST_STEP_COMPLETE | ST_TERMINATED | ST_ERROR)
 #define BEFORE_INIT_DONE (ST_INSTANTIATED | ST_INITIALIZATION)
 
-typedef struct {
+typedef struct Shim {
     unsigned magic;
+    struct Shim *next; /* in the pool */
     fmi2Component inner;
+    fmi2Type type;
+    char guid[256];
+    char resources[PATH_BYTES]; /* the fmuResourceLocation it was made with */
     fmi2CallbackFunctions host; /* the host's callbacks */
     fmi2CallbackFunctions mine; /* given to the slave: its messages come through relay() */
     char name[256];
@@ -159,9 +171,10 @@ static void shim_log(Shim *s, fmi2Status status, const char *fmt, ...) {
 }
 
 /* The slave's logger: record the worst status, pass the message on. */
-static void relay(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+static void relay(fmi2ComponentEnvironment env, fmi2String instance_name, fmi2Status status,
                   fmi2String category, fmi2String message, ...) {
     Shim *s = env;
+    (void)instance_name; /* the slave's copy: stale for a pooled instance */
     char text[MESSAGE_BYTES];
     va_list args;
     va_start(args, message);
@@ -170,7 +183,7 @@ static void relay(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status 
     if (!s || s->magic != INSTANCE_MAGIC) return;
     if (status > s->worst && status <= fmi2Fatal) s->worst = status;
     if (status >= fmi2Error || s->logging_on)
-        deliver(&s->host, instance ? instance : s->name, status, category ? category : "", text);
+        deliver(&s->host, s->name, status, category ? category : "", text); /* the name of now */
 }
 
 /* ------------------------------------------------------------------------- loading */
@@ -532,7 +545,26 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                         load_python(&cfg, why, sizeof why) &&
                         load_slave(resources, &cfg, why, sizeof why));
     loaded = ok;
+    Shim *reused = NULL;
+    for (Shim **p = &pool; ok && *p; p = &(*p)->next) {
+        if ((*p)->type == fmuType && !strcmp((*p)->resources, fmuResourceLocation) &&
+            !strcmp((*p)->guid, fmuGUID ? fmuGUID : "")) {
+            reused = *p;
+            *p = reused->next;
+            pooled--;
+            break;
+        }
+    }
     pthread_mutex_unlock(&load_lock);
+    if (reused) {
+        reused->magic = INSTANCE_MAGIC;
+        reused->next = NULL;
+        snprintf(reused->name, sizeof reused->name, "%s", name);
+        reused->host = *functions;
+        reused->logging_on = loggingOn != fmi2False;
+        reused->state = ST_INSTANTIATED;
+        return reused;
+    }
     if (!ok) {
         char text[sizeof why + 64];
         snprintf(text, sizeof text, "fmi2Instantiate: %s", why);
@@ -546,10 +578,17 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     s->magic = INSTANCE_MAGIC;
     snprintf(s->name, sizeof s->name, "%s", name);
+    snprintf(s->guid, sizeof s->guid, "%s", fmuGUID ? fmuGUID : "");
+    snprintf(s->resources, sizeof s->resources, "%s", fmuResourceLocation);
+    s->type = fmuType;
     s->host = *functions;
     s->mine = *functions;
     s->mine.logger = relay;
     s->mine.componentEnvironment = s;
+    /* The slave keeps these for its whole life, which a pooled instance spends beyond the
+     * host instance that made it: the C library's, not a host's that may be gone by then. */
+    s->mine.allocateMemory = calloc;
+    s->mine.freeMemory = free;
     s->logging_on = loggingOn != fmi2False;
     /* the slave always logs: the shim filters, so that Errors reach the host in any case */
     s->inner = slave.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &s->mine,
@@ -568,9 +607,28 @@ void fmi2FreeInstance(fmi2Component c) {
     if (!s) return;
     /* After fmi2Fatal pythonfmu has already released the instance's Python objects and would
      * release them again here: the instance is left to the process instead (no crash). */
-    if (s->state != ST_FATAL) slave.freeInstance(s->inner);
-    s->magic = 0;
-    free(s);
+    if (s->state == ST_FATAL) {
+        s->magic = 0;
+        return;
+    }
+    /* Kept for reuse after a reset (see the pool above); the reset's messages still reach
+     * this host, whose callbacks are valid until this call returns. */
+    s->worst = fmi2OK;
+    int keep = finish(s, slave.reset(s->inner)) <= fmi2Warning;
+    s->magic = POOLED_MAGIC;
+    pthread_mutex_lock(&load_lock);
+    if (keep && pooled < POOL_MAX) {
+        s->next = pool;
+        pool = s;
+        pooled++;
+        s = NULL;
+    }
+    pthread_mutex_unlock(&load_lock);
+    if (s) {
+        if (s->state != ST_FATAL) slave.freeInstance(s->inner);
+        s->magic = 0;
+        free(s);
+    }
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
