@@ -233,15 +233,19 @@ def test_python_build_without_libpython_returns_null_from_instantiate_with_what_
     assert res.returncode == 1 and f"not {_python_build_version()}" in res.stderr, res.stderr
 
 
-def test_python_build_refuses_a_bad_signature_file_with_fmi2error_in_the_c_host(
-        host_exe, detector_fmu, unzipped, traces, tmp_path):
+@pytest.mark.parametrize("bad", ["signature file", "parameter"])
+def test_python_build_refuses_bad_input_with_fmi2error_in_the_c_host(
+        bad, host_exe, detector_fmu, unzipped, traces, tmp_path):
+    """As the native build: fmi2Error (status 3, not 4: Fatal) with the FMU's message."""
     inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:10])
     missing = tmp_path / "missing.json"
-    res = run_host(host_exe, unzipped(detector_fmu), inputs,
-                   [("mode", 1), ("signature_file", missing)], env={})
+    sets = [("mode", 1 if bad == "signature file" else 7), ("signature_file", missing)]
+    res = run_host(host_exe, unzipped(detector_fmu), inputs, sets, env={})
     assert res.returncode == 1
-    assert f"signature file '{missing}' does not exist" in res.stderr
-    assert "fmi2ExitInitializationMode failed (status 3)" in res.stderr  # Error, not Fatal
+    assert (f"signature file '{missing}' does not exist" if bad == "signature file" else
+            "parameter mode=7 is not 0 (learn), 1 (detect) or 2") in res.stderr, res.stderr
+    assert "[Error]" in res.stderr and "[Fatal]" not in res.stderr
+    assert "fmi2ExitInitializationMode failed (status 3)" in res.stderr
 
 
 def test_python_build_runs_on_another_python_of_its_minor_version(host_exe, detector_fmu,
