@@ -15,13 +15,13 @@ and classifies every call:
 * ``either``: depends on the values (e.g. initialising after parameters were set to 1e300 or
   NaN, a step size the model may refuse): any status.
 
-Every status of Discard or worse must come with a logged message. The C FMUs (GatePlant, and the
-native detector once it exists) are held to all of this, and fmi2Fatal is a failure for them.
-The pythonfmu detector is held to the same rules except for illegal calls: pythonfmu 0.7 has no
-state machine and turns Python exceptions into fmi2Fatal, so there an illegal call may return OK
-or Fatal, and a process that got fmi2Fatal may crash at exit (pythonfmu's double release); those
-deviations are counted, printed and documented in docs/reliability.md. Any other crash or hang
-fails the test, for every FMU.
+Every status of Discard or worse must come with a logged message. Every FMU is held to all of
+this, and fmi2Fatal is a failure: GatePlant, the native detector, and the pythonfmu detector,
+whose binary (fmu_src/PythonShim) keeps the state machine and the argument checks in front of
+pythonfmu 0.7 (which has none, and turned Python exceptions into fmi2Fatal: the deviations that
+counted, docs/reliability.md). The lenient mode (``strict=False``: illegal calls answered OK or
+Fatal, and a crash at exit after fmi2Fatal, are counted instead of failing) is kept for an FMU
+built without the shim. Any other crash or hang fails the test, for every FMU.
 
 CI budget: ``FEEKF_FUZZ_EXAMPLES`` batches per FMU (default 20, 8 sequences each; about 10 s per
 FMU). Longer run::
