@@ -10,6 +10,7 @@ and forwards every fmi2 call to pythonfmu's library, moved to ``resources/pyshim
 * ``libpython``: the shared libpython this build's Python uses (``sysconfig``), the shim's second
   choice after ``$FEEKF_LIBPYTHON``; edit it for a target machine whose Python is elsewhere;
 * ``slave_library``: pythonfmu's library, relative to ``resources/``;
+* ``guid``: the model description's, checked by fmi2Instantiate (pythonfmu checks none);
 * one ``variable`` line per model variable (value reference, type, causality, variability),
   read from the FMU's own modelDescription.xml: the shim's argument checks.
 
@@ -68,7 +69,8 @@ def shim_config(model_description: bytes, slave_library: str) -> str:
     lines = ["# written by feekf_fmu/shim.py: read by the FMU's binary (fmu_src/PythonShim)",
              f"python_version={sys.version_info.major}.{sys.version_info.minor}",
              f"libpython={build_libpython()}",
-             f"slave_library={slave_library}"]
+             f"slave_library={slave_library}",
+             f"guid={root.get('guid')}"]
     for sv in root.iter("ScalarVariable"):
         typ = next(child.tag for child in sv if child.tag in
                    ("Real", "Integer", "Boolean", "String", "Enumeration"))

@@ -269,3 +269,19 @@ def test_python_build_runs_on_another_python_of_its_minor_version(host_exe, dete
         out = host.run_closing(*traces[0][:2000].T.tolist(), record=["c_hat"], mode=0,
                                signature_file=str(tmp_path / "fmpy.json"))
     np.testing.assert_array_equal(rows[1:, 1], out["c_hat"])
+
+
+def test_python_build_refuses_a_wrong_guid_with_a_null_instance(host_exe, detector_fmu, unzipped,
+                                                               traces, tmp_path):
+    """As the native build (pythonfmu alone checks no GUID): the host's model description says
+    another GUID than the FMU's."""
+    import re
+    import shutil
+    folder = shutil.copytree(unzipped(detector_fmu), tmp_path / "fmu")
+    md = folder / "modelDescription.xml"
+    md.write_text(re.sub(r'guid="[^"]*"', 'guid="{00000000-0000-0000-0000-000000000000}"',
+                         md.read_text(), count=1))
+    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:10])
+    res = run_host(host_exe, folder, inputs, env={})
+    assert res.returncode == 1
+    assert "fmi2Instantiate: GUID {00000000-0000-0000-0000-000000000000} does not match" in res.stderr

@@ -100,6 +100,7 @@ static int pooled;
 static SlaveApi slave;
 static Var *table;
 static size_t n_table;
+static char model_guid[256]; /* the modelDescription's, from pyshim.txt; pythonfmu checks none */
 
 /* ------------------------------------------------------------------------ instances */
 
@@ -243,6 +244,7 @@ static int read_config(const char *resources, Config *cfg, char *why, size_t why
         if (!strcmp(key, "python_version")) snprintf(cfg->version, sizeof cfg->version, "%s", value);
         else if (!strcmp(key, "libpython")) snprintf(cfg->libpython, sizeof cfg->libpython, "%s", value);
         else if (!strcmp(key, "slave_library")) snprintf(cfg->slave, sizeof cfg->slave, "%s", value);
+        else if (!strcmp(key, "guid")) snprintf(model_guid, sizeof model_guid, "%s", value);
         else if (!strcmp(key, "variable")) {
             /* variable=<vr> <Real|Integer|Boolean|String> <causality> <variability> */
             char type[16], causality[32], variability[32];
@@ -545,6 +547,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                         load_python(&cfg, why, sizeof why) &&
                         load_slave(resources, &cfg, why, sizeof why));
     loaded = ok;
+    if (ok && model_guid[0] && (!fmuGUID || strcmp(fmuGUID, model_guid))) {
+        snprintf(why, sizeof why, "GUID %s does not match this FMU's %s",
+                 fmuGUID ? fmuGUID : "(NULL)", model_guid);
+        pthread_mutex_unlock(&load_lock);
+        char text[sizeof why + 64];
+        snprintf(text, sizeof text, "fmi2Instantiate: %s", why);
+        deliver(functions, name, fmi2Error, "logStatusError", text);
+        return NULL;
+    }
     Shim *reused = NULL;
     for (Shim **p = &pool; ok && *p; p = &(*p)->next) {
         if ((*p)->type == fmuType && !strcmp((*p)->resources, fmuResourceLocation) &&
