@@ -5,8 +5,9 @@ read (learn mode: if present); every doStep processes the inputs sampled at the 
 start; at fmi2Terminate an impact-free, fault-free closing is merged into the signature
 and the file is written atomically (learn and detect-and-update modes).
 
-The build copies this file as ``resources/FeekfDetector.py`` next to the ``feekf_fmu``
-package, so the slave imports the package from the FMU's resources.
+The FMU bundles the ``feekf_fmu`` package in its resources; its slave script
+``resources/FeekfDetector.py`` imports this class from there (``SLAVE_SCRIPT`` in
+``feekf_fmu/build.py``).
 """
 from __future__ import annotations
 
