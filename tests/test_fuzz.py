@@ -15,16 +15,16 @@ and classifies every call:
 * ``either``: depends on the values (e.g. initialising after parameters were set to 1e300 or
   NaN, a step size the model may refuse): any status.
 
-Every status of Discard or worse must come with a logged message. The C FMUs (GatePlant and the
-native detector, in their FMI 2.0 and FMI 3.0 builds) are held to all of this, and Fatal is a
-failure for them. The FMI 3 builds run the same sequences with the fmi3 functions; FMI 3 has no
-fmi2SetupExperiment, so there ``setup`` is the host choosing the start time that the next
-``enter`` (fmi3EnterInitializationMode) passes, and the oracle judges ``enter`` by it.
-The pythonfmu detector is held to the same rules except for illegal calls: pythonfmu 0.7 has no
-state machine and turns Python exceptions into fmi2Fatal, so there an illegal call may return OK
-or Fatal, and a process that got fmi2Fatal may crash at exit (pythonfmu's double release); those
-deviations are counted, printed and documented in docs/reliability.md. Any other crash or hang
-fails the test, for every FMU.
+Every status of Discard or worse must come with a logged message. Every FMU is held to all of
+this, and Fatal is a failure: GatePlant and the native detector, in their FMI 2.0 and FMI 3.0
+builds, and the pythonfmu detector, whose binary (fmu_src/PythonShim) keeps the state machine and
+the argument checks in front of pythonfmu 0.7 (which has none, and turned Python exceptions into
+fmi2Fatal: the deviations that counted, docs/reliability.md). The FMI 3 builds run the same
+sequences with the fmi3 functions; FMI 3 has no fmi2SetupExperiment, so there ``setup`` is the
+host choosing the start time that the next ``enter`` (fmi3EnterInitializationMode) passes, and
+the oracle judges ``enter`` by it. The lenient mode (``strict=False``: illegal calls answered OK
+or Fatal, and a crash at exit after fmi2Fatal, are counted instead of failing) is kept for an FMU
+built without the shim. Any other crash or hang fails the test, for every FMU.
 
 CI budget: ``FEEKF_FUZZ_EXAMPLES`` batches per FMU (default 20, 8 sequences each; about 10 s per
 FMU). Longer run::
@@ -108,9 +108,10 @@ def target(request) -> Target:
         return Target("FeekfDetectorNative (FMI 3.0)", request.getfixturevalue("native_fmu3"),
                       strict=True)
     if request.param == "detector":
-        # pythonfmu's C++ wrapper dereferences the arrays it is given: NULL is not fuzzed there.
+        # Held to the native build's rules: its binary (fmu_src/PythonShim) enforces the state
+        # machine and the argument checks, NULL arrays included, before pythonfmu's library.
         return Target("FeekfDetector (pythonfmu)", request.getfixturevalue("detector_fmu"),
-                      strict=False, null_pointers=False)
+                      strict=True)
     return Target("FeekfDetectorNative", request.getfixturevalue("native_fmu"), strict=True)
 
 
