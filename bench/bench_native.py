@@ -38,7 +38,7 @@ REPEATS = 5
 
 
 def compile_host(folder: Path) -> Path:
-    from system.build import find_compiler
+    from system.codegen import find_compiler
 
     exe = folder / "fmi_host"
     subprocess.run([find_compiler(), "-std=c99", "-O2", "-I", str(REPO / "fmu_src" / "include"),

@@ -48,7 +48,7 @@ def build_libpython() -> str:
 
 
 def _compiler() -> str:
-    from system.build import find_compiler  # one definition of the compiler search
+    from system.codegen import find_compiler  # one definition of the compiler search
     return find_compiler()
 
 

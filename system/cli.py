@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from feekf_fmu.params import Mode
+from system import ssp  # noqa: F401 - registers the SSP's builder
 from system.build import DIST, BuildError, build_all
 from system.controller import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError

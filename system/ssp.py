@@ -42,6 +42,7 @@ from xml.etree import ElementTree as ET
 
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
+from system.build import BUILDERS, DIST, build_detector_native, build_plant
 from system.plant import DEFAULTS
 from system.scenario import DETECTORS, Scenario
 
@@ -167,8 +168,6 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
     stop_on : {"feekf", "motor", "inertial"} or None
         Which flag is connected to the plant's stop input; None leaves the loop open.
     """
-    from system.build import build_detector_native, build_plant
-
     dist = Path(dist)
     plant_fmu = Path(plant_fmu) if plant_fmu else dist / "GatePlant.fmu"
     detector_fmu = Path(detector_fmu) if detector_fmu else dist / "FeekfDetectorNative.fmu"
@@ -191,6 +190,14 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
 
 
 # -------------------------------------------------------------------------------- runners
+
+
+def build_system_ssp(dist: Path = DIST) -> Path:
+    """Builds ``dist/GateSystem.ssp`` (plant + native detector), building missing FMUs first."""
+    return build_ssp(dist)
+
+
+BUILDERS["ssp"] = build_system_ssp  # python build_fmu.py and feekf build run it
 
 def load_ecospy():
     """Imports ecospy (the Ecos engine), first loading the ``libtbb.so.12`` its library needs.
