@@ -54,7 +54,7 @@ def main(argv=None):
         for j in range(params.N_MIN):
             host.run_closing(*learn.closing(j), mode=params.MODE_LEARN,
                              signature_file=sig_file)
-        fmu = host.fmu
+        fmu = host.slave
         vr_in = [host.vr[k] for k in ("i_m", "omega_m", "a_l")]
         vr_out = [host.vr[k] for k in REAL_OUTPUTS]
 

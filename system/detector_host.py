@@ -14,21 +14,11 @@ from __future__ import annotations
 from typing import Dict, Sequence
 
 from feekf_fmu.params import TS
-from system.fmu_host import STATUS_NAMES, FmuHost
+from system.fmu_host import FmuHost
 
 
 class DetectorHost(FmuHost):
     """One detector instance, reused with ``fmi2Reset`` between closings."""
-
-    @property
-    def fmu(self):
-        """The fmpy ``FMU2Slave``."""
-        return self.slave
-
-    @property
-    def log(self) -> list[tuple[int, str]]:
-        """Every logged message as (fmi2Status as int, message)."""
-        return [(STATUS_NAMES.index(s) if s in STATUS_NAMES else -1, m) for s, _, m in self.messages]
 
     @property
     def output_names(self) -> list[str]:

@@ -133,7 +133,7 @@ def test_learning_closing_with_an_impact_does_not_write_the_signature(host, tmp_
     out = host.run_closing(*hit.closing(0), mode=params.MODE_LEARN,
                            signature_file=str(path))
     assert out["impact_feekf"] and not path.exists()
-    assert any("not updated" in m for _, m in host.log[-3:])
+    assert any("not updated" in m for _, _, m in host.messages[-3:])
 
 
 @pytest.mark.parametrize("channel", ["i_m", "omega_m", "a_l"])
@@ -143,13 +143,13 @@ def test_bad_input_raises_sensor_fault_and_no_impact(host, tmp_path, channel, ba
     cl = simulate_closings(1, seed=46, duration=1.0)
     i, w, a = (list(x) for x in cl.closing(0))
     {"i_m": i, "omega_m": w, "a_l": a}[channel][600] = bad
-    n_log = len(host.log)
+    n_log = len(host.messages)
     out = host.run_closing(i, w, a, mode=params.MODE_LEARN, signature_file=str(path),
                            record=["c_hat"])
     assert out["sensor_fault"] and not out["impact_feekf"]
     assert out["c_hat"][600] == out["c_hat"][599]          # estimate held
     assert all(math.isfinite(c) for c in out["c_hat"])
-    warnings = [m for s, m in host.log[n_log:] if s == 1 and m.startswith("sensor fault")]
+    warnings = [m for s, _, m in host.messages[n_log:] if s == "Warning" and m.startswith("sensor fault")]
     assert len(warnings) == 1
     assert not path.exists()                                 # closing not learned
 
@@ -171,7 +171,7 @@ def test_bad_signature_file_in_detect_mode_fails_initialisation(fmu, learned, tm
         with pytest.raises(FmuError):
             h.start(mode=params.MODE_DETECT, signature_file=str(path),
                     K_t=0.2 if content == "mismatch" else params.K_T)
-        text = " ".join(m for _, m in h.log)
+        text = " ".join(m for _, _, m in h.messages)
         assert str(path) in text and words in text
     finally:
         h.close()
@@ -183,7 +183,7 @@ def test_state_restore_and_replay_gives_identical_outputs(host, learned):
                            duration=DURATION, stroke=STROKE)
     i, w, a = cl.closing(0)
     host.start(mode=params.MODE_DETECT, signature_file=str(path))
-    fmu = host.fmu
+    fmu = host.slave
     vr_in = [host.vr[n] for n in ("i_m", "omega_m", "a_l")]
     vr_out = [host.vr[n] for n in ("c_hat", "threshold_feekf", "t_detect_feekf")]
     vr_flags = [host.vr[n] for n in ("impact_feekf", "impact_motor", "sensor_fault")]
@@ -234,9 +234,9 @@ def test_two_instances_in_one_process_are_independent(fmu, learned):
         ia, ib = a_cl.closing(0), b_cl.closing(0)
         for k in range(len(ia[0])):            # interleaved stepping
             for name, h, x in (("a", ha, ia), ("b", hb, ib)):
-                h.fmu.setReal(vr_in, [x[0][k], x[1][k], x[2][k]])
-                h.fmu.doStep(k * params.TS, params.TS)
-                got[name].append(h.fmu.getReal(vr_c)[0])
+                h.slave.setReal(vr_in, [x[0][k], x[1][k], x[2][k]])
+                h.slave.doStep(k * params.TS, params.TS)
+                got[name].append(h.slave.getReal(vr_c)[0])
         assert got == ref
     finally:
         ha.close()

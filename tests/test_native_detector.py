@@ -194,7 +194,7 @@ def test_detect_and_update_adds_a_clean_closing_but_not_an_impact(native_fmu, cl
                                signature_file=str(path))
         assert out["impact_feekf"]
         assert json.loads(path.read_text())["n_closings"] == 16
-        assert any("not updated" in m for _, m in host.log)
+        assert any("not updated" in m for _, _, m in host.messages)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sig.json"]  # no temporary file left
 
 
@@ -278,7 +278,7 @@ def test_bad_input_raises_sensor_fault_no_impact_and_is_not_learned(native_fmu, 
                                signature_file=str(path))
         assert out["sensor_fault"] and not out["impact_feekf"]
         assert out["c_hat"][5000] == out["c_hat"][4999]  # estimate held
-        assert sum(m.startswith("sensor fault at") for _, m in host.log) == 1
+        assert sum(m.startswith("sensor fault at") for _, _, m in host.messages) == 1
     assert not path.exists()
 
 
@@ -354,5 +354,5 @@ def test_a_closing_longer_than_the_buffers_is_processed_but_not_learned(native_f
     with DetectorHost(native_fmu, "long") as host:
         out = host.run_closing([0.0] * n, [0.0] * n, [0.0] * n, mode=0, signature_file=str(path))
         assert not out["sensor_fault"] and not out["impact_feekf"]
-        assert any("longer than 30000 samples" in m for _, m in host.log)
+        assert any("longer than 30000 samples" in m for _, _, m in host.messages)
     assert not path.exists()

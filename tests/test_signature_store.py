@@ -198,7 +198,7 @@ def test_fmu_refuses_a_corrupt_file_in_every_mode_and_leaves_it_untouched(
     try:
         with pytest.raises(FmuError):
             h.start(mode=mode, signature_file=str(path))
-        text = " ".join(m for _, m in h.log)
+        text = " ".join(m for _, _, m in h.messages)
         assert str(path) in text and CORRUPTIONS[name][1] in text
     finally:
         h.close()
