@@ -127,9 +127,9 @@ class Detector:
         # outputs
         self.k = 0
         self.c_hat = self.ekf.c
-        self.thr_feekf = _NAN
-        self.thr_motor = _NAN
-        self.thr_inertial = _NAN
+        self.threshold_feekf = _NAN
+        self.threshold_motor = _NAN
+        self.threshold_inertial = _NAN
         self.impact_feekf = False
         self.impact_motor = False
         self.impact_inertial = False
@@ -207,9 +207,9 @@ class Detector:
         thr_c = self._thr_c[k] if k < len(self._thr_c) else _NAN
         thr_T = self._thr_T[k] if k < len(self._thr_T) else _NAN
         thr_d = self._thr_d[k] if k < len(self._thr_d) else _NAN
-        self.thr_feekf = thr_c
-        self.thr_motor = thr_T
-        self.thr_inertial = thr_d
+        self.threshold_feekf = thr_c
+        self.threshold_motor = thr_T
+        self.threshold_inertial = thr_d
         moving = v >= self.v_min
         if not self.armed:
             thr_c = self.c_max
@@ -263,7 +263,7 @@ class Detector:
         return True
 
     # -- whole internal state, JSON-able (FMU get/set state) ------------------------
-    _SCALARS = ("k", "c_hat", "thr_feekf", "thr_motor", "thr_inertial",
+    _SCALARS = ("k", "c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
                 "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
                 "t_detect_motor", "t_detect_inertial", "sensor_fault",
                 "n_fault_samples", "n_closings")

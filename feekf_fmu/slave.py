@@ -23,11 +23,9 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from feekf_fmu import params as _p
 from feekf_fmu.detector import Detector, threshold_curves
 from feekf_fmu.signature import SignatureError, SignatureSet
-from feekf_fmu.variables import THRESHOLD_OUTPUTS, UNITS, VARIABLES
+from feekf_fmu.variables import DETECTOR_OUTPUTS, THRESHOLD_OUTPUTS, UNITS, VARIABLES
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
-_OUTPUT_ATTRS = ("c_hat", "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
-                 "t_detect_motor", "t_detect_inertial", "sensor_fault", "n_closings")
 
 
 #: Signatures read in detect mode, with their threshold curves, by file identity and settings.
@@ -273,15 +271,7 @@ class FeekfDetector(Fmi2Slave):
                 break
             if msg is not None:
                 self.log(msg, Fmi2Status.warning)
-        self.c_hat = det.c_hat
-        self._copy_thresholds()
-        self.impact_feekf = det.impact_feekf
-        self.impact_motor = det.impact_motor
-        self.impact_inertial = det.impact_inertial
-        self.t_detect_feekf = det.t_detect_feekf
-        self.t_detect_motor = det.t_detect_motor
-        self.t_detect_inertial = det.t_detect_inertial
-        self.sensor_fault = det.sensor_fault
+        self._copy_outputs()
         return True
 
     def _copy_thresholds(self):
@@ -296,7 +286,7 @@ class FeekfDetector(Fmi2Slave):
 
     def _copy_outputs(self):
         det = self._det
-        for attr in _OUTPUT_ATTRS:
+        for attr in DETECTOR_OUTPUTS:
             setattr(self, attr, getattr(det, attr))
         self._copy_thresholds()
 

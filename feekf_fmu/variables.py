@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from . import detector as _d
 from . import params as _p
+from .signature import SIGNALS as _SIGNALS
 from .units import UNITS as _UNITS
 
 #: unit name -> SI base-unit exponents (FMI BaseUnit attributes), the project's one table
@@ -108,10 +109,13 @@ VARIABLES = [
      "pure-inertial baseline does not detect)", False),
 ]
 
-#: (threshold output, armed output, Detector attribute) per method
-THRESHOLD_OUTPUTS = (("threshold_feekf", "armed_feekf", "thr_feekf"),
-                     ("threshold_motor", "armed_motor", "thr_motor"),
-                     ("threshold_inertial", "armed_inertial", "thr_inertial"))
+#: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,
+#: NaN where there is none, becomes a finite output and an armed flag
+THRESHOLD_OUTPUTS = tuple((f"threshold_{m}", f"armed_{m}", f"threshold_{m}") for m in _SIGNALS)
+
+#: The outputs that are the Detector's attributes of the same name, copied after every step
+DETECTOR_OUTPUTS = tuple(row[0] for row in VARIABLES if row[2] == OUTPUT
+                         and row[0] not in {name for group in THRESHOLD_OUTPUTS for name in group[:2]})
 
 NAMES = [row[0] for row in VARIABLES]
 
