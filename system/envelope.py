@@ -27,11 +27,9 @@ certified, and a gate's own test on its own obstacles is what counts.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import math
-import multiprocessing
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -40,11 +38,12 @@ from pathlib import Path
 import numpy as np
 
 from feekf_fmu.params import Mode
-from system.atomic import atomic_path
+from system.atomic import atomic_path, write_rows
 from system.campaign import (F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE,
                              closing_metrics)
 from system.plant import DEFAULTS
 from system.scenario import DETECTORS, Scenario
+from system.executor import make_executor, run_in_order, ship_fmus, worker_system
 from system.simulation import GateSystem
 
 #: The ideal stop: the plant's stop input raised at the first sample with a contact force.
@@ -159,42 +158,34 @@ def _seeds(key: str, root: int, n: int) -> list[int]:
 
 # --------------------------------------------------------------------------- worker side
 
-_SYSTEM: GateSystem | None = None
-_SIGNATURES = Path(tempfile.gettempdir())
-
-
-def _init_worker(plant_fmu: str, detector_fmu: str, folder: str) -> None:
-    global _SYSTEM, _SIGNATURES
-    _SYSTEM = GateSystem(plant_fmu, detector_fmu)
-    _SIGNATURES = Path(folder)
-
-
-def _signature(config: EnvelopeConfig, plant: dict, duration: float) -> Path:
-    """The signature of a speed profile, learned once per worker and profile."""
+def _signature(system: GateSystem, folder: Path, config: EnvelopeConfig, plant: dict,
+               duration: float) -> Path:
+    """The signature of a speed profile, learned once per worker and profile into `folder`."""
     key = json.dumps({"plant": plant, "detector": config.detector, "learn": config.learn,
                       "seed": config.seed}, sort_keys=True)
-    path = _SIGNATURES / f"{os.getpid()}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.json"
+    path = folder / f"{os.getpid()}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.json"
     if not path.exists():
         values = {**config.detector, "mode": Mode.LEARN, "signature_file": str(path)}
         for seed in _seeds("learn", config.seed, config.learn):
-            _SYSTEM.run(Scenario(impact="none", seed=seed, duration=duration, plant=plant), values)
+            system.run(Scenario(impact="none", seed=seed, duration=duration, plant=plant), values)
     return path
 
 
-def evaluate(config: EnvelopeConfig, point, obstacle: str, stop: str, speed: float) -> dict:
+def evaluate(system: GateSystem, folder: Path, config: EnvelopeConfig, point, obstacle: str,
+             stop: str, speed: float) -> dict:
     """The closed-loop runs of one speed: the worst F_d, t_d and F_e over the seeds."""
     plant, x, duration = profile(config, point, speed)
     if stop == IDEAL:  # no detector in the loop: nothing to learn, nothing learned (an impact)
         values = {**config.detector, "mode": Mode.LEARN,
-                  "signature_file": str(_SIGNATURES / f"{os.getpid()}-ideal.json")}
+                  "signature_file": str(folder / f"{os.getpid()}-ideal.json")}
     else:
-        signature = _signature(config, plant, duration)
+        signature = _signature(system, folder, config, plant, duration)
         values = {**config.detector, "mode": Mode.DETECT, "signature_file": str(signature)}
     rows = []
     for seed in _seeds(f"{point}/{obstacle}", config.seed, config.seeds):
         scenario = Scenario(impact=obstacle, x_obstacle=round(x, 6), seed=seed, stop_on=stop,
                             duration=duration + T_END + 1.0, after_contact=T_END + 0.05, plant=plant)
-        rows.append(closing_metrics(scenario, _SYSTEM.run(scenario, values)))
+        rows.append(closing_metrics(scenario, system.run(scenario, values)))
     if any("F_peak" not in r for r in rows):
         raise RuntimeError(f"{point}, {obstacle}, {speed:g} m/s: the leaf never reached the obstacle")
     worst = {"v_contact": min(r["v_contact"] for r in rows),
@@ -237,14 +228,16 @@ def bracket(compliant, speeds, refine: int) -> tuple[float, float]:
     return lo, hi
 
 
-def search(task) -> list[dict]:
+def search(config: EnvelopeConfig, point, fmus: dict[str, bytes], folder: str) -> list[dict]:
     """:func:`bracket` for one point, every obstacle and stop method (they share the signatures
-    learned for each speed); returns every speed tried."""
-    config, point = task
+    learned for each speed, in `folder`); returns every speed tried. A task of system.executor."""
+    system = worker_system(fmus)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
     rows = []
 
     def compliant(obstacle, stop, speed):
-        rows.append(evaluate(config, point, obstacle, stop, speed))
+        rows.append(evaluate(system, folder, config, point, obstacle, stop, speed))
         return rows[-1]["compliant"]
 
     for obstacle in config.obstacles:
@@ -330,21 +323,19 @@ def run_envelope(config: EnvelopeConfig, output: Path, plant_fmu: Path, detector
     """Runs the envelope and writes ``output/``: envelope.csv (every speed tried), envelope.md,
     peak_force.png and one suggested profile per stop method (``profile_<stop>.toml``).
     Returns the Markdown table."""
-    from tqdm import tqdm
-
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
-    tasks = [(config, point) for point in config.points]
-    workers = min(config.workers or os.cpu_count() or 1, len(tasks))
-    rows: list[dict] = []
-    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    with tempfile.TemporaryDirectory(prefix="feekf-envelope-") as folder:
-        with context.Pool(workers, initializer=_init_worker,
-                          initargs=(str(plant_fmu), str(detector_fmu), folder)) as pool:
-            for result in tqdm(pool.imap(search, tasks), total=len(tasks), desc="envelope",
-                               disable=not progress):
-                rows += result
-    write_csv(output / "envelope.csv", rows)
+    fmus = ship_fmus(plant_fmu, detector_fmu)
+    executor = make_executor(min(config.workers or os.cpu_count() or 1, len(config.points)), None)
+    try:
+        with tempfile.TemporaryDirectory(prefix="feekf-envelope-") as folder:
+            results = run_in_order(executor, search,
+                                   [(config, point, fmus, folder) for point in config.points],
+                                   progress=progress, desc="envelope")
+    finally:
+        executor.close()
+    rows = [row for result in results for row in result]
+    write_rows(output / "envelope.csv", rows)
     table = markdown(config, rows)
     with atomic_path(output / "envelope.md", ".md") as tmp:
         tmp.write_text(table)
@@ -353,14 +344,6 @@ def run_envelope(config: EnvelopeConfig, output: Path, plant_fmu: Path, detector
             tmp.write_text(profile_toml(*suggested_profile(config, rows, stop), config, stop))
     plot_peak_force(rows, config, output / "peak_force.png")
     return table
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    keys = list(rows[0]) if rows else ["point"]
-    with atomic_path(path, ".csv") as tmp, open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=keys)
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def plot_peak_force(rows: list[dict], config: EnvelopeConfig, path: Path) -> None:
