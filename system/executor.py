@@ -46,19 +46,6 @@ _FMU_CACHE = Path(tempfile.gettempdir()) / "feekf-sweep-fmus"
 CRASH_ONCE_ENV = "FEEKF_SWEEP_CRASH_ONCE"  # fault injection for the tests: see _maybe_crash
 
 
-def _materialise(fmus: dict[str, bytes]) -> dict[str, Path]:
-    """Writes the FMUs shipped with a task to this machine's cache, once per content hash."""
-    paths = {}
-    for name, blob in fmus.items():
-        digest = hashlib.sha256(blob).hexdigest()[:16]
-        path = _FMU_CACHE / digest / f"{name}.fmu"
-        if not path.exists():
-            with atomic_path(path, ".fmu") as tmp:
-                tmp.write_bytes(blob)
-        paths[name] = path
-    return paths
-
-
 def ship_file(blob: bytes, name: str) -> Path:
     """A file shipped with a task, written once per content hash on this machine; its path."""
     path = _FMU_CACHE / hashlib.sha256(blob).hexdigest()[:16] / name
@@ -66,6 +53,11 @@ def ship_file(blob: bytes, name: str) -> Path:
         with atomic_path(path, path.suffix) as tmp:
             tmp.write_bytes(blob)
     return path
+
+
+def _materialise(fmus: dict[str, bytes]) -> dict[str, Path]:
+    """Writes the FMUs shipped with a task to this machine's cache, once per content hash."""
+    return {name: ship_file(blob, f"{name}.fmu") for name, blob in fmus.items()}
 
 
 def worker_system(fmus: dict[str, bytes]):
