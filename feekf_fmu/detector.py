@@ -7,13 +7,17 @@ signature, sample by sample (section 4.3 and 5):
 * ``feekf``    - the friction estimate c(k|k) of the FEEKF            [N*s/m]
 * ``motor``    - motor torque T_m = K_t * i_m (motor-side baseline)   [N*m]
 * ``inertial`` - leaf deceleration -a_l (pure-inertial baseline)      [m/s2]
+* ``force``    - the force filter's estimate F_r(k|k) of the resisting force  [N]
 
-Each signal is flagged after ``debounce`` consecutive samples above
-``mean + k * std`` of its signature, only where the measured leaf speed is at least
-``v_min`` and the signature holds at least ``n_min`` closings at that sample.  Before the
-FEEKF signature is armed, an absolute plausibility limit ``c_max`` on c stands in for it
-(so a learning closing that hits something is still recognised and kept out of the
-signature).
+(the table of methods is :mod:`feekf_fmu.methods`). Each signal is flagged after ``debounce``
+consecutive samples above ``mean + k * std`` of its signature, where the signature holds at
+least ``n_min`` closings at that sample, and, for every method but ``force``, only where the
+measured leaf speed is at least ``v_min``.  Before the FEEKF signature is armed, an absolute
+plausibility limit ``c_max`` on c stands in for it (so a learning closing that hits something
+is still recognised and kept out of the signature). The force method has no speed mask: it
+watches from the first sample to a leaf pinned at standstill, and wherever its signature has no
+threshold (before arming, past the samples the signature reaches) the absolute limit ``F_max``
+on F_r stands in for it.
 
 A sample with a non-finite or absurd input is a sensor fault: the estimate is held (no
 EKF step), debounce counters are reset, no impact is raised from it, and the closing is
@@ -24,7 +28,7 @@ from __future__ import annotations
 from typing import Optional, Sequence
 
 from . import params as _p
-from .ekf import FeekfEKF
+from .ekf import FeekfEKF, ForceKF
 from .signature import Debouncer, SignatureSet, SIGNALS
 
 _NAN = float("nan")
@@ -34,11 +38,11 @@ _INF = float("inf")
 C_MAX = 2.0e4
 
 
-def learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer) -> dict:
+def learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F=_p.Q_F) -> dict:
     """The parameter record a signature is learned with (checked when loading)."""
     return {"K_t": float(K_t), "tau": float(tau), "J": float(J), "Ts": float(Ts),
             "Q": [float(q) for q in Q], "R": [float(r) for r in R],
-            "use_accelerometer": bool(use_accelerometer)}
+            "use_accelerometer": bool(use_accelerometer), "Q_F": float(Q_F)}
 
 
 def threshold_curves(signature: SignatureSet, k_factors: dict, std_window: int,
@@ -67,7 +71,10 @@ class Detector:
     ----------
     K_t, tau, J, Ts, Q, R, use_accelerometer
         As :class:`feekf_fmu.ekf.FeekfEKF` (SI units, linear frame).
-    k_feekf, k_motor, k_inertial : float
+    Q_F : float
+        Variance of the random walk of the force filter's F_r [N^2 per step]
+        (:class:`feekf_fmu.ekf.ForceKF`; it shares Q[1:] and R with the FEEKF).
+    k_feekf, k_motor, k_inertial, k_force : float
         Threshold factors k of ``mean + k * std`` per method [-].
     debounce : int
         Consecutive samples over the threshold before a flag is raised [-].
@@ -79,6 +86,8 @@ class Detector:
         Signature in use (fixed during the closing); a new empty one if None.
     c_max : float
         Absolute limit on c before the FEEKF signature is armed [N*s/m].
+    F_max : float
+        Absolute limit on F_r wherever the force signature has no threshold [N].
     std_window : int
         Half-width of the window over which the per-sample variance is averaged
         for the threshold [samples] (see ``RunningStats.pooled_std``).
@@ -93,22 +102,26 @@ class Detector:
                  R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
                  use_accelerometer: bool = True,
                  k_feekf: float = _p.K_FEEKF, k_motor: float = _p.K_MOTOR,
-                 k_inertial: float = _p.K_INERTIAL, debounce: int = _p.DEBOUNCE,
+                 k_inertial: float = _p.K_INERTIAL, k_force: float = _p.K_FORCE,
+                 Q_F: float = _p.Q_F, F_max: float = _p.F_MAX,
+                 debounce: int = _p.DEBOUNCE,
                  v_min: float = _p.V_MIN, n_min: int = _p.N_MIN,
                  forgetting: float = _p.FORGETTING,
                  signature: Optional[SignatureSet] = None, c_max: float = C_MAX,
                  std_window: int = _p.STD_WINDOW, thresholds: Optional[dict] = None):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
+        self.force_kf = ForceKF(K_t, tau, J, Ts, (Q_F, Q[1], Q[2]), R, use_accelerometer)
         self.K_t = float(K_t)
         self.tau = float(tau)
         self.Ts = float(Ts)
         self.use_accelerometer = bool(use_accelerometer)
         self.k_factors = {"feekf": float(k_feekf), "motor": float(k_motor),
-                          "inertial": float(k_inertial)}
+                          "inertial": float(k_inertial), "force": float(k_force)}
         self.v_min = float(v_min)
         self.n_min = int(n_min)
         self.c_max = float(c_max)
-        self.learned_with = learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer)
+        self.F_max = float(F_max)
+        self.learned_with = learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F)
         if signature is None:
             signature = SignatureSet(self.learned_with, forgetting)
         self.signature = signature
@@ -120,22 +133,19 @@ class Detector:
         self._thr_c = self._thr["feekf"]
         self._thr_T = self._thr["motor"]
         self._thr_d = self._thr["inertial"]
+        self._thr_F = self._thr["force"]
         self.deb = {name: Debouncer(debounce) for name in SIGNALS}
-        self._deb_c, self._deb_T, self._deb_d = (self.deb[n] for n in SIGNALS)
+        self._deb_c, self._deb_T, self._deb_d, self._deb_F = (self.deb[n] for n in SIGNALS)
         self.buf = {name: [] for name in SIGNALS}
-        self._buf_c, self._buf_T, self._buf_d = (self.buf[n] for n in SIGNALS)
+        self._buf_c, self._buf_T, self._buf_d, self._buf_F = (self.buf[n] for n in SIGNALS)
         # outputs
         self.k = 0
-        self.c_hat = self.ekf.c
-        self.threshold_feekf = _NAN
-        self.threshold_motor = _NAN
-        self.threshold_inertial = _NAN
-        self.impact_feekf = False
-        self.impact_motor = False
-        self.impact_inertial = False
-        self.t_detect_feekf = -1.0
-        self.t_detect_motor = -1.0
-        self.t_detect_inertial = -1.0
+        self.c_hat = self.ekf.x1
+        self.F_hat = self.force_kf.x1
+        for name in SIGNALS:
+            setattr(self, f"threshold_{name}", _NAN)
+            setattr(self, f"impact_{name}", False)
+            setattr(self, f"t_detect_{name}", -1.0)
         self.sensor_fault = False
         self.n_fault_samples = 0
         self._gate = None  # i_m, omega_m the EKF used last; previous raw i_m, omega_m
@@ -188,28 +198,38 @@ class Detector:
         omega_ekf = (g[1] if abs(omega_m - g[1]) > dw and abs(omega_m - g[3]) > dw
                      and abs(omega_m - g[5]) > dw else omega_m)
         g[:] = i_ekf, omega_ekf, i_m, omega_m, g[2], g[3]
-        # --- FEEKF: update with z(k), then predict with u(k) ---
-        ekf = self.ekf
+        # --- FEEKF and force filter: update with z(k), then predict with u(k) ---
+        ekf, fkf = self.ekf, self.force_kf
         v = self.tau * omega_m
-        if not ekf.update(a_l, self.tau * omega_ekf):
+        z_omega = self.tau * omega_ekf
+        if not ekf.update(a_l, z_omega):
             return self._fault(k, i_m, omega_m, a_l, t, "EKF update not finite")
-        c = ekf.c
-        ekf.predict(self.K_t * i_ekf / self.tau)
+        if not fkf.update(a_l, z_omega):
+            return self._fault(k, i_m, omega_m, a_l, t, "force filter update not finite")
+        c = ekf.x1
+        F = fkf.x1
+        u = self.K_t * i_ekf / self.tau
+        ekf.predict(u)
+        fkf.predict(u)
         self.c_hat = c
+        self.F_hat = F
         T_m = self.K_t * i_m
         dec = -a_l if use_acc else _NAN
         self._buf_c.append(c)
         self._buf_T.append(T_m)
         self._buf_d.append(dec)
+        self._buf_F.append(F)
         # A faulty sample was skipped above; the valid samples after it are still watched (the
         # closing stays out of the signature): a sensor fault must not leave the gate blind.
         # --- thresholds at this sample (NaN: none) ---
         thr_c = self._thr_c[k] if k < len(self._thr_c) else _NAN
         thr_T = self._thr_T[k] if k < len(self._thr_T) else _NAN
         thr_d = self._thr_d[k] if k < len(self._thr_d) else _NAN
+        thr_F = self._thr_F[k] if k < len(self._thr_F) else _NAN
         self.threshold_feekf = thr_c
         self.threshold_motor = thr_T
         self.threshold_inertial = thr_d
+        self.threshold_force = thr_F
         moving = v >= self.v_min
         if not self.armed:
             thr_c = self.c_max
@@ -228,6 +248,12 @@ class Detector:
             if deb.step(moving and dec > thr_d):
                 self.impact_inertial = True
                 self.t_detect_inertial = t
+        # the force method: no speed mask; F_max wherever the signature has no threshold
+        deb = self._deb_F
+        if not deb.flag:
+            if deb.step(F > (thr_F if thr_F == thr_F else self.F_max)):
+                self.impact_force = True
+                self.t_detect_force = t
         return None
 
     def _fault(self, k, i_m, omega_m, a_l, t, why=None) -> Optional[str]:
@@ -248,7 +274,7 @@ class Detector:
     # ------------------------------------------------------------------------------
     @property
     def any_impact(self) -> bool:
-        return self.impact_feekf or self.impact_motor or self.impact_inertial
+        return self.impact_feekf or self.impact_motor or self.impact_inertial or self.impact_force
 
     def closing_is_clean(self) -> bool:
         """True if this closing may enter the signature (no impact, no fault)."""
@@ -263,14 +289,14 @@ class Detector:
         return True
 
     # -- whole internal state, JSON-able (FMU get/set state) ------------------------
-    _SCALARS = ("k", "c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
-                "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
-                "t_detect_motor", "t_detect_inertial", "sensor_fault",
-                "n_fault_samples", "n_closings")
+    _SCALARS = ("k", "c_hat", "F_hat", *(f"{what}_{name}" for what in
+                                          ("threshold", "impact", "t_detect") for name in SIGNALS),
+                "sensor_fault", "n_fault_samples", "n_closings")
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}
         s["ekf"] = list(self.ekf.get_state())
+        s["force_kf"] = list(self.force_kf.get_state())
         s["deb"] = {n: [d.count, d.flag] for n, d in self.deb.items()}
         s["buf"] = {n: list(b) for n, b in self.buf.items()}
         s["sig_n"] = self.signature.n_closings
@@ -283,6 +309,7 @@ class Detector:
         for name in self._SCALARS:
             setattr(self, name, s[name])
         self.ekf.set_state(s["ekf"])
+        self.force_kf.set_state(s["force_kf"])
         for n, (count, flag) in s["deb"].items():
             self.deb[n].count = int(count)
             self.deb[n].flag = bool(flag)

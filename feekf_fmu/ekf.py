@@ -26,6 +26,10 @@ Two implementations are given:
 * :func:`make_filterpy_ekf` - the reference built on ``filterpy``'s
   ``ExtendedKalmanFilter``; the tests check both agree to 1e-9.
 
+The force filter of the ``force`` method (:class:`ForceKF`, reference
+:func:`make_filterpy_force_kf` on filterpy's ``KalmanFilter``) is the same filter with the
+friction term ``c * omega`` replaced by a state ``F_r`` [N]: linear, and defined at standstill.
+
 Both use the Joseph form for the covariance update, so P stays symmetric positive
 definite.  When ``use_accelerometer`` is false the measurement is the speed alone
 (H = [0 0 1]).
@@ -37,7 +41,8 @@ from typing import Sequence
 
 from . import params as _p
 
-__all__ = ["FeekfEKF", "make_filterpy_ekf", "jacobian_F", "H_MATRIX"]
+__all__ = ["FeekfEKF", "ForceKF", "make_filterpy_ekf", "make_filterpy_force_kf", "jacobian_F",
+           "force_F", "H_MATRIX"]
 
 #: Measurement matrix of eq. 7 (acceleration and speed measured).
 H_MATRIX = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
@@ -65,51 +70,33 @@ def jacobian_F(x: Sequence[float], J: float, Ts: float):
             (0.0, Ts, 1.0))
 
 
-class FeekfEKF:
-    """FEEKF in closed form, pure Python floats (no numpy in the step).
+def force_F(J: float, Ts: float):
+    """Transition matrix F of the force filter (:class:`ForceKF`), state (F_r, omega_dot, omega).
 
     Parameters
     ----------
-    K_t : float
-        Motor torque constant [N*m/A].
-    tau : float
-        Transmission ratio [m/rad]; leaf speed = tau * motor speed.
     J : float
-        Equivalent mass in the linear frame [kg].
+        Equivalent mass [kg].
     Ts : float
         Sampling time [s].
-    Q : sequence of 3 float
-        Diagonal of the process noise covariance (eq. 8):
-        [(N*s/m)^2, (m/s2)^2, (m/s)^2].
-    R : sequence of 2 float
-        Diagonal of the measurement noise covariance (eq. 8): [(m/s2)^2, (m/s)^2].
-    use_accelerometer : bool
-        If false, only the speed is measured (H = [0 0 1]) and z1 is ignored.
-    x0 : sequence of 3 float, optional
-        Initial state; default (C0, 0, 0).
-    P0 : sequence of 3 float, optional
-        Diagonal of the initial covariance.
+    """
+    return ((1.0, 0.0, 0.0),
+            (-1.0 / J, 0.0, 0.0),
+            (0.0, Ts, 1.0))
 
-    Attributes
-    ----------
-    x : list of 3 float
-        State estimate (c, omega_dot, omega) after the last :meth:`update` or
-        :meth:`predict`.
-    P : tuple of 3 tuples of 3 float
-        Covariance (read-only view built from the six stored entries).
+
+class _KinematicFilter:
+    """What the FEEKF and the force filter share: the state (x1, omega_dot, omega), the
+    measurement z = (omega_dot, omega) with H of eq. 7, and the Joseph-form update.
+
+    Subclasses give x1 its meaning and the propagation (:meth:`predict`).
     """
 
     __slots__ = ("K_t", "tau", "J", "Ts", "q1", "q2", "q3", "r1", "r2",
-                 "use_accelerometer", "c", "wd", "w",
+                 "use_accelerometer", "x1", "omega_dot", "omega",
                  "p11", "p12", "p13", "p22", "p23", "p33", "_u_gain")
 
-    def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
-                 Ts: float = _p.TS,
-                 Q: Sequence[float] = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
-                 R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
-                 use_accelerometer: bool = True,
-                 x0: Sequence[float] | None = None,
-                 P0: Sequence[float] | None = None):
+    def __init__(self, K_t, tau, J, Ts, Q, R, use_accelerometer, x0, P0):
         if not (J > 0.0 and Ts > 0.0 and tau > 0.0):
             raise ValueError("J, Ts and tau must be positive")
         if len(Q) != 3 or len(R) != 2 or min(Q) < 0.0 or min(R) <= 0.0:
@@ -122,16 +109,14 @@ class FeekfEKF:
         self.r1, self.r2 = (float(r) for r in R)
         self.use_accelerometer = bool(use_accelerometer)
         self._u_gain = self.K_t / self.tau
-        x0 = (_p.C0, 0.0, 0.0) if x0 is None else x0
-        P0 = (_p.P0_C, _p.P0_OMEGA_DOT, _p.P0_OMEGA) if P0 is None else P0
-        self.c, self.wd, self.w = (float(v) for v in x0)
+        self.x1, self.omega_dot, self.omega = (float(v) for v in x0)
         self.p11, self.p22, self.p33 = (float(v) for v in P0)
         self.p12 = self.p13 = self.p23 = 0.0
 
     # -- views in textbook notation ------------------------------------------------
     @property
     def x(self):
-        return [self.c, self.wd, self.w]
+        return [self.x1, self.omega_dot, self.omega]
 
     @property
     def P(self):
@@ -147,37 +132,8 @@ class FeekfEKF:
     def R(self):
         return (self.r1, self.r2)
 
-    # -- filter steps --------------------------------------------------------------
-    def predict(self, u: float) -> None:
-        """Propagate x and P over one sample with drive force ``u`` [N] (eq. 5, 6)."""
-        c = self.c
-        wd = self.wd
-        w = self.w
-        Ts = self.Ts
-        J = self.J
-        f21 = -w / J
-        f23 = -c / J
-        p11 = self.p11
-        p12 = self.p12
-        p13 = self.p13
-        p22 = self.p22
-        p23 = self.p23
-        p33 = self.p33
-        # N = F P (rows 2 and 3; row 1 is P's first row)
-        n20 = f21 * p11 + f23 * p13
-        n22 = f21 * p13 + f23 * p33
-        n21 = f21 * p12 + f23 * p23
-        n31 = Ts * p22 + p23
-        n32 = Ts * p23 + p33
-        self.p12 = n20
-        self.p13 = Ts * p12 + p13
-        self.p22 = f21 * n20 + f23 * n22 + self.q2
-        self.p23 = Ts * n21 + n22
-        self.p33 = Ts * n31 + n32 + self.q3
-        self.p11 = p11 + self.q1
-        # state (eq. 5)
-        self.wd = (u - c * w) / J
-        self.w = w + Ts * wd
+    def predict(self, u: float) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
 
     def update(self, z_omega_dot: float, z_omega: float) -> bool:
         """Correct with measured acceleration [m/s2] and speed [m/s] (Joseph form).
@@ -211,8 +167,8 @@ class FeekfEKF:
         k22 = p22 * i12 + p23 * i22
         k31 = p23 * i11 + p33 * i12
         k32 = p23 * i12 + p33 * i22
-        y1 = z_omega_dot - self.wd
-        y2 = z_omega - self.w
+        y1 = z_omega_dot - self.omega_dot
+        y2 = z_omega - self.omega
         # Joseph form: P = A P A^T + K R K^T with A = I - K H
         a22 = 1.0 - k21
         a33 = 1.0 - k32
@@ -230,12 +186,12 @@ class FeekfEKF:
         n22 = a22 * m22 - k22 * m23 + r1 * k21 * k21 + r2 * k22 * k22
         n23 = -k31 * m22 + a33 * m23 + r1 * k21 * k31 + r2 * k22 * k32
         n33 = -k31 * m32 + a33 * m33 + r1 * k31 * k31 + r2 * k32 * k32
-        c = self.c + k11 * y1 + k12 * y2
-        if not math.isfinite(c + n11 + n22 + n33):
+        x1 = self.x1 + k11 * y1 + k12 * y2
+        if not math.isfinite(x1 + n11 + n22 + n33):
             return False
-        self.c = c
-        self.wd += k21 * y1 + k22 * y2
-        self.w += k31 * y1 + k32 * y2
+        self.x1 = x1
+        self.omega_dot += k21 * y1 + k22 * y2
+        self.omega += k31 * y1 + k32 * y2
         self.p11 = n11
         self.p12 = n12
         self.p13 = n13
@@ -258,7 +214,7 @@ class FeekfEKF:
         k1 = p13 / s
         k2 = p23 / s
         k3 = p33 / s
-        y = z_omega - self.w
+        y = z_omega - self.omega
         a33 = 1.0 - k3
         # A = I - K [0 0 1]; rows (1, 0, -k1), (0, 1, -k2), (0, 0, a33)
         m11 = p11 - k1 * p13
@@ -273,12 +229,12 @@ class FeekfEKF:
         n22 = m22 - k2 * m23 + r2 * k2 * k2
         n23 = a33 * m23 + r2 * k2 * k3
         n33 = a33 * m33 + r2 * k3 * k3
-        c = self.c + k1 * y
-        if not math.isfinite(c + n11 + n22 + n33):
+        x1 = self.x1 + k1 * y
+        if not math.isfinite(x1 + n11 + n22 + n33):
             return False
-        self.c = c
-        self.wd += k2 * y
-        self.w += k3 * y
+        self.x1 = x1
+        self.omega_dot += k2 * y
+        self.omega += k3 * y
         self.p11 = n11
         self.p12 = n12
         self.p13 = n13
@@ -288,7 +244,7 @@ class FeekfEKF:
         return True
 
     def step(self, i_m: float, omega_m: float, a_l: float) -> float:
-        """One sample from raw sensor values; returns c(k|k) [N*s/m].
+        """One sample from raw sensor values; returns x1(k|k).
 
         Parameters
         ----------
@@ -300,18 +256,167 @@ class FeekfEKF:
             Leaf acceleration [m/s2] (ignored without accelerometer).
         """
         self.update(a_l, self.tau * omega_m)
-        c = self.c
+        x1 = self.x1
         self.predict(self._u_gain * i_m)
-        return c
+        return x1
 
     # -- state for FMU get/set ----------------------------------------------------
     def get_state(self) -> tuple:
-        return (self.c, self.wd, self.w, self.p11, self.p12, self.p13,
+        return (self.x1, self.omega_dot, self.omega, self.p11, self.p12, self.p13,
                 self.p22, self.p23, self.p33)
 
     def set_state(self, s: Sequence[float]) -> None:
-        (self.c, self.wd, self.w, self.p11, self.p12, self.p13,
+        (self.x1, self.omega_dot, self.omega, self.p11, self.p12, self.p13,
          self.p22, self.p23, self.p33) = (float(v) for v in s)
+
+
+class FeekfEKF(_KinematicFilter):
+    """FEEKF in closed form, pure Python floats (no numpy in the step).
+
+    Parameters
+    ----------
+    K_t : float
+        Motor torque constant [N*m/A].
+    tau : float
+        Transmission ratio [m/rad]; leaf speed = tau * motor speed.
+    J : float
+        Equivalent mass in the linear frame [kg].
+    Ts : float
+        Sampling time [s].
+    Q : sequence of 3 float
+        Diagonal of the process noise covariance (eq. 8):
+        [(N*s/m)^2, (m/s2)^2, (m/s)^2].
+    R : sequence of 2 float
+        Diagonal of the measurement noise covariance (eq. 8): [(m/s2)^2, (m/s)^2].
+    use_accelerometer : bool
+        If false, only the speed is measured (H = [0 0 1]) and z1 is ignored.
+    x0 : sequence of 3 float, optional
+        Initial state; default (C0, 0, 0).
+    P0 : sequence of 3 float, optional
+        Diagonal of the initial covariance.
+
+    Attributes
+    ----------
+    x : list of 3 float
+        State estimate (c, omega_dot, omega) after the last :meth:`update` or
+        :meth:`predict`.
+    P : tuple of 3 tuples of 3 float
+        Covariance (read-only view built from the six stored entries).
+    """
+
+    __slots__ = ()
+
+    def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
+                 Ts: float = _p.TS,
+                 Q: Sequence[float] = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
+                 R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
+                 use_accelerometer: bool = True,
+                 x0: Sequence[float] | None = None,
+                 P0: Sequence[float] | None = None):
+        super().__init__(K_t, tau, J, Ts, Q, R, use_accelerometer,
+                         (_p.C0, 0.0, 0.0) if x0 is None else x0,
+                         (_p.P0_C, _p.P0_OMEGA_DOT, _p.P0_OMEGA) if P0 is None else P0)
+
+    @property
+    def c(self) -> float:
+        """The global viscous coefficient c, the state x1 [N*s/m]."""
+        return self.x1
+
+    def predict(self, u: float) -> None:
+        """Propagate x and P over one sample with drive force ``u`` [N] (eq. 5, 6)."""
+        c = self.x1
+        wd = self.omega_dot
+        w = self.omega
+        Ts = self.Ts
+        J = self.J
+        f21 = -w / J
+        f23 = -c / J
+        p11 = self.p11
+        p12 = self.p12
+        p13 = self.p13
+        p22 = self.p22
+        p23 = self.p23
+        p33 = self.p33
+        # N = F P (rows 2 and 3; row 1 is P's first row)
+        n20 = f21 * p11 + f23 * p13
+        n22 = f21 * p13 + f23 * p33
+        n21 = f21 * p12 + f23 * p23
+        n31 = Ts * p22 + p23
+        n32 = Ts * p23 + p33
+        self.p12 = n20
+        self.p13 = Ts * p12 + p13
+        self.p22 = f21 * n20 + f23 * n22 + self.q2
+        self.p23 = Ts * n21 + n22
+        self.p33 = Ts * n31 + n32 + self.q3
+        self.p11 = p11 + self.q1
+        # state (eq. 5)
+        self.omega_dot = (u - c * w) / J
+        self.omega = w + Ts * wd
+
+
+
+class ForceKF(_KinematicFilter):
+    """Kalman filter on the resisting force F_r, pure Python floats: the FEEKF's model with
+    the friction term c*omega replaced by a force state, so nothing divides by the speed.
+
+    State and model, in the FEEKF's notation and frame::
+
+        x = (F_r, omega_dot, omega)                     [N, m/s2, m/s]
+        F_r(k+1)       = F_r(k)                          + w1
+        omega_dot(k+1) = (u(k) - F_r(k)) / J             + w2
+        omega(k+1)     = omega(k) + Ts * omega_dot(k)    + w3
+
+    The model is linear: F = [[1, 0, 0], [-1/J, 0, 0], [0, Ts, 1]] (:data:`force_F`), H as
+    eq. 7. The sensitivity of the predicted acceleration to F_r is -1/J at every speed (the
+    FEEKF's to c is -omega/J, which vanishes at standstill).
+
+    Parameters
+    ----------
+    K_t, tau, J, Ts, R, use_accelerometer
+        As :class:`FeekfEKF`.
+    Q : sequence of 3 float
+        Diagonal of the process noise covariance: [N^2, (m/s2)^2, (m/s)^2].
+    x0, P0 : sequence of 3 float, optional
+        Initial state (default (F0, 0, 0)) and diagonal of its covariance.
+    """
+
+    __slots__ = ()
+
+    def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
+                 Ts: float = _p.TS,
+                 Q: Sequence[float] = (_p.Q_F, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
+                 R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
+                 use_accelerometer: bool = True,
+                 x0: Sequence[float] | None = None,
+                 P0: Sequence[float] | None = None):
+        super().__init__(K_t, tau, J, Ts, Q, R, use_accelerometer,
+                         (_p.F0, 0.0, 0.0) if x0 is None else x0,
+                         (_p.P0_F, _p.P0_OMEGA_DOT, _p.P0_OMEGA) if P0 is None else P0)
+
+    @property
+    def F_r(self) -> float:
+        """The resisting force F_r, the state x1 [N]."""
+        return self.x1
+
+    def predict(self, u: float) -> None:
+        """Propagate x and P over one sample with drive force ``u`` [N]: P = F P F^T + Q."""
+        Ts = self.Ts
+        f21 = -1.0 / self.J
+        p11 = self.p11
+        p12 = self.p12
+        p13 = self.p13
+        p22 = self.p22
+        p23 = self.p23
+        # F P F^T with F = [[1, 0, 0], [f21, 0, 0], [0, Ts, 1]]
+        self.p22 = f21 * f21 * p11 + self.q2
+        self.p33 = Ts * Ts * p22 + 2.0 * Ts * p23 + self.p33 + self.q3
+        self.p23 = f21 * (Ts * p12 + p13)
+        self.p12 = f21 * p11
+        self.p13 = Ts * p12 + p13
+        self.p11 = p11 + self.q1
+        wd = self.omega_dot
+        self.omega_dot = (u - self.x1) / self.J
+        self.omega += Ts * wd
 
 
 def make_filterpy_ekf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
@@ -359,3 +464,42 @@ def make_filterpy_ekf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
     ekf.Q = np.diag(np.asarray(Q, dtype=float))
     ekf.R = np.diag(np.asarray(R if use_accelerometer else R[1:], dtype=float))
     return ekf
+
+
+def make_filterpy_force_kf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
+                           Ts: float = _p.TS,
+                           Q: Sequence[float] = (_p.Q_F, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
+                           R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
+                           use_accelerometer: bool = True,
+                           x0: Sequence[float] | None = None,
+                           P0: Sequence[float] | None = None):
+    """Reference force filter on ``filterpy.kalman.KalmanFilter`` (F, B, H, Q, R).
+
+    Same parameters as :class:`ForceKF`; ``step(i_m, omega_m, a_l)`` mirrors
+    :meth:`ForceKF.step` (update with z(k), then predict with u(k)).
+    """
+    import numpy as np
+    from filterpy.kalman import KalmanFilter
+
+    dim_z = 2 if use_accelerometer else 1
+
+    class _FilterpyForce(KalmanFilter):
+        def step(self, i_m, omega_m, a_l):
+            z = np.array([[a_l], [tau * omega_m]]) if use_accelerometer \
+                else np.array([[tau * omega_m]])
+            self.update(z)
+            F_r = float(self.x[0, 0])
+            self.predict(u=np.array([[K_t * i_m / tau]]))
+            return F_r
+
+    kf = _FilterpyForce(dim_x=3, dim_z=dim_z, dim_u=1)
+    kf.F = np.array(force_F(J, Ts))
+    kf.B = np.array([[0.0], [1.0 / J], [0.0]])
+    kf.H = np.array(H_MATRIX if use_accelerometer else (H_MATRIX[1],))
+    x0 = (_p.F0, 0.0, 0.0) if x0 is None else x0
+    P0 = (_p.P0_F, _p.P0_OMEGA_DOT, _p.P0_OMEGA) if P0 is None else P0
+    kf.x = np.array(x0, dtype=float).reshape(3, 1)
+    kf.P = np.diag(np.asarray(P0, dtype=float))
+    kf.Q = np.diag(np.asarray(Q, dtype=float))
+    kf.R = np.diag(np.asarray(R if use_accelerometer else R[1:], dtype=float))
+    return kf

@@ -42,10 +42,23 @@ P0_C = 1.0e6               # initial variance of c [(N*s/m)^2]
 P0_OMEGA_DOT = 1.0         # initial variance of the acceleration [(m/s2)^2]
 P0_OMEGA = 1.0e-6          # initial variance of the speed [(m/s)^2]
 
+# --- force filter (the `force` method, ekf.ForceKF): x = (F_r, omega_dot, omega) -------------
+# It shares Q22, Q33 and R with the FEEKF (same model errors, same sensors). Its random walk of
+# F_r plays the part of the FEEKF's Q_C (at the cruise speed 0.2 m/s, Q_C = 1e3 (N*s/m)^2 is
+# (sqrt(1e3) * 0.2)^2 = 40 N^2 of force per step). Chosen by replaying the campaign's closings
+# (bench/tune_force.py, docs/detector.md): 600 N^2 gives 0 false alarms in 100 validation
+# closings at K_FORCE = 4 with cruise latencies of about 9 ms (stiff) and 26 ms (soft); 40 N^2
+# alarms on 3 of them, 4000 N^2 on 2, and is slower on soft contacts.
+Q_F = 600.0                # variance of w1, F_r random walk [N^2 per step]
+F0 = 0.0                   # initial F_r [N]: the leaf at rest, the drive off
+P0_F = 1.0e6               # initial variance of F_r [N^2]
+
 # --- signature and detection (section 4.3) --------------------------------------------
 K_FEEKF = 6.0              # threshold = mean + k * std, FEEKF (c); see docs/detector.md
 K_MOTOR = 3.0              # motor-side baseline (motor torque)
 K_INERTIAL = 5.5           # pure-inertial baseline (deceleration -a_l)
+K_FORCE = 4.0              # force method (resisting force F_r); see docs/detector.md
+F_MAX = 600.0              # absolute limit on F_r where the force signature has no threshold [N]
 DEBOUNCE = 5               # consecutive samples over the threshold to raise a flag
 V_MIN = 0.05               # detection masked below this leaf speed [m/s]
 N_MIN = 15                 # impact-free closings in the signature before arming

@@ -28,9 +28,11 @@ import os
 import tempfile
 from typing import Dict, List, Sequence
 
+from . import methods as _methods
+
 FORMAT_NAME = "feekf-signature"
-FORMAT_VERSION = 1
-SIGNALS = ("feekf", "motor", "inertial")
+FORMAT_VERSION = 2  # 2: the force method's signal and Q_F in the parameters
+SIGNALS = _methods.NAMES  # one signature per detection method (feekf_fmu.methods)
 
 __all__ = ["RunningStats", "Debouncer", "SignatureSet", "SignatureError",
            "FORMAT_NAME", "FORMAT_VERSION", "SIGNALS"]
@@ -200,7 +202,7 @@ class Debouncer:
 
 
 class SignatureSet:
-    """The three signatures (FEEKF c, motor torque, deceleration) and their file.
+    """The signatures of every detection method (:data:`SIGNALS`) and their file.
 
     Parameters
     ----------

@@ -22,7 +22,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 from feekf_fmu import params as _p
 from feekf_fmu.detector import Detector, threshold_curves
-from feekf_fmu.signature import SignatureError, SignatureSet
+from feekf_fmu.signature import SIGNALS, SignatureError, SignatureSet
 from feekf_fmu.variables import DETECTOR_OUTPUTS, THRESHOLD_OUTPUTS, UNITS, VARIABLES
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -177,14 +177,14 @@ class FeekfDetector(Fmi2Slave):
         kw = dict(K_t=self.K_t, tau=self.tau, J=self.J, Ts=self.Ts,
                   Q=(self.Q_c, self.Q_omega_dot, self.Q_omega),
                   R=(self.R_omega_dot, self.R_omega),
-                  use_accelerometer=bool(self.use_accelerometer))
+                  use_accelerometer=bool(self.use_accelerometer), Q_F=self.Q_F)
         try:
             probe = Detector(**kw)      # also validates Q and R
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")
         path = self._signature_path()
         sig = thresholds = None
-        k_factors = {"feekf": self.k_feekf, "motor": self.k_motor, "inertial": self.k_inertial}
+        k_factors = {name: getattr(self, f"k_{name}") for name in SIGNALS}
         key = None
         if self.mode == _p.MODE_DETECT:
             try:
@@ -206,13 +206,12 @@ class FeekfDetector(Fmi2Slave):
                 _DETECT_CACHE[key] = (sig, thresholds)
         if sig is not None and self.mode != _p.MODE_LEARN and sig.n_closings < self.n_min:
             self.log(f"signature file {path!r} holds {sig.n_closings} closings, fewer "
-                     f"than n_min={self.n_min}: detection not armed (absolute limit "
-                     f"c_max only)", Fmi2Status.warning)
-        self._det = Detector(k_feekf=self.k_feekf, k_motor=self.k_motor,
-                             k_inertial=self.k_inertial, debounce=self.debounce,
-                             v_min=self.v_min, n_min=self.n_min,
+                     f"than n_min={self.n_min}: detection not armed (absolute limits "
+                     f"c_max and F_max only)", Fmi2Status.warning)
+        self._det = Detector(**{f"k_{name}": k for name, k in k_factors.items()},
+                             debounce=self.debounce, v_min=self.v_min, n_min=self.n_min,
                              forgetting=self.forgetting, signature=sig,
-                             c_max=self.c_max, std_window=self.std_window,
+                             c_max=self.c_max, F_max=self.F_max, std_window=self.std_window,
                              thresholds=thresholds, **kw)
         self._sig_path = path
         self._copy_outputs()

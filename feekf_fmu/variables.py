@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from . import detector as _d
 from . import params as _p
+from .methods import METHODS as _METHODS
 from .signature import SIGNALS as _SIGNALS
 from .units import UNITS as _UNITS
 
@@ -41,24 +42,27 @@ VARIABLES = [
      "because of coloured rolling vibration", _p.R_OMEGA_DOT),
     ("R_omega", "Real", PARAMETER, "m2/s2",
      "Measurement noise variance of the leaf speed (R22)", _p.R_OMEGA),
+    ("Q_F", "Real", PARAMETER, "N2",
+     "Process noise variance of the resisting force F_r of the force filter (its Q11; it shares "
+     "Q22, Q33 and R with the FEEKF)", _p.Q_F),
     ("use_accelerometer", "Boolean", PARAMETER, None,
      "Use the accelerometer in the EKF and the inertial baseline", True),
     # --- parameters: signature and detection (section 4.3) ---
-    ("k_feekf", "Real", PARAMETER, "1", "Threshold factor k of mean + k*std, FEEKF",
-     _p.K_FEEKF),
-    ("k_motor", "Real", PARAMETER, "1",
-     "Threshold factor k of mean + k*std, motor-side baseline", _p.K_MOTOR),
-    ("k_inertial", "Real", PARAMETER, "1",
-     "Threshold factor k of mean + k*std, pure-inertial baseline", _p.K_INERTIAL),
+    *[(f"k_{m.name}", "Real", PARAMETER, "1",
+       f"Threshold factor k of mean + k*std, {m.label} ({m.signal})", m.k) for m in _METHODS],
     ("debounce", "Integer", PARAMETER, None,
      "Consecutive samples over the threshold needed to raise a flag", _p.DEBOUNCE),
     ("std_window", "Integer", PARAMETER, None,
      "Half-width in samples of the window over which the signature variance is "
      "averaged", _p.STD_WINDOW),
     ("v_min", "Real", PARAMETER, "m/s",
-     "Detection masked while the measured leaf speed is below v_min", _p.V_MIN),
+     "Detection masked while the measured leaf speed is below v_min (every method but "
+     + ", ".join(m.name for m in _METHODS if not m.speed_masked) + ")", _p.V_MIN),
     ("c_max", "Real", PARAMETER, "N.s/m",
      "Absolute limit on c used before the signature is armed", _d.C_MAX),
+    ("F_max", "Real", PARAMETER, "N",
+     "Absolute limit on the force filter's F_hat wherever the force signature has no threshold "
+     "(before arming, past the samples it reaches)", _p.F_MAX),
     ("n_min", "Integer", PARAMETER, None,
      "Impact-free closings in the signature before detection is armed", _p.N_MIN),
     ("forgetting", "Real", PARAMETER, "1",
@@ -72,41 +76,26 @@ VARIABLES = [
     # --- outputs ---
     ("c_hat", "Real", OUTPUT, "N.s/m", "FEEKF estimate of the global viscous coefficient c",
      _p.C0),
-    ("threshold_feekf", "Real", OUTPUT, "N.s/m",
-     "Current FEEKF threshold mean + k*std; 0 where armed_feekf is false",
-     _p.THRESHOLD_UNARMED),
-    ("threshold_motor", "Real", OUTPUT, "N.m",
-     "Current motor-side threshold on the motor torque; 0 where armed_motor is false",
-     _p.THRESHOLD_UNARMED),
-    ("threshold_inertial", "Real", OUTPUT, "m/s2",
-     "Current pure-inertial threshold on the deceleration -a_l; 0 where armed_inertial is "
-     "false", _p.THRESHOLD_UNARMED),
-    ("impact_feekf", "Boolean", OUTPUT, None, "Impact flag of the FEEKF (latched)", False),
-    ("impact_motor", "Boolean", OUTPUT, None,
-     "Impact flag of the motor-side baseline (latched)", False),
-    ("impact_inertial", "Boolean", OUTPUT, None,
-     "Impact flag of the pure-inertial baseline (latched)", False),
-    ("t_detect_feekf", "Real", OUTPUT, "s",
-     "Time of the first FEEKF detection, -1 if none", -1.0),
-    ("t_detect_motor", "Real", OUTPUT, "s",
-     "Time of the first motor-side detection, -1 if none", -1.0),
-    ("t_detect_inertial", "Real", OUTPUT, "s",
-     "Time of the first pure-inertial detection, -1 if none", -1.0),
+    ("F_hat", "Real", OUTPUT, "N",
+     "Force filter's estimate of the resisting force F_r on the leaf (friction plus any contact)",
+     _p.F0),
+    *[(f"threshold_{m.name}", "Real", OUTPUT, m.unit,
+       f"Current {m.label} threshold mean + k*std on {m.signal}; 0 where armed_{m.name} is false",
+       _p.THRESHOLD_UNARMED) for m in _METHODS],
+    *[(f"impact_{m.name}", "Boolean", OUTPUT, None, f"Impact flag of the {m.label} method (latched)",
+       False) for m in _METHODS],
+    *[(f"t_detect_{m.name}", "Real", OUTPUT, "s",
+       f"Time of the first {m.label} detection, -1 if none", -1.0) for m in _METHODS],
     ("sensor_fault", "Boolean", OUTPUT, None,
      "Sensor fault seen in this closing (latched; the closing is not learned)", False),
     ("n_closings", "Integer", OUTPUT, None,
      "Impact-free closings in the signature in use", 0),
-    # appended, so that the value references above stay those of earlier builds
-    ("armed_feekf", "Boolean", OUTPUT, None,
-     "threshold_feekf is the signature's threshold at this sample (false: none here; with fewer "
-     "than n_min closings learned the FEEKF watches c against c_max, past them it does not "
-     "detect)", False),
-    ("armed_motor", "Boolean", OUTPUT, None,
-     "threshold_motor is the signature's threshold at this sample (false: none here, the "
-     "motor-side baseline does not detect)", False),
-    ("armed_inertial", "Boolean", OUTPUT, None,
-     "threshold_inertial is the signature's threshold at this sample (false: none here, the "
-     "pure-inertial baseline does not detect)", False),
+    *[(f"armed_{m.name}", "Boolean", OUTPUT, None,
+       f"threshold_{m.name} is the signature's threshold at this sample (false: none here; "
+       + {"feekf": "with fewer than n_min closings learned the FEEKF watches c against c_max, past "
+                   "them it does not detect)",
+          "force": "the force method watches F_hat against F_max there)"}.get(
+           m.name, f"the {m.label} method does not detect there)"), False) for m in _METHODS],
 ]
 
 #: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,

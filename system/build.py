@@ -95,6 +95,7 @@ def generate_detector_params_h() -> str:
     import feekf_fmu
     from feekf_fmu import params as p
     from feekf_fmu import signature
+    from feekf_fmu.methods import METHODS
 
     def real(x):
         return repr(float(x))
@@ -120,6 +121,12 @@ def generate_detector_params_h() -> str:
         f"#define FEEKF_FORMAT_NAME {c_string(signature.FORMAT_NAME)}",
         f"#define FEEKF_FORMAT_VERSION {int(signature.FORMAT_VERSION)}",
         f"#define FEEKF_CREATED_BY {c_string(f'feekf_fmu {feekf_fmu.__version__} (native C build)')}",
+        f"#define FEEKF_Q_F {real(p.Q_F)}               /* default Q_F [N2] */",
+        f"#define FEEKF_F0 {real(p.F0)}                 /* initial F_r [N] */",
+        f"#define FEEKF_P0_F {real(p.P0_F)}             /* initial variance of F_r [N2] */",
+        "/* the detection methods of feekf_fmu/methods.py, in its order */",
+        "enum { " + ", ".join(f"SIG_{m.name.upper()}" for m in METHODS) + ", N_SIGNALS };",
+        "#define FEEKF_SIGNAL_NAMES {" + ", ".join(c_string(m.name) for m in METHODS) + "}",
         "#endif",
         "",
     ]

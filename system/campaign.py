@@ -11,9 +11,13 @@ Steps
    the signature file (it needs >= n_min = 15 closings before it arms);
 2. validate: ``validate`` fresh impact-free closings in detect mode, counting false alarms;
 3. impacts: ``impacts`` stiff and ``impacts`` soft impacts at random positions of the cruise,
-   with the stop *not* wired, so all three detectors see the same impact;
-4. EN 12453: impacts at 1.5 m and at 500, 300 and 50 mm before the closed position, with the
-   stop wired to each detector in turn.
+   with the stop *not* wired, so every method sees the same impact;
+4. the travel the cruise does not cover, stop not wired either (:data:`ZONES`): ``crush``,
+   ``impacts`` stiff and soft contacts in the last 50 mm before the closed position; ``ramp``,
+   ``zone_impacts`` of each in the ramp-down before them; ``start``, ``zone_impacts`` of each in
+   the first 50 mm (the ramp-up, down to a leaf pinned at its first millimetre);
+5. EN 12453: impacts at 1.5 m and at 500, 300, 50, 20 and 5 mm before the closed position, with
+   the stop wired to each method in turn.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import numpy as np
 from feekf_fmu.params import Mode
 from system.atomic import write_rows
 from system.plant import DEFAULTS, closing_time
+from feekf_fmu.methods import LABELS
 from system.scenario import DETECTORS, Scenario
 from system.simulation import FLAGS, GateSystem, first_contact_time, write_csv
 
@@ -35,7 +40,16 @@ PAPER = {
     "stiff": {"feekf": (34, 3), "inertial": (22, 3), "motor": (186, 20)},
     "soft": {"feekf": (66, 15), "inertial": (386, 6), "motor": (193, 8)},
 }
-METHOD_NAMES = {"feekf": "FEEKF", "inertial": "Pure inertial", "motor": "Motor-side"}
+METHOD_NAMES = LABELS  # feekf_fmu.methods, in its order
+#: The paper's order of the methods in its tables, then the methods it does not have.
+TABLE_ORDER = ("feekf", "inertial", "motor", *(m for m in DETECTORS if m not in ("feekf", "inertial", "motor")))
+
+#: Zones of the travel beyond the cruise, as (first, last) distance [m]: "from_closed" ones before
+#: the closed position, "from_open" ones from the open position. The ramp zone runs from the crush
+#: zone to the start of the ramp-down (v_max^2 / (2 a_decel) before closed, 0.4 m on defaults).
+CRUSH_ZONE = (0.001, 0.05)   # m before closed: the gap between leaf and post a body is crushed in
+START_ZONE = (0.001, 0.05)   # m from open: the ramp-up, down to a leaf pinned at its first mm
+ZONES = ("crush", "ramp", "start")
 
 #: EN 12453 limits as summarised by trade bodies (not the standard's text).
 F_DYNAMIC_CRUSH = 400.0   # N, peak dynamic force in crush zones
@@ -68,7 +82,11 @@ class CampaignConfig:
         Obstacle positions of the closed-loop runs along the travel [m] (impact zone).
     en12453_before_closed : tuple of float
         Obstacle positions of the closed-loop runs as distances before the closed position [m]:
-        the standard's measuring points near the closing edge, where the gate decelerates.
+        the standard's measuring points near the closing edge, where the gate decelerates, and
+        the closing edge itself (contacts 5 to 50 mm before closed).
+    zone_impacts : int
+        Stiff and soft contacts each in the ramp and start zones (:data:`ZONES`); the crush zone
+        gets ``impacts`` of each.
     plant : dict
         GatePlant parameters for every run (e.g. controller gains Kp, Ki).
     detector : dict
@@ -90,7 +108,8 @@ class CampaignConfig:
     x_range: tuple[float, float] = (0.6, 2.4)
     after_contact: float = 1.0
     en12453_mid_travel: tuple[float, ...] = (1.5,)
-    en12453_before_closed: tuple[float, ...] = (0.5, 0.3, 0.05)
+    en12453_before_closed: tuple[float, ...] = (0.5, 0.3, 0.05, 0.02, 0.005)
+    zone_impacts: int = 10
     plant: dict = field(default_factory=dict)
     detector: dict = field(default_factory=dict)
     crossover: float | None = None
@@ -171,7 +190,7 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     """Every run of the campaign, as (scenario, detector start values), from the seed alone."""
     plant = config.plant_values
     root = np.random.SeedSequence(config.seed)
-    learn_ss, validate_ss, stiff_ss, soft_ss, position_ss, en_ss = root.spawn(6)
+    learn_ss, validate_ss, stiff_ss, soft_ss, position_ss, en_ss, zone_ss = root.spawn(7)
     det = dict(config.detector)
     learn_values = {**det, "mode": Mode.LEARN, "signature_file": str(signature)}
     detect_values = {**det, "mode": Mode.DETECT, "signature_file": str(signature)}
@@ -191,6 +210,16 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
                        detect_values)
                       for s, x in zip(_seeds(ss, config.impacts), xs)]
     stroke = plant.get("stroke", DEFAULTS["stroke"])
+    for zone, ss in zip(ZONES, zone_ss.spawn(len(ZONES))):
+        n = config.impacts if zone == "crush" else config.zone_impacts
+        low, high = zone_range(zone, plant)
+        for kind, kind_ss in zip(("stiff", "soft"), ss.spawn(2)):
+            seed_ss, x_ss = kind_ss.spawn(2)
+            xs = np.random.default_rng(x_ss).uniform(low, high, size=n)
+            runs[f"{zone}_{kind}"] = [
+                (Scenario(impact=kind, x_obstacle=round(float(x), 4), seed=seed, duration=duration,
+                          after_contact=config.after_contact, plant=plant), detect_values)
+                for seed, x in zip(_seeds(seed_ss, n), xs)]
     positions = [*config.en12453_mid_travel, *(stroke - d for d in config.en12453_before_closed)]
     cases = [(k, x, m) for k in ("stiff", "soft") for x in positions for m in DETECTORS]
     runs["en12453"] = [
@@ -201,7 +230,22 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     return runs
 
 
-DETECT_PHASES = ("validate", "stiff", "soft", "en12453")
+def zone_range(zone: str, plant: dict | None = None) -> tuple[float, float]:
+    """The obstacle positions of a zone of the travel, (lowest, highest) [m] from the open position."""
+    p = {**DEFAULTS, **(plant or {})}
+    stroke = p["stroke"]
+    if zone == "crush":
+        return stroke - CRUSH_ZONE[1], stroke - CRUSH_ZONE[0]
+    if zone == "start":
+        return START_ZONE
+    if zone == "ramp":
+        ramp_down = min(p["v_max"] ** 2 / (2 * p["a_decel"]), stroke - START_ZONE[1])
+        return stroke - ramp_down, stroke - CRUSH_ZONE[1]
+    raise ValueError(f"no zone {zone!r}; the zones are {', '.join(ZONES)}")
+
+
+IMPACT_PHASES = ("stiff", "soft", *(f"{zone}_{kind}" for zone in ZONES for kind in ("stiff", "soft")))
+DETECT_PHASES = ("validate", *IMPACT_PHASES, "en12453")
 CHUNK = 8  # closings per task of the parallel phase
 
 
@@ -291,9 +335,25 @@ def _mean_std(values) -> tuple[float, float]:
     return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0
 
 
+def _activation_rows(impacts: list[dict], label: str, method: str, paper=None) -> str:
+    mean, std = _mean_std(r[f"activation_ms_{method}"] for r in impacts)
+    misses = sum(1 for r in impacts if r[f"activation_ms_{method}"] != r[f"activation_ms_{method}"]
+                 and not r[f"alarm_before_contact_{method}"])
+    early = sum(1 for r in impacts if r[f"alarm_before_contact_{method}"])
+    worst = max((r[f"activation_ms_{method}"] for r in impacts
+                 if r[f"activation_ms_{method}"] == r[f"activation_ms_{method}"]), default=float("nan"))
+    cells = [label, METHOD_NAMES[method], f"{mean:.0f} ± {std:.0f}"]
+    if paper is not None:
+        cells.append(f"{paper[0]} ± {paper[1]}" if paper else "-")
+    cells += [f"{worst:.0f}", f"{misses}/{len(impacts)}", str(early)]
+    return "| " + " | ".join(cells) + " |"
+
+
 def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
-    """The Markdown report: activation times beside the paper's, false alarms, EN 12453 figures."""
+    """The Markdown report: activation times beside the paper's, the zones of the travel beyond
+    the cruise, false alarms, EN 12453 figures; every method in every table."""
     simulated = sum(r["t_end"] for r in rows)
+    plant = config.plant_values
     lines = [f"# Impact campaign (seed {config.seed})", "",
              f"{config.learn} learning closings, {config.validate} validation closings, "
              f"{config.impacts} stiff and {config.impacts} soft impacts at x in "
@@ -301,22 +361,31 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
              f"{len(rows)} closings, {simulated:.0f} s simulated in {wall:.1f} s of wall time "
              f"({simulated / wall:.0f} simulated seconds per second).", "",
              "## Activation time [ms]: first detection minus first contact (F > 0)", "",
-             "| impact | algorithm | this model: mean ± std | paper: mean ± std | misses | alarms before contact |",
-             "|---|---|---|---|---|---|"]
+             "A miss is a contact no flag followed within the run (1 s after contact); an alarm "
+             "before contact is neither a detection nor a miss.", "",
+             "| impact | algorithm | this model: mean ± std | paper: mean ± std | worst | misses | alarms before contact |",
+             "|---|---|---|---|---|---|---|"]
     for kind in ("stiff", "soft"):
         impacts = [r for r in rows if r["phase"] == kind]
-        for method in ("feekf", "inertial", "motor"):
-            mean, std = _mean_std(r[f"activation_ms_{method}"] for r in impacts)
-            misses = sum(1 for r in impacts if r[f"activation_ms_{method}"] != r[f"activation_ms_{method}"]
-                         and not r[f"alarm_before_contact_{method}"])
-            early = sum(1 for r in impacts if r[f"alarm_before_contact_{method}"])
-            pm, ps = PAPER[kind][method]
-            lines.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} ± {std:.0f} | {pm} ± {ps} | "
-                         f"{misses}/{len(impacts)} | {early} |")
+        for method in TABLE_ORDER:
+            lines.append(_activation_rows(impacts, kind, method, PAPER[kind].get(method, ())))
+    lines += ["", "## The rest of the travel: activation time [ms], stop not wired", ""]
+    for zone in ZONES:
+        low, high = zone_range(zone, plant)
+        lines.append(f"- `{zone}`: obstacles at x in [{low:.3f}, {high:.3f}] m")
+    lines += ["", "| zone | impact | algorithm | mean ± std | worst | misses | alarms before contact |",
+              "|---|---|---|---|---|---|---|"]
+    for zone in ZONES:
+        for kind in ("stiff", "soft"):
+            impacts = [r for r in rows if r["phase"] == f"{zone}_{kind}"]
+            if not impacts:
+                continue
+            for method in TABLE_ORDER:
+                lines.append(_activation_rows(impacts, f"{zone} | {kind}", method))
     validation = [r for r in rows if r["phase"] == "validate"]
     lines += ["", "## False alarms on impact-free validation closings", "",
               "| algorithm | closings with an alarm |", "|---|---|"]
-    for method in ("feekf", "inertial", "motor"):
+    for method in TABLE_ORDER:
         alarms = sum(1 for r in validation if r[f"t_detect_{method}"] == r[f"t_detect_{method}"])
         lines.append(f"| {METHOD_NAMES[method]} | {alarms}/{len(validation)} |")
 
@@ -325,10 +394,12 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
               "Limits (trade bodies' summaries of EN 12453, not the standard's text): peak dynamic "
               f"force F_d <= {F_DYNAMIC_CRUSH:.0f} N in crush zones, <= {F_DYNAMIC_IMPACT:.0f} N in "
               f"impact zones; below {F_RELEASE:.0f} N within {T_RELEASE} s (t_d); end force "
-              f"F_e <= {F_END:.0f} N at {T_END:.0f} s.", "",
-              "| impact | x [m] | v at contact [m/s] | stop on | detected after [ms] | F_d [N] | t_d [s] | F_e [N] | verdict |",
-              "|---|---|---|---|---|---|---|---|---|"]
-    for r in en:
+              f"F_e <= {F_END:.0f} N at {T_END:.0f} s. A run whose method never flags is blind: "
+              "a miss.", "",
+              "| impact | x [m] | before closed [mm] | v at contact [m/s] | stop on | detected after [ms] | F_d [N] | t_d [s] | F_e [N] | verdict |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    stroke = plant.get("stroke", DEFAULTS["stroke"])
+    for r in sorted(en, key=lambda r: (r["impact"] != "stiff", r["x_obstacle"], TABLE_ORDER.index(r["stop_on"]))):
         method = r["stop_on"]
         act = r[f"activation_ms_{method}"]
         ok_release = r["t_release"] == r["t_release"] and r["t_release"] <= T_RELEASE
@@ -338,7 +409,8 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
                        "impact-zone ok" if r["F_peak"] <= F_DYNAMIC_IMPACT else "F_d too high")
         verdict.append("t_d ok" if ok_release else "t_d fails")
         verdict.append("F_e ok" if ok_end else "F_e fails")
-        lines.append(f"| {r['impact']} | {r['x_obstacle']:.2f} | {r['v_contact']:.3f} | {METHOD_NAMES[method]} | "
+        lines.append(f"| {r['impact']} | {r['x_obstacle']:.3f} | {(stroke - r['x_obstacle']) * 1e3:.0f} | "
+                     f"{r['v_contact']:.3f} | {METHOD_NAMES[method]} | "
                      f"{'blind' if act != act else f'{act:.0f}'} | {r['F_peak']:.0f} | "
                      f"{r['t_release']:.3f} | {r['F_end']:.0f} | {', '.join(verdict)} |")
     return "\n".join(lines) + "\n"

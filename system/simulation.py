@@ -27,10 +27,11 @@ from system.scenario import DETECTORS, STOP_AT_CONTACT, Scenario
 PLANT_TO_DETECTOR = {"i_meas": "i_m", "omega_meas": "omega_m", "a_meas": "a_l"}
 PLANT_RECORDED = ("i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "a_true", "F_contact",
                   "v_ref", "i_cmd")
-DETECTOR_RECORDED = ("c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial")
+#: the estimates, then each method's threshold (feekf_fmu.methods)
+DETECTOR_RECORDED = ("c_hat", "F_hat", *(f"threshold_{method}" for method in DETECTORS))
 FLAGS = {method: f"impact_{method}" for method in DETECTORS}  # the detector's flag outputs
 #: whether each threshold_<method> column is the signature's threshold (else it reads 0)
-ARMED = {"feekf": "armed_feekf", "motor": "armed_motor", "inertial": "armed_inertial"}
+ARMED = {method: f"armed_{method}" for method in DETECTORS}
 CLOSED_MARGIN = 0.1  # s simulated after the gate reports closed
 
 

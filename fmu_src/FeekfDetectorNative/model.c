@@ -3,8 +3,10 @@
  * Each sample (one doStep), as feekf_fmu.detector.Detector.step:
  *   plausibility of (i_m, omega_m, a_l), else a sensor fault (estimate held, counters reset);
  *   FEEKF update with z(k) = (a_l, tau*omega_m), then predict with u(k) = K_t*i_m/tau (eq. 5-8);
- *   signals c(k|k), T_m = K_t*i_m, -a_l buffered and compared with mean + k*std of their
- *   signature at sample k, masked below v_min, debounced, latched.
+ *   the force filter on the same samples (x1 = F_r instead of c, linear);
+ *   signals c(k|k), T_m = K_t*i_m, -a_l, F_r(k|k) buffered and compared with mean + k*std of
+ *   their signature at sample k, masked below v_min (all but the force method), debounced,
+ *   latched.
  * fmi2Terminate merges a clean closing into the signature and rewrites the file atomically
  * (modes 0 and 2). The signature file is feekf_fmu.signature's JSON format, read and written by
  * signature_file.c.
@@ -42,7 +44,9 @@ static double stats_var(const ModelData *m, int s, int32_t k) {
 /* feekf_fmu.detector.threshold_curves: mean + k*pooled_std, NaN where fewer than n_min
  * closings reached the sample; no curve at all while the signature holds fewer than n_min. */
 static int compute_thresholds(FmuInstance *inst, ModelData *m) {
-    const double k_factor[N_SIGNALS] = {m->k_feekf, m->k_motor, m->k_inertial};
+    double k_factor[N_SIGNALS];
+    k_factor[SIG_FEEKF] = m->k_feekf, k_factor[SIG_MOTOR] = m->k_motor;
+    k_factor[SIG_INERTIAL] = m->k_inertial, k_factor[SIG_FORCE] = m->k_force;
     int32_t n = m->sig_len;
     m->thr_len = 0;
     if (m->sig_n_closings < m->n_min || n == 0) return 1;
@@ -88,13 +92,16 @@ static int compute_thresholds(FmuInstance *inst, ModelData *m) {
 
 /* The threshold outputs at this sample: finite always (hosts reject NaN outputs); where a
  * method has no threshold, armed_<method> is 0 and threshold_<method> FEEKF_THRESHOLD_UNARMED. */
-static void set_threshold_outputs(ModelData *m, double thr_c, double thr_T, double thr_d) {
-    m->armed_feekf = isfinite(thr_c);
-    m->armed_motor = isfinite(thr_T);
-    m->armed_inertial = isfinite(thr_d);
-    m->threshold_feekf = m->armed_feekf ? thr_c : FEEKF_THRESHOLD_UNARMED;
-    m->threshold_motor = m->armed_motor ? thr_T : FEEKF_THRESHOLD_UNARMED;
-    m->threshold_inertial = m->armed_inertial ? thr_d : FEEKF_THRESHOLD_UNARMED;
+static void set_threshold_output(double thr, double *threshold, int *armed) {
+    *armed = isfinite(thr);
+    *threshold = *armed ? thr : FEEKF_THRESHOLD_UNARMED;
+}
+
+static void set_threshold_outputs(ModelData *m, const double thr[N_SIGNALS]) {
+    set_threshold_output(thr[SIG_FEEKF], &m->threshold_feekf, &m->armed_feekf);
+    set_threshold_output(thr[SIG_MOTOR], &m->threshold_motor, &m->armed_motor);
+    set_threshold_output(thr[SIG_INERTIAL], &m->threshold_inertial, &m->armed_inertial);
+    set_threshold_output(thr[SIG_FORCE], &m->threshold_force, &m->armed_force);
 }
 
 /* ------------------------------------------------------------------------ initialization */
@@ -129,6 +136,7 @@ static void learned_with(const ModelData *m, SignatureParameters *p) {
     p->Q[0] = m->Q_c, p->Q[1] = m->Q_omega_dot, p->Q[2] = m->Q_omega;
     p->R[0] = m->R_omega_dot, p->R[1] = m->R_omega;
     p->use_accelerometer = m->use_accelerometer != 0;
+    p->Q_F = m->Q_F;
 }
 
 fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
@@ -146,7 +154,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     if (!(m->forgetting > 0.0 && m->forgetting <= 1.0))
         FAIL("parameter forgetting=%.17g must be in (0, 1]", m->forgetting);
     if (m->debounce < 1 || m->n_min < 1) FAIL("parameters debounce and n_min must be >= 1");
-    if (!(m->Q_c >= 0.0 && m->Q_omega_dot >= 0.0 && m->Q_omega >= 0.0))
+    if (!(m->Q_c >= 0.0 && m->Q_omega_dot >= 0.0 && m->Q_omega >= 0.0 && m->Q_F >= 0.0))
         FAIL("invalid parameters: Q needs 3 non-negative and R 2 positive variances");
     if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
     if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
@@ -166,16 +174,17 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         if (m->mode != FEEKF_MODE_LEARN && m->sig_n_closings < m->n_min)
             fmu_log(inst, fmi2Warning,
                     "signature file '%s' holds %d closings, fewer than n_min=%d: detection not "
-                    "armed (absolute limit c_max only)",
+                    "armed (absolute limits c_max and F_max only)",
                     m->sig_path, m->sig_n_closings, m->n_min);
     }
     if (!compute_thresholds(inst, m)) return fmi2Error;
     m->armed = m->sig_n_closings >= m->n_min;
 
-    /* FeekfEKF: x0 = (C0, 0, 0), P0 = diag(P0_C, P0_OMEGA_DOT, P0_OMEGA) */
-    m->c = FEEKF_C0, m->wd = 0.0, m->w = 0.0;
-    m->p11 = FEEKF_P0_C, m->p22 = FEEKF_P0_OMEGA_DOT, m->p33 = FEEKF_P0_OMEGA;
-    m->p12 = m->p13 = m->p23 = 0.0;
+    /* FeekfEKF: x0 = (C0, 0, 0), P0 = diag(P0_C, P0_OMEGA_DOT, P0_OMEGA); ForceKF: F0, P0_F */
+    m->ekf = (KinematicFilter){FEEKF_C0, 0.0, 0.0, FEEKF_P0_C, 0.0, 0.0, FEEKF_P0_OMEGA_DOT, 0.0,
+                               FEEKF_P0_OMEGA};
+    m->force = (KinematicFilter){FEEKF_F0, 0.0, 0.0, FEEKF_P0_F, 0.0, 0.0, FEEKF_P0_OMEGA_DOT, 0.0,
+                                 FEEKF_P0_OMEGA};
     m->k = 0;
     m->n_fault_samples = 0;
     m->gate_n = 0;
@@ -185,10 +194,13 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->warned_step = 0;
     m->terminated = 0;
 
-    m->c_hat = m->c;
-    set_threshold_outputs(m, NAN, NAN, NAN);
-    m->impact_feekf = m->impact_motor = m->impact_inertial = 0;
-    m->t_detect_feekf = m->t_detect_motor = m->t_detect_inertial = -1.0;
+    m->c_hat = m->ekf.x1;
+    m->F_hat = m->force.x1;
+    double none[N_SIGNALS];
+    for (int s = 0; s < N_SIGNALS; s++) none[s] = NAN;
+    set_threshold_outputs(m, none);
+    m->impact_feekf = m->impact_motor = m->impact_inertial = m->impact_force = 0;
+    m->t_detect_feekf = m->t_detect_motor = m->t_detect_inertial = m->t_detect_force = -1.0;
     m->sensor_fault = 0;
     m->n_closings = m->sig_n_closings;
     m->initialized = 1;
@@ -199,33 +211,50 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
 
 /* FeekfEKF.predict: x and P over one sample with drive force u [N] (eq. 5, 6). */
 static void ekf_predict(ModelData *m, double u) {
-    double c = m->c, wd = m->wd, w = m->w, Ts = m->Ts, J = m->J;
+    KinematicFilter *f = &m->ekf;
+    double c = f->x1, wd = f->omega_dot, w = f->omega, Ts = m->Ts, J = m->J;
     double f21 = -w / J;
     double f23 = -c / J;
-    double p11 = m->p11, p12 = m->p12, p13 = m->p13, p22 = m->p22, p23 = m->p23, p33 = m->p33;
+    double p11 = f->p11, p12 = f->p12, p13 = f->p13, p22 = f->p22, p23 = f->p23, p33 = f->p33;
     double n20 = f21 * p11 + f23 * p13;
     double n22 = f21 * p13 + f23 * p33;
     double n21 = f21 * p12 + f23 * p23;
     double n31 = Ts * p22 + p23;
     double n32 = Ts * p23 + p33;
-    m->p12 = n20;
-    m->p13 = Ts * p12 + p13;
-    m->p22 = f21 * n20 + f23 * n22 + m->Q_omega_dot;
-    m->p23 = Ts * n21 + n22;
-    m->p33 = Ts * n31 + n32 + m->Q_omega;
-    m->p11 = p11 + m->Q_c;
-    m->wd = (u - c * w) / J;
-    m->w = w + Ts * wd;
+    f->p12 = n20;
+    f->p13 = Ts * p12 + p13;
+    f->p22 = f21 * n20 + f23 * n22 + m->Q_omega_dot;
+    f->p23 = Ts * n21 + n22;
+    f->p33 = Ts * n31 + n32 + m->Q_omega;
+    f->p11 = p11 + m->Q_c;
+    f->omega_dot = (u - c * w) / J;
+    f->omega = w + Ts * wd;
 }
 
-/* FeekfEKF._update_speed_only: H = [0 0 1]. */
-static int ekf_update_speed_only(ModelData *m, double z_omega) {
-    double p11 = m->p11, p12 = m->p12, p13 = m->p13, p22 = m->p22, p23 = m->p23, p33 = m->p33;
+/* ForceKF.predict: P = F P F^T + Q with F = [[1, 0, 0], [-1/J, 0, 0], [0, Ts, 1]]. */
+static void force_predict(ModelData *m, double u) {
+    KinematicFilter *f = &m->force;
+    double Ts = m->Ts, f21 = -1.0 / m->J;
+    double p11 = f->p11, p12 = f->p12, p13 = f->p13, p22 = f->p22, p23 = f->p23;
+    f->p22 = f21 * f21 * p11 + m->Q_omega_dot;
+    f->p33 = Ts * Ts * p22 + 2.0 * Ts * p23 + f->p33 + m->Q_omega;
+    f->p23 = f21 * (Ts * p12 + p13);
+    f->p12 = f21 * p11;
+    f->p13 = Ts * p12 + p13;
+    f->p11 = p11 + m->Q_F;
+    double wd = f->omega_dot;
+    f->omega_dot = (u - f->x1) / m->J;
+    f->omega += Ts * wd;
+}
+
+/* _KinematicFilter._update_speed_only: H = [0 0 1]. */
+static int update_speed_only(const ModelData *m, KinematicFilter *f, double z_omega) {
+    double p11 = f->p11, p12 = f->p12, p13 = f->p13, p22 = f->p22, p23 = f->p23, p33 = f->p33;
     double r2 = m->R_omega;
     double s = p33 + r2;
     if (!(s > 0.0)) return 0;
     double k1 = p13 / s, k2 = p23 / s, k3 = p33 / s;
-    double y = z_omega - m->w;
+    double y = z_omega - f->omega;
     double a33 = 1.0 - k3;
     double m11 = p11 - k1 * p13;
     double m12 = p12 - k1 * p23;
@@ -239,19 +268,21 @@ static int ekf_update_speed_only(ModelData *m, double z_omega) {
     double n22 = m22 - k2 * m23 + r2 * k2 * k2;
     double n23 = a33 * m23 + r2 * k2 * k3;
     double n33 = a33 * m33 + r2 * k3 * k3;
-    double c = m->c + k1 * y;
-    if (!isfinite(c + n11 + n22 + n33)) return 0;
-    m->c = c;
-    m->wd += k2 * y;
-    m->w += k3 * y;
-    m->p11 = n11, m->p12 = n12, m->p13 = n13, m->p22 = n22, m->p23 = n23, m->p33 = n33;
+    double x1 = f->x1 + k1 * y;
+    if (!isfinite(x1 + n11 + n22 + n33)) return 0;
+    f->x1 = x1;
+    f->omega_dot += k2 * y;
+    f->omega += k3 * y;
+    f->p11 = n11, f->p12 = n12, f->p13 = n13, f->p22 = n22, f->p23 = n23, f->p33 = n33;
     return 1;
 }
 
-/* FeekfEKF.update: correct with measured acceleration [m/s2] and speed [m/s], Joseph form. */
-static int ekf_update(ModelData *m, double z_omega_dot, double z_omega) {
-    if (!m->use_accelerometer) return ekf_update_speed_only(m, z_omega);
-    double p11 = m->p11, p12 = m->p12, p13 = m->p13, p22 = m->p22, p23 = m->p23, p33 = m->p33;
+/* _KinematicFilter.update: correct with measured acceleration [m/s2] and speed [m/s], Joseph
+ * form; the same for the FEEKF and the force filter (same H, same R). */
+static int filter_update(const ModelData *m, KinematicFilter *f, double z_omega_dot,
+                         double z_omega) {
+    if (!m->use_accelerometer) return update_speed_only(m, f, z_omega);
+    double p11 = f->p11, p12 = f->p12, p13 = f->p13, p22 = f->p22, p23 = f->p23, p33 = f->p33;
     double r1 = m->R_omega_dot, r2 = m->R_omega;
     double s11 = p22 + r1;
     double s12 = p23;
@@ -267,8 +298,8 @@ static int ekf_update(ModelData *m, double z_omega_dot, double z_omega) {
     double k22 = p22 * i12 + p23 * i22;
     double k31 = p23 * i11 + p33 * i12;
     double k32 = p23 * i12 + p33 * i22;
-    double y1 = z_omega_dot - m->wd;
-    double y2 = z_omega - m->w;
+    double y1 = z_omega_dot - f->omega_dot;
+    double y2 = z_omega - f->omega;
     double a22 = 1.0 - k21;
     double a33 = 1.0 - k32;
     double m11 = p11 - k11 * p12 - k12 * p13;
@@ -284,18 +315,18 @@ static int ekf_update(ModelData *m, double z_omega_dot, double z_omega) {
     double n22 = a22 * m22 - k22 * m23 + r1 * k21 * k21 + r2 * k22 * k22;
     double n23 = -k31 * m22 + a33 * m23 + r1 * k21 * k31 + r2 * k22 * k32;
     double n33 = -k31 * m32 + a33 * m33 + r1 * k31 * k31 + r2 * k32 * k32;
-    double c = m->c + k11 * y1 + k12 * y2;
-    if (!isfinite(c + n11 + n22 + n33)) return 0;
-    m->c = c;
-    m->wd += k21 * y1 + k22 * y2;
-    m->w += k31 * y1 + k32 * y2;
-    m->p11 = n11, m->p12 = n12, m->p13 = n13, m->p22 = n22, m->p23 = n23, m->p33 = n33;
+    double x1 = f->x1 + k11 * y1 + k12 * y2;
+    if (!isfinite(x1 + n11 + n22 + n33)) return 0;
+    f->x1 = x1;
+    f->omega_dot += k21 * y1 + k22 * y2;
+    f->omega += k31 * y1 + k32 * y2;
+    f->p11 = n11, f->p12 = n12, f->p13 = n13, f->p22 = n22, f->p23 = n23, f->p33 = n33;
     return 1;
 }
 
 /* ------------------------------------------------------------------------- the detector */
 
-static void buffer_sample(FmuInstance *inst, ModelData *m, double c, double T_m, double dec) {
+static void buffer_sample(FmuInstance *inst, ModelData *m, const double x[N_SIGNALS]) {
     if (m->buf_len >= FEEKF_MAX_SAMPLES) {
         if (!m->overflow)
             fmu_log(inst, fmi2Warning,
@@ -305,9 +336,7 @@ static void buffer_sample(FmuInstance *inst, ModelData *m, double c, double T_m,
         m->overflow = 1;
         return;
     }
-    m->buf[SIG_FEEKF][m->buf_len] = c;
-    m->buf[SIG_MOTOR][m->buf_len] = T_m;
-    m->buf[SIG_INERTIAL][m->buf_len] = dec;
+    for (int s = 0; s < N_SIGNALS; s++) m->buf[s][m->buf_len] = x[s];
     m->buf_len++;
 }
 
@@ -316,7 +345,9 @@ static void sensor_fault(FmuInstance *inst, ModelData *m, int64_t k, double t, c
     m->sensor_fault = 1;
     m->n_fault_samples++;
     for (int s = 0; s < N_SIGNALS; s++) m->deb_count[s] = 0;
-    buffer_sample(inst, m, NAN, NAN, NAN);
+    double none[N_SIGNALS];
+    for (int s = 0; s < N_SIGNALS; s++) none[s] = NAN;
+    buffer_sample(inst, m, none);
     if (first)
         fmu_log(inst, fmi2Warning,
                 "sensor fault at t=%.6g s (sample %lld): %s (i_m=%.17g A, omega_m=%.17g rad/s, "
@@ -366,22 +397,32 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     g[4] = g[2], g[5] = g[3];
     g[0] = i_ekf, g[1] = omega_ekf, g[2] = i_m, g[3] = omega_m;
     double v = m->tau * omega_m;
-    if (!ekf_update(m, a_l, m->tau * omega_ekf)) {
+    double z_omega = m->tau * omega_ekf;
+    if (!filter_update(m, &m->ekf, a_l, z_omega)) {
         sensor_fault(inst, m, k, t, "EKF update not finite");
         return;
     }
-    double c = m->c;
-    ekf_predict(m, m->K_t * i_ekf / m->tau);
+    if (!filter_update(m, &m->force, a_l, z_omega)) {
+        sensor_fault(inst, m, k, t, "force filter update not finite");
+        return;
+    }
+    double c = m->ekf.x1, F = m->force.x1;
+    double u = m->K_t * i_ekf / m->tau;
+    ekf_predict(m, u);
+    force_predict(m, u);
     m->c_hat = c;
+    m->F_hat = F;
     double T_m = m->K_t * i_m;
     double dec = use_acc ? -a_l : NAN;
-    buffer_sample(inst, m, c, T_m, dec);
+    double x[N_SIGNALS];
+    x[SIG_FEEKF] = c, x[SIG_MOTOR] = T_m, x[SIG_INERTIAL] = dec, x[SIG_FORCE] = F;
+    buffer_sample(inst, m, x);
     /* Valid samples after a sensor fault are still watched, as in feekf_fmu.detector. */
     int in = k < m->thr_len;
-    double thr_c = in ? m->thr[SIG_FEEKF][k] : NAN;
-    double thr_T = in ? m->thr[SIG_MOTOR][k] : NAN;
-    double thr_d = in ? m->thr[SIG_INERTIAL][k] : NAN;
-    set_threshold_outputs(m, thr_c, thr_T, thr_d);
+    double thr[N_SIGNALS];
+    for (int s = 0; s < N_SIGNALS; s++) thr[s] = in ? m->thr[s][k] : NAN;
+    set_threshold_outputs(m, thr);
+    double thr_c = thr[SIG_FEEKF], thr_T = thr[SIG_MOTOR], thr_d = thr[SIG_INERTIAL];
     int moving = v >= m->v_min;
     if (!m->armed) thr_c = m->c_max;
     if (!m->deb_flag[SIG_FEEKF] && debounce(m, SIG_FEEKF, moving && c > thr_c)) {
@@ -395,6 +436,12 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     if (!m->deb_flag[SIG_INERTIAL] && debounce(m, SIG_INERTIAL, moving && dec > thr_d)) {
         m->impact_inertial = 1;
         m->t_detect_inertial = t;
+    }
+    /* the force method: no speed mask; F_max wherever the signature has no threshold */
+    double thr_F = thr[SIG_FORCE] == thr[SIG_FORCE] ? thr[SIG_FORCE] : m->F_max;
+    if (!m->deb_flag[SIG_FORCE] && debounce(m, SIG_FORCE, F > thr_F)) {
+        m->impact_force = 1;
+        m->t_detect_force = t;
     }
 }
 
@@ -458,7 +505,7 @@ fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
         fmu_log(inst, fmi2OK, "no sample processed: signature not updated");
         return fmi2OK;
     }
-    int impact = m->impact_feekf || m->impact_motor || m->impact_inertial;
+    int impact = m->impact_feekf || m->impact_motor || m->impact_inertial || m->impact_force;
     if (m->sensor_fault || impact || m->overflow) {
         fmu_log(inst, fmi2Warning, "closing with %s: signature '%s' not updated",
                 m->sensor_fault ? "a sensor fault"

@@ -11,7 +11,7 @@
  * The struct is flat (no pointers), so the FMU state is a plain copy. A closing's buffered
  * signals, the signature statistics and the threshold curves are fixed-size arrays of
  * FEEKF_MAX_SAMPLES samples: 30 000 samples is a 30 s closing at Ts = 1 ms (a 3 m closing at
- * 0.2 m/s takes about 17 s). That makes ModelData about 4.3 MB; fmi2GetFMUstate copies it
+ * 0.2 m/s takes about 17 s). That makes ModelData about 5.8 MB; fmi2GetFMUstate copies it
  * (about 1 ms). A longer closing is processed (estimate, flags) but never learned.
  */
 #ifndef FEEKF_DETECTOR_NATIVE_MODEL_H
@@ -26,7 +26,16 @@
 #define FEEKF_MAX_SAMPLES_PER_STEP 10000000LL /* refuse steps that would hang the host */
 #define FEEKF_PATH_MAX 4096     /* bytes of signature_file, terminating NUL included */
 
-enum { SIG_FEEKF, SIG_MOTOR, SIG_INERTIAL, N_SIGNALS }; /* feekf_fmu.signature.SIGNALS order */
+/* SIG_FEEKF, SIG_MOTOR, ..., N_SIGNALS: the methods of feekf_fmu/methods.py, in its order,
+ * generated into feekf_params.h with their names (FEEKF_SIGNAL_NAMES). */
+#include "feekf_params.h"
+
+/* The state and covariance of the FEEKF and of the force filter (feekf_fmu.ekf): x = (x1,
+ * omega_dot, omega), x1 = c [N.s/m] or F_r [N]; P symmetric, six entries. */
+typedef struct {
+    double x1, omega_dot, omega;
+    double p11, p12, p13, p22, p23, p33;
+} KinematicFilter;
 
 typedef struct {
     /* inputs */
@@ -43,34 +52,42 @@ typedef struct {
     double Q_omega;
     double R_omega_dot;
     double R_omega;
+    double Q_F;
     int use_accelerometer;
     double k_feekf;
     double k_motor;
     double k_inertial;
+    double k_force;
     int debounce;
     int std_window;
     double v_min;
     double c_max;
+    double F_max;
     int n_min;
     double forgetting;
     int mode;
     char signature_file[FEEKF_PATH_MAX];
     /* outputs */
     double c_hat;
+    double F_hat;
     double threshold_feekf;
     double threshold_motor;
     double threshold_inertial;
+    double threshold_force;
     int impact_feekf;
     int impact_motor;
     int impact_inertial;
+    int impact_force;
     double t_detect_feekf;
     double t_detect_motor;
     double t_detect_inertial;
+    double t_detect_force;
     int sensor_fault;
     int n_closings;
     int armed_feekf;
     int armed_motor;
     int armed_inertial;
+    int armed_force;
 
     /* ---- internal state ---- */
     /* time: k * Ts since the start time, k the samples processed (the step rule of fmu.h) */
@@ -78,9 +95,8 @@ typedef struct {
     int initialized;
     int terminated;
     char sig_path[FEEKF_PATH_MAX]; /* absolute path of the signature file */
-    /* EKF: x = (c, omega_dot, omega), P symmetric (six entries) */
-    double c, wd, w;
-    double p11, p12, p13, p22, p23, p33;
+    KinematicFilter ekf;         /* the FEEKF, x1 = c */
+    KinematicFilter force;       /* the force filter, x1 = F_r */
     /* detector */
     int64_t k;                   /* samples processed this closing: the time is k * Ts */
     int armed;
@@ -101,7 +117,7 @@ typedef struct {
      * outputs never carry the NaN: threshold_* reads FEEKF_THRESHOLD_UNARMED, armed_* 0) */
     int32_t thr_len;
     double thr[N_SIGNALS][FEEKF_MAX_SAMPLES];
-    /* this closing's signals: c(k|k), T_m, -a_l */
+    /* this closing's signals: c(k|k), T_m, -a_l, F_r(k|k) */
     int32_t buf_len;
     double buf[N_SIGNALS][FEEKF_MAX_SAMPLES];
 } ModelData;

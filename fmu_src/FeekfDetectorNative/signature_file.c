@@ -18,7 +18,7 @@
 #define REL_TOL 1e-9 /* SignatureSet.load's tolerance on the learned-with parameters */
 #define MAX_DEPTH 64
 
-static const char *const SIGNALS[N_SIGNALS] = {"feekf", "motor", "inertial"};
+static const char *const SIGNALS[N_SIGNALS] = FEEKF_SIGNAL_NAMES;
 static const char *const COLUMNS[4] = {"W", "V2", "mean", "S"};
 
 static void set_error(char *error, size_t size, const char *fmt, ...) {
@@ -253,7 +253,7 @@ typedef struct {
 } Param;
 
 typedef struct {
-    Param K_t, tau, J, Ts, Q, R, use_accelerometer;
+    Param K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F;
 } Params;
 
 static void param_at(Json *j, Param *p) {
@@ -274,7 +274,8 @@ static int param_member(Json *j, const char *key, void *ctx) {
     Param *p = !strcmp(key, "K_t") ? &ps->K_t : !strcmp(key, "tau") ? &ps->tau
              : !strcmp(key, "J") ? &ps->J : !strcmp(key, "Ts") ? &ps->Ts
              : !strcmp(key, "Q") ? &ps->Q : !strcmp(key, "R") ? &ps->R
-             : !strcmp(key, "use_accelerometer") ? &ps->use_accelerometer : NULL;
+             : !strcmp(key, "use_accelerometer") ? &ps->use_accelerometer
+             : !strcmp(key, "Q_F") ? &ps->Q_F : NULL;
     if (p) param_at(j, p);
     return 1;
 }
@@ -473,6 +474,7 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
     check_number("Ts", &ps.Ts, expected->Ts, bad, sizeof bad);
     check_list("Q", &ps.Q, expected->Q, 3, bad, sizeof bad);
     check_list("R", &ps.R, expected->R, 2, bad, sizeof bad);
+    check_number("Q_F", &ps.Q_F, expected->Q_F, bad, sizeof bad);
     if (ps.use_accelerometer.kind != V_BOOL ||
         ps.use_accelerometer.boolean != (expected->use_accelerometer != 0)) {
         size_t len = strlen(bad);
@@ -655,7 +657,9 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     write_array(f, p->Q, 3);
     fprintf(f, ",\"R\":");
     write_array(f, p->R, 2);
-    fprintf(f, ",\"use_accelerometer\":%s},\"forgetting\":", p->use_accelerometer ? "true" : "false");
+    fprintf(f, ",\"use_accelerometer\":%s,\"Q_F\":", p->use_accelerometer ? "true" : "false");
+    write_number(f, p->Q_F);
+    fprintf(f, "},\"forgetting\":");
     write_number(f, m->forgetting);
     fprintf(f, ",\"n_closings\":%d,\"signals\":{", m->sig_n_closings);
     for (int s = 0; s < N_SIGNALS; s++) {

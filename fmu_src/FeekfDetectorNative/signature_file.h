@@ -1,9 +1,9 @@
 /* The signature file of feekf_fmu.signature.SignatureSet, read and written in C.
  *
- * JSON: {"format": "feekf-signature", "format_version": 1, "created_by": ...,
- *        "parameters": {"K_t", "tau", "J", "Ts", "Q": [3], "R": [2], "use_accelerometer"},
+ * JSON: {"format": "feekf-signature", "format_version": 2, "created_by": ...,
+ *        "parameters": {"K_t", "tau", "J", "Ts", "Q": [3], "R": [2], "use_accelerometer", "Q_F"},
  *        "forgetting": ..., "n_closings": ...,
- *        "signals": {"feekf"|"motor"|"inertial": {"W": [], "V2": [], "mean": [], "S": []}}}
+ *        "signals": {<each method of feekf_fmu/methods.py>: {"W": [], "V2": [], "mean": [], "S": []}}}
  * Numbers are written with the fewest digits that read back to the same double (like Python's
  * repr), so a file round-trips exactly between the two builds.
  */
@@ -19,6 +19,7 @@ typedef struct {
     double Q[3];
     double R[2];
     int use_accelerometer;
+    double Q_F;
 } SignatureParameters;
 
 /* Reads `path` into m->sig_* and m->sig_n_closings, checking the format, the version and the
