@@ -2,8 +2,8 @@
 
     python bench/bench_campaign.py [--workers N]
 
-Runs system.campaign.run_campaign on its defaults (15 learning, 100 validation, 30 + 30 impacts,
-24 closed-loop EN 12453 runs) into a temporary folder and prints the wall time, the number of
+Runs system.campaign.run_campaign on its defaults (15 learning, 100 validation, 30 + 30 impacts in
+the cruise, the crush, ramp and start zones, the closed-loop EN 12453 runs) into a temporary folder and prints the wall time, the number of
 closings and the simulated seconds per wall second. Writes them to docs/generated/bench_campaign.md,
 and the campaign's own tables (activation times, false alarms, EN 12453) to
 docs/generated/campaign_*.md, which docs/campaign.md includes.
@@ -27,9 +27,10 @@ from system.docs import measured_on, write_generated  # noqa: E402
 
 
 def summary_tables(report: str) -> dict[str, str]:
-    """The Markdown tables of a campaign report, by section: activation, false_alarms, en12453."""
-    names = {"## Activation time": "activation", "## False alarms": "false_alarms",
-             "## Closed loop": "en12453"}
+    """The Markdown tables of a campaign report, by section: activation, zones, false_alarms,
+    en12453."""
+    names = {"## Activation time": "activation", "## The rest of the travel": "zones",
+             "## False alarms": "false_alarms", "## Closed loop": "en12453"}
     tables: dict[str, list[str]] = {}
     current = None
     for line in report.splitlines():
@@ -61,7 +62,8 @@ def main() -> None:
                            re.search(r"([\d.]+) s simulated in ([\d.]+) s of wall", summary).groups())
     text = "\n".join([
         f"`python bench/bench_campaign.py` (default campaign: 15 learning + 100 validation closings, "
-        f"30 stiff + 30 soft impacts, 24 closed-loop EN 12453 runs; {args.workers or os.cpu_count()} "
+        f"30 stiff + 30 soft impacts in the cruise and in the crush zone, 10 + 10 in the ramp and "
+        f"start zones, the closed-loop EN 12453 runs; {args.workers or os.cpu_count()} "
         f"worker processes). {header}", "",
         "| figure | value |", "|---|---:|",
         f"| closings | {closings} |",

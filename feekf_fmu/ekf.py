@@ -96,7 +96,20 @@ class _KinematicFilter:
                  "use_accelerometer", "x1", "omega_dot", "omega",
                  "p11", "p12", "p13", "p22", "p23", "p33", "_u_gain")
 
-    def __init__(self, K_t, tau, J, Ts, Q, R, use_accelerometer, x0, P0):
+    #: the defaults of Q, x0 and P0 (the subclass's state x1)
+    Q_DEFAULT: tuple = ()
+    X0_DEFAULT: tuple = ()
+    P0_DEFAULT: tuple = ()
+
+    def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
+                 Ts: float = _p.TS, Q: Sequence[float] | None = None,
+                 R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
+                 use_accelerometer: bool = True,
+                 x0: Sequence[float] | None = None,
+                 P0: Sequence[float] | None = None):
+        Q = self.Q_DEFAULT if Q is None else Q
+        x0 = self.X0_DEFAULT if x0 is None else x0
+        P0 = self.P0_DEFAULT if P0 is None else P0
         if not (J > 0.0 and Ts > 0.0 and tau > 0.0):
             raise ValueError("J, Ts and tau must be positive")
         if len(Q) != 3 or len(R) != 2 or min(Q) < 0.0 or min(R) <= 0.0:
@@ -305,17 +318,9 @@ class FeekfEKF(_KinematicFilter):
     """
 
     __slots__ = ()
-
-    def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
-                 Ts: float = _p.TS,
-                 Q: Sequence[float] = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
-                 R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
-                 use_accelerometer: bool = True,
-                 x0: Sequence[float] | None = None,
-                 P0: Sequence[float] | None = None):
-        super().__init__(K_t, tau, J, Ts, Q, R, use_accelerometer,
-                         (_p.C0, 0.0, 0.0) if x0 is None else x0,
-                         (_p.P0_C, _p.P0_OMEGA_DOT, _p.P0_OMEGA) if P0 is None else P0)
+    Q_DEFAULT = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA)
+    X0_DEFAULT = (_p.C0, 0.0, 0.0)
+    P0_DEFAULT = (_p.P0_C, _p.P0_OMEGA_DOT, _p.P0_OMEGA)
 
     @property
     def c(self) -> float:
@@ -381,17 +386,9 @@ class ForceKF(_KinematicFilter):
     """
 
     __slots__ = ()
-
-    def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
-                 Ts: float = _p.TS,
-                 Q: Sequence[float] = (_p.Q_F, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
-                 R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
-                 use_accelerometer: bool = True,
-                 x0: Sequence[float] | None = None,
-                 P0: Sequence[float] | None = None):
-        super().__init__(K_t, tau, J, Ts, Q, R, use_accelerometer,
-                         (_p.F0, 0.0, 0.0) if x0 is None else x0,
-                         (_p.P0_F, _p.P0_OMEGA_DOT, _p.P0_OMEGA) if P0 is None else P0)
+    Q_DEFAULT = (_p.Q_F, _p.Q_OMEGA_DOT, _p.Q_OMEGA)
+    X0_DEFAULT = (_p.F0, 0.0, 0.0)
+    P0_DEFAULT = (_p.P0_F, _p.P0_OMEGA_DOT, _p.P0_OMEGA)
 
     @property
     def F_r(self) -> float:
@@ -456,14 +453,19 @@ def make_filterpy_ekf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
             self.predict(K_t * i_m / tau)
             return c
 
-    ekf = _FilterpyFeekf(dim_x=3, dim_z=dim_z)
-    x0 = (_p.C0, 0.0, 0.0) if x0 is None else x0
-    P0 = (_p.P0_C, _p.P0_OMEGA_DOT, _p.P0_OMEGA) if P0 is None else P0
-    ekf.x = np.array(x0, dtype=float).reshape(3, 1)
-    ekf.P = np.diag(np.asarray(P0, dtype=float))
-    ekf.Q = np.diag(np.asarray(Q, dtype=float))
-    ekf.R = np.diag(np.asarray(R if use_accelerometer else R[1:], dtype=float))
-    return ekf
+    return _initialised(_FilterpyFeekf(dim_x=3, dim_z=dim_z), FeekfEKF, Q, R, use_accelerometer,
+                        x0, P0)
+
+
+def _initialised(kf, twin, Q, R, use_accelerometer, x0, P0):
+    """A filterpy filter given the state, covariance and noise of its closed-form `twin` class."""
+    import numpy as np
+
+    kf.x = np.array(twin.X0_DEFAULT if x0 is None else x0, dtype=float).reshape(3, 1)
+    kf.P = np.diag(np.asarray(twin.P0_DEFAULT if P0 is None else P0, dtype=float))
+    kf.Q = np.diag(np.asarray(Q, dtype=float))
+    kf.R = np.diag(np.asarray(R if use_accelerometer else R[1:], dtype=float))
+    return kf
 
 
 def make_filterpy_force_kf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
@@ -496,10 +498,4 @@ def make_filterpy_force_kf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = 
     kf.F = np.array(force_F(J, Ts))
     kf.B = np.array([[0.0], [1.0 / J], [0.0]])
     kf.H = np.array(H_MATRIX if use_accelerometer else (H_MATRIX[1],))
-    x0 = (_p.F0, 0.0, 0.0) if x0 is None else x0
-    P0 = (_p.P0_F, _p.P0_OMEGA_DOT, _p.P0_OMEGA) if P0 is None else P0
-    kf.x = np.array(x0, dtype=float).reshape(3, 1)
-    kf.P = np.diag(np.asarray(P0, dtype=float))
-    kf.Q = np.diag(np.asarray(Q, dtype=float))
-    kf.R = np.diag(np.asarray(R if use_accelerometer else R[1:], dtype=float))
-    return kf
+    return _initialised(kf, ForceKF, Q, R, use_accelerometer, x0, P0)

@@ -42,7 +42,7 @@ PAPER = {
 }
 METHOD_NAMES = LABELS  # feekf_fmu.methods, in its order
 #: The paper's order of the methods in its tables, then the methods it does not have.
-TABLE_ORDER = ("feekf", "inertial", "motor", *(m for m in DETECTORS if m not in ("feekf", "inertial", "motor")))
+TABLE_ORDER = (*PAPER["stiff"], *(m for m in DETECTORS if m not in PAPER["stiff"]))
 
 #: Zones of the travel beyond the cruise, as (first, last) distance [m]: "from_closed" ones before
 #: the closed position, "from_open" ones from the open position. The ramp zone runs from the crush
@@ -87,6 +87,8 @@ class CampaignConfig:
     zone_impacts : int
         Stiff and soft contacts each in the ramp and start zones (:data:`ZONES`); the crush zone
         gets ``impacts`` of each.
+    zones : bool
+        Whether to run the zones at all (a sweep of the speed loop runs the paper's phases only).
     plant : dict
         GatePlant parameters for every run (e.g. controller gains Kp, Ki).
     detector : dict
@@ -110,6 +112,7 @@ class CampaignConfig:
     en12453_mid_travel: tuple[float, ...] = (1.5,)
     en12453_before_closed: tuple[float, ...] = (0.5, 0.3, 0.05, 0.02, 0.005)
     zone_impacts: int = 10
+    zones: bool = True
     plant: dict = field(default_factory=dict)
     detector: dict = field(default_factory=dict)
     crossover: float | None = None
@@ -211,7 +214,7 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
                       for s, x in zip(_seeds(ss, config.impacts), xs)]
     stroke = plant.get("stroke", DEFAULTS["stroke"])
     for zone, ss in zip(ZONES, zone_ss.spawn(len(ZONES))):
-        n = config.impacts if zone == "crush" else config.zone_impacts
+        n = 0 if not config.zones else config.impacts if zone == "crush" else config.zone_impacts
         low, high = zone_range(zone, plant)
         for kind, kind_ss in zip(("stiff", "soft"), ss.spawn(2)):
             seed_ss, x_ss = kind_ss.spawn(2)
@@ -282,7 +285,8 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     """Runs the whole campaign and writes its results folder; returns the Markdown report.
 
     Writes ``output/``: ``signature.json``, ``runs.csv`` (one row per run), ``summary.md`` (the
-    side-by-side table with the paper and the EN 12453 table), ``fig7_signature.png``,
+    side-by-side table with the paper and the EN 12453 table), ``fig7_signature.png`` (c),
+    ``fig7_force.png`` (F_r, the same impact), ``fig7_force_crush.png`` (F_r, a crush-zone contact),
     ``fig8_stiff.png``, ``fig9_soft.png``.
     """
     output = Path(output)
@@ -295,7 +299,8 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
 
     with GateSystem(plant_fmu, detector_fmu) as system:
         rows += learn_signature(system, runs, signature, progress)
-        examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0])) for kind in ("stiff", "soft")}
+        examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0]))
+                    for kind in ("stiff", "soft", "crush_stiff") if runs[kind]}
 
     from system.executor import make_executor, run_in_order, ship_fmus
 
@@ -318,8 +323,15 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     (output / "summary.md").write_text(report)
     from system.plots import plot_signature, plot_triggers
 
-    plot_signature(examples["stiff"][1], output / "fig7_signature.png")
+    if "stiff" in examples:
+        plot_signature(examples["stiff"][1], output / "fig7_signature.png")
+        plot_signature(examples["stiff"][1], output / "fig7_force.png", method="force")
+    if "crush_stiff" in examples:
+        plot_signature(examples["crush_stiff"][1], output / "fig7_force_crush.png", method="force",
+                       before=3.0, after=0.3)
     for kind, figure in (("stiff", "fig8_stiff.png"), ("soft", "fig9_soft.png")):
+        if kind not in examples:
+            continue
         scenario, result = examples[kind]
         plot_triggers(result, output / figure, title=f"{kind} impact at x = {scenario.x_obstacle} m")
         write_csv(output / f"example_{kind}.csv", result)

@@ -87,7 +87,7 @@ def cmd_campaign(args) -> int:
     plant = read_plant_table(args.plant) if args.plant else {}
     try:
         config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
-                                seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                                zone_impacts=args.zone_impacts, zones=args.zones, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                                 plant=plant, crossover=args.crossover,
                                 phase_margin=args.phase_margin if args.crossover is not None else None)
         design = config.design
@@ -178,14 +178,20 @@ def cmd_reliability(args) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
+def _int_at_least(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{value} must be >= {low}")
+        return value
+    return parse
+
+
+_positive_int = _int_at_least(1)
+_non_negative_int = _int_at_least(0)
 
 
 def _plant_axis(text: str) -> tuple[str, list]:
@@ -244,7 +250,12 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--validate", type=_positive_int, default=100,
                    help="impact-free validation closings (default 100)")
     c.add_argument("--impacts", type=_positive_int, default=30,
-                   help="impacts of each kind, stiff and soft (default 30)")
+                   help="impacts of each kind, stiff and soft, in the cruise and in the crush zone "
+                        "(default 30)")
+    c.add_argument("--zone-impacts", dest="zone_impacts", type=_non_negative_int, default=10,
+                   help="impacts of each kind in the ramp and start zones (default 10)")
+    c.add_argument("--no-zones", dest="zones", action="store_false",
+                   help="leave out the crush, ramp and start zones (the paper's campaign only)")
     c.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
     c.add_argument("--crossover", type=float, default=None,
                    help="redesign the speed controller for this crossover [rad/s] "

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from feekf_fmu.methods import LABELS
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path, write_rows
 from system.campaign import (F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE,
@@ -283,8 +284,7 @@ def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str) -> tu
 
 
 def markdown(config: EnvelopeConfig, rows: list[dict]) -> str:
-    names = {"feekf": "FEEKF", "motor": "Motor-side", "inertial": "Pure inertial",
-             IDEAL: "ideal: stop at contact"}
+    names = {**LABELS, IDEAL: "ideal: stop at contact"}
     heads = ["cruise (impact zone)" if p == CRUISE else f"{p * 1e3:.0f} mm before closed"
              for p in config.points]
     lines = ["| stop on | obstacle | " + " | ".join(f"{h} [m/s]" for h in heads) + " |",

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
+from feekf_fmu.methods import METHODS  # noqa: E402
 from system.atomic import atomic_path  # noqa: E402
 
 
@@ -80,21 +81,31 @@ def _contact_window(result: np.ndarray, before: float = 0.2, after: float = 0.6)
     return (t >= t0 - before) & (t <= t0 + after), t0
 
 
-def plot_signature(result: np.ndarray, path: str | Path) -> Path:
-    """Like the paper's Fig. 7: the c estimate, its signature threshold and the FEEKF trigger."""
+#: The estimate plotted against its signature in the Fig. 7-style plot, per method.
+ESTIMATES = {"feekf": ("c_hat", "c estimated by the FEEKF", "c [N·s/m]"),
+             "force": ("F_hat", "F_r estimated by the force filter", "F_r [N]")}
+
+
+def plot_signature(result: np.ndarray, path: str | Path, method: str = "feekf",
+                   before: float = 1.0, after: float = 0.2) -> Path:
+    """Like the paper's Fig. 7: an estimate (c, or the force method's F_r), its signature
+    threshold and the method's trigger, from `before` s before the first contact to `after` s
+    after it."""
+    column, label, unit = ESTIMATES[method]
     fig, ax = plt.subplots(figsize=(9, 4))
-    window, t0 = _contact_window(result, before=1.0, after=0.2)
+    window, t0 = _contact_window(result, before=before, after=after)
     t = result["time"][window]
-    ax.plot(t, result["c_hat"][window], "b-.", lw=1, label="c estimated by the FEEKF")
-    threshold = armed_only(result, "feekf")[window]
+    estimate = result[column][window]
+    ax.plot(t, estimate, "b-.", lw=1, label=label)
+    threshold = armed_only(result, method)[window]
     ax.plot(t, threshold, "r--", lw=1, label="signature (mean + k·std)")
-    top = np.nanmax(threshold) * 2 if np.isfinite(threshold).any() else np.nanmax(
-        result["c_hat"][window])
-    ax.plot(t, result["impact_feekf"][window] * top * 0.9, "g-", lw=1.5, label="trigger")
-    ax.set_ylim(0, top)
+    top = np.nanmax(threshold) * 2 if np.isfinite(threshold).any() else np.nanmax(estimate)
+    bottom = min(0.0, float(np.nanmin(estimate)) * 1.1)
+    ax.plot(t, result[f"impact_{method}"][window] * top * 0.9, "g-", lw=1.5, label="trigger")
+    ax.set_ylim(bottom, top)
     ax.axvline(t0, color="k", lw=0.8, ls=":", label="first contact")
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("c [N·s/m]")
+    ax.set_ylabel(unit)
     ax.legend(loc="upper left", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -102,17 +113,17 @@ def plot_signature(result: np.ndarray, path: str | Path) -> Path:
 
 
 def plot_triggers(result: np.ndarray, path: str | Path, title: str = "") -> Path:
-    """Like the paper's Figs. 8-9: the three triggers over the load-cell force."""
+    """Like the paper's Figs. 8-9: every method's trigger over the load-cell force."""
     fig, ax = plt.subplots(figsize=(9, 4))
     window, t0 = _contact_window(result)
     t = result["time"][window] - t0
     F = result["F_contact"][window]
     ax.plot(t * 1e3, F, "k-", lw=1.5, label="load cell force")
     top = max(F.max(), 1.0)
-    styles = {"impact_feekf": ("r--", "FEEKF", 0.95), "impact_inertial": ("g-.", "pure inertial", 0.85),
-              "impact_motor": ("b:", "motor-side", 0.75)}
-    for flag, (style, label, level) in styles.items():
-        ax.plot(t * 1e3, result[flag][window] * top * level, style, lw=1.5, label=label)
+    styles = ("r--", "b:", "g-.", "m-")
+    for n, method in enumerate(METHODS):
+        ax.plot(t * 1e3, result[f"impact_{method.name}"][window] * top * (0.95 - 0.1 * n),
+                styles[n % len(styles)], lw=1.5, label=method.label)
     ax.set_xlabel("time from first contact [ms]")
     ax.set_ylabel("force [N]")
     ax.legend(loc="upper left", fontsize=8)
@@ -129,6 +140,8 @@ def plot_sweep(rows: list[dict], output: str | Path) -> list[Path]:
     `rows` are the sweep's CSV rows (strings). Writes ``activation_vs_bandwidth.png`` and, when a
     factor k was swept, ``false_alarms_vs_k.png``; returns the paths written.
     """
+    from system.campaign import TABLE_ORDER
+
     output = Path(output)
     written = []
     axis = "crossover" if rows and "crossover" in rows[0] else "Kp"
@@ -137,7 +150,7 @@ def plot_sweep(rows: list[dict], output: str | Path) -> list[Path]:
     if points:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
         for ax, kind in zip(axes, ("stiff", "soft")):
-            for method, style in (("feekf", "r-o"), ("inertial", "g-s"), ("motor", "b-^")):
+            for method, style in zip(TABLE_ORDER, ("r-o", "g-s", "b-^", "m-v")):
                 means, stds = [], []
                 for x in points:
                     v = [float(r[f"activation_ms_{method}"]) for r in rows

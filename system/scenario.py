@@ -6,7 +6,7 @@ Defaults mirror the paper's benchmark, a closing at maximum speed::
     impact = "stiff"        # none | stiff | soft
     x_obstacle = 1.5        # m, position of the obstacle's face along the travel
     seed = 1                # seeds the plant's noise and per-closing variation
-    stop_on = "none"        # none | feekf | motor | inertial: detector flag wired to plant stop;
+    stop_on = "none"        # none | feekf | motor | inertial | force: detector flag wired to stop;
                             # contact: the ideal stop at the first sample of contact
     duration = 20.0         # s, simulated time at most
     after_contact = 0.0     # s; > 0 ends the run this long after the first contact
@@ -54,7 +54,7 @@ class Scenario:
         Obstacle position along the travel [m].
     seed : int
         Seed of the plant's random sources.
-    stop_on : {"none", "feekf", "motor", "inertial", "contact"}
+    stop_on : {"none", "feekf", "motor", "inertial", "force", "contact"}
         Which detector flag drives the plant's stop input; ``"contact"``: the first sample with a
         contact force does (the ideal stop).
     duration : float

@@ -39,7 +39,8 @@ import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from system.campaign import CampaignConfig, run_in_process
+from feekf_fmu.methods import LABELS
+from system.campaign import TABLE_ORDER, CampaignConfig, run_in_process
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
                              run_tasks, ship_fmus, worker_system)
 
@@ -100,7 +101,7 @@ class SweepConfig:
         return CampaignConfig(learn=self.learn, validate=self.validate, impacts=self.impacts,
                               seed=self.seed, plant=plant, detector=detector,
                               crossover=point.get("crossover"), phase_margin=point.get("phase_margin"),
-                              en12453_mid_travel=tuple(self.en12453), en12453_before_closed=())
+                              en12453_mid_travel=tuple(self.en12453), en12453_before_closed=(), zones=False)
 
 
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
@@ -260,14 +261,15 @@ def summarise_sweep(csv_path: Path) -> str:
     for row in rows:
         by_point.setdefault(row["point"], []).append(row)
     header = ["Kp [A.s/rad]", *[a for a in axes if a not in ("Kp", "Ki")]]
-    cols = [f"{kind} {m} [ms]" for kind in ("stiff", "soft") for m in ("feekf", "inertial", "motor")]
-    lines = ["| " + " | ".join(header + cols + ["false alarms F/I/M"]) + " |",
+    cols = [f"{kind} {m} [ms]" for kind in ("stiff", "soft") for m in TABLE_ORDER]
+    initials = "/".join(LABELS[m][0] for m in TABLE_ORDER)
+    lines = ["| " + " | ".join(header + cols + [f"false alarms {initials}"]) + " |",
              "|" + "---|" * (len(header) + len(cols) + 1)]
     for group in by_point.values():
         first = group[0]
         cells = [f"{float(first['Kp']):.4g}", *[first[a] for a in axes if a not in ("Kp", "Ki")]]
         for kind in ("stiff", "soft"):
-            for m in ("feekf", "inertial", "motor"):
+            for m in TABLE_ORDER:
                 values = [float(r[f"activation_ms_{m}"]) for r in group if r["phase"] == kind]
                 values = [v for v in values if v == v]
                 if values:
@@ -277,7 +279,7 @@ def summarise_sweep(csv_path: Path) -> str:
                 else:
                     cells.append("-")
         validation = [r for r in group if r["phase"] == "validate"]
-        alarms = [sum(r[f"t_detect_{m}"] != "nan" for r in validation) for m in ("feekf", "inertial", "motor")]
+        alarms = [sum(r[f"t_detect_{m}"] != "nan" for r in validation) for m in TABLE_ORDER]
         cells.append("/".join(map(str, alarms)) + f" of {len(validation)}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

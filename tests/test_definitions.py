@@ -23,12 +23,16 @@ def test_the_detection_methods_are_the_detectors_signals_everywhere():
             assert output in variables.NAMES, output
 
 
-def test_the_native_build_orders_its_signals_as_the_python_build():
-    header = (NATIVE / "model.h").read_text()
+def test_the_native_build_takes_its_methods_from_the_method_table():
+    from system.build import generate_detector_params_h
+
+    header = generate_detector_params_h()
     enum = re.search(r"enum \{ ([^}]*)\};", header).group(1)
     assert [e.strip() for e in enum.split(",")][:-1] == [f"SIG_{m.upper()}" for m in SIGNALS]
-    names = re.search(r"SIGNALS\[N_SIGNALS\] = \{([^}]*)\}", (NATIVE / "signature_file.c").read_text())
+    names = re.search(r"FEEKF_SIGNAL_NAMES \{([^}]*)\}", header)
     assert [n.strip().strip('"') for n in names.group(1).split(",")] == list(SIGNALS)
+    for source in NATIVE.glob("*.[ch]"):  # no list of its own
+        assert not re.search(r'"(feekf|motor|inertial|force)"', source.read_text()), source.name
 
 
 def test_modes_are_one_enumeration():

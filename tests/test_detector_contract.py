@@ -21,6 +21,7 @@ import pytest
 
 from feekf_fmu import params
 from feekf_fmu.detector import Detector, threshold_curves
+from feekf_fmu.methods import METHODS
 from feekf_fmu.signature import SIGNALS, SignatureSet
 from system.detector_host import DetectorHost
 
@@ -57,8 +58,8 @@ def write_signature(path, means: dict, stds: dict, n_closings: int = params.N_MI
 
 def level_signature(path, levels: dict) -> SignatureSet:
     """A flat signature per signal: LOW lies far under a cruising closing, HIGH far over it."""
-    value = {LOW: {"feekf": -1e6, "motor": -1e3, "inertial": -1e3},
-             HIGH: {"feekf": 1e9, "motor": 1e6, "inertial": 1e6}}
+    value = {LOW: {"feekf": -1e6, "motor": -1e3, "inertial": -1e3, "force": -1e6},
+             HIGH: {"feekf": 1e9, "motor": 1e6, "inertial": 1e6, "force": 1e9}}
     means = {name: [value[levels[name]][name]] * N_SAMPLES for name in SIGNALS}
     stds = {name: [1e-3] * N_SAMPLES for name in SIGNALS}
     return write_signature(path, means, stds)
@@ -82,12 +83,14 @@ def test_threshold_output_at_sample_k_is_the_signature_curve_at_k(host, tmp_path
     path = tmp_path / "signature.json"
     means = {"feekf": [600.0 + 150.0 * math.sin(0.7 * k) + 0.05 * k for k in range(N_SAMPLES)],
              "motor": [0.3 + 0.1 * math.cos(1.3 * k) for k in range(N_SAMPLES)],
-             "inertial": [0.02 * math.sin(2.1 * k) - 1e-5 * k for k in range(N_SAMPLES)]}
+             "inertial": [0.02 * math.sin(2.1 * k) - 1e-5 * k for k in range(N_SAMPLES)],
+             "force": [120.0 + 40.0 * math.sin(0.3 * k) + 0.01 * k for k in range(N_SAMPLES)]}
     stds = {"feekf": [20.0 + 15.0 * math.sin(0.4 * k) ** 2 for k in range(N_SAMPLES)],
             "motor": [0.01 + 0.02 * (k % 7) for k in range(N_SAMPLES)],
-            "inertial": [0.005 + 0.004 * math.cos(0.9 * k) ** 2 for k in range(N_SAMPLES)]}
+            "inertial": [0.005 + 0.004 * math.cos(0.9 * k) ** 2 for k in range(N_SAMPLES)],
+            "force": [5.0 + 3.0 * (k % 11) for k in range(N_SAMPLES)]}
     sig = write_signature(path, means, stds)
-    k_factors = {"feekf": 2.5, "motor": 1.5, "inertial": 3.5}
+    k_factors = {"feekf": 2.5, "motor": 1.5, "inertial": 3.5, "force": 2.0}
     window = 3
     expected = threshold_curves(sig, k_factors, window, params.N_MIN)
     record = [f"threshold_{name}" for name in SIGNALS]
@@ -108,13 +111,50 @@ def test_threshold_output_at_sample_k_is_the_signature_curve_at_k(host, tmp_path
 
 @pytest.mark.parametrize("v_min", [params.V_MIN, 0.1])
 @pytest.mark.parametrize("ratio, moving", [(0.9, False), (1.1, True)])
-def test_every_method_is_masked_below_v_min_and_only_there(host, tmp_path, v_min, ratio, moving):
-    """Every signal is far over its signature; only the measured leaf speed [m/s] decides."""
+def test_every_speed_masked_method_is_masked_below_v_min_and_only_there(host, tmp_path, v_min,
+                                                                        ratio, moving):
+    """Every signal is far over its signature; only the measured leaf speed [m/s] decides, for
+    every method but the force method, which has no mask (feekf_fmu.methods)."""
     path = tmp_path / "signature.json"
     level_signature(path, {name: LOW for name in SIGNALS})
     out = host.run_closing(*cruise(ratio * v_min), mode=params.MODE_DETECT,
                            signature_file=str(path), v_min=v_min)
-    assert flags(out) == {name: moving for name in SIGNALS}
+    assert flags(out) == {m.name: moving or not m.speed_masked for m in METHODS}
+
+
+def test_the_force_method_flags_at_standstill(host, tmp_path):
+    """A leaf that does not move while the drive pushes: only the force method can flag."""
+    path = tmp_path / "signature.json"
+    level_signature(path, {name: LOW for name in SIGNALS})
+    n = 200
+    out = host.run_closing([5.0] * n, [0.0] * n, [0.0] * n, mode=params.MODE_DETECT,
+                           signature_file=str(path))
+    assert flags(out) == {m.name: not m.speed_masked for m in METHODS}
+
+
+@pytest.mark.parametrize("armed", [False, True], ids=["no-signature", "past-its-end"])
+def test_force_watches_F_max_wherever_its_signature_has_no_threshold(host, tmp_path, armed):
+    """Before arming (learn mode, no file) and past the samples a signature reaches, the force
+    method compares F_hat with F_max [N]: a drive force over it flags, one under it does not."""
+    path = tmp_path / "signature.json"
+    values = {"mode": params.MODE_LEARN}
+    if armed:  # a signature too high to flag on, 100 samples long
+        level_signature(path, {name: HIGH for name in SIGNALS})
+        sig = SignatureSet.load(str(path), Detector().learned_with, 1.0)
+        for st in sig.stats.values():
+            for column in (st.W, st.V2, st.mean, st.S):
+                del column[100:]
+        sig.save(str(path))
+        values = {"mode": params.MODE_DETECT}
+    n = 600
+    u_of = params.TAU / params.K_T  # A per N of drive force
+    for force, flagged in ((1.2 * params.F_MAX, True), (0.8 * params.F_MAX, False)):
+        out = host.run_closing([force * u_of] * n, [0.0] * n, [0.0] * n, signature_file=str(path),
+                               **values)
+        assert out["impact_force"] == flagged, force
+        if flagged:
+            assert out["t_detect_force"] >= (100 if armed else 0) * params.TS
+        assert not out["armed_force"]  # at the last sample, past the signature's 100
 
 
 @pytest.mark.parametrize("debounce", [params.DEBOUNCE, 2])

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from feekf_fmu import params
-from feekf_fmu.ekf import FeekfEKF, jacobian_F, make_filterpy_ekf
+from feekf_fmu.ekf import (FeekfEKF, ForceKF, force_F, jacobian_F, make_filterpy_ekf,
+                           make_filterpy_force_kf)
 from feekf_fmu.synthetic import simulate_closings
 
 T_STEP = 8.0          # time of the external force step [s]
@@ -82,3 +83,46 @@ def test_rejects_nonsense_parameters():
         FeekfEKF(J=0.0)
     with pytest.raises(ValueError):
         FeekfEKF(R=(0.0, 1e-6))
+
+
+# ---------------------------------------------------------------- the force filter (ForceKF)
+
+@pytest.mark.parametrize("use_accelerometer", [True, False])
+def test_force_filter_equals_filterpy_kalman_filter_over_a_whole_closing(step_closing,
+                                                                          use_accelerometer):
+    fast = run(ForceKF(use_accelerometer=use_accelerometer), step_closing)
+    ref = run(make_filterpy_force_kf(use_accelerometer=use_accelerometer), step_closing)
+    assert np.abs(fast - ref).max() <= 1e-9 * np.abs(ref).max()
+
+
+def test_force_filter_transition_is_the_derivative_of_its_model():
+    J, Ts = params.J, params.TS
+    x, u = np.array([120.0, 0.3, 0.15]), 250.0
+
+    def f(x):
+        return np.array([x[0], (u - x[0]) / J, x[2] + Ts * x[1]])
+
+    numeric = np.column_stack([(f(x + e) - f(x - e)) / 2e-6 for e in np.eye(3) * 1e-6])
+    assert np.allclose(numeric, force_F(J, Ts), rtol=1e-7, atol=1e-12)
+
+
+def test_force_estimate_follows_a_force_step_at_every_speed(step_closing):
+    """F_r is F = c*v seen without dividing by v: after the step it settles F_STEP above its
+    value before the step, within the FEEKF's stated convergence time."""
+    F_r = run(ForceKF(), step_closing)
+    k = int(T_STEP / params.TS)
+    before = F_r[k - 200:k].mean()
+    after = F_r[k + int(CONVERGENCE_TIME / params.TS):k + 400].mean()
+    assert after - before == pytest.approx(F_STEP, rel=0.1)
+
+
+def test_force_estimate_at_standstill_is_the_drive_force():
+    """Pinned: the leaf does not move, so every newton of drive force is resisting force. The
+    force filter reports it; the FEEKF's c = F/v has no finite value there and runs away."""
+    kf, feekf = ForceKF(), FeekfEKF()
+    i_m = 8.0  # A, u = K_t*i_m/tau = 960 N
+    for _ in range(500):
+        F = kf.step(i_m, 0.0, 0.0)
+        c = feekf.step(i_m, 0.0, 0.0)
+    assert F == pytest.approx(params.K_T * i_m / params.TAU, rel=1e-3)
+    assert c > 100 * params.C0

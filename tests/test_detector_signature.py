@@ -9,7 +9,7 @@ import pytest
 from feekf_fmu import params
 from feekf_fmu.detector import Detector, learned_with
 from feekf_fmu.signature import (Debouncer, RunningStats, SignatureError, SignatureSet,
-                                 FORMAT_VERSION)
+                                 FORMAT_VERSION, SIGNALS)
 from feekf_fmu.synthetic import simulate_closings
 
 N_VALIDATION = 20
@@ -81,7 +81,7 @@ def _sig_with(n):
     sig = SignatureSet(learned_with(0.12, 1e-3, 720, 1e-3, (1, 2, 3), (4, 5), True))
     for j in range(n):
         sig.add_closing({"feekf": [1.0 + j, 2.0], "motor": [0.1, 0.2],
-                         "inertial": [0.0, 0.1 * j]})
+                         "inertial": [0.0, 0.1 * j], "force": [100.0 - j, 120.0 + 2 * j]})
     return sig
 
 
@@ -145,13 +145,12 @@ def learned():
 
 def test_synthetic_factors_raise_no_false_alarm_on_validation_closings(learned):
     val = simulate_closings(N_VALIDATION, seed=11)
-    alarms = {"feekf": 0, "motor": 0, "inertial": 0}
+    alarms = dict.fromkeys(SIGNALS, 0)
     for j in range(N_VALIDATION):
         det = run_closing(Detector(signature=learned, **SYNTHETIC_K), val, j)
-        alarms["feekf"] += det.impact_feekf
-        alarms["motor"] += det.impact_motor
-        alarms["inertial"] += det.impact_inertial
-    assert alarms == {"feekf": 0, "motor": 0, "inertial": 0}
+        for name in SIGNALS:
+            alarms[name] += getattr(det, f"impact_{name}")
+    assert alarms == dict.fromkeys(SIGNALS, 0)
 
 
 def test_papers_k_equal_one_alarms_on_nearly_every_closing(learned):

@@ -85,7 +85,7 @@ def test_suggested_profile_run_by_the_campaign_meets_the_limits_it_claims(plant_
     plant = tomllib.loads(text)["plant"]
     assert plant["v_max"] > 0 and "within the limits for soft obstacles" in text
     campaign = CampaignConfig(learn=15, validate=1, impacts=1, plant=plant,
-                              en12453_mid_travel=(1.5,), en12453_before_closed=(0.3,))
+                              en12453_mid_travel=(1.5,), en12453_before_closed=(0.3,), zones=False)
     with GateSystem(plant_fmu, detector_fmu) as system:
         rows = run_in_process(campaign, system, tmp_path)
     checked = [r for r in rows if r["phase"] == "en12453" and r["impact"] == "soft" and r["stop_on"] == "feekf"]

@@ -17,6 +17,7 @@ from fmpy import read_model_description
 from feekf_fmu import params
 from feekf_fmu.signature import SIGNALS, SignatureSet
 from feekf_fmu.detector import learned_with
+from feekf_fmu.variables import OUTPUT, VARIABLES
 from system.build import detector_native_model
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
@@ -24,9 +25,11 @@ from system.scenario import Scenario
 from system.simulation import GateSystem
 
 REL_TOL = 1e-9
-RECORD = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial"]
-FINAL = ["impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf", "t_detect_motor",
-         "t_detect_inertial", "sensor_fault", "n_closings"]
+# every Real output recorded sample for sample, every other output compared at the end: the
+# variable table decides, so a new method is compared without touching this file
+RECORD = [row[0] for row in VARIABLES if row[2] == OUTPUT and row[1] == "Real"
+          and not row[0].startswith("t_detect_")]
+FINAL = [row[0] for row in VARIABLES if row[2] == OUTPUT and row[0] not in RECORD]
 LEARN_SEEDS = range(500, 500 + params.N_MIN)
 
 

@@ -27,7 +27,7 @@ import pytest
 
 from feekf_fmu import params
 from feekf_fmu.detector import Detector
-from feekf_fmu.signature import SignatureError, SignatureSet
+from feekf_fmu.signature import SIGNALS, SignatureError, SignatureSet
 from feekf_fmu.synthetic import simulate_closings
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
@@ -47,7 +47,7 @@ def big_signature(n_closings: int, samples: int = SAMPLES) -> SignatureSet:
     sig = SignatureSet(expected_parameters())
     trace = [600.0 + 0.001 * k for k in range(samples)]
     for _ in range(max(n_closings, 1)):
-        sig.add_closing({"feekf": trace, "motor": trace, "inertial": trace})
+        sig.add_closing(dict.fromkeys(SIGNALS, trace))
     sig.n_closings = n_closings
     return sig
 

@@ -7,16 +7,19 @@ import sys
 import numpy as np
 import pytest
 
-from system.campaign import CampaignConfig, run_campaign
+from system.campaign import IMPACT_PHASES, CampaignConfig, run_campaign
+from system.scenario import DETECTORS
 from system.scenario import Scenario, ScenarioError, load_scenario
 from system.simulation import GateSystem, first_contact_time, first_detection_time
 
 
 @pytest.fixture(scope="module")
 def campaign(plant_fmu, detector_fmu, tmp_path_factory):
-    """A short campaign: 15 learning closings, a few validation closings and impacts."""
+    """A short campaign: 15 learning closings, a few validation closings and impacts (4 + 4 in the
+    cruise and in the crush zone, 1 + 1 in the ramp and start zones)."""
     out = tmp_path_factory.mktemp("campaign")
-    config = CampaignConfig(learn=15, validate=4, impacts=4, workers=2, en12453_before_closed=())
+    config = CampaignConfig(learn=15, validate=4, impacts=4, zone_impacts=1, workers=2,
+                            en12453_before_closed=())
     report = run_campaign(config, out, plant_fmu, detector_fmu, progress=False)
     with open(out / "runs.csv") as f:
         rows = list(csv.DictReader(f))
@@ -27,18 +30,30 @@ def impacts(rows, kind):
     return [r for r in rows if r["phase"] == kind]
 
 
-def test_campaign_detects_every_impact_with_every_method(campaign):
+def test_campaign_detects_every_cruise_impact_with_every_method(campaign):
     _, _, rows = campaign
     for kind in ("stiff", "soft"):
         for r in impacts(rows, kind):
-            for method in ("feekf", "motor", "inertial"):
+            for method in DETECTORS:
                 assert float(r[f"activation_ms_{method}"]) >= 0, (kind, method, r)
+
+
+def test_the_force_method_detects_every_contact_of_every_zone_of_the_travel(campaign):
+    _, report, rows = campaign
+    zone_rows = [r for phase in IMPACT_PHASES for r in impacts(rows, phase)]
+    assert {r["phase"] for r in zone_rows} == set(IMPACT_PHASES)
+    for r in zone_rows:
+        assert float(r["activation_ms_force"]) >= 0, r
+    # the crush zone is where the speed mask blinds the others: the table says so
+    crush = impacts(rows, "crush_stiff") + impacts(rows, "crush_soft")
+    assert any(r["activation_ms_feekf"] == "nan" for r in crush)
+    assert "| crush | stiff | Force |" in report
 
 
 def test_no_alarm_before_contact(campaign):
     _, _, rows = campaign
     for r in impacts(rows, "stiff") + impacts(rows, "soft"):
-        for method in ("feekf", "motor", "inertial"):
+        for method in DETECTORS:
             assert r[f"alarm_before_contact_{method}"] == "False"
 
 
