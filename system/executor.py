@@ -162,13 +162,50 @@ def read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def each_completed(executor, submit, indices, describe, log, keep_going: bool):
+    """Yields ``(i, result, error)`` for every task index as its future completes.
+
+    ``submit(i)`` starts task i. A task that fails is retried once; when its worker died, every
+    other pending task is submitted again too (a dead pool takes them with it). A second failure,
+    or with ``keep_going`` false any failure that is not a worker death, is raised, unless
+    ``keep_going``: then it is logged and yielded as ``(i, None, error)``.
+    """
+    retried: set[int] = set()
+    pending = {submit(i): i for i in indices}
+    while pending:
+        for future in executor.as_completed(list(pending)):
+            i = pending.pop(future)
+            try:
+                result = future.result()
+            except BaseException as error:  # noqa: BLE001 - reported, retried once
+                died = executor.is_worker_death(error)
+                if not (died or keep_going):
+                    raise
+                what = "its worker died" if died else f"{type(error).__name__}: {error}"
+                if i not in retried:
+                    retried.add(i)
+                    log(f"{describe(i)}: {what}; retrying once")
+                    if died:
+                        for other in list(pending):
+                            j = pending.pop(other)
+                            pending[submit(j)] = j
+                    pending[submit(i)] = i
+                elif keep_going:
+                    log(f"{describe(i)}: {what} again; giving up on it")
+                    yield i, None, error
+                else:
+                    raise
+                break  # the set of futures changed: wait on the new set
+            yield i, result, None
+
+
 def run_tasks(fn, tasks: list[tuple], ids: list[str], points_dir: Path, executor, fmus: dict,
               progress: bool = True, log=None, desc: str = "points") -> list[str]:
     """Runs ``fn(*task, fmus)`` for every task not yet in `points_dir`; returns the failed ids.
 
     The shared machinery of sweeps and reliability campaigns: each finished task's rows are
     written to ``points_dir/<id>.csv`` at once (atomically), tasks already there are skipped, a
-    task whose worker dies is retried once, and a tqdm bar shows tasks done, rate and ETA.
+    task that fails is retried once, and a tqdm bar shows tasks done, rate and ETA.
     """
     from tqdm import tqdm
 
@@ -178,34 +215,16 @@ def run_tasks(fn, tasks: list[tuple], ids: list[str], points_dir: Path, executor
     if len(todo) < len(ids):
         log(f"resuming: {len(ids) - len(todo)} of {len(ids)} points already done in {points_dir}")
     failed: list[str] = []
-    attempts = dict.fromkeys(todo, 0)
-    bar = tqdm(total=len(ids), initial=len(ids) - len(todo), desc=desc, unit="point",
-               disable=not progress)
-    pending = {executor.submit(fn, *tasks[i], fmus): i for i in todo}
-    while pending:
-        for future in executor.as_completed(list(pending)):
-            i = pending.pop(future)
-            try:
-                rows = future.result()
-            except BaseException as error:  # noqa: BLE001 - reported, retried once
-                died = executor.is_worker_death(error)
-                what = "its worker died" if died else f"{type(error).__name__}: {error}"
-                if attempts[i] == 0:
-                    attempts[i] = 1
-                    log(f"point {ids[i]} {tasks[i][-1]}: {what}; retrying once")
-                    if died:  # a dead pool took the other pending tasks with it
-                        for other in list(pending):
-                            j = pending.pop(other)
-                            pending[executor.submit(fn, *tasks[j], fmus)] = j
-                    pending[executor.submit(fn, *tasks[i], fmus)] = i
-                else:
-                    log(f"point {ids[i]} {tasks[i][-1]}: {what} again; giving up on it")
-                    failed.append(ids[i])
-                    bar.update(1)
-                break  # the set of futures changed: wait on the new set
-            write_rows(points_dir / f"{ids[i]}.csv", rows)
+    with tqdm(total=len(ids), initial=len(ids) - len(todo), desc=desc, unit="point",
+              disable=not progress) as bar:
+        for i, rows, error in each_completed(
+                executor, lambda i: executor.submit(fn, *tasks[i], fmus), todo,
+                lambda i: f"point {ids[i]} {tasks[i][-1]}", log, keep_going=True):
+            if error is None:
+                write_rows(points_dir / f"{ids[i]}.csv", rows)
+            else:
+                failed.append(ids[i])
             bar.update(1)
-    bar.close()
     return failed
 
 
@@ -222,29 +241,17 @@ def run_in_order(executor, fn, tasks: list[tuple], progress: bool = True, desc: 
     """``fn(*task)`` for every task on `executor`; the results in task order.
 
     For work whose results are kept in memory (the campaign's parallel phase) rather than
-    streamed to disk as :func:`run_tasks` does. A task whose worker dies is run once more.
+    streamed to disk as :func:`run_tasks` does. A task whose worker dies is run once more; any
+    other error is raised.
     """
     from tqdm import tqdm
 
     log = log or (lambda line: print(line, file=sys.stderr))
     results: list = [None] * len(tasks)
-    retried: set[int] = set()
-    pending = {executor.submit(fn, *task): i for i, task in enumerate(tasks)}
     with tqdm(total=len(tasks), desc=desc, disable=not progress) as bar:
-        while pending:
-            for future in executor.as_completed(list(pending)):
-                i = pending.pop(future)
-                try:
-                    results[i] = future.result()
-                except BaseException as error:  # noqa: BLE001 - a dead worker is retried once
-                    if not executor.is_worker_death(error) or i in retried:
-                        raise
-                    log(f"{desc} task {i}: its worker died; retrying once")
-                    retried.add(i)
-                    for other in list(pending):  # a dead pool took the other tasks with it
-                        j = pending.pop(other)
-                        pending[executor.submit(fn, *tasks[j])] = j
-                    pending[executor.submit(fn, *tasks[i])] = i
-                    break
-                bar.update(1)
+        for i, result, _ in each_completed(executor, lambda i: executor.submit(fn, *tasks[i]),
+                                           range(len(tasks)), lambda i: f"{desc} task {i}", log,
+                                           keep_going=False):
+            results[i] = result
+            bar.update(1)
     return results

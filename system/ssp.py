@@ -62,9 +62,9 @@ PARAMETER_SET = "scenario"
 #: (plant output, detector input), as system.simulation.PLANT_TO_DETECTOR
 SENSOR_CONNECTIONS = (("i_meas", "i_m"), ("omega_meas", "omega_m"), ("a_meas", "a_l"))
 PLANT_OUTPUTS = ("i_meas", "omega_meas", "a_meas", "x_leaf", "F_contact")
-DETECTOR_OUTPUTS = ("c_hat", "impact_feekf", "impact_motor", "impact_inertial", "t_detect_feekf",
-                    "t_detect_motor", "t_detect_inertial", "sensor_fault")
 METHODS = DETECTORS
+DETECTOR_OUTPUTS = ("c_hat", "F_hat", *(f"impact_{m}" for m in METHODS),
+                    *(f"t_detect_{m}" for m in METHODS), "sensor_fault")
 
 for _prefix, _ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_NS)):
     ET.register_namespace(_prefix, _ns)
@@ -165,7 +165,7 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
     detector_values : dict, optional
         Extra detector bindings, e.g. ``{"mode": 1, "signature_file": "/abs/sig.json"}``
         (default: learn mode, so the archive runs without a signature file).
-    stop_on : {"feekf", "motor", "inertial"} or None
+    stop_on : one of :data:`METHODS` (feekf_fmu.methods), or None
         Which flag is connected to the plant's stop input; None leaves the loop open.
     """
     dist = Path(dist)

@@ -128,14 +128,26 @@ def test_summary_counts_misses_alarms_and_false_alarms():
     ]
     report = summarise(rows, CampaignConfig(validate=3, impacts=4), wall=1.0)
     feekf = table_cells(report, "stiff", "FEEKF")
-    assert feekf[2] == "35 ± 7" and feekf[4] == "1/4" and feekf[5] == "1"
+    # columns: impact, algorithm, mean ± std, paper, worst, misses, alarms before contact
+    assert feekf[2] == "35 ± 7" and feekf[4] == "40" and feekf[5] == "1/4" and feekf[6] == "1"
     inertial = table_cells(report, "stiff", "Pure inertial")
-    assert inertial[2] == "22 ± 3" and inertial[4] == "2/4" and inertial[5] == "0"
+    assert inertial[2] == "22 ± 3" and inertial[5] == "2/4" and inertial[6] == "0"
     motor = table_cells(report, "stiff", "Motor-side")
-    assert motor[2] == "185 ± 13" and motor[4] == "0/4" and motor[5] == "0"
-    assert table_cells(report, "soft", "Motor-side")[4] == "0/1"
+    assert motor[2] == "185 ± 13" and motor[4] == "200" and motor[5] == "0/4" and motor[6] == "0"
+    assert table_cells(report, "soft", "Motor-side")[5] == "0/1"
+    assert table_cells(report, "stiff", "Force")[3] == "-"  # not in the paper
     false_alarms = dict(re.findall(r"^\| (FEEKF|Pure inertial|Motor-side) \| (\d+/\d+) \|$", report, re.M))
     assert false_alarms == {"FEEKF": "0/3", "Pure inertial": "1/3", "Motor-side": "2/3"}
+
+
+def test_zone_table_counts_a_blind_method_as_a_miss():
+    rows = [{**impact_row("stiff", {"force": 15.0}), "phase": "crush_stiff"},
+            {**impact_row("stiff", {"force": 25.0, "feekf": 30.0}), "phase": "crush_stiff"}]
+    report = summarise(rows, CampaignConfig(validate=0, impacts=2), wall=1.0)
+    cells = {c[2]: c for line in report.splitlines()
+             if (c := [x.strip() for x in line.strip("|").split("|")])[:2] == ["crush", "stiff"]}
+    assert cells["Force"][3:6] == ["20 ± 7", "25", "0/2"]
+    assert cells["FEEKF"][5] == "1/2" and cells["Motor-side"][5] == "2/2"
 
 
 def en12453_row(F_peak: float, t_release: float, F_end: float, activation: float) -> dict:
@@ -154,7 +166,8 @@ def en12453_row(F_peak: float, t_release: float, F_end: float, activation: float
 ])
 def test_en12453_verdict_against_each_limit(F_peak, t_release, F_end, activation, verdict):
     report = summarise([en12453_row(F_peak, t_release, F_end, activation)], CampaignConfig(), 1.0)
-    line = next(line for line in report.splitlines() if line.startswith("| soft | 2.95 |"))
+    line = next(line for line in report.splitlines() if line.startswith("| soft | 2.950 |"))
     cells = [c.strip() for c in line.strip("|").split("|")]
     assert cells[-1] == verdict
-    assert cells[4] == ("blind" if activation != activation else f"{activation:.0f}")
+    assert cells[2] == "50"  # mm before the closed position
+    assert cells[5] == ("blind" if activation != activation else f"{activation:.0f}")

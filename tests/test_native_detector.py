@@ -221,8 +221,8 @@ def _bad_files(tmp_path, good):
     p.write_text(good.read_text()[:5000])
     cases["corrupt"] = (p, "not readable JSON")
     p = tmp_path / "version.json"
-    p.write_text(json.dumps({**d, "format_version": 2}))
-    cases["version"] = (p, "format_version 2")
+    p.write_text(json.dumps({**d, "format_version": 1}))  # a file of the three-method release
+    cases["version"] = (p, "format_version 1, expected 2")
     p = tmp_path / "other.json"
     p.write_text(json.dumps({"format": "something-else"}))
     cases["format"] = (p, "is not a feekf-signature file")
@@ -315,7 +315,8 @@ def test_state_restore_and_serialisation_replay_identically(native_fmu, closings
         assert np.array_equal(np.array(run(k0), float), np.array(first, float), equal_nan=True)
         host.slave.freeFMUstate(state)
         host.slave.freeFMUstate(restored)
-        assert 4e6 < len(blob) < 5e6  # the flat ModelData with its 30 000-sample arrays
+        # the flat ModelData: 6 arrays of 30 000 samples per method
+        assert 6 * 30_000 * 8 * len(SIGNALS) < len(blob) < 1.05 * 6 * 30_000 * 8 * len(SIGNALS)
 
 
 def test_two_instances_in_one_process_are_independent(native_fmu, closings, learned):

@@ -122,8 +122,8 @@ CORRUPTIONS = {
     "a JSON list": (lambda t: "[1, 2, 3]", "is not a feekf-signature file"),
     "other format": (lambda t: _mutate(t, lambda d: d.update(format="x")),
                      "is not a feekf-signature file"),
-    "format_version 2": (lambda t: _mutate(t, lambda d: d.update(format_version=2)),
-                         "has format_version 2"),
+    "format_version 1": (lambda t: _mutate(t, lambda d: d.update(format_version=1)),
+                         "has format_version 1"),  # a file of the three-method release
     "no parameters": (lambda t: _mutate(t, lambda d: d.pop("parameters")),
                       "has no parameters record"),
     "signals missing": (lambda t: _mutate(t, lambda d: d.pop("signals")), "is corrupt"),
@@ -188,7 +188,7 @@ def learned(host, tmp_path_factory):
 
 @pytest.mark.parametrize("mode", [params.MODE_LEARN, params.MODE_DETECT,
                                   params.MODE_DETECT_AND_UPDATE])
-@pytest.mark.parametrize("name", ["truncated half", "format_version 2"])
+@pytest.mark.parametrize("name", ["truncated half", "format_version 1"])
 def test_fmu_refuses_a_corrupt_file_in_every_mode_and_leaves_it_untouched(
         detector_fmu, learned, tmp_path, mode, name):
     path = tmp_path / "signature.json"
