@@ -84,6 +84,7 @@ typedef struct {
     fmi2SerializeFMUstateTYPE *serializeFMUstate;
     fmi2DeSerializeFMUstateTYPE *deSerializeFMUstate;
     fmi2DoStepTYPE *doStep;
+    void (*releasePyState)(void); /* pythonfmu's finalizePythonInterpreter; NULL if absent */
 } SlaveApi;
 
 typedef struct {
@@ -94,6 +95,7 @@ typedef struct {
 } Var;
 
 static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
+static pthread_mutex_t instantiate_lock = PTHREAD_MUTEX_INITIALIZER; /* slave_instantiate() */
 static int loaded;         /* Python and the slave library are ready */
 static struct Shim *pool;  /* freed instances for reuse (load_lock) */
 static int pooled;
@@ -432,6 +434,7 @@ static int load_slave(const char *resources, const Config *cfg, char *why, size_
     SYM(serializeFMUstate, "fmi2SerializeFMUstate")
     SYM(deSerializeFMUstate, "fmi2DeSerializeFMUstate") SYM(doStep, "fmi2DoStep")
 #undef SYM
+    *(void **)&slave.releasePyState = dlsym(h, "finalizePythonInterpreter");
     /* never dlclosed: its threads and Python objects outlive any one instance */
     return 1;
 }
@@ -524,6 +527,30 @@ static fmi2Status finish(Shim *s, fmi2Status status) {
     if (!allowed(s, function, states)) return fmi2Error;  \
     s->worst = fmi2OK
 
+/* pythonfmu's fmi2Instantiate, then its interpreter guard released at once.
+ *
+ * pythonfmu 0.7 keeps a global std::shared_ptr<PyState> (a thread that would initialise and
+ * finalise Python; the shim has always initialised Python before, so the thread ends at once and
+ * the object does nothing). At process exit that shared_ptr is destroyed twice: first by its C++
+ * static destructor (exit handlers), which deletes the 128-byte control block, then by the
+ * library's __attribute__((destructor)) (_dl_fini, later), which assigns nullptr to it and so
+ * decrements the use count inside the freed block. That write lands on glibc's free-list link of
+ * the chunk: an abort at exit ("corrupted double-linked list") whenever glibc later unlinks it.
+ * Emptied here, the pointer is null when both destructors run, and they do nothing. The next
+ * pythonfmu instance makes a new one (a thread that ends at once). Serialised: pythonfmu's
+ * release does not take the lock its creation does. */
+static fmi2Component slave_instantiate(fmi2String instanceName, fmi2Type fmuType,
+                                       fmi2String fmuGUID, fmi2String fmuResourceLocation,
+                                       const fmi2CallbackFunctions *functions,
+                                       fmi2Boolean visible) {
+    pthread_mutex_lock(&instantiate_lock);
+    fmi2Component inner = slave.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
+                                            functions, visible, fmi2True);
+    if (slave.releasePyState) slave.releasePyState();
+    pthread_mutex_unlock(&instantiate_lock);
+    return inner;
+}
+
 /* ------------------------------------------------------------------ the FMI functions */
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -602,8 +629,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     s->mine.freeMemory = free;
     s->logging_on = loggingOn != fmi2False;
     /* the slave always logs: the shim filters, so that Errors reach the host in any case */
-    s->inner = slave.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &s->mine,
-                                 visible, fmi2True);
+    s->inner = slave_instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &s->mine,
+                                 visible);
     if (!s->inner) {
         s->magic = 0;
         free(s);
