@@ -30,6 +30,8 @@
  *        messages with debug logging on;
  *      - FMU states wrapped with the shim's state (and serialised with a checked header), so a
  *        bogus or foreign state is refused before pickle sees it;
+ *      - pythonfmu's interpreter guard emptied after each of its fmi2Instantiate
+ *        (slave_instantiate): its two destructors at exit otherwise wrote into freed memory;
  *      - a pool of freed instances: fmi2FreeInstance resets the slave's instance (a new Python
  *        object, the old one released) and keeps it; fmi2Instantiate with the same resources and
  *        GUID reuses it. Each new pythonfmu instance keeps about 1.4 kB that nothing releases
