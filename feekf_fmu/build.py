@@ -3,8 +3,9 @@
 The FMU bundles, under ``resources/``: the slave script ``FeekfDetector.py`` (one import of
 :mod:`feekf_fmu.slave`, see ``SLAVE_SCRIPT``), the ``feekf_fmu`` package without its offline-only modules, the
 pythonfmu runtime (added by pythonfmu), and ``requirements.txt``.  The detector's hot
-path needs no third-party package; the host needs a Python 3 with pythonfmu's runtime
-library (pythonfmu FMUs always do: needsExecutionTool="true").
+path needs no third-party package. The target needs a CPython of the build's minor version with
+its shared libpython, which the Linux binary (the shim of :mod:`feekf_fmu.shim`) loads itself;
+pythonfmu writes needsExecutionTool="true", the shim's install sets it false (docs/toolchains.md).
 
 Usage::
 

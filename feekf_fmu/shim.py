@@ -14,10 +14,15 @@ and forwards every fmi2 call to pythonfmu's library, moved to ``resources/pyshim
 * one ``variable`` line per model variable (value reference, type, causality, variability),
   read from the FMU's own modelDescription.xml: the shim's argument checks.
 
+It also sets ``needsExecutionTool="false"`` in the model description (pythonfmu writes
+``"true"``): with the shim, the FMU holds the model and what executes it and needs only a CPython
+runtime library of the recorded version, not a tool (docs/toolchains.md says why).
+
 The search order and what a target machine needs are in docs/toolchains.md.
 """
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -80,6 +85,18 @@ def shim_config(model_description: bytes, slave_library: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def without_execution_tool(model_description: bytes) -> bytes:
+    """The model description with CoSimulation's needsExecutionTool set to "false".
+
+    Edited as text, not re-serialised, so that the rest of pythonfmu's file stays byte for byte.
+    """
+    text = model_description.decode("utf-8")
+    edited, n = re.subn(r'(<CoSimulation\b[^>]*\bneedsExecutionTool=)"true"', r'\1"false"', text)
+    if n != 1 and 'needsExecutionTool="false"' not in text:
+        raise ShimError("modelDescription.xml: no CoSimulation needsExecutionTool attribute")
+    return edited.encode("utf-8")
+
+
 def install_shim(fmu: Path) -> Path:
     """Rewrites the pythonfmu-built ``fmu`` in place with the shim as its Linux binary.
 
@@ -100,6 +117,7 @@ def install_shim(fmu: Path) -> Path:
         entries[f"resources/{slave_library}"] = entries[binary]
         entries[binary] = shim.read_bytes()
         entries[f"resources/{CONFIG_NAME}"] = shim_config(md, slave_library).encode()
+        entries["modelDescription.xml"] = without_execution_tool(md)
         # the shim's source travels with the FMU, as the C FMUs' sources do
         entries[f"resources/{SLAVE_FOLDER}/pyshim.c"] = SHIM_SOURCE.read_bytes()
         out = Path(tmp) / fmu.name

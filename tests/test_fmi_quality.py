@@ -2,12 +2,15 @@
 detector builds, and the FMI 3.0 builds of the plant and the native detector.
 
 Two validators agree it is valid (fmpy validate, fmutool -check); every variable has a description
-and every floating-point variable a declared unit; the C FMUs carry their sources and need no tool.
+and every floating-point variable a declared unit; the C FMUs carry their sources; no FMU needs an
+execution tool (the pythonfmu build's Linux binary, the shim, loads a CPython runtime library
+itself: docs/toolchains.md).
 """
 from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 import zipfile
 
 import pytest
@@ -59,6 +62,10 @@ def test_fmus_carry_their_sources(fmu):
     names = zipfile.ZipFile(path).namelist()
     if not from_c:  # the pythonfmu build: its Python sources in resources/, run by a Python
         assert "resources/feekf_fmu/detector.py" in names
+        # the shim (Linux) loads the CPython runtime of the version recorded in pyshim.txt
+        config = zipfile.ZipFile(path).read("resources/pyshim.txt").decode()
+        assert f"python_version={sys.version_info.major}.{sys.version_info.minor}\n" in config
+        assert read_model_description(str(path)).coSimulation.needsExecutionTool is False
         return
     for source in ("model.c", "model.h", "variables.c", "fmu.h"):
         assert f"sources/{source}" in names, source
