@@ -107,7 +107,7 @@ def main(argv=None):
     rows = [
         ("FMU loop step (setReal 3 + doStep + getReal 7), fmpy", t_fmu),
         ("FMU doStep alone, fmpy", t_dostep),
-        ("Detector.step in Python (FEEKF + 2 baselines)", t_core),
+        ("Detector.step in Python (FEEKF, force filter, 2 baselines)", t_core),
         ("FeekfEKF.step, closed form, pure Python", t_fast),
         ("filterpy ExtendedKalmanFilter update + predict", t_fp),
     ]
