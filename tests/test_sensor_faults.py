@@ -105,11 +105,11 @@ def fault_outcomes(plant_fmu, detector_fmu, folder: Path) -> list[Outcome]:
 
 
 def markdown_table(outcomes: list[Outcome]) -> str:
-    rows = ["| fault | injected | seed | sensor_fault | false impact FEEKF / motor / inertial "
+    rows = [f"| fault | injected | seed | sensor_fault | false impact {' / '.join(FLAGS)} "
             "| min margin thr - c_hat [N.s/m] | closed |",
             "|---|---|---|---|---|---|---|"]
     for o in outcomes:
-        flags = " / ".join("yes" if o.impacts[m] else "no" for m in ("feekf", "motor", "inertial"))
+        flags = " / ".join("yes" if o.impacts[m] else "no" for m in FLAGS)
         rows.append(f"| {o.fault} | {CASES[o.fault][1]} | {o.seed} | "
                     f"{'yes' if o.sensor_fault else 'no'} | {flags} | {o.margin:.0f} | "
                     f"{'yes' if o.closed else 'no'} |")
@@ -124,23 +124,32 @@ def outcomes(plant_fmu, detector_fmu, tmp_path_factory):
             for o in fault_outcomes(plant_fmu, detector_fmu, tmp_path_factory.mktemp("faults"))}
 
 
-#: Faults that do raise a false FEEKF impact with the current detector (feekf_fmu/, not changed
-#: here): recorded in docs/reliability.md with their numbers. strict: an XPASS fails the run, so
-#: the docs are updated when the detector learns to ride through them.
-KNOWN_FALSE_IMPACTS: dict[str, str] = {
-    # none left: the current spike is held off the EKF by the detector's glitch gate, and the
-    # resolver glitch by the drive's speed plausibility check (plant parameter speed_slew_limit)
+#: Faults that do raise a false impact with the current detector (feekf_fmu/, not changed here),
+#: by (method, fault): recorded in docs/reliability.md with their numbers. strict: an XPASS fails
+#: the run, so the docs are updated when the detector learns to ride through them.
+KNOWN_FALSE_IMPACTS: dict[tuple[str, str], str] = {
+    # FEEKF: none left: the current spike is held off the EKF by the detector's glitch gate, and
+    # the resolver glitch by the drive's speed plausibility check (plant speed_slew_limit).
+    # Force: the 0.5 rad angle jump is kept, so the measured position is 0.5 mm off and the drive
+    # switches off at the closed position 3 ms away from where the learned closings did; F_hat's
+    # drive-off transient then crosses a time-indexed threshold (seed 502, t = 17.2 s, 0.3 mm
+    # before closed). A signature indexed by position (issue 11) aligns that instant.
+    ("force", "resolver_glitch"): "drive-off transient at the closed position, 3 ms off the "
+                                  "time-indexed signature",
 }
 
 
-@pytest.mark.parametrize("fault", [
-    pytest.param(f, marks=pytest.mark.xfail(strict=True, reason=KNOWN_FALSE_IMPACTS[f]))
-    if f in KNOWN_FALSE_IMPACTS else f for f in CASES])
-def test_injected_sensor_fault_raises_no_false_impact(outcomes, fault):
+@pytest.mark.parametrize("method", ["feekf", "force"])
+@pytest.mark.parametrize("fault", list(CASES))
+def test_injected_sensor_fault_raises_no_false_impact(outcomes, fault, method, request):
+    """Neither the FEEKF nor the force method, which shares its fault handling and watches down
+    to standstill, takes a sensor fault for an impact."""
+    if (method, fault) in KNOWN_FALSE_IMPACTS:
+        request.applymarker(pytest.mark.xfail(strict=True, reason=KNOWN_FALSE_IMPACTS[method, fault]))
     for seed in FAULT_SEEDS:
         o = outcomes[(fault, seed)]
         assert o.closed, f"{fault}, seed {seed}: the gate did not close"
-        assert not o.impacts["feekf"], f"{fault}, seed {seed}: false FEEKF impact, {o}"
+        assert not o.impacts[method], f"{fault}, seed {seed}: false {method} impact, {o}"
 
 
 def test_implausible_current_is_flagged_as_a_sensor_fault_with_a_warning(outcomes):
@@ -172,7 +181,7 @@ SCANS = {
 
 def scan(plant_fmu, detector_fmu, folder: Path, seed: int = FAULT_SEEDS[0]) -> str:
     signature = folder / "signature.json"
-    rows = ["| fault | amplitude | sensor_fault | false impact FEEKF / motor / inertial | "
+    rows = [f"| fault | amplitude | sensor_fault | false impact {' / '.join(FLAGS)} | "
             "min margin [N.s/m] |", "|---|---|---|---|---|"]
     with GateSystem(plant_fmu, detector_fmu) as system:
         learn(system, signature)
@@ -181,8 +190,7 @@ def scan(plant_fmu, detector_fmu, folder: Path, seed: int = FAULT_SEEDS[0]) -> s
             for amplitude in amplitudes:
                 CASES["scan"] = ({**base, name: amplitude}, "")
                 o = run_fault(system, signature, "scan", seed)
-                flags = " / ".join("yes" if o.impacts[m] else "no"
-                                   for m in ("feekf", "motor", "inertial"))
+                flags = " / ".join("yes" if o.impacts[m] else "no" for m in FLAGS)
                 rows.append(f"| {fault} | {name} = {amplitude:g} | "
                             f"{'yes' if o.sensor_fault else 'no'} | {flags} | {o.margin:.0f} |")
     return "\n".join(rows) + "\n"
