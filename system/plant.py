@@ -185,7 +185,51 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("accel_range", "m/s2", 2.0, "Saturation limit of the accelerometer under fault 3"),
     _p("current_spike", "A", 20.0, "Amplitude of a current spike on i_meas under fault 4"),
     _p("resolver_glitch", "rad", 0.5, "Jump of the measured resolver angle under fault 5"),
+    # --- what the drive reports to the safety unit (docs/calibration.md); appended, so that the
+    # value references above stay those of earlier builds --------------------------------------
+    _p("torque_report_lag", "s", 0.0,
+       "Time constant of a first-order filter on the reported current i_meas: a drive that "
+       "reports its torque estimate from a slower loop than its current loop; 0: none",
+       "commercial inverters filter their torque/current monitor output, 1-50 ms"),
+    _p("torque_report_delay", "s", 0.0,
+       "Transport delay of the reported current i_meas, after the filter, rounded to whole "
+       "samples Ts (at most 2048 Ts): the age of the torque estimate when the detector gets it "
+       "(field-bus cycle, estimator buffering); 0: none",
+       "field-bus drives report their torque estimate 1-200 ms late"),
+    _p("sensor_period", "s", 0.0,
+       "Period at which the drive electronics and the accelerometer report i_meas, omega_meas, "
+       "a_meas and x_meas (sample and hold, a whole multiple of Ts); the speed loop still runs "
+       "at Ts. 0: every Ts",
+       "gate controllers sample their safety inputs at 1-10 ms"),
 )
+
+#: Plausible ranges [lower, upper] of the parameters `feekf calibrate` may fit (SI units, as in
+#: the table above): the physical spread of sliding-gate operators, not the FMU's validity
+#: limits. A fit is bounded by them (system/calibrate.py) and docs/calibration.md cites them.
+PLAUSIBLE: dict[str, tuple[float, float]] = {
+    "m_leaf": (100.0, 2000.0),
+    "J_motor": (2.0e-5, 1.0e-3),
+    "efficiency": (0.3, 1.0),
+    "K_t": (0.02, 1.0),
+    "k_drive": (1.0e5, 2.0e7),
+    "d_drive": (0.0, 3.0e4),
+    "mu_roll": (0.002, 0.05),
+    "b_leaf": (0.0, 2000.0),
+    "b_motor": (0.0, 1000.0),
+    "ripple_amplitude": (0.0, 0.5),
+    "Kp": (0.0, 2.0),
+    "Ki": (0.0, 50.0),
+    "T_current": (1.0e-4, 2.0e-2),
+    "sigma_current": (0.0, 0.5),
+    "sigma_speed": (0.0, 2.0),
+    "sigma_accel": (0.0, 0.5),
+    "vibration_rms": (0.0, 1.0),
+    "k_bumper": (2.0e3, 1.0e5),
+    "d_bumper": (0.0, 3000.0),
+    "k_stiff": (1.0e5, 2.0e6),
+    "torque_report_lag": (0.0, 0.1),
+    "torque_report_delay": (0.0, 0.25),
+}
 
 INPUTS: tuple[Variable, ...] = (
     Variable("stop", "Boolean", "input", "", False,
@@ -262,8 +306,8 @@ def variable_table_markdown(start_overrides: dict | None = None) -> str:
         Start values that replace the table's, e.g. the designed controller gains.
     """
     overrides = start_overrides or {}
-    rows = ["| name | causality | type | unit | default | description | source |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| name | causality | type | unit | default | plausible range | description | source |",
+            "|---|---|---|---|---|---|---|---|"]
     for v in VARIABLES:
         start = overrides.get(v.name, v.start)
         if start is None:
@@ -274,6 +318,8 @@ def variable_table_markdown(start_overrides: dict | None = None) -> str:
             text = f"{start:.6g}"
         else:
             text = str(start)
-        rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit or '-'} | {text} | "
+        bounds = PLAUSIBLE.get(v.name)
+        span = f"{bounds[0]:.6g} to {bounds[1]:.6g}" if bounds else ""
+        rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit or '-'} | {text} | {span} | "
                     f"{v.description} | {v.source} |")
     return "\n".join(rows) + "\n"

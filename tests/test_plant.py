@@ -306,6 +306,9 @@ def test_two_instances_are_independent(plant_fmu):
     ("efficiency", 1.5, "efficiency"),
     ("x_obstacle", 3.5, "x_obstacle"),
     ("resolver_bits", 40, "resolver_bits"),
+    ("sensor_period", 1.5e-3, "sensor_period"),
+    ("torque_report_delay", 3.0, "torque_report_delay"),
+    ("torque_report_lag", -0.01, "torque_report_lag"),
 ])
 def test_invalid_parameter_fails_initialisation_naming_it(host, name, value, fragment):
     with pytest.raises(FmuError, match=f"ExitInitializationMode failed: invalid parameter {fragment}"):
@@ -466,3 +469,28 @@ def test_drive_speed_check_holds_a_glitch_beyond_its_limit_and_not_the_return_af
     kick = np.max(np.abs(free["i_cmd"][window] - clean["i_cmd"][window]))
     residue = np.max(np.abs(below["i_cmd"][window] - clean_checked["i_cmd"][window]))
     assert kick > 2.0 and residue < 0.1 * kick
+
+
+# ------------------------------------------------------------- what the drive reports
+
+def test_report_delay_lag_and_sensor_period_act_on_the_outputs_only(plant_fmu):
+    """torque_report_delay shifts i_meas by whole samples, torque_report_lag filters it,
+    sensor_period holds every sensor output; none of them changes the motion."""
+    base = run(plant_fmu, 2.0, **QUIET)
+    delayed = run(plant_fmu, 2.0, **QUIET, torque_report_delay=0.17)
+    lagged = run(plant_fmu, 2.0, **QUIET, torque_report_lag=0.02)
+    held = run(plant_fmu, 2.0, **QUIET, sensor_period=0.01)
+    for r in (delayed, lagged, held):
+        assert np.array_equal(r["x_leaf"], base["x_leaf"])
+    assert np.array_equal(delayed["i_meas"][170:], base["i_meas"][:-170])
+    assert np.array_equal(delayed["omega_meas"], base["omega_meas"])
+    # the lag smooths the ramp-up's current step: a first-order filter of it, never above it
+    dt, T = 1e-3, 0.02
+    expected = [base["i_meas"][0]]
+    for i in base["i_meas"][1:]:
+        expected.append(expected[-1] - math.expm1(-dt / T) * (i - expected[-1]))
+    assert np.allclose(lagged["i_meas"], expected, atol=1e-12)
+    assert np.abs(lagged["i_meas"] - base["i_meas"]).max() > 0.5
+    for name in ("i_meas", "omega_meas", "a_meas", "x_meas"):
+        assert np.array_equal(held[name][::10], base[name][::10])
+        assert np.array_equal(np.repeat(held[name][::10], 10)[:len(held)], held[name])

@@ -110,6 +110,16 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     POSITIVE(accel_range);
     REQUIRE(isfinite(m->current_spike), current_spike, "must be finite");
     REQUIRE(isfinite(m->resolver_glitch), resolver_glitch, "must be finite");
+    NON_NEGATIVE(torque_report_lag);
+    REQUIRE(isfinite(m->torque_report_delay) && m->torque_report_delay >= 0 &&
+                m->torque_report_delay / m->Ts <= REPORT_DELAY_MAX_SAMPLES,
+            torque_report_delay, "must be in [0, 2048 Ts]");
+    {
+        const double n = m->sensor_period / m->Ts;
+        REQUIRE(isfinite(m->sensor_period) && (m->sensor_period == 0 ||
+                    (n >= 1 - 1e-9 && n <= 1e6 && fabs(n - round(n)) < 1e-6)),
+                sensor_period, "must be 0 (every Ts) or a whole multiple of Ts");
+    }
     return fmi2OK;
 }
 
@@ -235,6 +245,37 @@ static void apply_sensor_fault(ModelData *m, int64_t k, const double held[4]) {
     }
 }
 
+/* The current as the drive reports it at sample k: the measured current filtered by
+ * torque_report_lag, then delayed by torque_report_delay (both off on defaults, where the
+ * reading passes untouched). */
+static double reported_current(ModelData *m, int64_t k, double i) {
+    if (m->report_filter_gain > 0) {
+        if (k == 0) m->report_filtered = i; /* the filter starts settled on the first reading */
+        m->report_filtered += m->report_filter_gain * (i - m->report_filtered);
+        i = m->report_filtered;
+    }
+    const int64_t n = m->report_delay_samples;
+    if (n == 0) return i;
+    /* Until n samples have passed the drive reports the reading it started with. */
+    if (k == 0)
+        for (int64_t j = 0; j < n; j++) m->report_ring[j] = i;
+    double *slot = &m->report_ring[k % n];
+    const double out = *slot;
+    *slot = i;
+    return out;
+}
+
+/* Sample and hold of what the sensors report: between two reported samples (sensor_period) the
+ * outputs keep the last one. Called after the controller has used the fresh readings. */
+static void hold_reported(ModelData *m, int64_t k) {
+    double *out[4] = {&m->i_meas, &m->omega_meas, &m->a_meas, &m->x_meas};
+    const int report = m->report_hold_samples <= 1 || k % m->report_hold_samples == 0;
+    for (int j = 0; j < 4; j++) {
+        if (report) m->reported[j] = *out[j];
+        else *out[j] = m->reported[j];
+    }
+}
+
 /* Samples the sensors at the current instant (called at every multiple of Ts). */
 static void sample_sensors(ModelData *m) {
     update_true_outputs(m);
@@ -246,7 +287,7 @@ static void sample_sensors(ModelData *m) {
     m->omega_meas = (theta_q - m->theta_q_prev) / m->Ts + noise(m, m->sigma_speed);
     m->theta_q_prev = theta_q;
     m->x_meas = theta_q * m->tau;
-    m->i_meas = m->s[S_CURRENT] + noise(m, m->sigma_current);
+    m->i_meas = reported_current(m, k, m->s[S_CURRENT] + noise(m, m->sigma_current));
 
     /* Rolling vibration: a resonance driven by white noise, its amplitude growing with speed. */
     double vibration = 0.0;
@@ -335,6 +376,7 @@ static void control_step(ModelData *m, double t) {
 static void sample(ModelData *m) {
     sample_sensors(m);
     control_step(m, model_time(m));
+    if (m->report_hold_samples > 1) hold_reported(m, m->n_substeps / SUBSTEPS_PER_SAMPLE);
 }
 
 /* ----------------------------------------------------------------------- FMI callbacks */
@@ -364,6 +406,11 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->fault_k_end = m->fault_k_start + (int64_t)llround(m->fault_duration / m->Ts);
     m->fault_k_period = (int64_t)llround(m->fault_period / m->Ts);
     m->fault_stuck_value = 0.0;
+
+    m->report_filter_gain = m->torque_report_lag > 0 ? -expm1(-m->Ts / m->torque_report_lag) : 0.0;
+    m->report_filtered = 0.0;
+    m->report_delay_samples = (int64_t)llround(m->torque_report_delay / m->Ts);
+    m->report_hold_samples = m->sensor_period > 0 ? (int64_t)llround(m->sensor_period / m->Ts) : 1;
 
     for (int j = 0; j < N_STATES; j++) m->s[j] = 0.0;
     m->n_substeps = 0;

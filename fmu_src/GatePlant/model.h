@@ -18,6 +18,9 @@ enum { S_X_MOTOR, S_V_MOTOR, S_X_LEAF, S_V_LEAF, S_CURRENT, N_STATES };
 
 #define SUBSTEPS_PER_SAMPLE 10
 
+/* Longest transport delay of the reported current, in samples Ts (torque_report_delay). */
+#define REPORT_DELAY_MAX_SAMPLES 2048
+
 /* OBSTACLE_* (the obstacle parameter) and FAULT_* (fault_kind, docs/plant.md), generated from
  * system/plant.py. */
 #include "gateplant_params.h"
@@ -80,6 +83,9 @@ typedef struct {
     double accel_range;
     double current_spike;
     double resolver_glitch;
+    double torque_report_lag;   /* first-order filter of the reported current [s] */
+    double torque_report_delay; /* transport delay of the reported current [s] */
+    double sensor_period;       /* sample-and-hold period of the reported sensors [s]; 0: Ts */
 
     /* inputs */
     int stop;
@@ -122,6 +128,12 @@ typedef struct {
     int64_t fault_k_end;        /* first sample index after the fault window */
     int64_t fault_k_period;     /* samples between spikes or lost samples; 0: one event */
     double fault_stuck_value;   /* accelerometer reading frozen at the start of the window */
+    double report_filter_gain;  /* 1 - exp(-Ts / torque_report_lag); 0: no filter */
+    double report_filtered;     /* the filtered current [A] */
+    int64_t report_delay_samples;
+    double report_ring[REPORT_DELAY_MAX_SAMPLES]; /* the filtered current of the last samples */
+    int64_t report_hold_samples; /* samples Ts per reported sample (sensor_period / Ts) */
+    double reported[4];         /* the readings last reported: i, omega, a, x */
     Rng rng;
 } ModelData;
 
