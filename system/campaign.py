@@ -35,6 +35,8 @@ PAPER = {
     "stiff": {"feekf": (34, 3), "inertial": (22, 3), "motor": (186, 20)},
     "soft": {"feekf": (66, 15), "inertial": (386, 6), "motor": (193, 8)},
 }
+#: The relative deviation from the paper's means a calibration aims at (docs/calibration.md).
+PAPER_TOLERANCE = 0.30
 METHOD_NAMES = {"feekf": "FEEKF", "inertial": "Pure inertial", "motor": "Motor-side"}
 
 #: EN 12453 limits as summarised by trade bodies (not the standard's text).
@@ -313,6 +315,19 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
             pm, ps = PAPER[kind][method]
             lines.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} ± {std:.0f} | {pm} ± {ps} | "
                          f"{misses}/{len(impacts)} | {early} |")
+    lines += ["", "## Against the paper: the mean's deviation from the paper's mean", "",
+              f"Within ±{PAPER_TOLERANCE:.0%} is the target of a calibration to the paper "
+              "(examples/paper_rig.toml, docs/calibration.md).", "",
+              "| impact | algorithm | this model [ms] | paper [ms] | deviation | within ±30 % |",
+              "|---|---|---|---|---|---|"]
+    for kind in ("stiff", "soft"):
+        impacts = [r for r in rows if r["phase"] == kind]
+        for method in ("feekf", "inertial", "motor"):
+            mean, _ = _mean_std(r[f"activation_ms_{method}"] for r in impacts)
+            paper = PAPER[kind][method][0]
+            deviation = mean / paper - 1
+            lines.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} | {paper} | "
+                         f"{deviation:+.0%} | {'yes' if abs(deviation) <= PAPER_TOLERANCE else 'no'} |")
     validation = [r for r in rows if r["phase"] == "validate"]
     lines += ["", "## False alarms on impact-free validation closings", "",
               "| algorithm | closings with an alarm |", "|---|---|"]

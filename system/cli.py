@@ -1,8 +1,9 @@
-"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | reliability``.
+"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | calibrate | reliability``.
 
 Each verb mirrors a Python function: :func:`system.build.build_all`,
 :meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign`,
-:func:`system.sweep.run_sweep`, :func:`system.envelope.run_envelope` and
+:func:`system.sweep.run_sweep`, :func:`system.envelope.run_envelope`,
+:func:`system.calibrate.calibrate` and
 :func:`system.reliability.run_reliability`.
 Errors print one line and exit with status 1 (bad options: status 2, from argparse).
 """
@@ -16,6 +17,7 @@ from pathlib import Path
 from feekf_fmu.params import Mode
 from system import ssp  # noqa: F401 - registers the SSP's builder
 from system.build import DIST, BuildError, build_all
+from system.calibrate import CalibrationError
 from system.controller import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
 from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
@@ -84,11 +86,12 @@ def cmd_simulate(args) -> int:
 def cmd_campaign(args) -> int:
     from system.campaign import CampaignConfig, run_campaign
 
-    plant = read_plant_table(args.plant) if args.plant else {}
+    preset = load_scenario(args.scenario) if args.scenario else Scenario()
+    plant = {**preset.plant, **(read_plant_table(args.plant) if args.plant else {})}
     try:
         config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
                                 seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                                plant=plant, crossover=args.crossover,
+                                plant=plant, detector=dict(preset.detector), crossover=args.crossover,
                                 phase_margin=args.phase_margin if args.crossover is not None else None)
         design = config.design
     except ValueError as error:
@@ -166,6 +169,27 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    from system.calibrate import calibrate, read_recording, write_outputs
+
+    base = read_plant_table(args.plant) if args.plant else {}
+    recordings = [read_recording(path) for path in args.recordings]  # bad files before a build
+    fmus = ensure_fmus(args.dist)
+    result = calibrate(recordings, args.fit, base=base, plant_fmu=fmus["plant"])
+    paths = write_outputs(result, args.output)
+    print(result.report())
+    for path in paths.values():
+        print(path)
+    return 0
+
+
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected NAME,NAME,..., got {text!r}")
+    return names
+
+
 def cmd_reliability(args) -> int:
     from system.reliability import ReliabilityConfig, run_reliability
 
@@ -219,7 +243,7 @@ def _executor_options(verb: argparse.ArgumentParser, output: Path) -> None:
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
-    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,reliability}")
+    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,calibrate,reliability}")
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
     b.add_argument("fmu", nargs="*", help="any of plant, detector, detector-native, ssp, "
@@ -240,6 +264,9 @@ def parser() -> argparse.ArgumentParser:
     s.set_defaults(run=cmd_simulate)
 
     c = verbs.add_parser("campaign", help="learn, validate and run the impact campaign")
+    c.add_argument("scenario", nargs="?", type=Path,
+                   help="scenario TOML file whose [plant] and [detector] tables every run uses, "
+                        "e.g. examples/paper_rig.toml (its [scenario] table is not used)")
     c.add_argument("--learn", type=_positive_int, default=15, help="learning closings (default 15)")
     c.add_argument("--validate", type=_positive_int, default=100,
                    help="impact-free validation closings (default 100)")
@@ -281,6 +308,20 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(run=cmd_envelope)
 
+    k = verbs.add_parser("calibrate", help="fit GatePlant parameters to recorded closings of a "
+                                           "real gate (docs/calibration.md)")
+    k.add_argument("recordings", nargs="+", type=Path,
+                   help="CSV files, one impact-free closing each: time [s], i_m [A], "
+                        "omega_m [rad/s], a_l [m/s2], optionally x [m]")
+    k.add_argument("--fit", type=_names, required=True, metavar="NAME,NAME,...",
+                   help="GatePlant parameters to fit, e.g. m_leaf,mu_roll,Kp,sigma_current")
+    k.add_argument("--plant", type=Path, metavar="FILE",
+                   help="the fixed parameters: the [plant] table of a TOML file (default: the "
+                        "FMU's defaults)")
+    k.add_argument("--output", type=Path, default=Path("results/calibrate"),
+                   help="folder of fitted.toml, report.md and fit.png (default results/calibrate)")
+    k.set_defaults(run=cmd_calibrate)
+
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
     r.add_argument("--chains", type=_positive_int, default=10, help="installations (default 10)")
     r.add_argument("--free", type=_positive_int, default=100,
@@ -297,7 +338,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.run(args)
-    except (CliError, ScenarioError, SweepError, BuildError, FmuError, RuntimeError) as error:
+    except (CliError, ScenarioError, SweepError, CalibrationError, BuildError, FmuError,
+            RuntimeError) as error:
         print(f"feekf {args.verb}: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -137,7 +137,7 @@ def feekf(*args, cwd=None):
 
 
 def test_cli_every_verb_has_help():
-    for verb in ("build", "simulate", "campaign", "sweep", "envelope", "reliability"):
+    for verb in ("build", "simulate", "campaign", "sweep", "envelope", "calibrate", "reliability"):
         result = feekf(verb, "--help")
         assert result.returncode == 0 and "usage: feekf" in result.stdout
 

@@ -1,0 +1,402 @@
+"""Fitting GatePlant parameters to recorded closings of a real gate: ``feekf calibrate``.
+
+A recording is one impact-free closing from rest, as a CSV file with a header row of column
+names (docs/calibration.md, "Recordings")::
+
+    time [s], i_m [A], omega_m [rad/s], a_l [m/s2], x [m]
+
+``time`` from the start of the closing, ``i_m`` the motor current the drive reports, ``omega_m``
+the motor speed, ``a_l`` the leaf's acceleration, positive while closing, and optionally ``x`` the
+leaf's travel from the open position. The unit in brackets may be left out; when it is given it
+must be the SI unit above (a file in mA or rpm is refused, not converted).
+
+Method: the plant FMU simulates each recorded closing noise-free and without per-closing
+variation, and :func:`scipy.optimize.least_squares` moves the chosen parameters within their
+plausible ranges (:data:`system.plant.PLAUSIBLE`) to minimise the recorded-minus-simulated
+signals, each divided by the recording's standard deviation of that signal so that no unit
+dominates. The sensor noise levels (``sigma_current``, ``sigma_speed``, ``sigma_accel``) are not
+least-squares parameters: each is the recorded residual variance of its signal less the variance
+that the other random sources of the fitted plant leave on it (a simulation of the fitted plant
+with that noise switched off), the method of moments through the plant.
+
+The 1-sigma uncertainties come from the Jacobian at the solution, ``s^2 (J^T J)^-1``. They assume
+white residuals; the residuals of a closed loop are coloured, so they are lower bounds.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from system import plant
+
+#: Recorded columns: name -> (unit, GatePlant output the simulation gives for it).
+COLUMNS = {"time": ("s", None), "i_m": ("A", "i_meas"), "omega_m": ("rad/s", "omega_meas"),
+           "a_l": ("m/s2", "a_meas"), "x": ("m", "x_leaf")}
+REQUIRED = ("time", "i_m", "omega_m", "a_l")
+#: Noise parameters estimated from the residual of their signal (method of moments).
+NOISE = {"sigma_current": "i_m", "sigma_speed": "omega_m", "sigma_accel": "a_l"}
+MIN_SAMPLES = 100  # a closing shorter than 0.1 s at 1 ms says nothing about the drive
+#: The least squares simulate without per-closing draw, random source or resolver quantisation: a
+#: smooth objective (the quantisation of the recording stays in its residual, as noise).
+FIT_SETTINGS = {"noise_enabled": False, "mass_variation": 0.0, "friction_variation": 0.0,
+                "resolver_bits": 0}
+_HEADER = re.compile(r"^\s*([A-Za-z_]\w*)\s*(?:\[\s*([^\]]*?)\s*\])?\s*$")
+
+
+class CalibrationError(ValueError):
+    """A recording or a fit request is invalid; the message is one line naming the problem."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One recorded closing: the columns of :data:`COLUMNS` present in the file, SI units."""
+
+    path: Path
+    signals: dict
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.signals["time"]
+
+
+@dataclass
+class CalibrationResult:
+    """What :func:`calibrate` found.
+
+    Attributes
+    ----------
+    values : dict
+        Fitted parameter -> value [SI unit of the parameter table].
+    sigma : dict
+        Fitted parameter -> 1-sigma uncertainty [same unit].
+    plant : dict
+        Every GatePlant start value of the fitted plant: the fixed ones and the fitted ones.
+    residual_rms : dict
+        Signal -> RMS of recorded minus simulated over every recording [unit of the signal].
+    fitted : list of numpy.ndarray
+        The fitted plant's noise-free simulation of each recording, on its time base.
+    recordings : list of Recording
+    cost, nfev : float, int
+        Final least-squares cost and function evaluations.
+    """
+
+    values: dict
+    sigma: dict
+    plant: dict
+    residual_rms: dict
+    fitted: list = field(repr=False)
+    recordings: list = field(repr=False)
+    cost: float = 0.0
+    nfev: int = 0
+
+    def plant_toml(self) -> str:
+        """A scenario TOML ``[plant]`` table of the fitted plant, uncertainties as comments."""
+        lines = ["# Fitted by feekf calibrate (system/calibrate.py) from "
+                 f"{len(self.recordings)} recorded closing(s): "
+                 + ", ".join(r.path.name for r in self.recordings),
+                 "# Uncertainties: 1 sigma from the Jacobian, white residuals assumed (a lower bound).",
+                 "[plant]"]
+        for name, value in self.plant.items():
+            v = plant.variable(name)
+            text = str(value).lower() if v.type == "Boolean" else repr(value)
+            note = f"  # {v.unit or '-'}"
+            if name in self.values:
+                note += f", fitted, +- {self.sigma[name]:.3g} (1 sigma)"
+            lines.append(f"{name} = {text}{note}")
+        return "\n".join(lines) + "\n"
+
+    def report(self) -> str:
+        """The fit report (Markdown): fitted values with uncertainties, residual RMS per signal."""
+        lines = [f"# Calibration: {len(self.recordings)} recorded closing(s), "
+                 f"{sum(len(r.time) for r in self.recordings)} samples, {self.nfev} evaluations "
+                 "of the least squares (finite-difference Jacobians apart)", "",
+                 "| parameter | fitted | 1 sigma | unit | plausible range |", "|---|---|---|---|---|"]
+        for name, value in self.values.items():
+            low, high = plant.PLAUSIBLE.get(name, (float("nan"), float("nan")))
+            lines.append(f"| `{name}` | {value:.6g} | {self.sigma[name]:.3g} | "
+                         f"{plant.variable(name).unit or '-'} | {low:.6g} to {high:.6g} |")
+        lines += ["", "| signal | residual RMS (recorded - fitted, noise-free) | unit |",
+                  "|---|---|---|"]
+        for name, rms in self.residual_rms.items():
+            lines.append(f"| `{name}` | {rms:.4g} | {COLUMNS[name][0]} |")
+        return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------- recordings
+
+def read_recording(path: str | Path) -> Recording:
+    """Reads one recorded closing (CSV, header row of column names with optional [unit]).
+
+    Raises
+    ------
+    CalibrationError
+        One line naming the file and the problem: missing file or column, wrong unit, a value
+        that is not a finite number, too few samples, time not increasing.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except FileNotFoundError:
+        raise CalibrationError(f"{path}: no such recording") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise CalibrationError(f"{path}: not a readable CSV file: {error}") from None
+    if not rows:
+        raise CalibrationError(f"{path}: empty file; expected a header row "
+                               f"{', '.join(f'{n} [{COLUMNS[n][0]}]' for n in REQUIRED)}")
+    index = {}
+    for j, text in enumerate(rows[0]):
+        match = _HEADER.match(text)
+        if not match or match.group(1) not in COLUMNS:
+            continue  # other columns are allowed and ignored
+        name, unit = match.group(1), match.group(2)
+        if unit is not None and unit != COLUMNS[name][0]:
+            raise CalibrationError(f"{path}: column {name} is in [{unit}]; it must be in "
+                                   f"[{COLUMNS[name][0]}] (SI, see docs/calibration.md)")
+        index[name] = j
+    missing = [n for n in REQUIRED if n not in index]
+    if missing:
+        raise CalibrationError(f"{path}: missing column(s) {', '.join(missing)}; the header must "
+                               f"name {', '.join(REQUIRED)} (and optionally x)")
+    data = rows[1:]
+    if len(data) < MIN_SAMPLES:
+        raise CalibrationError(f"{path}: {len(data)} samples; a recording needs at least "
+                               f"{MIN_SAMPLES}")
+    signals = {}
+    for name, j in index.items():
+        try:
+            column = np.array([float(row[j]) for row in data])
+        except (ValueError, IndexError):
+            line = next(k for k, row in enumerate(data, 2) if not _is_number(row, j))
+            raise CalibrationError(f"{path}: line {line}: column {name} is not a number") from None
+        if not np.all(np.isfinite(column)):
+            line = int(np.flatnonzero(~np.isfinite(column))[0]) + 2
+            raise CalibrationError(f"{path}: line {line}: column {name} is not finite")
+        signals[name] = column
+    t = signals["time"]
+    if not np.all(np.diff(t) > 0):
+        line = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
+        raise CalibrationError(f"{path}: line {line}: time does not increase")
+    if t[0] < 0:
+        raise CalibrationError(f"{path}: time starts at {t[0]} s; it must start at the closing's "
+                               "start, t >= 0")
+    return Recording(path, signals)
+
+
+def _is_number(row, j) -> bool:
+    try:
+        float(row[j])
+        return True
+    except (ValueError, IndexError):
+        return False
+
+
+def write_recording(path: str | Path, result: np.ndarray) -> Path:
+    """Writes a simulated closing (:meth:`GateSystem.run`) as a recording, atomically."""
+    from system.atomic import write_rows
+
+    rows = [{f"{name} [{unit}]": float(result[output][k]) if output else float(result["time"][k])
+             for name, (unit, output) in COLUMNS.items()} for k in range(len(result))]
+    write_rows(Path(path), rows)
+    return Path(path)
+
+
+# ----------------------------------------------------------------------------------- fit
+
+def _bounds(names, bounds) -> tuple[np.ndarray, np.ndarray]:
+    low, high = [], []
+    for name in names:
+        span = (bounds or {}).get(name, plant.PLAUSIBLE.get(name))
+        if span is None:
+            raise CalibrationError(f"parameter {name} has no plausible range in system/plant.py "
+                                   "PLAUSIBLE; give its bounds")
+        if not span[0] < span[1]:
+            raise CalibrationError(f"parameter {name}: bounds {span} are not lower < upper")
+        low.append(float(span[0]))
+        high.append(float(span[1]))
+    return np.array(low), np.array(high)
+
+
+def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | None = None,
+              plant_fmu: str | Path | None = None) -> CalibrationResult:
+    """Fits GatePlant parameters to recorded closings.
+
+    Parameters
+    ----------
+    recordings : list of path or Recording
+        Recorded impact-free closings from rest (:func:`read_recording`).
+    parameters : list of str
+        GatePlant parameters to fit: Real parameters of the table, or the noise levels of
+        :data:`NOISE` (estimated from the residuals).
+    bounds : dict, optional
+        name -> (lower, upper) replacing the plausible range of :data:`system.plant.PLAUSIBLE`.
+    base : dict, optional
+        The fixed GatePlant start values (e.g. a scenario's [plant] table); the fit starts from
+        them (or from the defaults), clipped into the bounds.
+    plant_fmu : path, optional
+        GatePlant.fmu (default: dist/GatePlant.fmu, built if missing).
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    CalibrationError
+        A bad recording, an unknown or non-Real parameter, bounds that do not hold the range.
+    """
+    from scipy.optimize import least_squares
+
+    from system.scenario import Scenario
+    from system.simulation import GateSystem
+
+    recs = [r if isinstance(r, Recording) else read_recording(r) for r in recordings]
+    if not recs:
+        raise CalibrationError("no recording given")
+    params = list(dict.fromkeys(parameters))
+    if not params:
+        raise CalibrationError("no parameter to fit given")
+    base = dict(base or {})
+    for name in params:
+        try:
+            v = plant.variable(name)
+        except KeyError:
+            raise CalibrationError(f"{name} is not a GatePlant parameter (docs/plant.md)") from None
+        if v.causality != "parameter" or v.type != "Real":
+            raise CalibrationError(f"{name} is not a Real GatePlant parameter; it cannot be fitted")
+    noise = [p for p in params if p in NOISE]
+    fitted_names = [p for p in params if p not in NOISE]
+    start_values = _start_values(base, params)
+    low, high = _bounds(params, bounds)
+    if plant_fmu is None:
+        from system.cli import ensure_fmus
+        from system.build import DIST
+
+        plant_fmu = ensure_fmus(DIST)["plant"]
+    signals = [n for n in COLUMNS if n != "time" and all(n in r.signals for r in recs)]
+    scales = {n: max(float(np.std(np.concatenate([r.signals[n] for r in recs]))), 1e-12)
+              for n in signals}
+
+    with GateSystem(plant_fmu) as system:
+        def simulate(values: dict, extra: dict | None = None) -> list[np.ndarray]:
+            out = []
+            for rec in recs:
+                scenario = Scenario(impact="none", duration=float(rec.time[-1]) + 1e-9,
+                                    plant={**values, **(extra or {})})
+                out.append(system.run(scenario))
+            return out
+
+        def on_recording(result: np.ndarray, rec: Recording, name: str) -> np.ndarray:
+            # the simulation ends on the closed position; after it the plant stands still
+            return np.interp(rec.time, result["time"], result[COLUMNS[name][1]])
+
+        def residuals(values: dict) -> np.ndarray:
+            parts = []
+            for rec, result in zip(recs, simulate(values, FIT_SETTINGS)):
+                for name in signals:
+                    parts.append((on_recording(result, rec, name) - rec.signals[name]) / scales[name])
+            return np.concatenate(parts)
+
+        x0 = np.array([start_values[n] for n in fitted_names], dtype=float)
+        n_fit = len(fitted_names)
+        scale = np.where(np.abs(x0) > 0, np.abs(x0), (high[:n_fit] - low[:n_fit]) / 2)
+        values = dict(start_values)
+        nfev, cost = 0, 0.0
+        sigma = {}
+        if fitted_names:
+            lo, hi = low[:n_fit] / scale, high[:n_fit] / scale
+            z0 = np.clip(x0 / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+
+            def objective(z):
+                return residuals({**start_values, **dict(zip(fitted_names, z * scale))})
+
+            try:
+                solution = least_squares(objective, z0, bounds=(lo, hi), diff_step=1e-4,
+                                         x_scale="jac", xtol=1e-10, ftol=1e-10)
+            except Exception as error:  # the plant refused a combination of parameters
+                raise CalibrationError(f"the plant could not simulate a trial point: {error}") from None
+            values.update(zip(fitted_names, (float(v) for v in solution.x * scale)))
+            nfev, cost = int(solution.nfev), float(solution.cost)
+            dof = max(solution.fun.size - n_fit, 1)
+            variance = 2 * solution.cost / dof
+            try:
+                covariance = variance * np.linalg.inv(solution.jac.T @ solution.jac)
+                spread = np.sqrt(np.clip(np.diag(covariance), 0, None)) * scale
+            except np.linalg.LinAlgError:
+                spread = np.full(n_fit, math.inf)
+            sigma.update(zip(fitted_names, (float(s) for s in spread)))
+        clean = simulate(values, FIT_SETTINGS)
+        residual = {name: np.concatenate([on_recording(result, rec, name) - rec.signals[name]
+                                          for rec, result in zip(recs, clean)])
+                    for name in signals}
+        for name in noise:
+            column = NOISE[name]
+            others = simulate(values, {"mass_variation": 0.0, "friction_variation": 0.0,
+                                       "noise_enabled": True, name: 0.0})
+            left = np.concatenate([on_recording(o, rec, column) - on_recording(c, rec, column)
+                                   for rec, o, c in zip(recs, others, clean)])
+            variance = float(np.mean(residual[column] ** 2) - np.mean(left ** 2))
+            estimate = math.sqrt(max(variance, 0.0))
+            values[name] = float(np.clip(estimate, low[params.index(name)], high[params.index(name)]))
+            sigma[name] = estimate / math.sqrt(2 * residual[column].size)
+    rms = {name: float(np.sqrt(np.mean(r ** 2))) for name, r in residual.items()}
+    fitted = {n: values[n] for n in params}
+    plant_values = {**base, **fitted}
+    return CalibrationResult(values=fitted, sigma={n: sigma[n] for n in params}, plant=plant_values,
+                             residual_rms=rms, fitted=clean, recordings=recs, cost=cost, nfev=nfev)
+
+
+def _start_values(base: dict, names) -> dict:
+    """`base`, plus the start value of each parameter of `names` it lacks: the FMU's (the
+    designed gains included)."""
+    from system.build import gate_plant_model
+
+    defaults = {**plant.DEFAULTS, **gate_plant_model().start_overrides}
+    return {**{n: defaults[n] for n in names}, **base}
+
+
+def write_outputs(result: CalibrationResult, output: str | Path) -> dict[str, Path]:
+    """Writes ``fitted.toml``, ``report.md`` and ``fit.png`` into `output`, atomically."""
+    from system.atomic import atomic_path
+
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    paths = {"toml": output / "fitted.toml", "report": output / "report.md",
+             "plot": output / "fit.png"}
+    for key, text in (("toml", result.plant_toml()), ("report", result.report())):
+        with atomic_path(paths[key], paths[key].suffix) as tmp:
+            Path(tmp).write_text(text)
+    plot_fit(result, paths["plot"])
+    return paths
+
+
+def plot_fit(result: CalibrationResult, path: Path) -> Path:
+    """Recorded against fitted signals of the first recording, one panel per signal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from system.atomic import atomic_path
+
+    rec, fit = result.recordings[0], result.fitted[0]
+    names = list(result.residual_rms)
+    fig, axes = plt.subplots(len(names), 1, figsize=(8, 2.2 * len(names)), sharex=True)
+    for ax, name in zip(np.atleast_1d(axes), names):
+        ax.plot(rec.time, rec.signals[name], lw=0.6, color="0.5", label="recorded")
+        ax.plot(fit["time"], fit[COLUMNS[name][1]], lw=1.0, color="C3", label="fitted (noise-free)")
+        ax.set_ylabel(f"{name} [{COLUMNS[name][0]}]")
+    np.atleast_1d(axes)[0].legend(loc="upper right", fontsize=8)
+    np.atleast_1d(axes)[-1].set_xlabel("time [s]")
+    fig.suptitle(f"feekf calibrate: {rec.path.name}")
+    fig.tight_layout()
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,146 @@
+"""feekf calibrate through the real plant FMU: a round trip, bad recordings, the paper-rig preset."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from system.calibrate import (CalibrationError, calibrate, read_recording, write_outputs,
+                              write_recording)
+from system.scenario import Scenario, load_scenario
+from system.simulation import GateSystem
+
+ROOT = Path(__file__).resolve().parent.parent
+#: The hidden gate: a heavier leaf, more rolling friction, a stiffer speed loop and a noisier
+#: current sensor than the defaults (620 kg, 0.015, the designed Kp, 0.05 A).
+HIDDEN = {"m_leaf": 700.0, "mu_roll": 0.02, "Kp": 0.15, "sigma_current": 0.08}
+KNOWN = {"mass_variation": 0.0, "friction_variation": 0.0}
+
+
+@pytest.fixture(scope="module")
+def recordings(plant_fmu, tmp_path_factory):
+    """Two 2.5 s recordings (ramp-up and cruise) of the hidden gate, with its default noise."""
+    folder = tmp_path_factory.mktemp("recordings")
+    with GateSystem(plant_fmu) as system:
+        return [write_recording(folder / f"closing{seed}.csv",
+                                system.run(Scenario(impact="none", seed=seed, duration=2.5,
+                                                    plant={**KNOWN, **HIDDEN})))
+                for seed in (3, 4)]
+
+
+@pytest.fixture(scope="module")
+def fit(recordings, plant_fmu):
+    return calibrate(recordings, list(HIDDEN), base=KNOWN, plant_fmu=plant_fmu)
+
+
+def test_round_trip_recovers_every_hidden_parameter_within_5_percent(fit):
+    for name, value in HIDDEN.items():
+        assert fit.values[name] == pytest.approx(value, rel=0.05), name
+        assert 0 < fit.sigma[name] < 0.05 * value, name
+
+
+def test_fit_starts_away_from_the_hidden_values(fit):
+    """The fit moved: the defaults it starts from are more than 5 % off every hidden value."""
+    from system.build import gate_plant_model
+    from system.plant import DEFAULTS
+
+    start = {**DEFAULTS, **gate_plant_model().start_overrides}
+    for name, value in HIDDEN.items():
+        assert abs(start[name] / value - 1) > 0.05, name
+
+
+def test_fitted_table_runs_unchanged_as_a_scenario(fit, plant_fmu, tmp_path):
+    paths = write_outputs(fit, tmp_path)
+    scenario = load_scenario(paths["toml"])
+    assert scenario.plant == pytest.approx({**KNOWN, **fit.values})
+    assert "+- " in paths["toml"].read_text()
+    assert paths["plot"].read_bytes()[:4] == b"\x89PNG"
+    report = paths["report"].read_text()
+    for name in ("m_leaf", "mu_roll", "Kp", "sigma_current", "i_m", "omega_m", "a_l"):
+        assert f"`{name}`" in report
+    with GateSystem(plant_fmu) as system:
+        result = system.run(scenario.replace(impact="none", duration=1.0))
+    assert np.isfinite(result["i_meas"]).all()
+
+
+def test_noise_free_fit_leaves_no_residual_on_the_position(fit):
+    assert fit.residual_rms["x"] < 1e-4  # m: the fitted closing follows the recorded one
+
+
+def _write(path: Path, header: str, rows: int = 200, time=None) -> Path:
+    times = np.arange(rows) * 1e-3 if time is None else time
+    lines = [header] + [f"{t},1.0,100.0,0.0" for t in times]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+BAD = [
+    ("time [s],i_m [A],omega_m [rad/s]", {}, "missing column(s) a_l"),
+    ("time [s],i_m [mA],omega_m [rad/s],a_l [m/s2]", {}, "column i_m is in [mA]; it must be in [A]"),
+    ("time,i_m,omega_m,a_l [m/s^2]", {}, "column a_l is in [m/s^2]"),
+    ("time,i_m,omega_m,a_l", {"rows": 20}, "20 samples; a recording needs at least 100"),
+    ("time,i_m,omega_m,a_l", {"time": np.r_[np.arange(100) * 1e-3, 0.05]}, "line 102: time does not increase"),
+]
+
+
+@pytest.mark.parametrize("header, options, message", BAD)
+def test_bad_recording_is_refused_with_one_line(tmp_path, header, options, message):
+    path = _write(tmp_path / "bad.csv", header, **options)
+    with pytest.raises(CalibrationError) as error:
+        read_recording(path)
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def test_cli_bad_recordings_exit_non_zero_with_one_line(tmp_path):
+    def feekf(*args):
+        return subprocess.run([sys.executable, "-m", "system.cli", "--dist", str(tmp_path / "dist"),
+                               "calibrate", *args], capture_output=True, text=True, cwd=ROOT)
+
+    cases = [(["--fit", "m_leaf", str(tmp_path / "none.csv")], "no such recording"),
+             (["--fit", "m_leaf", str(_write(tmp_path / "a.csv", "time,i_m,omega_m"))],
+              "missing column(s) a_l"),
+             (["--fit", "m_leaf", str(_write(tmp_path / "b.csv", "time [ms],i_m,omega_m,a_l"))],
+              "column time is in [ms]")]
+    text = tmp_path / "c.csv"
+    text.write_text("time,i_m,omega_m,a_l\n" + "0.0,1.0,abc,0.0\n" * 150)
+    cases.append((["--fit", "m_leaf", str(text)], "line 2: column omega_m is not a number"))
+    for args, message in cases:
+        result = feekf(*args)
+        assert result.returncode == 1, result.stderr
+        assert message in result.stderr and result.stderr.strip().count("\n") == 0, result.stderr
+    assert not (tmp_path / "dist").exists()  # refused before any build
+
+
+def test_unknown_or_unbounded_parameter_is_refused(recordings, plant_fmu):
+    with pytest.raises(CalibrationError, match="m_gate is not a GatePlant parameter"):
+        calibrate(recordings, ["m_gate"], plant_fmu=plant_fmu)
+    with pytest.raises(CalibrationError, match="resolver_bits is not a Real GatePlant parameter"):
+        calibrate(recordings, ["resolver_bits"], plant_fmu=plant_fmu)
+    with pytest.raises(CalibrationError, match="stroke has no plausible range"):
+        calibrate(recordings, ["stroke"], plant_fmu=plant_fmu)
+
+
+def test_paper_rig_preset_gives_the_papers_orderings(plant_fmu, detector_fmu, tmp_path):
+    """examples/paper_rig.toml in a short campaign: stiff, inertial before FEEKF before
+    motor-side; soft, FEEKF before motor-side before inertial; nothing missed, no false alarm."""
+    from system.campaign import CampaignConfig, run_in_process
+
+    preset = load_scenario(ROOT / "examples" / "paper_rig.toml")
+    config = CampaignConfig(learn=15, validate=3, impacts=3, en12453_mid_travel=(),
+                            en12453_before_closed=(), plant=preset.plant, detector=preset.detector)
+    with GateSystem(plant_fmu, detector_fmu) as system:
+        rows = run_in_process(config, system, tmp_path)
+    mean = {}
+    for kind in ("stiff", "soft"):
+        impacts = [r for r in rows if r["phase"] == kind]
+        for method in ("feekf", "inertial", "motor"):
+            times = [r[f"activation_ms_{method}"] for r in impacts]
+            assert all(t == t for t in times), (kind, method, times)  # no miss, no early alarm
+            mean[kind, method] = np.mean(times)
+    assert mean["stiff", "inertial"] < mean["stiff", "feekf"] < mean["stiff", "motor"]
+    assert mean["soft", "feekf"] < mean["soft", "motor"] < mean["soft", "inertial"]
+    validation = [r for r in rows if r["phase"] == "validate"]
+    assert not any(r[f"t_detect_{m}"] == r[f"t_detect_{m}"] for r in validation
+                   for m in ("feekf", "inertial", "motor"))
