@@ -196,6 +196,16 @@ PARAMETERS: tuple[Variable, ...] = (
        "samples Ts (at most 2048 Ts): the age of the torque estimate when the detector gets it "
        "(field-bus cycle, estimator buffering); 0: none",
        "field-bus drives report their torque estimate 1-200 ms late"),
+    _p("speed_report_delay", "s", 0.0,
+       "Transport delay of the reported speed omega_meas, rounded to whole samples Ts (at most "
+       "2048 Ts): a drive that reports its speed over the same slow path as its torque; the "
+       "speed loop uses the fresh reading. 0: none",
+       "field-bus drives report their state 1-200 ms late"),
+    _p("accel_lag", "s", 0.0,
+       "Time constant of a first-order anti-aliasing filter of the accelerometer, before the "
+       "sample and hold of sensor_period; 0: none",
+       "MEMS accelerometers filter at 5-100 Hz (time constants 1.6-30 ms); a 10 ms sampling "
+       "needs a filter below its 50 Hz Nyquist frequency"),
     _p("sensor_period", "s", 0.0,
        "Period at which the drive electronics and the accelerometer report i_meas, omega_meas, "
        "a_meas and x_meas (sample and hold, a whole multiple of Ts); the speed loop still runs "
@@ -229,6 +239,8 @@ PLAUSIBLE: dict[str, tuple[float, float]] = {
     "k_stiff": (1.0e5, 2.0e6),
     "torque_report_lag": (0.0, 0.1),
     "torque_report_delay": (0.0, 0.25),
+    "speed_report_delay": (0.0, 0.25),
+    "accel_lag": (0.0, 0.03),
 }
 
 INPUTS: tuple[Variable, ...] = (

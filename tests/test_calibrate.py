@@ -13,8 +13,8 @@ from system.scenario import Scenario, load_scenario
 from system.simulation import GateSystem
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The hidden gate: a heavier leaf, more rolling friction, a stiffer speed loop and a noisier
-#: current sensor than the defaults (620 kg, 0.015, the designed Kp, 0.05 A).
+#: The hidden gate: a heavier leaf, more rolling friction, a lower speed-loop gain and a noisier
+#: current sensor than the defaults (620 kg, 0.015, the designed Kp of 0.19 A.s/rad, 0.05 A).
 HIDDEN = {"m_leaf": 700.0, "mu_roll": 0.02, "Kp": 0.15, "sigma_current": 0.08}
 KNOWN = {"mass_variation": 0.0, "friction_variation": 0.0}
 
@@ -80,6 +80,7 @@ BAD = [
     ("time [s],i_m [A],omega_m [rad/s]", {}, "missing column(s) a_l"),
     ("time [s],i_m [mA],omega_m [rad/s],a_l [m/s2]", {}, "column i_m is in [mA]; it must be in [A]"),
     ("time,i_m,omega_m,a_l [m/s^2]", {}, "column a_l is in [m/s^2]"),
+    ("time [ms],i_m,omega_m,a_l", {}, "column time is in [ms]"),
     ("time,i_m,omega_m,a_l", {"rows": 20}, "20 samples; a recording needs at least 100"),
     ("time,i_m,omega_m,a_l", {"time": np.r_[np.arange(100) * 1e-3, 0.05]}, "line 102: time does not increase"),
 ]
@@ -98,11 +99,7 @@ def test_cli_bad_recordings_exit_non_zero_with_one_line(tmp_path):
         return subprocess.run([sys.executable, "-m", "system.cli", "--dist", str(tmp_path / "dist"),
                                "calibrate", *args], capture_output=True, text=True, cwd=ROOT)
 
-    cases = [(["--fit", "m_leaf", str(tmp_path / "none.csv")], "no such recording"),
-             (["--fit", "m_leaf", str(_write(tmp_path / "a.csv", "time,i_m,omega_m"))],
-              "missing column(s) a_l"),
-             (["--fit", "m_leaf", str(_write(tmp_path / "b.csv", "time [ms],i_m,omega_m,a_l"))],
-              "column time is in [ms]")]
+    cases = [(["--fit", "m_leaf", str(tmp_path / "none.csv")], "no such recording")]
     text = tmp_path / "c.csv"
     text.write_text("time,i_m,omega_m,a_l\n" + "0.0,1.0,abc,0.0\n" * 150)
     cases.append((["--fit", "m_leaf", str(text)], "line 2: column omega_m is not a number"))
@@ -122,7 +119,7 @@ def test_unknown_or_unbounded_parameter_is_refused(recordings, plant_fmu):
         calibrate(recordings, ["stroke"], plant_fmu=plant_fmu)
 
 
-def test_paper_rig_preset_gives_the_papers_orderings(plant_fmu, detector_fmu, tmp_path):
+def test_paper_rig_preset_gives_the_papers_orderings(plant_fmu, native_fmu, tmp_path):
     """examples/paper_rig.toml in a short campaign: stiff, inertial before FEEKF before
     motor-side; soft, FEEKF before motor-side before inertial; nothing missed, no false alarm."""
     from system.campaign import CampaignConfig, run_in_process
@@ -130,7 +127,7 @@ def test_paper_rig_preset_gives_the_papers_orderings(plant_fmu, detector_fmu, tm
     preset = load_scenario(ROOT / "examples" / "paper_rig.toml")
     config = CampaignConfig(learn=15, validate=3, impacts=3, en12453_mid_travel=(),
                             en12453_before_closed=(), plant=preset.plant, detector=preset.detector)
-    with GateSystem(plant_fmu, detector_fmu) as system:
+    with GateSystem(plant_fmu, native_fmu) as system:  # the C twin: the same flags, faster
         rows = run_in_process(config, system, tmp_path)
     mean = {}
     for kind in ("stiff", "soft"):

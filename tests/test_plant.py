@@ -309,6 +309,8 @@ def test_two_instances_are_independent(plant_fmu):
     ("sensor_period", 1.5e-3, "sensor_period"),
     ("torque_report_delay", 3.0, "torque_report_delay"),
     ("torque_report_lag", -0.01, "torque_report_lag"),
+    ("speed_report_delay", -1e-3, "speed_report_delay"),
+    ("accel_lag", -0.01, "accel_lag"),
 ])
 def test_invalid_parameter_fails_initialisation_naming_it(host, name, value, fragment):
     with pytest.raises(FmuError, match=f"ExitInitializationMode failed: invalid parameter {fragment}"):
@@ -474,13 +476,20 @@ def test_drive_speed_check_holds_a_glitch_beyond_its_limit_and_not_the_return_af
 # ------------------------------------------------------------- what the drive reports
 
 def test_report_delay_lag_and_sensor_period_act_on_the_outputs_only(plant_fmu):
-    """torque_report_delay shifts i_meas by whole samples, torque_report_lag filters it,
-    sensor_period holds every sensor output; none of them changes the motion."""
+    """torque_report_delay shifts i_meas and speed_report_delay omega_meas by whole samples,
+    torque_report_lag filters i_meas and accel_lag a_meas, sensor_period holds every sensor
+    output; none of them changes the motion."""
     base = run(plant_fmu, 2.0, **QUIET)
     delayed = run(plant_fmu, 2.0, **QUIET, torque_report_delay=0.17)
     lagged = run(plant_fmu, 2.0, **QUIET, torque_report_lag=0.02)
     held = run(plant_fmu, 2.0, **QUIET, sensor_period=0.01)
-    for r in (delayed, lagged, held):
+    speed = run(plant_fmu, 2.0, **QUIET, speed_report_delay=0.05)
+    noisy = run(plant_fmu, 2.0, noise_enabled=True)
+    filtered = run(plant_fmu, 2.0, noise_enabled=True, accel_lag=0.01)
+    assert np.array_equal(filtered["x_leaf"], noisy["x_leaf"])
+    assert np.std(np.diff(filtered["a_meas"])) < 0.3 * np.std(np.diff(noisy["a_meas"]))
+    assert np.array_equal(speed["omega_meas"][50:], base["omega_meas"][:-50])
+    for r in (delayed, lagged, held, speed):
         assert np.array_equal(r["x_leaf"], base["x_leaf"])
     assert np.array_equal(delayed["i_meas"][170:], base["i_meas"][:-170])
     assert np.array_equal(delayed["omega_meas"], base["omega_meas"])

@@ -111,9 +111,13 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     REQUIRE(isfinite(m->current_spike), current_spike, "must be finite");
     REQUIRE(isfinite(m->resolver_glitch), resolver_glitch, "must be finite");
     NON_NEGATIVE(torque_report_lag);
+    NON_NEGATIVE(accel_lag);
     REQUIRE(isfinite(m->torque_report_delay) && m->torque_report_delay >= 0 &&
                 m->torque_report_delay / m->Ts <= REPORT_DELAY_MAX_SAMPLES,
             torque_report_delay, "must be in [0, 2048 Ts]");
+    REQUIRE(isfinite(m->speed_report_delay) && m->speed_report_delay >= 0 &&
+                m->speed_report_delay / m->Ts <= REPORT_DELAY_MAX_SAMPLES,
+            speed_report_delay, "must be in [0, 2048 Ts]");
     {
         const double n = m->sensor_period / m->Ts;
         REQUIRE(isfinite(m->sensor_period) && (m->sensor_period == 0 ||
@@ -245,6 +249,18 @@ static void apply_sensor_fault(ModelData *m, int64_t k, const double held[4]) {
     }
 }
 
+/* The reading x of sample k delayed by n samples through `ring` (n <= REPORT_DELAY_MAX_SAMPLES);
+ * until n samples have passed, the reading the sensor started with. */
+static double delayed(double *ring, int64_t n, int64_t k, double x) {
+    if (n == 0) return x;
+    if (k == 0)
+        for (int64_t j = 0; j < n; j++) ring[j] = x;
+    double *slot = &ring[k % n];
+    const double out = *slot;
+    *slot = x;
+    return out;
+}
+
 /* The current as the drive reports it at sample k: the measured current filtered by
  * torque_report_lag, then delayed by torque_report_delay (both off on defaults, where the
  * reading passes untouched). */
@@ -254,15 +270,7 @@ static double reported_current(ModelData *m, int64_t k, double i) {
         m->report_filtered += m->report_filter_gain * (i - m->report_filtered);
         i = m->report_filtered;
     }
-    const int64_t n = m->report_delay_samples;
-    if (n == 0) return i;
-    /* Until n samples have passed the drive reports the reading it started with. */
-    if (k == 0)
-        for (int64_t j = 0; j < n; j++) m->report_ring[j] = i;
-    double *slot = &m->report_ring[k % n];
-    const double out = *slot;
-    *slot = i;
-    return out;
+    return delayed(m->report_ring, m->report_delay_samples, k, i);
 }
 
 /* Sample and hold of what the sensors report: between two reported samples (sensor_period) the
@@ -299,6 +307,11 @@ static void sample_sensors(ModelData *m) {
         vibration = m->vibration_rms * fabs(m->v_true) / m->v_max * y;
     }
     m->a_meas = m->a_true + vibration + noise(m, m->sigma_accel);
+    if (m->accel_filter_gain > 0) { /* the accelerometer's anti-aliasing filter */
+        if (k == 0) m->accel_filtered = m->a_meas;
+        m->accel_filtered += m->accel_filter_gain * (m->a_meas - m->accel_filtered);
+        m->a_meas = m->accel_filtered;
+    }
     apply_sensor_fault(m, k, held);
 }
 
@@ -376,7 +389,11 @@ static void control_step(ModelData *m, double t) {
 static void sample(ModelData *m) {
     sample_sensors(m);
     control_step(m, model_time(m));
-    if (m->report_hold_samples > 1) hold_reported(m, m->n_substeps / SUBSTEPS_PER_SAMPLE);
+    /* What is reported, after the drive's speed loop has used its own fresh reading. */
+    const int64_t k = m->n_substeps / SUBSTEPS_PER_SAMPLE;
+    if (m->speed_delay_samples > 0)
+        m->omega_meas = delayed(m->speed_ring, m->speed_delay_samples, k, m->omega_meas);
+    if (m->report_hold_samples > 1) hold_reported(m, k);
 }
 
 /* ----------------------------------------------------------------------- FMI callbacks */
@@ -409,7 +426,10 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
 
     m->report_filter_gain = m->torque_report_lag > 0 ? -expm1(-m->Ts / m->torque_report_lag) : 0.0;
     m->report_filtered = 0.0;
+    m->accel_filter_gain = m->accel_lag > 0 ? -expm1(-m->Ts / m->accel_lag) : 0.0;
+    m->accel_filtered = 0.0;
     m->report_delay_samples = (int64_t)llround(m->torque_report_delay / m->Ts);
+    m->speed_delay_samples = (int64_t)llround(m->speed_report_delay / m->Ts);
     m->report_hold_samples = m->sensor_period > 0 ? (int64_t)llround(m->sensor_period / m->Ts) : 1;
 
     for (int j = 0; j < N_STATES; j++) m->s[j] = 0.0;

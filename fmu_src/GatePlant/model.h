@@ -85,6 +85,8 @@ typedef struct {
     double resolver_glitch;
     double torque_report_lag;   /* first-order filter of the reported current [s] */
     double torque_report_delay; /* transport delay of the reported current [s] */
+    double speed_report_delay;  /* transport delay of the reported speed [s] */
+    double accel_lag;           /* first-order anti-aliasing filter of the accelerometer [s] */
     double sensor_period;       /* sample-and-hold period of the reported sensors [s]; 0: Ts */
 
     /* inputs */
@@ -132,6 +134,10 @@ typedef struct {
     double report_filtered;     /* the filtered current [A] */
     int64_t report_delay_samples;
     double report_ring[REPORT_DELAY_MAX_SAMPLES]; /* the filtered current of the last samples */
+    double accel_filter_gain;   /* 1 - exp(-Ts / accel_lag); 0: no filter */
+    double accel_filtered;      /* the filtered acceleration [m/s2] */
+    int64_t speed_delay_samples;
+    double speed_ring[REPORT_DELAY_MAX_SAMPLES]; /* the speed readings of the last samples */
     int64_t report_hold_samples; /* samples Ts per reported sample (sensor_period / Ts) */
     double reported[4];         /* the readings last reported: i, omega, a, x */
     Rng rng;
