@@ -141,6 +141,9 @@ def cmd_sweep(args) -> int:
 
     sweep = load_sweep(args.sweep) if args.sweep else SweepConfig()
     changes = {}
+    if args.preset:
+        changes.update(preset_axes(sweep, load_scenario(args.preset),
+                                   designs=bool(args.crossover)))
     if args.crossover:
         changes.update(crossover=tuple(args.crossover), Kp=(), Ki=())
     if args.k_feekf:
@@ -188,6 +191,18 @@ def _names(text: str) -> list[str]:
     if not names:
         raise argparse.ArgumentTypeError(f"expected NAME,NAME,..., got {text!r}")
     return names
+
+
+def preset_axes(sweep, preset: Scenario, designs: bool = False) -> dict:
+    """The sweep changes that run every point on a preset's [plant] and [detector] tables (e.g.
+    examples/paper_rig.toml): single-value axes under the sweep's own. The preset's gains Kp, Ki
+    are the controller unless the sweep designs or sweeps one (`designs`: --crossover)."""
+    plant = {k: (v,) for k, v in preset.plant.items() if k not in ("Kp", "Ki")}
+    changes = {"plant": {**plant, **sweep.plant},
+               "detector": {**{k: (v,) for k, v in preset.detector.items()}, **sweep.detector}}
+    if "Kp" in preset.plant and not (designs or sweep.crossover or sweep.Kp):
+        changes.update(Kp=(preset.plant["Kp"],), Ki=(preset.plant.get("Ki", 0.0),))
+    return changes
 
 
 def cmd_reliability(args) -> int:
@@ -291,6 +306,9 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--plant", action="append", type=_plant_axis, metavar="NAME=V1,V2,...",
                    help="a GatePlant parameter to sweep (docs/plant.md), e.g. v_max=0.1,0.15,0.2; "
                         "may be repeated")
+    w.add_argument("--preset", type=Path, metavar="FILE",
+                   help="run every point on the [plant] and [detector] tables of a scenario file, "
+                        "e.g. examples/paper_rig.toml (the sweep's own axes take precedence)")
     w.add_argument("--validate", type=_positive_int, help="validation closings per point")
     w.add_argument("--impacts", type=_positive_int, help="stiff and soft impacts per point")
     w.add_argument("--seed", type=int, help="seed of every point (common random numbers)")

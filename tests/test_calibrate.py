@@ -141,3 +141,36 @@ def test_paper_rig_preset_gives_the_papers_orderings(plant_fmu, native_fmu, tmp_
     validation = [r for r in rows if r["phase"] == "validate"]
     assert not any(r[f"t_detect_{m}"] == r[f"t_detect_{m}"] for r in validation
                    for m in ("feekf", "inertial", "motor"))
+
+
+def test_paper_rig_preset_runs_every_sweep_point():
+    """feekf sweep --preset: the preset's tables under every point, its gains unless the sweep
+    designs the controller."""
+    import dataclasses
+
+    from system.cli import preset_axes
+    from system.sweep import SweepConfig
+
+    preset = load_scenario(ROOT / "examples" / "paper_rig.toml")
+    sweep = SweepConfig(detector={"k_feekf": (5.0, 6.0)})
+    points = dataclasses.replace(sweep, **preset_axes(sweep, preset))
+    for point in points.points():
+        config = points.campaign(point)
+        assert config.plant_values == preset.plant
+        assert config.detector == {**preset.detector, "k_feekf": point["detector.k_feekf"]}
+    designed = SweepConfig(crossover=(20.0,))
+    point, = dataclasses.replace(designed, **preset_axes(designed, preset)).points()
+    config = dataclasses.replace(designed, **preset_axes(designed, preset)).campaign(point)
+    assert config.plant_values["Kp"] != preset.plant["Kp"]
+    assert {k: v for k, v in config.plant.items()} == {
+        k: v for k, v in preset.plant.items() if k not in ("Kp", "Ki")}
+
+
+def test_cli_campaign_takes_a_scenario_file(tmp_path):
+    bad = tmp_path / "rig.toml"
+    bad.write_text("[plant]\nsensor_period = 'fast'\n")
+    result = subprocess.run([sys.executable, "-m", "system.cli", "campaign", str(bad)],
+                            capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 1
+    assert "[plant] sensor_period must be a number" in result.stderr
+    assert result.stderr.strip().count("\n") == 0
