@@ -305,6 +305,12 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
              "## Activation time [ms]: first detection minus first contact (F > 0)", "",
              "| impact | algorithm | this model: mean ± std | paper: mean ± std | misses | alarms before contact |",
              "|---|---|---|---|---|---|"]
+    tolerance = f"±{PAPER_TOLERANCE * 100:.0f} %"
+    against = ["", "## Against the paper: the mean's deviation from the paper's mean", "",
+               f"Within {tolerance} is the target of a calibration to the paper "
+               "(examples/paper_rig.toml, docs/calibration.md).", "",
+               f"| impact | algorithm | this model [ms] | paper [ms] | deviation | within {tolerance} |",
+               "|---|---|---|---|---|---|"]
     for kind in ("stiff", "soft"):
         impacts = [r for r in rows if r["phase"] == kind]
         for method in ("feekf", "inertial", "motor"):
@@ -315,19 +321,10 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
             pm, ps = PAPER[kind][method]
             lines.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} ± {std:.0f} | {pm} ± {ps} | "
                          f"{misses}/{len(impacts)} | {early} |")
-    lines += ["", "## Against the paper: the mean's deviation from the paper's mean", "",
-              f"Within ±{PAPER_TOLERANCE:.0%} is the target of a calibration to the paper "
-              "(examples/paper_rig.toml, docs/calibration.md).", "",
-              "| impact | algorithm | this model [ms] | paper [ms] | deviation | within ±30 % |",
-              "|---|---|---|---|---|---|"]
-    for kind in ("stiff", "soft"):
-        impacts = [r for r in rows if r["phase"] == kind]
-        for method in ("feekf", "inertial", "motor"):
-            mean, _ = _mean_std(r[f"activation_ms_{method}"] for r in impacts)
-            paper = PAPER[kind][method][0]
-            deviation = mean / paper - 1
-            lines.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} | {paper} | "
-                         f"{deviation:+.0%} | {'yes' if abs(deviation) <= PAPER_TOLERANCE else 'no'} |")
+            deviation = mean / pm - 1
+            against.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} | {pm} | {deviation:+.0%} | "
+                           f"{'yes' if abs(deviation) <= PAPER_TOLERANCE else 'no'} |")
+    lines += against
     validation = [r for r in rows if r["phase"] == "validate"]
     lines += ["", "## False alarms on impact-free validation closings", "",
               "| algorithm | closings with an alarm |", "|---|---|"]
