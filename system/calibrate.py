@@ -49,6 +49,14 @@ FIT_SETTINGS = {"noise_enabled": False, "mass_variation": 0.0, "friction_variati
 _HEADER = re.compile(r"^\s*([A-Za-z_]\w*)\s*(?:\[\s*([^\]]*?)\s*\])?\s*$")
 
 
+#: The round trip's hidden gate (tests/test_calibrate.py, bench/calibrate_round_trip.py): a
+#: heavier leaf, more rolling friction, a lower speed-loop gain and a noisier current sensor than
+#: the defaults (620 kg, 0.015, the designed Kp of 0.19 A.s/rad, 0.05 A); KNOWN, the values the
+#: fit is given.
+HIDDEN = {"m_leaf": 700.0, "mu_roll": 0.02, "Kp": 0.15, "sigma_current": 0.08}
+KNOWN = {"mass_variation": 0.0, "friction_variation": 0.0}
+
+
 class CalibrationError(ValueError):
     """A recording or a fit request is invalid; the message is one line naming the problem."""
 
@@ -205,6 +213,22 @@ def write_recording(path: str | Path, result: np.ndarray) -> Path:
              for name, (unit, output) in COLUMNS.items()} for k in range(len(result))]
     write_rows(Path(path), rows)
     return Path(path)
+
+
+def record_closings(plant_fmu, folder: str | Path, values: dict, seeds=(3, 4),
+                    duration: float = 2.5) -> list[Path]:
+    """Recordings of impact-free closings of the plant FMU with start values `values` (a gate
+    whose parameters a round trip hides from :func:`calibrate`), one CSV per seed."""
+    from system.scenario import Scenario
+    from system.simulation import GateSystem
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with GateSystem(plant_fmu) as system:
+        return [write_recording(folder / f"closing{seed}.csv",
+                                system.run(Scenario(impact="none", seed=seed, duration=duration,
+                                                    plant=values)))
+                for seed in seeds]
 
 
 # ----------------------------------------------------------------------------------- fit

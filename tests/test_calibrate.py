@@ -7,27 +7,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from system.calibrate import (CalibrationError, calibrate, read_recording, write_outputs,
-                              write_recording)
-from system.scenario import Scenario, load_scenario
+from system.calibrate import (HIDDEN, KNOWN, CalibrationError, calibrate, read_recording,
+                              record_closings, write_outputs)
+from system.scenario import load_scenario
 from system.simulation import GateSystem
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The hidden gate: a heavier leaf, more rolling friction, a lower speed-loop gain and a noisier
-#: current sensor than the defaults (620 kg, 0.015, the designed Kp of 0.19 A.s/rad, 0.05 A).
-HIDDEN = {"m_leaf": 700.0, "mu_roll": 0.02, "Kp": 0.15, "sigma_current": 0.08}
-KNOWN = {"mass_variation": 0.0, "friction_variation": 0.0}
 
 
 @pytest.fixture(scope="module")
 def recordings(plant_fmu, tmp_path_factory):
     """Two 2.5 s recordings (ramp-up and cruise) of the hidden gate, with its default noise."""
-    folder = tmp_path_factory.mktemp("recordings")
-    with GateSystem(plant_fmu) as system:
-        return [write_recording(folder / f"closing{seed}.csv",
-                                system.run(Scenario(impact="none", seed=seed, duration=2.5,
-                                                    plant={**KNOWN, **HIDDEN})))
-                for seed in (3, 4)]
+    return record_closings(plant_fmu, tmp_path_factory.mktemp("recordings"), {**KNOWN, **HIDDEN})
 
 
 @pytest.fixture(scope="module")
