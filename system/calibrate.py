@@ -42,6 +42,7 @@ REQUIRED = ("time", "i_m", "omega_m", "a_l")
 #: Noise parameters estimated from the residual of their signal (method of moments).
 NOISE = {"sigma_current": "i_m", "sigma_speed": "omega_m", "sigma_accel": "a_l"}
 MIN_SAMPLES = 100  # a closing shorter than 0.1 s at 1 ms says nothing about the drive
+MAX_START = 1.0    # s: a later first sample is a clock that does not count from the closing
 #: The least squares simulate without per-closing draw, random source or resolver quantisation: a
 #: smooth objective (the quantisation of the recording stays in its residual, as noise).
 FIT_SETTINGS = {"noise_enabled": False, "mass_variation": 0.0, "friction_variation": 0.0,
@@ -191,9 +192,9 @@ def read_recording(path: str | Path) -> Recording:
     if not np.all(np.diff(t) > 0):
         line = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
         raise CalibrationError(f"{path}: line {line}: time does not increase")
-    if t[0] < 0:
-        raise CalibrationError(f"{path}: time starts at {t[0]} s; it must start at the closing's "
-                               "start, t >= 0")
+    if not 0 <= t[0] <= MAX_START:
+        raise CalibrationError(f"{path}: time starts at {t[0]} s; it must count from the start of "
+                               f"the closing (first sample within 0 to {MAX_START:g} s)")
     return Recording(path, signals)
 
 
@@ -297,7 +298,8 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
     noise = [p for p in params if p in NOISE]
     fitted_names = [p for p in params if p not in NOISE]
     start_values = _start_values(base, params)
-    low, high = _bounds(params, bounds)
+    _bounds(params, bounds)  # every parameter has bounds, before any simulation
+    low, high = _bounds(fitted_names, bounds)
     if plant_fmu is None:
         from system.cli import ensure_fmus
         from system.build import DIST
@@ -329,12 +331,12 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
 
         x0 = np.array([start_values[n] for n in fitted_names], dtype=float)
         n_fit = len(fitted_names)
-        scale = np.where(np.abs(x0) > 0, np.abs(x0), (high[:n_fit] - low[:n_fit]) / 2)
+        scale = np.where(np.abs(x0) > 0, np.abs(x0), (high - low) / 2)
         values = dict(start_values)
         nfev, cost = 0, 0.0
         sigma = {}
         if fitted_names:
-            lo, hi = low[:n_fit] / scale, high[:n_fit] / scale
+            lo, hi = low / scale, high / scale
             z0 = np.clip(x0 / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
 
             def objective(z):
@@ -367,7 +369,8 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
                                    for rec, o, c in zip(recs, others, clean)])
             variance = float(np.mean(residual[column] ** 2) - np.mean(left ** 2))
             estimate = math.sqrt(max(variance, 0.0))
-            values[name] = float(np.clip(estimate, low[params.index(name)], high[params.index(name)]))
+            (lower,), (upper,) = _bounds([name], bounds)
+            values[name] = float(np.clip(estimate, lower, upper))
             sigma[name] = estimate / math.sqrt(2 * residual[column].size)
     rms = {name: float(np.sqrt(np.mean(r ** 2))) for name, r in residual.items()}
     fitted = {n: values[n] for n in params}

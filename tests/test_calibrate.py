@@ -62,7 +62,7 @@ def test_noise_free_fit_leaves_no_residual_on_the_position(fit):
 
 def _write(path: Path, header: str, rows: int = 200, time=None) -> Path:
     times = np.arange(rows) * 1e-3 if time is None else time
-    lines = [header] + [f"{t},1.0,100.0,0.0" for t in times]
+    lines = [header] + [f"{float(t)!r},1.0,100.0,0.0" for t in times]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -74,6 +74,7 @@ BAD = [
     ("time [ms],i_m,omega_m,a_l", {}, "column time is in [ms]"),
     ("time,i_m,omega_m,a_l", {"rows": 20}, "20 samples; a recording needs at least 100"),
     ("time,i_m,omega_m,a_l", {"time": np.r_[np.arange(100) * 1e-3, 0.05]}, "line 102: time does not increase"),
+    ("time,i_m,omega_m,a_l", {"time": 1.7e9 + np.arange(200) * 1e-3}, "time starts at 1700000000.0 s"),
 ]
 
 
