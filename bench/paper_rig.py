@@ -45,6 +45,8 @@ ALTERNATIVES = [
     ("load-cell damping 7000 N.s/m", {"d_stiff": 7000.0}, {}),
     ("no sensor period (1 ms)", {"sensor_period": 0.0}, {}),
     ("detector debounce 5 (default)", {}, {"debounce": 5}),
+    ("detector v_min 0.05 m/s (default)", {}, {"v_min": 0.05}),
+    ("detector k_motor 3 (default)", {}, {"k_motor": 3.0}),
     ("bumper travel 30 mm (default)", {"bumper_travel": 0.03}, {}),
     ("speed loop at 30 rad/s (the FMU's gains)", {"Kp": None, "Ki": None}, {}),
 ]
