@@ -278,7 +278,8 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
     """
     from scipy.optimize import least_squares
 
-    from system.scenario import Scenario
+    from system.fmu_host import FmuError
+    from system.scenario import Scenario, ScenarioError
     from system.simulation import GateSystem
 
     recs = [r if isinstance(r, Recording) else read_recording(r) for r in recordings]
@@ -345,7 +346,7 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
             try:
                 solution = least_squares(objective, z0, bounds=(lo, hi), diff_step=1e-4,
                                          x_scale="jac", xtol=1e-10, ftol=1e-10)
-            except Exception as error:  # the plant refused a combination of parameters
+            except (FmuError, ScenarioError) as error:  # the plant refused a trial point
                 raise CalibrationError(f"the plant could not simulate a trial point: {error}") from None
             values.update(zip(fitted_names, (float(v) for v in solution.x * scale)))
             nfev, cost = int(solution.nfev), float(solution.cost)
