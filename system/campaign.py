@@ -40,6 +40,8 @@ PAPER = {
     "stiff": {"feekf": (34, 3), "inertial": (22, 3), "motor": (186, 20)},
     "soft": {"feekf": (66, 15), "inertial": (386, 6), "motor": (193, 8)},
 }
+#: The relative deviation from the paper's means a calibration aims at (docs/calibration.md).
+PAPER_TOLERANCE = 0.30
 METHOD_NAMES = LABELS  # feekf_fmu.methods, in its order
 #: The paper's order of the methods in its tables, then the methods it does not have.
 TABLE_ORDER = (*PAPER["stiff"], *(m for m in DETECTORS if m not in PAPER["stiff"]))
@@ -377,10 +379,23 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
              "before contact is neither a detection nor a miss.", "",
              "| impact | algorithm | this model: mean ± std | paper: mean ± std | worst | misses | alarms before contact |",
              "|---|---|---|---|---|---|---|"]
+    tolerance = f"±{PAPER_TOLERANCE * 100:.0f} %"
+    against = ["", "## Against the paper: the mean's deviation from the paper's mean", "",
+               f"Within {tolerance} is the target of a calibration to the paper "
+               "(examples/paper_rig.toml, docs/calibration.md).", "",
+               f"| impact | algorithm | this model [ms] | paper [ms] | deviation | within {tolerance} |",
+               "|---|---|---|---|---|---|"]
     for kind in ("stiff", "soft"):
         impacts = [r for r in rows if r["phase"] == kind]
         for method in TABLE_ORDER:
             lines.append(_activation_rows(impacts, kind, method, PAPER[kind].get(method, ())))
+            if method in PAPER[kind]:
+                mean, _ = _mean_std(r[f"activation_ms_{method}"] for r in impacts)
+                pm = PAPER[kind][method][0]
+                deviation = mean / pm - 1
+                against.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} | {pm} | {deviation:+.0%} | "
+                               f"{'yes' if abs(deviation) <= PAPER_TOLERANCE else 'no'} |")
+    lines += against
     lines += ["", "## The rest of the travel: activation time [ms], stop not wired", ""]
     for zone in ZONES:
         low, high = zone_range(zone, plant)

@@ -1,8 +1,9 @@
-"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | reliability``.
+"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | calibrate | reliability``.
 
 Each verb mirrors a Python function: :func:`system.build.build_all`,
 :meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign`,
-:func:`system.sweep.run_sweep`, :func:`system.envelope.run_envelope` and
+:func:`system.sweep.run_sweep`, :func:`system.envelope.run_envelope`,
+:func:`system.calibrate.calibrate` and
 :func:`system.reliability.run_reliability`.
 Errors print one line and exit with status 1 (bad options: status 2, from argparse).
 """
@@ -16,6 +17,7 @@ from pathlib import Path
 from feekf_fmu.params import Mode
 from system import ssp  # noqa: F401 - registers the SSP's builder
 from system.build import DIST, BuildError, build_all
+from system.calibrate import CalibrationError
 from system.controller import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
 from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
@@ -84,11 +86,13 @@ def cmd_simulate(args) -> int:
 def cmd_campaign(args) -> int:
     from system.campaign import CampaignConfig, run_campaign
 
-    plant = read_plant_table(args.plant) if args.plant else {}
+    preset = load_scenario(args.scenario) if args.scenario else Scenario()
+    plant = {**preset.plant, **(read_plant_table(args.plant) if args.plant else {})}
     try:
         config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
-                                zone_impacts=args.zone_impacts, zones=args.zones, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                                plant=plant, crossover=args.crossover,
+                                zone_impacts=args.zone_impacts, zones=args.zones, seed=args.seed,
+                                workers=args.workers, scheduler=args.scheduler, plant=plant,
+                                detector=dict(preset.detector), crossover=args.crossover,
                                 phase_margin=args.phase_margin if args.crossover is not None else None)
         design = config.design
     except ValueError as error:
@@ -138,6 +142,9 @@ def cmd_sweep(args) -> int:
 
     sweep = load_sweep(args.sweep) if args.sweep else SweepConfig()
     changes = {}
+    if args.preset:
+        changes.update(preset_axes(sweep, load_scenario(args.preset),
+                                   designs=bool(args.crossover)))
     if args.crossover:
         changes.update(crossover=tuple(args.crossover), Kp=(), Ki=())
     if args.k_feekf:
@@ -164,6 +171,39 @@ def cmd_sweep(args) -> int:
     print(table)
     print(target)
     return 0
+
+
+def cmd_calibrate(args) -> int:
+    from system.calibrate import calibrate, read_recording, write_outputs
+
+    base = read_plant_table(args.plant) if args.plant else {}
+    recordings = [read_recording(path) for path in args.recordings]  # bad files before a build
+    fmus = ensure_fmus(args.dist)
+    result = calibrate(recordings, args.fit, base=base, plant_fmu=fmus["plant"])
+    paths = write_outputs(result, args.output)
+    print(result.report())
+    for path in paths.values():
+        print(path)
+    return 0
+
+
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected NAME,NAME,..., got {text!r}")
+    return names
+
+
+def preset_axes(sweep, preset: Scenario, designs: bool = False) -> dict:
+    """The sweep changes that run every point on a preset's [plant] and [detector] tables (e.g.
+    examples/paper_rig.toml): single-value axes under the sweep's own. The preset's gains Kp, Ki
+    are the controller unless the sweep designs or sweeps one (`designs`: --crossover)."""
+    plant = {k: (v,) for k, v in preset.plant.items() if k not in ("Kp", "Ki")}
+    changes = {"plant": {**plant, **sweep.plant},
+               "detector": {**{k: (v,) for k, v in preset.detector.items()}, **sweep.detector}}
+    if "Kp" in preset.plant and not (designs or sweep.crossover or sweep.Kp):
+        changes.update(Kp=(preset.plant["Kp"],), Ki=(preset.plant.get("Ki", 0.0),))
+    return changes
 
 
 def cmd_reliability(args) -> int:
@@ -225,7 +265,7 @@ def _executor_options(verb: argparse.ArgumentParser, output: Path) -> None:
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
-    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,reliability}")
+    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,calibrate,reliability}")
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
     b.add_argument("fmu", nargs="*", help="any of plant, detector, detector-native, ssp, "
@@ -246,6 +286,9 @@ def parser() -> argparse.ArgumentParser:
     s.set_defaults(run=cmd_simulate)
 
     c = verbs.add_parser("campaign", help="learn, validate and run the impact campaign")
+    c.add_argument("scenario", nargs="?", type=Path,
+                   help="scenario TOML file whose [plant] and [detector] tables every run uses, "
+                        "e.g. examples/paper_rig.toml (its [scenario] table is not used)")
     c.add_argument("--learn", type=_positive_int, default=15, help="learning closings (default 15)")
     c.add_argument("--validate", type=_positive_int, default=100,
                    help="impact-free validation closings (default 100)")
@@ -275,6 +318,9 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--plant", action="append", type=_plant_axis, metavar="NAME=V1,V2,...",
                    help="a GatePlant parameter to sweep (docs/plant.md), e.g. v_max=0.1,0.15,0.2; "
                         "may be repeated")
+    w.add_argument("--preset", type=Path, metavar="FILE",
+                   help="run every point on the [plant] and [detector] tables of a scenario file, "
+                        "e.g. examples/paper_rig.toml (the sweep's own axes take precedence)")
     w.add_argument("--validate", type=_positive_int, help="validation closings per point")
     w.add_argument("--impacts", type=_positive_int, help="stiff and soft impacts per point")
     w.add_argument("--seed", type=int, help="seed of every point (common random numbers)")
@@ -292,6 +338,20 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(run=cmd_envelope)
 
+    k = verbs.add_parser("calibrate", help="fit GatePlant parameters to recorded closings of a "
+                                           "real gate (docs/calibration.md)")
+    k.add_argument("recordings", nargs="+", type=Path,
+                   help="CSV files, one impact-free closing each: time [s], i_m [A], "
+                        "omega_m [rad/s], a_l [m/s2], optionally x [m]")
+    k.add_argument("--fit", type=_names, required=True, metavar="NAME,NAME,...",
+                   help="GatePlant parameters to fit, e.g. m_leaf,mu_roll,Kp,sigma_current")
+    k.add_argument("--plant", type=Path, metavar="FILE",
+                   help="the fixed parameters: the [plant] table of a TOML file (default: the "
+                        "FMU's defaults)")
+    k.add_argument("--output", type=Path, default=Path("results/calibrate"),
+                   help="folder of fitted.toml, report.md and fit.png (default results/calibrate)")
+    k.set_defaults(run=cmd_calibrate)
+
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
     r.add_argument("--chains", type=_positive_int, default=10, help="installations (default 10)")
     r.add_argument("--free", type=_positive_int, default=100,
@@ -308,7 +368,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.run(args)
-    except (CliError, ScenarioError, SweepError, BuildError, FmuError, RuntimeError) as error:
+    except (CliError, ScenarioError, SweepError, CalibrationError, BuildError, FmuError,
+            RuntimeError) as error:
         print(f"feekf {args.verb}: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
