@@ -1,6 +1,7 @@
 """Builds the project's FMUs into dist/: ``python build_fmu.py [plant|detector ...]``.
 
-Names: plant, detector, detector-native, ssp (FMI 2.0 and SSP in dist/), plant-fmi3,
+Names: plant, detector, detector-native, ssp (FMI 2.0 and SSP in dist/), engine (the native
+engine's loop, dist/libfmi_batch.so, system/batch.py), plant-fmi3,
 detector-native-fmi3 (FMI 3.0 in dist/fmi3/); without a name, all of them.
 
 Idempotent: each FMU is rebuilt from its sources and replaced atomically. Exits with status 1

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from feekf_fmu import params as detector_params
 from system import plant
+from system.batch import build_batch_engine
 from system.codegen import DIST, BuildError, CModel, build_c_fmu, c_string
 
 # --------------------------------------------------------------------------------- models
@@ -151,10 +152,12 @@ def build_detector_native_fmi3(dist: Path = DIST) -> Path:
     return build_c_fmu(detector_native_model(), dist, fmi_version=3)
 
 
-#: name -> builder of one artefact into a dist folder; system.ssp adds "ssp".
+#: name -> builder of one artefact into a dist folder; system.ssp adds "ssp". "engine" is the
+#: native engine's loop (system.batch), a shared library beside the FMUs.
 BUILDERS = {"plant": build_plant, "detector": build_detector,
             "detector-native": build_detector_native,
-            "plant-fmi3": build_plant_fmi3, "detector-native-fmi3": build_detector_native_fmi3}
+            "plant-fmi3": build_plant_fmi3, "detector-native-fmi3": build_detector_native_fmi3,
+            "engine": build_batch_engine}
 
 
 def build_all(dist: Path = DIST, only: list[str] | None = None) -> list[Path]:

@@ -46,9 +46,19 @@ class GateSystem:
     step : float
         Communication step [s]; by default the plant's sample time Ts, which the detector's
         sampling time equals (tests/test_definitions.py).
+    engine : {"fmpy", "native"}
+        Who makes the per-step calls (:mod:`system.batch`): this module's Python loop, the
+        reference, or the same loop in C (FMI 2.0 C builds only; the rows are bit for bit the
+        same).
+    engine_library : path, optional
+        The native engine's compiled library; by default ``dist/libfmi_batch.so``.
     """
 
-    def __init__(self, plant_fmu, detector_fmu=None, step: float = DEFAULTS["Ts"]):
+    def __init__(self, plant_fmu, detector_fmu=None, step: float = DEFAULTS["Ts"],
+                 engine: str = "fmpy", engine_library=None):
+        from system.batch import check_engine
+
+        self.engine = check_engine(engine)
         self.step_size = step
         self.plant = FmuHost(plant_fmu, "plant")
         self.detector = FmuHost(detector_fmu, "detector") if detector_fmu else None
@@ -67,6 +77,19 @@ class GateSystem:
             self._armed = [a for a in ARMED.values() if a in d.vr]
             self._read_flags = d.boolean_reader([*FLAGS.values(), *self._armed])
             self._step_detector = d.stepper()
+        self._batch = None
+        if engine == "native":
+            from system.batch import LIBRARY, BatchEngine
+            from system.codegen import DIST
+
+            try:
+                self._batch = BatchEngine(
+                    engine_library or DIST / LIBRARY, p, self.detector, PLANT_RECORDED,
+                    PLANT_TO_DETECTOR, "F_contact", DETECTOR_RECORDED,
+                    [*FLAGS.values(), *self._armed] if self.detector else ())
+            except Exception:
+                self.close()
+                raise
 
     @property
     def columns(self) -> list[str]:
@@ -101,6 +124,11 @@ class GateSystem:
         rows = np.empty((n_max, len(self.columns)))
         n_plant, n_det = len(PLANT_RECORDED), len(DETECTOR_RECORDED)
         i_contact, sensors = self._i_contact, self._sensors
+        if self._batch:
+            rows = self._batch.run(h, scenario.duration, n_max, scenario.after_contact,
+                                   CLOSED_MARGIN if scenario.impact == "none" else None,
+                                   stop_flag, stop_at_contact)
+            return self._finish(rows, len(rows) - 1)
         t_end = scenario.duration
         ending = False  # t_end was brought forward by a contact or by the closed position
         stop_sent = False
@@ -132,12 +160,17 @@ class GateSystem:
                 break
             self._step_plant(t, h)
             k += 1
-        plant.time = k * h
-        if det:
-            det.time = (k + 1) * h
-            det.terminate()
-        plant.terminate()
-        return np.rec.fromarrays(rows[:k + 1].T, names=self.columns)
+        return self._finish(rows[:k + 1], k)
+
+    def _finish(self, rows: np.ndarray, k: int) -> np.ndarray:
+        """Terminates both instances after communication point `k`; the rows as a record array."""
+        h = self.step_size
+        self.plant.time = k * h
+        if self.detector:
+            self.detector.time = (k + 1) * h
+            self.detector.terminate()
+        self.plant.terminate()
+        return np.rec.fromarrays(rows.T, names=self.columns)
 
     def close(self) -> None:
         self.plant.close()

@@ -1,0 +1,208 @@
+"""The native engine: the master loop of :class:`system.simulation.GateSystem` in C.
+
+``tools/fmi_batch.c``, built into ``dist/`` as a shared library (:func:`build_batch_engine`;
+``python build_fmu.py engine``), runs a whole closing's communication steps in compiled code on
+the instances that :class:`system.fmu_host.FmuHost` created through fmpy. Loading, start values,
+initialisation, reset and termination stay fmpy's, so the two engines differ only in who makes
+the per-step calls; the loop's rules and arithmetic are the same, and the rows are bit for bit
+equal (tests/test_engine.py).
+
+Value references come from the model descriptions and reach the C code as arrays
+(:class:`BatchEngine`): the loop knows the connections and the recorded columns only as data.
+
+Engines (``--engine`` of ``feekf campaign``, ``sweep``, ``reliability``):
+
+* ``fmpy``: the Python loop of ``GateSystem.run``; any FMI 2.0 or 3.0 build, the pythonfmu
+  detector included. The reference.
+* ``native``: this module; FMI 2.0 C builds only (GatePlant.fmu, FeekfDetectorNative.fmu): a
+  pythonfmu FMU's every step would call back into the interpreter.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+
+from system.codegen import DIST, REPO, BuildError, _shared_library_suffix, find_compiler
+
+ENGINES = ("fmpy", "native")
+SOURCE = REPO / "tools" / "fmi_batch.c"
+LIBRARY = "libfmi_batch" + _shared_library_suffix()
+
+#: fmi_batch_closing's failure codes: the failed call, as the fmpy engine names it, and its FMU.
+_FAILURES = {1: ("plant", "fmi2GetReal"), 2: ("plant", "fmi2GetBoolean"),
+             3: ("plant", "setting stop = True"), 4: ("plant", "fmi2DoStep"),
+             5: ("detector", "fmi2SetReal"), 6: ("detector", "fmi2DoStep"),
+             7: ("detector", "fmi2GetReal"), 8: ("detector", "fmi2GetBoolean")}
+
+
+class EngineError(RuntimeError):
+    """The native engine cannot run these FMUs, or its library is missing."""
+
+
+def check_engine(engine: str) -> str:
+    """`engine` if it names an engine; else EngineError naming the choices."""
+    if engine not in ENGINES:
+        raise EngineError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
+    return engine
+
+
+def build_batch_engine(dist: Path = DIST) -> Path:
+    """Compiles tools/fmi_batch.c into ``dist/libfmi_batch.so`` (atomically); its path."""
+    import subprocess
+
+    from system.atomic import atomic_path
+
+    target = Path(dist) / LIBRARY
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(target, target.suffix) as tmp:
+        command = [find_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC",
+                   "-shared", "-fvisibility=hidden", "-I", str(REPO / "fmu_src" / "include"),
+                   "-o", str(tmp), str(SOURCE)]
+        result = subprocess.run(command, capture_output=True, text=True)
+        if result.returncode != 0:
+            first = (result.stderr.strip().splitlines() or ["(no output)"])[0]
+            raise BuildError(f"compiling {SOURCE.name} failed: {first}")
+    return target
+
+
+# ------------------------------------------------------------------ the C structures
+
+_VRS = ctypes.POINTER(ctypes.c_uint)
+
+
+class _Fmu(ctypes.Structure):
+    _fields_ = [("component", ctypes.c_void_p), ("getReal", ctypes.c_void_p),
+                ("setReal", ctypes.c_void_p), ("getBoolean", ctypes.c_void_p),
+                ("setBoolean", ctypes.c_void_p), ("doStep", ctypes.c_void_p)]
+
+
+class _Plan(ctypes.Structure):
+    _fields_ = [("step", ctypes.c_double), ("duration", ctypes.c_double),
+                ("after_contact", ctypes.c_double), ("closed_margin", ctypes.c_double),
+                ("n_max", ctypes.c_size_t),
+                ("plant_real", _VRS), ("n_plant_real", ctypes.c_size_t),
+                ("i_contact", ctypes.c_size_t),
+                ("sensor", ctypes.POINTER(ctypes.c_size_t)), ("detector_input", _VRS),
+                ("n_sensor", ctypes.c_size_t),
+                ("detector_real", _VRS), ("n_detector_real", ctypes.c_size_t),
+                ("detector_boolean", _VRS), ("n_detector_boolean", ctypes.c_size_t),
+                ("stop_flag", ctypes.c_long), ("stop_at_contact", ctypes.c_int),
+                ("end_when_closed", ctypes.c_int),
+                ("stop_vr", ctypes.c_uint), ("closed_vr", ctypes.c_uint)]
+
+
+def _array(ctype, values):
+    return (ctype * max(len(values), 1))(*values)
+
+
+def _fmu(host) -> _Fmu:
+    """The instance and FMI functions of an FmuHost, for the C loop; EngineError if the build
+    cannot run there."""
+    md = host.model_description
+    if host.fmi_version != 2:
+        raise EngineError(f"the native engine runs FMI 2.0 FMUs; {host.path.name} is FMI "
+                          f"{md.fmiVersion}: use engine fmpy")
+    if (md.generationTool or "").startswith("PythonFMU"):
+        raise EngineError(f"the native engine needs the native detector build "
+                          f"(FeekfDetectorNative.fmu); {host.path.name} is a pythonfmu build: "
+                          "use engine fmpy")
+    functions = host.slave._functions
+
+    def address(name):
+        return ctypes.cast(functions[name], ctypes.c_void_p).value
+
+    return _Fmu(host.slave.component, address("fmi2GetReal"), address("fmi2SetReal"),
+                address("fmi2GetBoolean"), address("fmi2SetBoolean"), address("fmi2DoStep"))
+
+
+class BatchEngine:
+    """The C loop over a GateSystem's instances, with the system's connections and columns.
+
+    Parameters
+    ----------
+    library : Path
+        The compiled tools/fmi_batch.c (:func:`build_batch_engine`).
+    plant, detector : FmuHost
+        The system's instances (detector may be None); FMI 2.0 C builds.
+    plant_real : list of str
+        Recorded plant Reals, in column order; `sensors` and `contact` index into it.
+    sensors : dict
+        Plant output -> detector input, the connections of every step.
+    detector_real, detector_boolean : list of str
+        Recorded detector Reals and Booleans, in column order.
+    """
+
+    def __init__(self, library: Path, plant, detector, plant_real, sensors: dict, contact: str,
+                 detector_real=(), detector_boolean=()):
+        library = Path(library)
+        if not library.exists():
+            raise EngineError(f"the native engine's library {library} is not built: run "
+                              "python build_fmu.py engine")
+        self._lib = ctypes.CDLL(str(library))
+        self._run = self._lib.fmi_batch_closing
+        self._run.restype = ctypes.c_int
+        self._run.argtypes = [ctypes.POINTER(_Fmu), ctypes.POINTER(_Fmu), ctypes.POINTER(_Plan),
+                              ctypes.c_void_p, ctypes.POINTER(ctypes.c_size_t),
+                              ctypes.POINTER(ctypes.c_double)]
+        self.plant, self.detector = plant, detector
+        self._plant_fmu = _fmu(plant)
+        self._detector_fmu = _fmu(detector) if detector else None
+        self.width = 1 + len(plant_real) + (len(detector_real) + len(detector_boolean)
+                                            if detector else 0)
+        # the arrays the plan points to live as long as the engine
+        self._arrays = {
+            "plant_real": _array(ctypes.c_uint, [plant.vr[n] for n in plant_real]),
+            "sensor": _array(ctypes.c_size_t, [list(plant_real).index(n) for n in sensors]),
+            "detector_input": _array(ctypes.c_uint, [detector.vr[n] for n in sensors.values()]
+                                     if detector else []),
+            "detector_real": _array(ctypes.c_uint, [detector.vr[n] for n in detector_real]
+                                    if detector else []),
+            "detector_boolean": _array(ctypes.c_uint, [detector.vr[n] for n in detector_boolean]
+                                       if detector else []),
+        }
+        self._plan = _Plan(
+            plant_real=self._arrays["plant_real"], n_plant_real=len(plant_real),
+            i_contact=list(plant_real).index(contact),
+            sensor=self._arrays["sensor"], detector_input=self._arrays["detector_input"],
+            n_sensor=len(sensors) if detector else 0,
+            detector_real=self._arrays["detector_real"], n_detector_real=len(detector_real),
+            detector_boolean=self._arrays["detector_boolean"],
+            n_detector_boolean=len(detector_boolean),
+            stop_vr=plant.vr["stop"], closed_vr=plant.vr["closed"])
+
+    def run(self, step: float, duration: float, n_max: int, after_contact: float,
+            closed_margin: float | None, stop_flag: int | None, stop_at_contact: bool) -> np.ndarray:
+        """The rows of one closing, the instances initialised; shape (rows, width).
+
+        `closed_margin` None: the closed position does not end the closing; `stop_flag`: index
+        in the detector Booleans of the flag wired to the plant's stop, or None.
+        """
+        plan = self._plan
+        plan.step, plan.duration, plan.n_max = step, duration, n_max
+        plan.after_contact = after_contact
+        plan.end_when_closed = closed_margin is not None
+        plan.closed_margin = closed_margin or 0.0
+        plan.stop_flag = -1 if stop_flag is None else stop_flag
+        plan.stop_at_contact = bool(stop_at_contact)
+        rows = np.empty((n_max, self.width))
+        n_rows, time = ctypes.c_size_t(), ctypes.c_double()
+        detector = ctypes.byref(self._detector_fmu) if self._detector_fmu else None
+        status = self._run(ctypes.byref(self._plant_fmu), detector, ctypes.byref(plan),
+                           rows.ctypes.data, ctypes.byref(n_rows), ctypes.byref(time))
+        if status:
+            self._raise(status, time.value)
+        return rows[:n_rows.value]
+
+    def _raise(self, status: int, t: float):
+        from system.fmu_host import FmuError
+
+        if status not in _FAILURES:
+            raise EngineError(f"fmi_batch_closing failed (status {status}): more columns than "
+                              "the engine holds")
+        which, call = _FAILURES[status]
+        host = self.plant if which == "plant" else self.detector
+        at = f" at t = {t:.6g} s" if call == "fmi2DoStep" else ""
+        raise FmuError(f"{host.path.name}: {call}{at} failed: {host.last_error()}")
