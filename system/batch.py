@@ -68,6 +68,16 @@ def build_batch_engine(dist: Path = DIST) -> Path:
     return target
 
 
+def library_beside(fmu: Path) -> Path:
+    """The native engine's library in the folder of `fmu`, where build_fmu.py writes both;
+    EngineError if it is not there."""
+    library = Path(fmu).parent / LIBRARY
+    if not library.exists():
+        raise EngineError(f"the native engine's library {library} is not built: run "
+                          "python build_fmu.py engine")
+    return library
+
+
 # ------------------------------------------------------------------ the C structures
 
 _VRS = ctypes.POINTER(ctypes.c_uint)
@@ -98,17 +108,34 @@ def _array(ctype, values):
     return (ctype * max(len(values), 1))(*values)
 
 
-def _fmu(host) -> _Fmu:
-    """The instance and FMI functions of an FmuHost, for the C loop; EngineError if the build
-    cannot run there."""
-    md = host.model_description
-    if host.fmi_version != 2:
-        raise EngineError(f"the native engine runs FMI 2.0 FMUs; {host.path.name} is FMI "
+def _check_build(path: Path, md) -> None:
+    """EngineError unless the FMU of model description `md` is an FMI 2.0 build the C loop can
+    step: a pythonfmu build calls into the interpreter at every step."""
+    if not md.fmiVersion.startswith("2"):
+        raise EngineError(f"the native engine runs FMI 2.0 FMUs; {Path(path).name} is FMI "
                           f"{md.fmiVersion}: use engine fmpy")
     if (md.generationTool or "").startswith("PythonFMU"):
         raise EngineError(f"the native engine needs the native detector build "
-                          f"(FeekfDetectorNative.fmu); {host.path.name} is a pythonfmu build: "
+                          f"(FeekfDetectorNative.fmu); {Path(path).name} is a pythonfmu build: "
                           "use engine fmpy")
+
+
+def check_fmus(engine: str, plant_fmu: Path, detector_fmu: Path | None = None) -> None:
+    """Before a run is planned: EngineError (one line) if `engine` cannot run these FMUs, or if
+    its library is not beside the plant FMU."""
+    from fmpy import read_model_description
+
+    if check_engine(engine) == "native":
+        for path in (plant_fmu, detector_fmu):
+            if path is not None:
+                _check_build(path, read_model_description(str(path)))
+        library_beside(plant_fmu)
+
+
+def _fmu(host) -> _Fmu:
+    """The instance and FMI functions of an FmuHost, for the C loop; EngineError if the build
+    cannot run there."""
+    _check_build(host.path, host.model_description)
     functions = host.slave._functions
 
     def address(name):
@@ -137,7 +164,7 @@ class BatchEngine:
 
     def __init__(self, library: Path, plant, detector, plant_real, sensors: dict, contact: str,
                  detector_real=(), detector_boolean=()):
-        library = Path(library)
+        library = library_beside(library) if Path(library).is_dir() else Path(library)
         if not library.exists():
             raise EngineError(f"the native engine's library {library} is not built: run "
                               "python build_fmu.py engine")

@@ -80,6 +80,9 @@ class CampaignConfig:
         (:attr:`plant_values`); None keeps the FMU's gains, or the plant's Kp, Ki.
     scheduler : str, optional
         Address of a Dask scheduler for the validation and impact runs (system.executor).
+    engine : {"fmpy", "native"}
+        Master loop of every closing (:mod:`system.batch`): fmpy's, the reference and the
+        default, or the same loop in C (needs the native detector build); same rows.
     """
 
     learn: int = 15
@@ -96,8 +99,12 @@ class CampaignConfig:
     crossover: float | None = None
     phase_margin: float | None = None
     scheduler: str | None = None
+    engine: str = "fmpy"
 
     def __post_init__(self):
+        from system.batch import check_engine
+
+        check_engine(self.engine)
         if self.crossover is not None and ("Kp" in self.plant or "Ki" in self.plant):
             raise ValueError("give a crossover to design the speed controller, or plant Kp/Ki, not both")
         if self.phase_margin is not None and self.crossover is None:
@@ -241,6 +248,9 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     side-by-side table with the paper and the EN 12453 table), ``fig7_signature.png``,
     ``fig8_stiff.png``, ``fig9_soft.png``.
     """
+    from system.batch import check_fmus
+
+    check_fmus(config.engine, plant_fmu, detector_fmu)
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     signature = (output / "signature.json").resolve()
@@ -249,7 +259,7 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     started = time.perf_counter()
     rows: list[dict] = []
 
-    with GateSystem(plant_fmu, detector_fmu) as system:
+    with GateSystem(plant_fmu, detector_fmu, engine=config.engine) as system:
         rows += learn_signature(system, runs, signature, progress)
         examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0])) for kind in ("stiff", "soft")}
 
@@ -257,7 +267,7 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
 
     tasks = [(phase, task) for phase in DETECT_PHASES for task in runs[phase]]
     chunks = [tasks[i:i + CHUNK] for i in range(0, len(tasks), CHUNK)]
-    fmus, signed = ship_fmus(plant_fmu, detector_fmu), signature.read_bytes()
+    fmus, signed = ship_fmus(plant_fmu, detector_fmu, config.engine), signature.read_bytes()
     executor = make_executor(config.workers, config.scheduler)
     try:
         results = run_in_order(executor, run_closings,

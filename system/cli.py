@@ -15,6 +15,7 @@ from pathlib import Path
 
 from feekf_fmu.params import Mode
 from system import ssp  # noqa: F401 - registers the SSP's builder
+from system.batch import ENGINES
 from system.build import DIST, BuildError, build_all
 from system.controller import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
@@ -28,8 +29,10 @@ class CliError(RuntimeError):
 
 def ensure_fmus(dist: Path, rebuild: bool = False) -> dict[str, Path]:
     """The FMUs in `dist`, built first if missing (or if `rebuild`)."""
+    from system.batch import LIBRARY
+
     paths = {"plant": dist / "GatePlant.fmu", "detector": dist / "FeekfDetector.fmu",
-             "detector-native": dist / "FeekfDetectorNative.fmu"}
+             "detector-native": dist / "FeekfDetectorNative.fmu", "engine": dist / LIBRARY}
     missing = [name for name, path in paths.items() if rebuild or not path.exists()]
     if missing:
         build_all(dist, only=missing)
@@ -88,7 +91,7 @@ def cmd_campaign(args) -> int:
     try:
         config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
                                 seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                                plant=plant, crossover=args.crossover,
+                                engine=args.engine, plant=plant, crossover=args.crossover,
                                 phase_margin=args.phase_margin if args.crossover is not None else None)
         design = config.design
     except ValueError as error:
@@ -98,7 +101,7 @@ def cmd_campaign(args) -> int:
               f"Kp = {design.Kp:.4g} A.s/rad, Ki = {design.Ki:.4g} A/rad, "
               f"gain margin {design.gain_margin:.1f}")
     fmus = ensure_fmus(args.dist)
-    report = run_campaign(config, args.output, fmus["plant"], fmus["detector"],
+    report = run_campaign(config, args.output, fmus["plant"], _detector(args, fmus),
                           progress=not args.quiet)
     print(report)
     return 0
@@ -152,13 +155,15 @@ def cmd_sweep(args) -> int:
     for key in ("validate", "impacts", "workers", "scheduler", "seed"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
+    changes["engine"] = args.engine
     import dataclasses
 
     sweep = dataclasses.replace(sweep, **changes)
     if not sweep.points() or sweep.points() == [{}]:
         raise CliError("nothing to sweep: give a sweep file or --crossover/--k-feekf/--plant")
     fmus = ensure_fmus(args.dist)
-    target = run_sweep(sweep, args.output, fmus["plant"], fmus["detector"], progress=not args.quiet)
+    target = run_sweep(sweep, args.output, fmus["plant"], _detector(args, fmus),
+                       progress=not args.quiet)
     table = summarise_sweep(target)
     (args.output / "summary.md").write_text(table)
     print(table)
@@ -171,9 +176,9 @@ def cmd_reliability(args) -> int:
 
     config = ReliabilityConfig(chains=args.chains, free=args.free, stiff=args.impacts,
                                soft=args.impacts, seed=args.seed, workers=args.workers,
-                               scheduler=args.scheduler)
+                               scheduler=args.scheduler, engine=args.engine)
     fmus = ensure_fmus(args.dist)
-    print(run_reliability(config, args.output, fmus["plant"], fmus["detector"],
+    print(run_reliability(config, args.output, fmus["plant"], _detector(args, fmus),
                           progress=not args.quiet))
     return 0
 
@@ -208,8 +213,23 @@ def _plant_axis(text: str) -> tuple[str, list]:
     return name.strip(), [value(v.strip()) for v in values.split(",")]
 
 
-def _executor_options(verb: argparse.ArgumentParser, output: Path) -> None:
-    """The options of the verbs that run on system.executor: campaign, sweep, reliability."""
+def _detector(args, fmus: dict[str, Path]) -> Path:
+    """The detector FMU of --detector; by default the build the engine runs (system.batch:
+    the native engine steps the native build only)."""
+    build = args.detector or ("native" if args.engine == "native" else "python")
+    return fmus["detector-native" if build == "native" else "detector"]
+
+
+def _executor_options(verb: argparse.ArgumentParser, output: Path, engine: str) -> None:
+    """The options of the verbs that run on system.executor: campaign, sweep, reliability;
+    `engine` is the verb's default engine."""
+    verb.add_argument("--engine", choices=ENGINES, default=engine,
+                      help="master loop of every closing: fmpy (the reference) or native (the "
+                           f"same loop in C, same results; needs the native detector) "
+                           f"(default: {engine})")
+    verb.add_argument("--detector", choices=("python", "native"),
+                      help="detector build: the pythonfmu one or the native C one (default: "
+                           "native with --engine native, else python)")
     verb.add_argument("--workers", type=_positive_int, help="local worker processes (default: CPU count)")
     verb.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
     verb.add_argument("--output", type=Path, default=output, help=f"results folder (default {output})")
@@ -223,7 +243,7 @@ def parser() -> argparse.ArgumentParser:
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
     b.add_argument("fmu", nargs="*", help="any of plant, detector, detector-native, ssp, "
-                   "plant-fmi3, detector-native-fmi3 (default: all)")
+                   "plant-fmi3, detector-native-fmi3, engine (default: all)")
     b.set_defaults(run=cmd_build)
 
     s = verbs.add_parser("simulate", help="simulate one closing; write a CSV and a PNG")
@@ -254,7 +274,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--plant", type=Path, metavar="FILE",
                    help="GatePlant parameters from the [plant] table of a TOML file, e.g. a profile "
                         "written by feekf envelope")
-    _executor_options(c, Path("results/campaign"))
+    _executor_options(c, Path("results/campaign"), "fmpy")
     c.set_defaults(run=cmd_campaign)
 
     w = verbs.add_parser("sweep", help="sweep controller gains / detector settings against detection time")
@@ -267,7 +287,7 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--validate", type=_positive_int, help="validation closings per point")
     w.add_argument("--impacts", type=_positive_int, help="stiff and soft impacts per point")
     w.add_argument("--seed", type=int, help="seed of every point (common random numbers)")
-    _executor_options(w, Path("results/sweep"))
+    _executor_options(w, Path("results/sweep"), "native")
     w.set_defaults(run=cmd_sweep)
 
     e = verbs.add_parser("envelope", help="EN 12453: the fastest closing each detector keeps within "
@@ -288,7 +308,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--impacts", type=_positive_int, default=20,
                    help="stiff and soft impacts per installation (default 20)")
     r.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
-    _executor_options(r, Path("results/reliability"))
+    _executor_options(r, Path("results/reliability"), "native")
     r.set_defaults(run=cmd_reliability)
     return top
 

@@ -28,15 +28,26 @@ class ExecutorError(RuntimeError):
 
 # ----------------------------------------------------------------------------- the FMUs
 
-def ship_fmus(plant_fmu: Path, detector_fmu: Path) -> dict[str, bytes]:
-    """The FMUs' bytes, as the tasks carry them."""
-    return {"GatePlant": Path(plant_fmu).read_bytes(), "FeekfDetector": Path(detector_fmu).read_bytes()}
+ENGINE = "engine"  # the key of the native engine's library among the shipped files
+
+
+def ship_fmus(plant_fmu: Path, detector_fmu: Path, engine: str = "fmpy") -> dict[str, bytes]:
+    """The FMUs' bytes, as the tasks carry them; with ``engine="native"`` also the native
+    engine's library (system.batch), found beside the plant FMU."""
+    fmus = {"GatePlant": Path(plant_fmu).read_bytes(), "FeekfDetector": Path(detector_fmu).read_bytes()}
+    if engine == "native":
+        from system.batch import library_beside
+
+        fmus[ENGINE] = library_beside(plant_fmu).read_bytes()
+    return fmus
 
 
 def fmus_digest(fmus: dict[str, bytes]) -> str:
-    """A hash of the FMUs a task runs, part of its id: a rebuilt FMU invalidates finished tasks."""
+    """A hash of the FMUs a task runs, part of its id: a rebuilt FMU invalidates finished tasks.
+    The engine is left out: both give the same rows (tests/test_engine.py), so a run resumed
+    with the other engine keeps its finished tasks."""
     h = hashlib.sha256()
-    for name in sorted(fmus):
+    for name in sorted(set(fmus) - {ENGINE}):
         h.update(name.encode() + hashlib.sha256(fmus[name]).digest())
     return h.hexdigest()[:16]
 
@@ -57,11 +68,15 @@ def ship_file(blob: bytes, name: str) -> Path:
 
 def _materialise(fmus: dict[str, bytes]) -> dict[str, Path]:
     """Writes the FMUs shipped with a task to this machine's cache, once per content hash."""
-    return {name: ship_file(blob, f"{name}.fmu") for name, blob in fmus.items()}
+    from system.batch import LIBRARY
+
+    return {name: ship_file(blob, LIBRARY if name == ENGINE else f"{name}.fmu")
+            for name, blob in fmus.items()}
 
 
 def worker_system(fmus: dict[str, bytes]):
-    """This worker thread's GateSystem on the shipped FMUs, kept from task to task."""
+    """This worker thread's GateSystem on the shipped FMUs, kept from task to task; on the
+    native engine if its library was shipped (:func:`ship_fmus`)."""
     from system.simulation import GateSystem
 
     paths = _materialise(fmus)
@@ -69,7 +84,9 @@ def worker_system(fmus: dict[str, bytes]):
     if getattr(_LOCAL, "key", None) != key:
         if getattr(_LOCAL, "system", None) is not None:
             _LOCAL.system.close()
-        _LOCAL.system = GateSystem(paths["GatePlant"], paths["FeekfDetector"])
+        engine = "native" if ENGINE in paths else "fmpy"
+        _LOCAL.system = GateSystem(paths["GatePlant"], paths["FeekfDetector"], engine=engine,
+                                   engine_library=paths.get(ENGINE))
         _LOCAL.key = key
     return _LOCAL.system
 

@@ -55,6 +55,9 @@ class ReliabilityConfig:
         Forgetting factor of the signature statistics, so that the signature follows the drift.
     after_contact : float
         Simulated time after a contact; a detector silent for that long missed [s].
+    engine : {"fmpy", "native"}
+        Master loop of every closing (:mod:`system.batch`); the native one needs the native
+        detector build. Same rows either way.
     """
 
     chains: int = 10
@@ -71,6 +74,12 @@ class ReliabilityConfig:
     after_contact: float = 1.0
     workers: int | None = None
     scheduler: str | None = None
+    engine: str = "fmpy"
+
+    def __post_init__(self):
+        from system.batch import check_engine
+
+        check_engine(self.engine)
 
 
 def chain_plan(config: ReliabilityConfig) -> list[dict]:
@@ -126,7 +135,8 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
 
 
 def _chain_id(config: ReliabilityConfig, chain: dict, fmus: str) -> str:
-    settings = {k: v for k, v in asdict(config).items() if k not in ("workers", "scheduler", "chains")}
+    settings = {k: v for k, v in asdict(config).items()
+                if k not in ("workers", "scheduler", "chains", "engine")}
     text = json.dumps({"config": settings, "chain": chain, "fmus": fmus}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -134,9 +144,12 @@ def _chain_id(config: ReliabilityConfig, chain: dict, fmus: str) -> str:
 def run_reliability(config: ReliabilityConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
                     progress: bool = True, log=None) -> str:
     """Runs (or resumes) the scale campaign; writes ``runs.csv`` and ``summary.md``, returns it."""
+    from system.batch import check_fmus
+
+    check_fmus(config.engine, plant_fmu, detector_fmu)
     output = Path(output)
     chains = chain_plan(config)
-    fmus = ship_fmus(plant_fmu, detector_fmu)
+    fmus = ship_fmus(plant_fmu, detector_fmu, config.engine)
     ids = [_chain_id(config, c, fmus_digest(fmus)) for c in chains]
     executor = make_executor(config.workers, config.scheduler)
     try:

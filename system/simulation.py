@@ -51,7 +51,8 @@ class GateSystem:
         reference, or the same loop in C (FMI 2.0 C builds only; the rows are bit for bit the
         same).
     engine_library : path, optional
-        The native engine's compiled library; by default ``dist/libfmi_batch.so``.
+        The native engine's compiled library; by default ``libfmi_batch.so`` beside the plant
+        FMU (where ``python build_fmu.py`` puts both).
     """
 
     def __init__(self, plant_fmu, detector_fmu=None, step: float = DEFAULTS["Ts"],
@@ -80,11 +81,10 @@ class GateSystem:
         self._batch = None
         if engine == "native":
             from system.batch import LIBRARY, BatchEngine
-            from system.codegen import DIST
 
             try:
                 self._batch = BatchEngine(
-                    engine_library or DIST / LIBRARY, p, self.detector, PLANT_RECORDED,
+                    engine_library or Path(plant_fmu).parent / LIBRARY, p, self.detector, PLANT_RECORDED,
                     PLANT_TO_DETECTOR, "F_contact", DETECTOR_RECORDED,
                     [*FLAGS.values(), *self._armed] if self.detector else ())
             except Exception:

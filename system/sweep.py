@@ -65,6 +65,15 @@ class SweepConfig:
     plant: dict = field(default_factory=dict)     # GatePlant parameter name -> tuple of values
     workers: int | None = None
     scheduler: str | None = None
+    engine: str = "fmpy"  # master loop of every closing (system.batch); same rows either way
+
+    def __post_init__(self):
+        from system.batch import EngineError, check_engine
+
+        try:
+            check_engine(self.engine)
+        except EngineError as error:
+            raise SweepError(f"engine: {error}") from None
 
     def points(self) -> list[dict]:
         """Every sweep point as a flat dict of settings, in a fixed order."""
@@ -106,7 +115,7 @@ class SweepConfig:
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
     """A name for a point that changes whenever anything that affects its results changes:
     the sweep's settings, the point's, and the FMUs (`fmus`: their :func:`fmus_digest`)."""
-    settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler")}
+    settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler", "engine")}
     for axis in ("crossover", "phase_margin", "Kp", "Ki", "detector", "plant"):
         settings.pop(axis)
     text = json.dumps({"sweep": settings, "point": point, "fmus": fmus}, sort_keys=True, default=str)
@@ -230,9 +239,12 @@ def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: P
     log : callable, optional
         Receives one line per notable event (skipped points, worker deaths, retries).
     """
+    from system.batch import check_fmus
+
+    check_fmus(sweep.engine, plant_fmu, detector_fmu)
     output = Path(output)
     points = sweep.points()
-    fmus = ship_fmus(plant_fmu, detector_fmu)
+    fmus = ship_fmus(plant_fmu, detector_fmu, sweep.engine)
     digest = fmus_digest(fmus)
     ids = [point_id(sweep, p, digest) for p in points]
     executor = make_executor(sweep.workers, sweep.scheduler)

@@ -147,7 +147,7 @@ def test_cli_build_and_simulate_write_fmus_csv_and_png(tmp_path):
     assert feekf("--dist", str(dist), "build").returncode == 0
     assert {p.name for p in dist.iterdir()} == {"GatePlant.fmu", "FeekfDetector.fmu",
                                                "FeekfDetectorNative.fmu", "GateSystem.ssp",
-                                               "fmi3"}
+                                               "fmi3", "libfmi_batch.so"}
     assert {p.name for p in (dist / "fmi3").iterdir()} == {"GatePlant.fmu",
                                                           "FeekfDetectorNative.fmu"}
     out = tmp_path / "sim"

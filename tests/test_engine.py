@@ -1,0 +1,125 @@
+"""The native engine (system/batch.py, tools/fmi_batch.c) against the fmpy engine, through the
+real FMUs: the same rows bit for bit on every kind of closing, and byte-identical runs.csv /
+sweep.csv of a short campaign, a short sweep and a reliability chain."""
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from feekf_fmu.params import Mode
+from system.batch import EngineError, build_batch_engine, check_fmus
+from system.campaign import CampaignConfig, run_campaign
+from system.reliability import ReliabilityConfig, run_reliability
+from system.scenario import Scenario
+from system.simulation import GateSystem
+from system.sweep import SweepConfig, run_sweep
+
+
+@pytest.fixture(scope="module")
+def engine_library(fmu_dir):
+    """libfmi_batch.so beside the test FMUs, where the engine looks for it."""
+    return build_batch_engine(fmu_dir)
+
+
+def both(plant_fmu, detector_fmu, runs, before=lambda: None):
+    """The results of `runs` [(scenario, detector values)] with each engine, in one instance;
+    `before()` runs before each engine's runs."""
+    results = {}
+    for engine in ("fmpy", "native"):
+        before()
+        with GateSystem(plant_fmu, detector_fmu, engine=engine) as system:
+            results[engine] = [system.run(s, v) for s, v in runs]
+    return results
+
+
+def test_every_kind_of_closing_gives_the_same_rows_bit_for_bit(plant_fmu, native_fmu,
+                                                              native_signature, engine_library,
+                                                              tmp_path):
+    detect = {"mode": Mode.DETECT, "signature_file": str(native_signature)}
+    runs = [
+        (Scenario(impact="none", seed=1), detect),                      # ends when closed
+        (Scenario(impact="none", seed=2),
+         {"mode": Mode.DETECT_AND_UPDATE, "signature_file": str(tmp_path / "updated.json")}),
+        (Scenario(impact="stiff", x_obstacle=1.5, seed=3, after_contact=0.4), detect),
+        *[(Scenario(impact="soft", x_obstacle=1.2, seed=4, stop_on=flag, duration=9.0,
+                    after_contact=2.0), detect) for flag in ("feekf", "motor", "inertial")],
+        (Scenario(impact="stiff", x_obstacle=0.8, seed=5, stop_on="contact", duration=6.0),
+         detect),                                                       # stop at contact
+        (Scenario(impact="none", seed=6, duration=2.0), detect),       # ends at the duration
+    ]
+    results = both(plant_fmu, native_fmu, runs,
+                   lambda: shutil.copy(native_signature, tmp_path / "updated.json"))
+    for (scenario, _), a, b in zip(runs, results["fmpy"], results["native"]):
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), scenario
+    stopped = results["native"][3]
+    assert stopped["impact_feekf"].any() and stopped["time"][-1] < 9.0
+    plant_alone = both(plant_fmu, None, [(Scenario(impact="soft", seed=7), None)])
+    assert plant_alone["fmpy"][0].tobytes() == plant_alone["native"][0].tobytes()
+
+
+def test_short_campaign_runs_csv_is_byte_identical(plant_fmu, native_fmu, engine_library,
+                                                   tmp_path):
+    out = {}
+    for engine in ("fmpy", "native"):
+        config = CampaignConfig(learn=5, validate=2, impacts=2, workers=1, engine=engine,
+                                detector={"n_min": 5}, en12453_mid_travel=(),
+                                en12453_before_closed=(0.05,))
+        run_campaign(config, tmp_path / engine, plant_fmu, native_fmu, progress=False)
+        out[engine] = tmp_path / engine
+    for name in ("runs.csv", "signature.json", "example_stiff.csv", "example_soft.csv"):
+        assert (out["fmpy"] / name).read_bytes() == (out["native"] / name).read_bytes(), name
+
+
+def test_short_sweep_csv_is_byte_identical(plant_fmu, native_fmu, engine_library, tmp_path):
+    data = {}
+    for engine in ("fmpy", "native"):
+        sweep = SweepConfig(learn=5, validate=1, impacts=1, en12453=(), crossover=(10.0, 40.0),
+                            detector={"n_min": (5,)}, workers=1, engine=engine)
+        data[engine] = run_sweep(sweep, tmp_path / engine, plant_fmu, native_fmu,
+                                 progress=False).read_bytes()
+    assert data["fmpy"] == data["native"] and data["fmpy"].count(b"\n") == 1 + 2 * 8
+
+
+def test_reliability_chain_is_byte_identical(plant_fmu, native_fmu, engine_library, tmp_path):
+    data = {}
+    for engine in ("fmpy", "native"):
+        config = ReliabilityConfig(chains=1, learn=5, free=3, stiff=1, soft=1, workers=1,
+                                   engine=engine)
+        run_reliability(config, tmp_path / engine, plant_fmu, native_fmu, progress=False)
+        data[engine] = (tmp_path / engine / "runs.csv").read_bytes()
+    assert data["fmpy"] == data["native"] and data["fmpy"].count(b"\n") == 1 + 5 + 3 + 2
+
+
+def test_native_engine_refuses_the_pythonfmu_detector_in_one_line(plant_fmu, detector_fmu,
+                                                                  engine_library):
+    with pytest.raises(EngineError, match="needs the native detector build.*use engine fmpy"):
+        check_fmus("native", plant_fmu, detector_fmu)
+    with pytest.raises(EngineError, match="pythonfmu build"):
+        GateSystem(plant_fmu, detector_fmu, engine="native")
+    with pytest.raises(EngineError, match="unknown engine 'fast'"):
+        CampaignConfig(engine="fast")
+
+
+def test_cli_engine_option_and_its_errors(plant_fmu, native_fmu, detector_fmu, engine_library,
+                                          tmp_path):
+    dist = tmp_path / "dist"
+    dist.mkdir()
+    for path in (plant_fmu, native_fmu, detector_fmu, engine_library):
+        shutil.copy(path, dist / path.name)
+
+    def feekf(*args):
+        return subprocess.run([sys.executable, "-m", "system.cli", "--dist", str(dist), *args],
+                              capture_output=True, text=True)
+
+    result = feekf("reliability", "--engine", "native", "--detector", "python", "--chains", "1",
+                   "--output", str(tmp_path / "r"), "--quiet")
+    assert result.returncode == 1
+    assert result.stderr.count("\n") == 1 and "needs the native detector build" in result.stderr
+    (dist / engine_library.name).unlink()
+    with pytest.raises(EngineError, match="not built: run python build_fmu.py engine"):
+        check_fmus("native", dist / plant_fmu.name, dist / native_fmu.name)
+    result = feekf("sweep", "--engine", "fast")
+    assert result.returncode == 2 and "invalid choice: 'fast'" in result.stderr
