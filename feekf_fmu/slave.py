@@ -11,6 +11,7 @@ The FMU bundles the ``feekf_fmu`` package in its resources; its slave script
 """
 from __future__ import annotations
 
+import atexit
 import functools
 import math
 import os
@@ -34,6 +35,106 @@ _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String
 #: modifies a signature, and a rewritten file has a new inode, mtime or size, so it is reread.
 _DETECT_CACHE: dict = {}
 _DETECT_CACHE_SIZE = 4
+
+
+class _SignatureCache:
+    """The signature of the last file this process read or wrote, as the native build's cache
+    (fmu_src/FeekfDetectorNative/signature_file.h): the file's identity as this process last
+    saw it, and the closings merged since it was last written (``signature_write_every``).
+    The next closing on the same, unchanged file reads it from here; pending closings of
+    another file or other parameters are written first; a file changed on disk wins."""
+
+    def __init__(self):
+        self.path = self.id = self.learned_with = self.sig = None
+        self.pending = 0
+        self.thresholds: dict = {}  # detect mode's curves of this signature, by settings
+
+    @staticmethod
+    def identity(path: str):
+        try:
+            st = os.stat(path)
+        except OSError:
+            return None
+        return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
+
+    def write(self) -> None:
+        self.sig.save(self.path)
+        self.id, self.pending = self.identity(self.path), 0
+
+    @staticmethod
+    def copy(sig: SignatureSet, forgetting: float) -> SignatureSet:
+        """A copy of `sig` with the forgetting factor `forgetting`, as read from its file."""
+        out = SignatureSet(sig.learned_with, forgetting)
+        out.n_closings = sig.n_closings
+        for name, stats in sig.stats.items():
+            mine = out.stats[name]
+            mine.W, mine.V2, mine.mean, mine.S = (list(stats.W), list(stats.V2),
+                                                  list(stats.mean), list(stats.S))
+        return out
+
+    def read(self, path: str, must_exist: bool, learned_with: dict, forgetting: float,
+             mutable: bool):
+        """The signature of `path` (None: no file, learn mode); SignatureError as a file read.
+        `mutable`: the caller merges into it, so it gets its own copy (two instances on one
+        file each merge into their own, as two readers of the file)."""
+        now = self.identity(path)
+        hit = self.sig is not None and self.path == path and self.id == now
+        if hit and self.learned_with == learned_with:
+            if mutable or self.sig.forgetting != forgetting:
+                return self.copy(self.sig, forgetting)
+            return self.sig
+        if self.sig is not None and self.pending and not (self.path == path and self.id != now):
+            self.write()
+            now = self.identity(path)
+        self.sig = None
+        if now is None and not must_exist:
+            return None
+        sig = SignatureSet.load(path, learned_with, forgetting)
+        if self.identity(path) == now:  # not rewritten while it was read
+            self.path, self.id, self.learned_with = path, now, dict(learned_with)
+            self.sig = self.copy(sig, forgetting) if mutable else sig
+            self.pending, self.thresholds = 0, {}
+        return sig
+
+    def store(self, path: str, sig: SignatureSet, write_every: int) -> bool:
+        """After a merge: keeps `sig`, writes the file if `write_every` closings are pending."""
+        if self.sig is not None and self.pending and (
+                self.path != path or self.learned_with != sig.learned_with):
+            self.write()
+        same = self.sig is not None and self.path == path
+        pending = self.pending if same else 0
+        if not same:
+            self.id = self.identity(path)
+        self.path, self.learned_with = path, dict(sig.learned_with)
+        self.sig = self.copy(sig, sig.forgetting)  # the instance's stays its own
+        self.pending, self.thresholds = pending + 1, {}
+        if self.pending >= write_every:
+            try:
+                self.write()
+            except OSError:
+                self.sig = None
+                raise
+            return True
+        return False
+
+    def flush(self, path: str, write_every: int) -> bool:
+        """Writes the pending closings of `path` if `write_every` of them are pending."""
+        if self.sig is not None and self.pending and self.path == path \
+                and self.pending >= write_every:
+            self.write()
+            return True
+        return False
+
+    def flush_at_exit(self) -> None:
+        if self.sig is not None and self.pending:
+            try:
+                self.write()
+            except OSError:
+                pass  # the file of the last write stays
+
+
+_SIGNATURES = _SignatureCache()
+atexit.register(_SIGNATURES.flush_at_exit)
 
 
 class _Refused(Exception):
@@ -185,25 +286,38 @@ class FeekfDetector(Fmi2Slave):
         path = self._signature_path()
         sig = thresholds = None
         k_factors = {"feekf": self.k_feekf, "motor": self.k_motor, "inertial": self.k_inertial}
+        if self.signature_write_every < 1:
+            self._fail(f"parameter signature_write_every={self.signature_write_every} must be "
+                       ">= 1")
         key = None
-        if self.mode == _p.MODE_DETECT:
+        settings = (self.forgetting, tuple(k_factors.values()), self.std_window, self.n_min)
+        cached = _SIGNATURES.sig is not None and _SIGNATURES.path == path and \
+            _SIGNATURES.id == _SIGNATURES.identity(path)
+        if self.mode == _p.MODE_DETECT and not cached:
             try:
                 st = os.stat(path)
                 key = (path, st.st_ino, st.st_mtime_ns, st.st_size, repr(probe.learned_with),
-                       self.forgetting, tuple(k_factors.values()), self.std_window, self.n_min)
+                       *settings)
             except OSError:
                 key = None  # SignatureSet.load reports the missing file below
             sig, thresholds = _DETECT_CACHE.get(key, (None, None))
-        if sig is None and (self.mode != _p.MODE_LEARN or os.path.exists(path)):
+        if sig is None:
             try:
-                sig = SignatureSet.load(path, probe.learned_with, self.forgetting)
+                sig = _SIGNATURES.read(path, self.mode != _p.MODE_LEARN, probe.learned_with,
+                                       self.forgetting, self.mode != _p.MODE_DETECT)
             except SignatureError as e:
                 self._fail(f"{e} (mode={self.mode})")
-            if key is not None:
-                thresholds = threshold_curves(sig, k_factors, self.std_window, self.n_min)
-                while len(_DETECT_CACHE) >= _DETECT_CACHE_SIZE:
-                    _DETECT_CACHE.pop(next(iter(_DETECT_CACHE)))
-                _DETECT_CACHE[key] = (sig, thresholds)
+            if sig is not None and self.mode == _p.MODE_DETECT:
+                if _SIGNATURES.sig is sig:  # the curves of the cached signature, kept with it
+                    thresholds = _SIGNATURES.thresholds.get(settings)
+                if thresholds is None:
+                    thresholds = threshold_curves(sig, k_factors, self.std_window, self.n_min)
+                if _SIGNATURES.sig is sig:
+                    _SIGNATURES.thresholds[settings] = thresholds
+                elif key is not None:
+                    while len(_DETECT_CACHE) >= _DETECT_CACHE_SIZE:
+                        _DETECT_CACHE.pop(next(iter(_DETECT_CACHE)))
+                    _DETECT_CACHE[key] = (sig, thresholds)
         if sig is not None and self.mode != _p.MODE_LEARN and sig.n_closings < self.n_min:
             self.log(f"signature file {path!r} holds {sig.n_closings} closings, fewer "
                      f"than n_min={self.n_min}: detection not armed (absolute limit "
@@ -296,21 +410,25 @@ class FeekfDetector(Fmi2Slave):
         if det is None or self._terminated or self.mode == _p.MODE_DETECT:
             return
         self._terminated = True     # a closing enters the signature at most once
-        if det.k == 0:
-            self.log("no sample processed: signature not updated", Fmi2Status.ok)
-            return
-        if not det.merge_into_signature():
-            why = ("a sensor fault" if det.sensor_fault else "an impact")
-            self.log(f"closing with {why}: signature {self._sig_path!r} not updated",
-                     Fmi2Status.warning)
-            return
         try:
-            det.signature.save(self._sig_path)
+            if det.k == 0 or not det.merge_into_signature():
+                if det.k == 0:
+                    self.log("no sample processed: signature not updated", Fmi2Status.ok)
+                else:
+                    why = ("a sensor fault" if det.sensor_fault else "an impact")
+                    self.log(f"closing with {why}: signature {self._sig_path!r} not updated",
+                             Fmi2Status.warning)
+                # it still ends a chain: closings merged before it are written as due
+                if _SIGNATURES.flush(self._sig_path, self.signature_write_every):
+                    self.log(f"signature {self._sig_path!r} written", Fmi2Status.ok)
+                return
+            written = _SIGNATURES.store(self._sig_path, det.signature, self.signature_write_every)
         except OSError as e:
             self._fail(f"cannot write signature file {self._sig_path!r}: {e}")
         self.n_closings = det.n_closings
-        self.log(f"signature {self._sig_path!r} updated: {det.n_closings} closings",
-                 Fmi2Status.ok)
+        self.log(f"signature {self._sig_path!r} updated: {det.n_closings} closings"
+                 + ("" if written else " (in memory; the file is written every "
+                    "signature_write_every)"), Fmi2Status.ok)
 
     # -- FMU state: every variable plus the detector's whole internal state --------
     @_guarded(_none)

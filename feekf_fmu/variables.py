@@ -107,6 +107,10 @@ VARIABLES = [
     ("armed_inertial", "Boolean", OUTPUT, None,
      "threshold_inertial is the signature's threshold at this sample (false: none here, the "
      "pure-inertial baseline does not detect)", False),
+    ("signature_write_every", "Integer", PARAMETER, None,
+     "Learn and detect-and-update modes: the signature file is written when this many merged "
+     "closings are pending (1: after every one); the closings in between stay in this "
+     "process's memory, where the next closing on the same file reads them", 1),
 ]
 
 #: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,

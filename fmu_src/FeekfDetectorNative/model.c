@@ -5,8 +5,9 @@
  *   FEEKF update with z(k) = (a_l, tau*omega_m), then predict with u(k) = K_t*i_m/tau (eq. 5-8);
  *   signals c(k|k), T_m = K_t*i_m, -a_l buffered and compared with mean + k*std of their
  *   signature at sample k, masked below v_min, debounced, latched.
- * fmi2Terminate merges a clean closing into the signature and rewrites the file atomically
- * (modes 0 and 2). The signature file is feekf_fmu.signature's JSON format, read and written by
+ * fmi2Terminate merges a clean closing into the signature (modes 0 and 2) and rewrites the
+ * file atomically every signature_write_every merged closings (1: every one); the process's
+ * signature cache (signature_file.h) holds the closings merged in between. The signature file is feekf_fmu.signature's JSON format, read and written by
  * signature_file.c.
  */
 #define _POSIX_C_SOURCE 200809L
@@ -153,22 +154,25 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         FAIL("signature file '%s': path too long or working directory unknown",
              m->signature_file);
 
+    if (m->signature_write_every < 1)
+        FAIL("parameter signature_write_every=%d must be >= 1", m->signature_write_every);
+
     m->sig_n_closings = 0;
     m->sig_len = 0;
-    struct stat st;
-    int exists = stat(m->sig_path, &st) == 0;
-    if (m->mode != FEEKF_MODE_LEARN || exists) {
-        SignatureParameters expected;
-        learned_with(m, &expected);
-        char error[1024];
-        if (!signature_load(m->sig_path, &expected, m, error, sizeof error))
-            FAIL("%s (mode=%d)", error, m->mode);
-        if (m->mode != FEEKF_MODE_LEARN && m->sig_n_closings < m->n_min)
-            fmu_log(inst, fmi2Warning,
-                    "signature file '%s' holds %d closings, fewer than n_min=%d: detection not "
-                    "armed (absolute limit c_max only)",
-                    m->sig_path, m->sig_n_closings, m->n_min);
-    }
+    /* through the process's signature cache (signature_file.h): a file read or written before
+     * is not parsed again, and closings not yet written are read from memory */
+    SignatureParameters expected;
+    learned_with(m, &expected);
+    char error[1024];
+    int found = 0;
+    if (!signature_read(m->sig_path, m->mode != FEEKF_MODE_LEARN, &expected, m, &found, error,
+                        sizeof error))
+        FAIL("%s (mode=%d)", error, m->mode);
+    if (found && m->mode != FEEKF_MODE_LEARN && m->sig_n_closings < m->n_min)
+        fmu_log(inst, fmi2Warning,
+                "signature file '%s' holds %d closings, fewer than n_min=%d: detection not "
+                "armed (absolute limit c_max only)",
+                m->sig_path, m->sig_n_closings, m->n_min);
     if (!compute_thresholds(inst, m)) return fmi2Error;
     m->armed = m->sig_n_closings >= m->n_min;
 
@@ -454,25 +458,33 @@ static void merge_closing(ModelData *m) {
 fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
     if (!m->initialized || m->terminated || m->mode == FEEKF_MODE_DETECT) return fmi2OK;
     m->terminated = 1; /* a closing enters the signature at most once */
-    if (m->k == 0) {
-        fmu_log(inst, fmi2OK, "no sample processed: signature not updated");
-        return fmi2OK;
-    }
+    char error[1024];
+    int written = 0;
     int impact = m->impact_feekf || m->impact_motor || m->impact_inertial;
-    if (m->sensor_fault || impact || m->overflow) {
-        fmu_log(inst, fmi2Warning, "closing with %s: signature '%s' not updated",
-                m->sensor_fault ? "a sensor fault"
-                : impact        ? "an impact"
-                                : "more samples than the native build buffers",
-                m->sig_path);
+    if (m->k == 0 || m->sensor_fault || impact || m->overflow) {
+        if (m->k == 0)
+            fmu_log(inst, fmi2OK, "no sample processed: signature not updated");
+        else
+            fmu_log(inst, fmi2Warning, "closing with %s: signature '%s' not updated",
+                    m->sensor_fault ? "a sensor fault"
+                    : impact        ? "an impact"
+                                    : "more samples than the native build buffers",
+                    m->sig_path);
+        /* it still ends a chain: closings merged before it are written as due */
+        if (!signature_flush(m->sig_path, m->signature_write_every, &written, error,
+                             sizeof error))
+            FAIL("%s", error);
+        if (written) fmu_log(inst, fmi2OK, "signature '%s' written", m->sig_path);
         return fmi2OK;
     }
     merge_closing(m);
     m->n_closings = m->sig_n_closings;
     SignatureParameters p;
     learned_with(m, &p);
-    char error[1024];
-    if (!signature_save(m->sig_path, &p, m, error, sizeof error)) FAIL("%s", error);
-    fmu_log(inst, fmi2OK, "signature '%s' updated: %d closings", m->sig_path, m->n_closings);
+    if (!signature_store(m->sig_path, &p, m, m->signature_write_every, &written, error,
+                         sizeof error))
+        FAIL("%s", error);
+    fmu_log(inst, fmi2OK, "signature '%s' updated: %d closings%s", m->sig_path, m->n_closings,
+            written ? "" : " (in memory; the file is written every signature_write_every)");
     return fmi2OK;
 }

@@ -55,6 +55,7 @@ typedef struct {
     double forgetting;
     int mode;
     char signature_file[FEEKF_PATH_MAX];
+    int signature_write_every;  /* merged closings kept in memory before the file is written */
     /* outputs */
     double c_hat;
     double threshold_feekf;

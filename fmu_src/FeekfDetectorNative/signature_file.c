@@ -683,3 +683,170 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     }
     return 1;
 }
+
+/* ------------------------------------------------------------------- the signature cache */
+
+/* A file as stat sees it; exists 0 for a missing file. */
+typedef struct {
+    int exists;
+    unsigned long long dev, ino, size;
+    long long mtime_ns;
+} FileId;
+
+static FileId file_id(const char *path) {
+    FileId id = {0, 0, 0, 0, 0};
+    struct stat st;
+    if (stat(path, &st) == 0) {
+        id.exists = 1;
+        id.dev = (unsigned long long)st.st_dev, id.ino = (unsigned long long)st.st_ino;
+        id.size = (unsigned long long)st.st_size;
+#if defined(__APPLE__)
+        id.mtime_ns = (long long)st.st_mtimespec.tv_sec * 1000000000LL + st.st_mtimespec.tv_nsec;
+#elif defined(_WIN32)
+        id.mtime_ns = (long long)st.st_mtime * 1000000000LL;
+#else
+        id.mtime_ns = (long long)st.st_mtim.tv_sec * 1000000000LL + st.st_mtim.tv_nsec;
+#endif
+    }
+    return id;
+}
+
+static int same_file(const FileId *a, const FileId *b) {
+    return a->exists == b->exists && a->dev == b->dev && a->ino == b->ino && a->size == b->size &&
+           a->mtime_ns == b->mtime_ns;
+}
+
+static int same_parameters(const SignatureParameters *a, const SignatureParameters *b) {
+    return a->K_t == b->K_t && a->tau == b->tau && a->J == b->J && a->Ts == b->Ts &&
+           a->Q[0] == b->Q[0] && a->Q[1] == b->Q[1] && a->Q[2] == b->Q[2] &&
+           a->R[0] == b->R[0] && a->R[1] == b->R[1] &&
+           (a->use_accelerometer != 0) == (b->use_accelerometer != 0);
+}
+
+/* One entry: a closing chain runs on one file. The statistics live in a ModelData so that
+ * signature_save writes them as it writes an instance's (only sig_* and forgetting used). */
+static struct {
+    int used;
+    char path[FEEKF_PATH_MAX];
+    FileId id;
+    SignatureParameters parameters;
+    int pending;
+    ModelData data;
+} cache;
+
+#ifndef _WIN32
+#include <pthread.h>
+static pthread_mutex_t cache_lock = PTHREAD_MUTEX_INITIALIZER;
+#define LOCK() pthread_mutex_lock(&cache_lock)
+#define UNLOCK() pthread_mutex_unlock(&cache_lock)
+#else
+#define LOCK() ((void)0)
+#define UNLOCK() ((void)0)
+#endif
+
+static void copy_signature(ModelData *to, const ModelData *from) {
+    to->sig_n_closings = from->sig_n_closings;
+    to->sig_len = from->sig_len;
+    size_t bytes = sizeof(double) * (size_t)from->sig_len;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        memcpy(to->sig_W[s], from->sig_W[s], bytes);
+        memcpy(to->sig_V2[s], from->sig_V2[s], bytes);
+        memcpy(to->sig_mean[s], from->sig_mean[s], bytes);
+        memcpy(to->sig_S[s], from->sig_S[s], bytes);
+    }
+}
+
+/* Writes the cache's pending closings to its file (lock held). */
+static int write_cache(char *error, size_t error_size) {
+    if (!signature_save(cache.path, &cache.parameters, &cache.data, error, error_size)) return 0;
+    cache.id = file_id(cache.path);
+    cache.pending = 0;
+    return 1;
+}
+
+int signature_read(const char *path, int must_exist, const SignatureParameters *expected,
+                   ModelData *m, int *found, char *error, size_t error_size) {
+    LOCK();
+    FileId now = file_id(path);
+    int ok = 1;
+    *found = 0;
+    int same_path = cache.used && !strcmp(cache.path, path);
+    if (same_path && same_file(&cache.id, &now) && same_parameters(&cache.parameters, expected)) {
+        copy_signature(m, &cache.data);
+        *found = 1;
+        UNLOCK();
+        return 1;
+    }
+    if (cache.used && cache.pending && !(same_path && !same_file(&cache.id, &now)))
+        ok = write_cache(error, error_size), now = file_id(path);
+    cache.used = 0; /* the file wins over pending closings it no longer matches */
+    if (ok && (now.exists || must_exist)) {
+        ok = signature_load(path, expected, m, error, error_size);
+        if (ok) {
+            *found = 1;
+            FileId after = file_id(path);
+            if (same_file(&now, &after)) { /* not rewritten while it was read */
+                snprintf(cache.path, sizeof cache.path, "%s", path);
+                cache.id = now;
+                cache.parameters = *expected;
+                cache.pending = 0;
+                cache.data.forgetting = m->forgetting;
+                copy_signature(&cache.data, m);
+                cache.used = 1;
+            }
+        }
+    }
+    UNLOCK();
+    return ok;
+}
+
+int signature_store(const char *path, const SignatureParameters *p, const ModelData *m,
+                    int write_every, int *written, char *error, size_t error_size) {
+    LOCK();
+    int ok = 1;
+    *written = 0;
+    if (cache.used && cache.pending &&
+        (strcmp(cache.path, path) || !same_parameters(&cache.parameters, p)))
+        ok = write_cache(error, error_size);
+    if (ok) {
+        int pending = cache.used && !strcmp(cache.path, path) ? cache.pending : 0;
+        if (!cache.used || strcmp(cache.path, path)) cache.id = file_id(path);
+        snprintf(cache.path, sizeof cache.path, "%s", path);
+        cache.parameters = *p;
+        cache.data.forgetting = m->forgetting;
+        copy_signature(&cache.data, m);
+        cache.pending = pending + 1;
+        cache.used = 1;
+        if (cache.pending >= write_every) {
+            ok = write_cache(error, error_size);
+            *written = ok;
+            if (!ok) cache.used = 0;
+        }
+    }
+    UNLOCK();
+    return ok;
+}
+
+int signature_flush(const char *path, int write_every, int *written, char *error,
+                    size_t error_size) {
+    LOCK();
+    int ok = 1;
+    *written = 0;
+    if (cache.used && cache.pending && !strcmp(cache.path, path) && cache.pending >= write_every) {
+        ok = write_cache(error, error_size);
+        *written = ok;
+    }
+    UNLOCK();
+    return ok;
+}
+
+#if defined(__GNUC__) && !defined(_WIN32)
+/* Unloading the library (fmi2FreeInstance in most hosts, or the end of the process) writes
+ * what is pending; it cannot report a failure, which leaves the file of the last write. */
+__attribute__((destructor)) static void flush_at_unload(void) {
+    char error[1024];
+    LOCK();
+    if (cache.used && cache.pending) write_cache(error, sizeof error);
+    UNLOCK();
+}
+#endif

@@ -31,4 +31,26 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
 int signature_save(const char *path, const SignatureParameters *p, const ModelData *m,
                    char *error, size_t error_size);
 
+/* The signature cache of this process: the last signature read or written, by absolute path,
+ * with the identity of its file as this process last read or wrote it (device, inode, size,
+ * mtime in ns) and the closings merged into it since it was last written (write-behind).
+ *
+ * signature_read: the signature of `path` into m->sig_*: from the cache if the file's identity
+ * and the parameters are those it holds, else from the file (signature_load), which then fills
+ * the cache. A missing file is an error if `must_exist`, else *found is 0 (learn mode starts a
+ * signature). Pending closings of another file or other parameters are written first; those of
+ * the same file are dropped if the file changed on disk meanwhile (the file wins).
+ *
+ * signature_store: after a closing was merged into m->sig_*: into the cache, and into the file
+ * (atomically, signature_save) once `write_every` closings are pending; *written says whether
+ * it was. signature_flush: writes the pending closings of `path` if `write_every` of them are
+ * pending (a closing that merged nothing still ends a chain). Pending closings are also written
+ * when the library is unloaded; a crash loses them, never the file. */
+int signature_read(const char *path, int must_exist, const SignatureParameters *expected,
+                   ModelData *m, int *found, char *error, size_t error_size);
+int signature_store(const char *path, const SignatureParameters *p, const ModelData *m,
+                    int write_every, int *written, char *error, size_t error_size);
+int signature_flush(const char *path, int write_every, int *written, char *error,
+                    size_t error_size);
+
 #endif
