@@ -170,6 +170,20 @@ def run_closings(tasks: list[tuple[Scenario, dict]], fmus: dict[str, bytes], sig
 
 # ----------------------------------------------------------------------------- campaign
 
+#: A chain of learning (or updating) closings keeps the signature in the detector's memory and
+#: writes the file every SIGNATURE_WRITE_EVERY closings and at the chain's last closing (the
+#: detector's signature_write_every; docs/campaign.md): a crash loses at most that many merged
+#: closings, never the file, and the results are those of a write after every closing.
+SIGNATURE_WRITE_EVERY = 25
+
+
+def write_behind(values: list[dict]) -> list[dict]:
+    """Detector start values of a chain of closings on one signature file, in order: each
+    writes the file every SIGNATURE_WRITE_EVERY closings, the last one writes it."""
+    return [{**v, "signature_write_every": 1 if n == len(values) - 1 else SIGNATURE_WRITE_EVERY}
+            for n, v in enumerate(values)]
+
+
 def _seeds(sequence: np.random.SeedSequence, n: int) -> list[int]:
     return [int(s.generate_state(1)[0] & 0x7FFFFFFF) for s in sequence.spawn(n)]
 
@@ -186,8 +200,9 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     # long enough for a whole closing of a slower profile (20 s, the Scenario default, on defaults)
     duration = max(Scenario.duration, closing_time(plant))
     runs = {
-        "learn": [(Scenario(impact="none", seed=s, duration=duration, plant=plant), learn_values)
-                  for s in _seeds(learn_ss, config.learn)],
+        "learn": list(zip([Scenario(impact="none", seed=s, duration=duration, plant=plant)
+                           for s in _seeds(learn_ss, config.learn)],
+                          write_behind([learn_values] * config.learn))),
         "validate": [(Scenario(impact="none", seed=s, duration=duration, plant=plant),
                       detect_values)
                      for s in _seeds(validate_ss, config.validate)],

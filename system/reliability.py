@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from feekf_fmu.params import Mode
-from system.campaign import closing_metrics
+from system.campaign import closing_metrics, write_behind
 from system.plant import DEFAULTS
 from system.scenario import DETECTORS, Scenario
 from system.executor import collect, fmus_digest, make_executor, run_tasks, ship_fmus, worker_system
@@ -115,6 +115,7 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
         signature = str(Path(workdir) / "signature.json")
         phases = (["learn"] * config.learn + ["free"] * config.free + ["stiff"] * config.stiff
                   + ["soft"] * config.soft)
+        writers = write_behind([{}] * (config.learn + config.free))
         for n, (phase, seed) in enumerate(zip(phases, chain["seeds"])):
             drift_index = min(n, config.learn + config.free - 1)  # impacts at the drifted friction
             if phase in ("learn", "free"):
@@ -125,8 +126,10 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
                 scenario = Scenario(impact=phase, x_obstacle=x, seed=seed, duration=CLOSING_LIMIT,
                                     after_contact=config.after_contact, plant=_plant(chain, drift_index))
             mode = {"learn": Mode.LEARN, "free": Mode.DETECT_AND_UPDATE}.get(phase, Mode.DETECT)
-            result = system.run(scenario, {"mode": mode, "signature_file": signature,
-                                           "forgetting": config.forgetting})
+            values = {"mode": mode, "signature_file": signature, "forgetting": config.forgetting}
+            if n < len(writers):  # learning and updating: the chain's write-behind
+                values.update(writers[n])
+            result = system.run(scenario, values)
             rows.append({"chain": chain["chain"], "phase": phase, "closing": n,
                          "m_leaf": chain["m_leaf"], "friction": round(_plant(chain, drift_index)["b_leaf"]
                                                                       / DEFAULTS["b_leaf"], 6),
