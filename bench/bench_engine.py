@@ -1,0 +1,187 @@
+"""Benchmark of the two engines (system/batch.py): per-step cost, default campaign, reliability.
+
+    python bench/bench_engine.py [--skip-alternatives] [--skip-reliability] [--reliability-fmpy]
+
+In one run, on FMUs built here:
+
+* per 1 ms step, whole closings (GateSystem.run: start values, initialisation, the loop,
+  termination) divided by their communication points, best of 3 over the same 3 detect-mode
+  closings on an armed signature: fmpy + pythonfmu detector, fmpy + native detector, native
+  engine (+ native detector), and the native engine's C loop alone;
+* the existing masters on the same two C FMUs (dist/GateSystem.ssp): libcosim (libcosimpy), Ecos
+  (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 3);
+* the default campaign's wall time with each engine (run_campaign, figures included);
+* ``feekf reliability`` on its defaults with the native engine (and with fmpy if asked: about
+  9 minutes).
+
+Prints the figures and writes docs/generated/engine.md (included in docs/benchmarks.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from feekf_fmu import params  # noqa: E402
+from system.batch import build_batch_engine  # noqa: E402
+from system.build import build_detector, build_detector_native, build_plant  # noqa: E402
+from system.docs import measured_on, write_generated  # noqa: E402
+from system.scenario import Scenario  # noqa: E402
+from system.simulation import GateSystem  # noqa: E402
+
+REPEATS = 3
+CLOSINGS = [Scenario(impact="none", seed=900), Scenario(impact="none", seed=901),
+            Scenario(impact="stiff", seed=902, x_obstacle=1.5, after_contact=1.0)]
+
+
+def per_step(plant: Path, detector: Path, engine: str, signature: Path) -> tuple[float, float]:
+    """Seconds per communication point of whole closings, and of the C loop alone (native)."""
+    values = {"mode": params.MODE_DETECT, "signature_file": str(signature)}
+    best, best_loop = float("inf"), float("inf")
+    with GateSystem(plant, detector, engine=engine) as system:
+        system.run(CLOSINGS[0], values)  # the signature parsed once, as in a campaign
+        loop = [0.0]
+        if system._batch:
+            run = system._batch.run
+
+            def timed(*args):
+                t0 = time.perf_counter()
+                rows = run(*args)
+                loop[0] += time.perf_counter() - t0
+                return rows
+
+            system._batch.run = timed
+        for _ in range(REPEATS):
+            loop[0], steps = 0.0, 0
+            t0 = time.perf_counter()
+            for scenario in CLOSINGS:
+                steps += len(system.run(scenario, values))
+            best = min(best, (time.perf_counter() - t0) / steps)
+            best_loop = min(best_loop, loop[0] / steps)
+    return best, best_loop
+
+
+def alternatives(ssp: Path) -> dict[str, float]:
+    """Seconds per step of libcosim, Ecos and fmpy's SSP master on the two C FMUs."""
+    from system.ssp import run_ecos, run_fmpy, run_libcosim
+
+    out = {}
+    for name, run in (("libcosim (libcosimpy 0.0.6)", run_libcosim), ("Ecos (ecospy)", run_ecos),
+                      ("fmpy simulate_ssp", run_fmpy)):
+        wall = {}
+        for stop in (1.0, 17.0):
+            best = float("inf")
+            for _ in range(REPEATS):
+                t0 = time.perf_counter()
+                run(ssp, stop)
+                best = min(best, time.perf_counter() - t0)
+            wall[stop] = best
+        out[name] = (wall[17.0] - wall[1.0]) / 16000
+    return out
+
+
+def campaign_wall(plant: Path, detector: Path, engine: str) -> float:
+    from system.campaign import CampaignConfig, run_campaign
+
+    with tempfile.TemporaryDirectory(prefix=f"bench-engine-{engine}-") as out:
+        t0 = time.perf_counter()
+        run_campaign(CampaignConfig(engine=engine), Path(out), plant, detector, progress=False)
+        return time.perf_counter() - t0
+
+
+def reliability_wall(plant: Path, detector: Path, engine: str) -> float:
+    from system.reliability import ReliabilityConfig, run_reliability
+
+    with tempfile.TemporaryDirectory(prefix=f"bench-reliability-{engine}-") as out:
+        t0 = time.perf_counter()
+        run_reliability(ReliabilityConfig(engine=engine), Path(out), plant, detector,
+                        progress=False, log=lambda line: None)
+        return time.perf_counter() - t0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skip-alternatives", action="store_true")
+    parser.add_argument("--skip-reliability", action="store_true")
+    parser.add_argument("--reliability-fmpy", action="store_true",
+                        help="also time feekf reliability with the fmpy engine (about 9 min)")
+    args = parser.parse_args()
+    header = measured_on()
+    us = 1e6
+    with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
+        dist = Path(tmp) / "dist"
+        plant, native, python = build_plant(dist), build_detector_native(dist), build_detector(dist)
+        build_batch_engine(dist)
+        signature = Path(tmp) / "signature.json"
+        with GateSystem(plant, native, engine="native") as system:
+            for seed in range(700, 700 + params.N_MIN):
+                system.run(Scenario(impact="none", seed=seed),
+                           {"mode": params.MODE_LEARN, "signature_file": str(signature)})
+        steps = {"fmpy + pythonfmu detector": per_step(plant, python, "fmpy", signature)[0],
+                 "fmpy + native detector": per_step(plant, native, "fmpy", signature)[0]}
+        whole, loop = per_step(plant, native, "native", signature)
+        steps["native engine (+ native detector)"] = whole
+        steps["native engine: the C loop alone"] = loop
+        for name, t in steps.items():
+            print(f"{name}: {t * us:.2f} us/step", flush=True)
+        others = {}
+        if not args.skip_alternatives:
+            from system.ssp import build_ssp
+
+            ssp = build_ssp(dist)  # the native detector, learn mode: a closing with no file read
+            others = alternatives(ssp)
+            for name, t in others.items():
+                print(f"{name}: {t * us:.2f} us/step", flush=True)
+        campaigns = {}
+        for name, detector, engine in (("fmpy + pythonfmu detector (the README's default)", python,
+                                        "fmpy"),
+                                       ("fmpy + native detector", native, "fmpy"),
+                                       ("native engine", native, "native")):
+            campaigns[name] = campaign_wall(plant, detector, engine)
+            print(f"default campaign, {name}: {campaigns[name]:.1f} s", flush=True)
+        reliability = {}
+        if not args.skip_reliability:
+            engines = [("native engine", native, "native")]
+            if args.reliability_fmpy:
+                engines.insert(0, ("fmpy + pythonfmu detector (before this engine)", python, "fmpy"))
+            for name, detector, engine in engines:
+                reliability[name] = reliability_wall(plant, detector, engine)
+                print(f"feekf reliability defaults, {name}: {reliability[name]:.1f} s", flush=True)
+
+    reference = steps["fmpy + pythonfmu detector"]
+    lines = [f"`python bench/bench_engine.py` (every figure of this table from one run; workers: "
+             f"{os.cpu_count()}). {header}", "",
+             "| per 1 ms step (plant + detector), whole closings | µs | vs fmpy + pythonfmu |",
+             "|---|---:|---:|"]
+    lines += [f"| {name} | {t * us:.2f} | {reference / t:.1f}× faster |"
+              for name, t in steps.items()]
+    lines += [f"| {name}, GateSystem.ssp (two C FMUs, no early end) | {t * us:.2f} | "
+              f"{reference / t:.1f}× faster |" for name, t in others.items()]
+    base = campaigns["fmpy + pythonfmu detector (the README's default)"]
+    lines += ["", "| default campaign (199 closings), wall | s | vs the default |", "|---|---:|---:|"]
+    lines += [f"| {name} | {t:.1f} | {base / t:.1f}× faster |" for name, t in campaigns.items()]
+    if reliability:
+        lines += ["", "| `feekf reliability` on defaults (10 chains, 1 550 closings), wall | s |",
+                  "|---|---:|"]
+        lines += [f"| {name} | {t:.1f} |" for name, t in reliability.items()]
+    text = "\n".join(lines) + "\n"
+    write_generated("engine", text)
+    print(text)
+    fast = steps["native engine (+ native detector)"]
+    print(f"target <= 3 us per step with the native engine: {'met' if fast * us <= 3 else 'NOT met'}")
+    print(f"target <= 5 s default campaign, native engine: "
+          f"{'met' if campaigns['native engine'] <= 5 else 'NOT met'}")
+    if reliability:
+        print(f"target <= 60 s feekf reliability, native engine: "
+              f"{'met' if reliability['native engine'] <= 60 else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
