@@ -157,15 +157,15 @@ def main() -> int:
     reference = steps["fmpy + pythonfmu detector"]
     lines = [f"`python bench/bench_engine.py` (every figure of this table from one run; workers: "
              f"{os.cpu_count()}). {header}", "",
-             "| per 1 ms step (plant + detector), whole closings | µs | vs fmpy + pythonfmu |",
+             "| per 1 ms step (plant + detector), whole closings | µs | speed-up over fmpy + pythonfmu |",
              "|---|---:|---:|"]
-    lines += [f"| {name} | {t * us:.2f} | {reference / t:.1f}× faster |"
-              for name, t in steps.items()]
+    lines += [f"| {name} | {t * us:.2f} | {reference / t:.1f} |" for name, t in steps.items()]
     lines += [f"| {name}, GateSystem.ssp (two C FMUs, no early end) | {t * us:.2f} | "
-              f"{reference / t:.1f}× faster |" for name, t in others.items()]
+              f"{reference / t:.1f} |" for name, t in others.items()]
     base = campaigns["fmpy + pythonfmu detector (the README's default)"]
-    lines += ["", "| default campaign (199 closings), wall | s | vs the default |", "|---|---:|---:|"]
-    lines += [f"| {name} | {t:.1f} | {base / t:.1f}× faster |" for name, t in campaigns.items()]
+    lines += ["", "| default campaign (199 closings, figures included), wall | s | speed-up over the "
+              "default |", "|---|---:|---:|"]
+    lines += [f"| {name} | {t:.1f} | {base / t:.1f} |" for name, t in campaigns.items()]
     if reliability:
         lines += ["", "| `feekf reliability` on defaults (10 chains, 1 550 closings), wall | s |",
                   "|---|---:|"]

@@ -170,7 +170,10 @@ class GateSystem:
             self.detector.time = (k + 1) * h
             self.detector.terminate()
         self.plant.terminate()
-        return np.rec.fromarrays(rows.T, names=self.columns)
+        # the rows are already the records' memory (float64 fields in column order): a view,
+        # not np.rec.fromarrays' copy of every column (about 10 ms a closing)
+        dtype = np.dtype([(name, np.float64) for name in self.columns])
+        return np.ascontiguousarray(rows).view(dtype)[:, 0].view(np.recarray)
 
     def close(self) -> None:
         self.plant.close()
