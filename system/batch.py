@@ -174,6 +174,11 @@ class BatchEngine:
         self._run.argtypes = [ctypes.POINTER(_Fmu), ctypes.POINTER(_Fmu), ctypes.POINTER(_Plan),
                               ctypes.c_void_p, ctypes.POINTER(ctypes.c_size_t),
                               ctypes.POINTER(ctypes.c_double)]
+        self._replay = self._lib.fmi_batch_replay
+        self._replay.restype = ctypes.c_int
+        self._replay.argtypes = [ctypes.POINTER(_Fmu), ctypes.POINTER(_Plan), ctypes.c_void_p,
+                                 ctypes.c_size_t, ctypes.c_void_p,
+                                 ctypes.POINTER(ctypes.c_size_t), ctypes.POINTER(ctypes.c_double)]
         self.plant, self.detector = plant, detector
         self._plant_fmu = _fmu(plant)
         self._detector_fmu = _fmu(detector) if detector else None
@@ -222,6 +227,24 @@ class BatchEngine:
         if status:
             self._raise(status, time.value)
         return rows[:n_rows.value]
+
+    def replay(self, step: float, trace: np.ndarray) -> np.ndarray:
+        """The rows of a co-simulation of a recorded open-loop closing, the detector
+        initialised: `trace` is a plant-only run's rows (time and the plant Reals), shape
+        (rows, 1 + plant Reals)."""
+        trace = np.ascontiguousarray(trace, dtype=np.float64)
+        if trace.ndim != 2 or trace.shape[1] != 1 + self._plan.n_plant_real:
+            raise EngineError(f"a trace has 1 + {self._plan.n_plant_real} columns, got shape "
+                              f"{trace.shape}")
+        self._plan.step = step
+        rows = np.empty((len(trace), self.width))
+        n_rows, time = ctypes.c_size_t(), ctypes.c_double()
+        status = self._replay(ctypes.byref(self._detector_fmu), ctypes.byref(self._plan),
+                              trace.ctypes.data, len(trace), rows.ctypes.data,
+                              ctypes.byref(n_rows), ctypes.byref(time))
+        if status:
+            self._raise(status, time.value)
+        return rows
 
     def _raise(self, status: int, t: float):
         from system.fmu_host import FmuError

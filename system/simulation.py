@@ -162,6 +162,31 @@ class GateSystem:
             k += 1
         return self._finish(rows[:k + 1], k)
 
+    def replay(self, trace: np.ndarray, scenario: Scenario,
+               detector_values: dict | None = None) -> np.ndarray:
+        """The result of :meth:`run` on `scenario`, from a recording of its plant: `trace` is
+        the result of a plant-only GateSystem's ``run(scenario)``.
+
+        Only the detector runs (native engine), so a sweep of detector parameters simulates
+        each open-loop closing's plant once. The rows are bit for bit those of :meth:`run`
+        (tests/test_engine.py), because the plant does not depend on the detector when no flag
+        is wired to its stop; a closed-loop scenario (``stop_on`` a detector) is refused.
+        """
+        if scenario.stop_on in FLAGS:
+            raise ValueError(f"scenario stop_on={scenario.stop_on!r} wires the detector to the "
+                             "plant: a closed loop is co-simulated, not replayed")
+        if not (self._batch and self.detector):
+            raise ValueError("replay needs the native engine and a detector")
+        plant_columns = ["time", *PLANT_RECORDED]
+        if list(trace.dtype.names) != plant_columns:
+            raise ValueError(f"a trace has the columns {plant_columns}")
+        self.detector.start({**scenario.detector, **(detector_values or {})})
+        plain = np.asarray(trace).view(np.float64).reshape(len(trace), len(plant_columns))
+        rows = self._batch.replay(self.step_size, plain)
+        self.detector.time = len(rows) * self.step_size
+        self.detector.terminate()
+        return self._records(rows)
+
     def _finish(self, rows: np.ndarray, k: int) -> np.ndarray:
         """Terminates both instances after communication point `k`; the rows as a record array."""
         h = self.step_size
@@ -170,8 +195,12 @@ class GateSystem:
             self.detector.time = (k + 1) * h
             self.detector.terminate()
         self.plant.terminate()
-        # the rows are already the records' memory (float64 fields in column order): a view,
-        # not np.rec.fromarrays' copy of every column (about 10 ms a closing)
+        return self._records(rows)
+
+    def _records(self, rows: np.ndarray) -> np.ndarray:
+        """Rows (one per communication point, :attr:`columns`) as a record array: a view, since
+        they are already the records' memory, not np.rec.fromarrays' copy of every column
+        (about 10 ms a closing)."""
         dtype = np.dtype([(name, np.float64) for name in self.columns])
         return np.ascontiguousarray(rows).view(dtype)[:, 0].view(np.recarray)
 

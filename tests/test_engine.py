@@ -123,3 +123,24 @@ def test_cli_engine_option_and_its_errors(plant_fmu, native_fmu, detector_fmu, e
         check_fmus("native", dist / plant_fmu.name, dist / native_fmu.name)
     result = feekf("sweep", "--engine", "fast")
     assert result.returncode == 2 and "invalid choice: 'fast'" in result.stderr
+
+
+def test_replaying_recorded_plant_traces_equals_co_simulation(plant_fmu, native_fmu,
+                                                             native_signature, engine_library):
+    """Detector-parameter sweeps by replay: each open-loop closing's plant recorded once, the
+    detector replayed per setting, bit for bit the co-simulation's rows."""
+    scenarios = [Scenario(impact="none", seed=11), Scenario(impact="stiff", x_obstacle=1.5, seed=12,
+                                                             after_contact=0.5),
+                 Scenario(impact="soft", x_obstacle=0.9, seed=13, stop_on="contact", duration=6.0)]
+    settings = [{"k_feekf": k, "mode": Mode.DETECT, "signature_file": str(native_signature)}
+                for k in (4.0, 6.0)]
+    with GateSystem(plant_fmu, engine="native") as plant:
+        traces = [plant.run(s) for s in scenarios]
+    with GateSystem(plant_fmu, native_fmu, engine="native") as system:
+        for values in settings:
+            for scenario, trace in zip(scenarios, traces):
+                replayed = system.replay(trace, scenario, values)
+                assert replayed.tobytes() == system.run(scenario, values).tobytes(), scenario
+        assert system.replay(traces[1], scenarios[1], settings[0])["impact_feekf"].any()
+        with pytest.raises(ValueError, match="closed loop is co-simulated"):
+            system.replay(traces[1], Scenario(impact="stiff", stop_on="feekf"), settings[0])
