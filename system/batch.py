@@ -206,11 +206,14 @@ class BatchEngine:
             stop_vr=plant.vr["stop"], closed_vr=plant.vr["closed"])
 
     def run(self, step: float, duration: float, n_max: int, after_contact: float,
-            closed_margin: float | None, stop_flag: int | None, stop_at_contact: bool) -> np.ndarray:
+            closed_margin: float | None, stop_flag: int | None, stop_at_contact: bool,
+            plant_only: bool = False) -> np.ndarray:
         """The rows of one closing, the instances initialised; shape (rows, width).
 
         `closed_margin` None: the closed position does not end the closing; `stop_flag`: index
-        in the detector Booleans of the flag wired to the plant's stop, or None.
+        in the detector Booleans of the flag wired to the plant's stop, or None. `plant_only`:
+        the detector is not stepped (a recording for :meth:`replay`); the rows have the time
+        and the plant Reals only.
         """
         plan = self._plan
         plan.step, plan.duration, plan.n_max = step, duration, n_max
@@ -219,9 +222,10 @@ class BatchEngine:
         plan.closed_margin = closed_margin or 0.0
         plan.stop_flag = -1 if stop_flag is None else stop_flag
         plan.stop_at_contact = bool(stop_at_contact)
-        rows = np.empty((n_max, self.width))
+        with_detector = self._detector_fmu is not None and not plant_only
+        rows = np.empty((n_max, self.width if with_detector else 1 + plan.n_plant_real))
         n_rows, time = ctypes.c_size_t(), ctypes.c_double()
-        detector = ctypes.byref(self._detector_fmu) if self._detector_fmu else None
+        detector = ctypes.byref(self._detector_fmu) if with_detector else None
         status = self._run(ctypes.byref(self._plant_fmu), detector, ctypes.byref(plan),
                            rows.ctypes.data, ctypes.byref(n_rows), ctypes.byref(time))
         if status:

@@ -28,7 +28,7 @@ from feekf_fmu.params import Mode
 from system.atomic import write_rows
 from system.plant import DEFAULTS, closing_time
 from system.scenario import DETECTORS, Scenario
-from system.simulation import FLAGS, GateSystem, first_contact_time, write_csv
+from system.simulation import FLAGS, GateSystem, first_contact_time, simulate, write_csv
 
 #: The paper's activation times [ms]: (mean, std), Tables 1 and 2.
 PAPER = {
@@ -227,11 +227,13 @@ DETECT_PHASES = ("validate", "stiff", "soft", "en12453")
 CHUNK = 8  # closings per task of the parallel phase
 
 
-def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: bool = False) -> list[dict]:
-    """Runs the learning closings one after the other; the detector writes `signature`."""
+def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: bool = False,
+                    traces=None) -> list[dict]:
+    """Runs the learning closings one after the other; the detector writes `signature`.
+    With `traces` (a system.simulation.TraceCache), open-loop closings are replayed."""
     from tqdm import tqdm
 
-    rows = [{"phase": "learn", **closing_metrics(scenario, system.run(scenario, values))}
+    rows = [{"phase": "learn", **closing_metrics(scenario, simulate(system, scenario, values, traces))}
             for scenario, values in tqdm(runs["learn"], desc="learn", disable=not progress)]
     if not signature.exists():
         raise RuntimeError(f"learning wrote no signature file {signature}; the detector logged: "
@@ -239,18 +241,23 @@ def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: b
     return rows
 
 
-def run_in_process(config: CampaignConfig, system: GateSystem, workdir: Path) -> list[dict]:
+def run_in_process(config: CampaignConfig, system: GateSystem, workdir: Path,
+                   traces=None) -> list[dict]:
     """The whole campaign of `config` in this process, one closing after the other.
 
     The unit of work of a sweep: a sweep point is a campaign, and its worker keeps `system`
-    (one instance of each FMU) from point to point. The signature lives in `workdir`.
+    (one instance of each FMU) from point to point. The signature lives in `workdir`. With
+    `traces` (a system.simulation.TraceCache) and the native engine, each open-loop closing's
+    plant is recorded once and the detector replayed on it (the same rows); the closed-loop
+    EN 12453 runs are co-simulated.
     """
     signature = (Path(workdir) / "signature.json").resolve()
     signature.unlink(missing_ok=True)
     runs = plan(config, signature)
-    rows = learn_signature(system, runs, signature)
+    rows = learn_signature(system, runs, signature, traces=traces)
     for phase in DETECT_PHASES:
-        rows += [{"phase": phase, **closing_metrics(scenario, system.run(scenario, values))}
+        rows += [{"phase": phase, **closing_metrics(scenario, simulate(system, scenario, values,
+                                                                      traces))}
                  for scenario, values in runs[phase]]
     return rows
 

@@ -91,6 +91,16 @@ def worker_system(fmus: dict[str, bytes]):
     return _LOCAL.system
 
 
+def worker_traces():
+    """This worker thread's plant recordings (system.simulation.TraceCache), kept from task to
+    task: a sweep of detector parameters replays them instead of simulating the plant again."""
+    if getattr(_LOCAL, "traces", None) is None:
+        from system.simulation import TraceCache
+
+        _LOCAL.traces = TraceCache()
+    return _LOCAL.traces
+
+
 def maybe_crash(pid: str) -> None:
     """If $FEEKF_SWEEP_CRASH_ONCE names a folder, the first attempt of each point kills its worker."""
     folder = os.environ.get(CRASH_ONCE_ENV)

@@ -162,6 +162,21 @@ class GateSystem:
             k += 1
         return self._finish(rows[:k + 1], k)
 
+    def record(self, scenario: Scenario) -> np.ndarray:
+        """The plant's part of :meth:`run` on an open-loop `scenario`, the detector not stepped
+        (native engine): the time and :data:`PLANT_RECORDED` columns, for :meth:`replay`."""
+        if scenario.stop_on in FLAGS or not self._batch:
+            raise ValueError("record needs the native engine and an open-loop scenario")
+        self.plant.start(scenario.plant_start_values())
+        h = self.step_size
+        rows = self._batch.run(h, scenario.duration, int(round(scenario.duration / h)) + 1,
+                               scenario.after_contact,
+                               CLOSED_MARGIN if scenario.impact == "none" else None, None,
+                               scenario.stop_on == STOP_AT_CONTACT, plant_only=True)
+        self.plant.time = (len(rows) - 1) * h
+        self.plant.terminate()
+        return self._records(np.array(rows), ["time", *PLANT_RECORDED])  # a copy: its rows only
+
     def replay(self, trace: np.ndarray, scenario: Scenario,
                detector_values: dict | None = None) -> np.ndarray:
         """The result of :meth:`run` on `scenario`, from a recording of its plant: `trace` is
@@ -197,11 +212,11 @@ class GateSystem:
         self.plant.terminate()
         return self._records(rows)
 
-    def _records(self, rows: np.ndarray) -> np.ndarray:
-        """Rows (one per communication point, :attr:`columns`) as a record array: a view, since
-        they are already the records' memory, not np.rec.fromarrays' copy of every column
-        (about 10 ms a closing)."""
-        dtype = np.dtype([(name, np.float64) for name in self.columns])
+    def _records(self, rows: np.ndarray, columns=None) -> np.ndarray:
+        """Rows (one per communication point, `columns`: by default :attr:`columns`) as a record
+        array: a view, since they are already the records' memory, not np.rec.fromarrays' copy
+        of every column (about 10 ms a closing)."""
+        dtype = np.dtype([(name, np.float64) for name in columns or self.columns])
         return np.ascontiguousarray(rows).view(dtype)[:, 0].view(np.recarray)
 
     def close(self) -> None:
@@ -214,6 +229,49 @@ class GateSystem:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class TraceCache:
+    """Plant recordings of open-loop closings, by scenario, for detector-parameter sweeps by
+    replay: a closing's plant is simulated once per worker, its detector once per setting.
+
+    Parameters
+    ----------
+    max_bytes : int
+        Memory held at most [bytes]; the least recently used recordings go first (a 20 s
+        closing's is about 1.6 MB).
+    """
+
+    def __init__(self, max_bytes: int = 256 * 2**20):
+        from collections import OrderedDict
+
+        self.max_bytes = max_bytes
+        self._traces: OrderedDict = OrderedDict()
+        self.recorded = 0  # closings recorded, for tests and benchmarks
+
+    def simulate(self, system: GateSystem, scenario: Scenario, values: dict | None = None):
+        """``system.run(scenario, values)``, by replay of a recording where the loop is open."""
+        if system.engine != "native" or not system.detector or scenario.stop_on in FLAGS:
+            return system.run(scenario, values)
+        import json
+        from dataclasses import asdict
+
+        key = json.dumps(asdict(scenario), sort_keys=True, default=str)
+        trace = self._traces.pop(key, None)
+        if trace is None:
+            trace = system.record(scenario)
+            self.recorded += 1
+        self._traces[key] = trace
+        while sum(t.nbytes for t in self._traces.values()) > self.max_bytes and len(self._traces) > 1:
+            self._traces.popitem(last=False)
+        return system.replay(trace, scenario, values)
+
+
+def simulate(system: GateSystem, scenario: Scenario, values: dict | None = None,
+             traces: TraceCache | None = None) -> np.ndarray:
+    """``system.run(scenario, values)``; with `traces`, by replay where the loop is open."""
+    return system.run(scenario, values) if traces is None else traces.simulate(system, scenario,
+                                                                               values)
 
 
 # ------------------------------------------------------------------------------- results

@@ -41,7 +41,7 @@ from pathlib import Path
 
 from system.campaign import CampaignConfig, run_in_process
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
-                             run_tasks, ship_fmus, worker_system)
+                             run_tasks, ship_fmus, worker_system, worker_traces)
 
 
 class SweepError(ValueError):
@@ -214,7 +214,7 @@ def run_point(sweep: SweepConfig, point: dict, fmus: dict[str, bytes]) -> list[d
     system = worker_system(fmus)
     campaign = sweep.campaign(point)
     with tempfile.TemporaryDirectory(prefix=f"feekf-point-{pid}-") as workdir:
-        rows = run_in_process(campaign, system, Path(workdir))
+        rows = run_in_process(campaign, system, Path(workdir), worker_traces())
     plant = campaign.plant_values
     settings = {"point": pid, **point, "Kp": plant.get("Kp", float("nan")),
                 "Ki": plant.get("Ki", float("nan"))}

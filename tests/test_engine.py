@@ -144,3 +144,30 @@ def test_replaying_recorded_plant_traces_equals_co_simulation(plant_fmu, native_
         assert system.replay(traces[1], scenarios[1], settings[0])["impact_feekf"].any()
         with pytest.raises(ValueError, match="closed loop is co-simulated"):
             system.replay(traces[1], Scenario(impact="stiff", stop_on="feekf"), settings[0])
+
+
+def test_a_detector_sweep_replays_each_open_loop_closing_once_per_worker(plant_fmu, native_fmu,
+                                                                        engine_library, tmp_path):
+    """Three k_feekf points on one worker: the plant of each open-loop closing is recorded once
+    (the traces of the first point serve the others), and sweep.csv equals the fmpy engine's."""
+    from system import executor
+
+    data = {}
+    for engine in ("fmpy", "native"):
+        sweep = SweepConfig(learn=5, validate=1, impacts=1, en12453=(1.5,),
+                            detector={"n_min": (5,), "k_feekf": (4.0, 6.0, 8.0)}, workers=1,
+                            engine=engine)
+        data[engine] = run_sweep(sweep, tmp_path / engine, plant_fmu, native_fmu,
+                                 progress=False).read_bytes()
+    assert data["fmpy"] == data["native"]
+    # the same replay in this process: 8 open-loop closings recorded for 3 points
+    from system.sweep import run_point
+    from system.executor import ship_fmus
+
+    executor._LOCAL.traces = None
+    fmus = ship_fmus(plant_fmu, native_fmu, "native")
+    sweep = SweepConfig(learn=5, validate=1, impacts=1, en12453=(),
+                        detector={"n_min": (5,), "k_feekf": (4.0, 6.0, 8.0)}, engine="native")
+    for point in sweep.points():
+        run_point(sweep, point, fmus)
+    assert executor.worker_traces().recorded == 5 + 1 + 1 + 1
