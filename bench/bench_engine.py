@@ -12,9 +12,12 @@ In one run, on FMUs built here:
   (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 3);
 * the default campaign's wall time with each engine (run_campaign, figures included);
 * ``feekf reliability`` on its defaults with the native engine (and with fmpy if asked: about
-  9 minutes).
+  9 minutes);
+* a detector-parameter sweep by replay (system.simulation.TraceCache): 1 and 10 k_feekf points
+  on the native engine, one worker (``--replay-only`` runs this part alone).
 
-Prints the figures and writes docs/generated/engine.md (included in docs/benchmarks.md).
+Prints the figures and writes docs/generated/engine.md and engine_replay.md (included in
+docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -105,14 +108,61 @@ def reliability_wall(plant: Path, detector: Path, engine: str) -> float:
         return time.perf_counter() - t0
 
 
+def replay_sweeps(plant: Path, detector: Path, header: str) -> str:
+    """Wall of 1-point and 10-point k_feekf sweeps by replay (native engine, one worker), and
+    of the 10-point sweep without replay; the Markdown table."""
+    from system import sweep as sweeps
+    from system.simulation import TraceCache
+
+    def wall(points: int, replay: bool) -> float:
+        config = sweeps.SweepConfig(
+            detector={"k_feekf": tuple(4.0 + 0.5 * i for i in range(points))}, en12453=(),
+            workers=1, engine="native")
+        original = TraceCache.simulate
+        if not replay:  # every closing co-simulated, for the comparison
+            TraceCache.simulate = lambda self, system, scenario, values=None: system.run(
+                scenario, values)
+        try:
+            with tempfile.TemporaryDirectory(prefix="bench-replay-") as out:
+                t0 = time.perf_counter()
+                sweeps.run_sweep(config, Path(out), plant, detector, progress=False,
+                                 log=lambda line: None)
+                return time.perf_counter() - t0
+        finally:
+            TraceCache.simulate = original
+
+    one, ten, ten_cosim = wall(1, True), wall(10, True), wall(10, False)
+    print(f"detector sweep by replay: 1 point {one:.1f} s, 10 points {ten:.1f} s "
+          f"({ten / one:.1f}x); 10 points co-simulated {ten_cosim:.1f} s", flush=True)
+    return "\n".join([
+        f"`python bench/bench_engine.py --replay-only` (k_feekf sweeps on the sweep defaults: 15 "
+        f"learning, 20 validation, 10 + 10 impact closings per point, no closed-loop runs; native "
+        f"engine, one worker process, the same run). {header}", "",
+        "| detector sweep | wall [s] | ratio to 1 point |", "|---|---:|---:|",
+        f"| 1 point, by replay | {one:.1f} | 1.0 |",
+        f"| 10 points, by replay | {ten:.1f} | {ten / one:.1f} |",
+        f"| 10 points, every closing co-simulated | {ten_cosim:.1f} | {ten_cosim / one:.1f} |"]) + "\n"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-alternatives", action="store_true")
     parser.add_argument("--skip-reliability", action="store_true")
     parser.add_argument("--reliability-fmpy", action="store_true",
                         help="also time feekf reliability with the fmpy engine (about 9 min)")
+    parser.add_argument("--replay-only", action="store_true",
+                        help="only the detector sweeps by replay (docs/generated/engine_replay.md)")
     args = parser.parse_args()
     header = measured_on()
+    if args.replay_only:
+        with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
+            dist = Path(tmp) / "dist"
+            plant, native = build_plant(dist), build_detector_native(dist)
+            build_batch_engine(dist)
+            text = replay_sweeps(plant, native, header)
+        write_generated("engine_replay", text)
+        print(text)
+        return 0
     us = 1e6
     with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
         dist = Path(tmp) / "dist"
@@ -153,6 +203,7 @@ def main() -> int:
             for name, detector, engine in engines:
                 reliability[name] = reliability_wall(plant, detector, engine)
                 print(f"feekf reliability defaults, {name}: {reliability[name]:.1f} s", flush=True)
+        replay = replay_sweeps(plant, native, header)
 
     reference = steps["fmpy + pythonfmu detector"]
     lines = [f"`python bench/bench_engine.py` (every figure of this table from one run; workers: "
@@ -172,7 +223,8 @@ def main() -> int:
         lines += [f"| {name} | {t:.1f} |" for name, t in reliability.items()]
     text = "\n".join(lines) + "\n"
     write_generated("engine", text)
-    print(text)
+    write_generated("engine_replay", replay)
+    print(text + "\n" + replay)
     fast = steps["native engine (+ native detector)"]
     print(f"target <= 3 us per step with the native engine: {'met' if fast * us <= 3 else 'NOT met'}")
     print(f"target <= 5 s default campaign, native engine: "
