@@ -77,6 +77,30 @@ enum {
 
 #define MAX_VALUES 256 /* Reals or Booleans of one FMU per row */
 
+/* The detector's part of communication point t: it gets the plant's samples y (the recorded
+ * plant Reals), steps over [t, t + h], and its recorded Reals and Booleans fill row (after the
+ * time and the plant's columns); flags keeps the Booleans. BATCH_OK or the failed call. */
+static int detector_point(const BatchFmu *detector, const BatchPlan *p, const double *y, double t,
+                          double *row, fmi2Boolean *flags) {
+    const size_t n_plant = p->n_plant_real, n_det = p->n_detector_real;
+    double inputs[MAX_VALUES];
+    for (size_t i = 0; i < p->n_sensor; i++) inputs[i] = y[p->sensor[i]];
+    if (detector->setReal(detector->component, p->detector_input, p->n_sensor, inputs) >
+        fmi2Warning)
+        return BATCH_DETECTOR_SET_REAL;
+    if (detector->doStep(detector->component, t, p->step, fmi2True) > fmi2Warning)
+        return BATCH_DETECTOR_DO_STEP;
+    if (detector->getReal(detector->component, p->detector_real, n_det, row + 1 + n_plant) >
+        fmi2Warning)
+        return BATCH_DETECTOR_GET_REAL;
+    if (detector->getBoolean(detector->component, p->detector_boolean, p->n_detector_boolean,
+                             flags) > fmi2Warning)
+        return BATCH_DETECTOR_GET_BOOLEAN;
+    for (size_t i = 0; i < p->n_detector_boolean; i++)
+        row[1 + n_plant + n_det + i] = (double)flags[i];
+    return BATCH_OK;
+}
+
 /* Runs one closing into rows (n_max rows of 1 + n_plant_real + n_detector_real +
  * n_detector_boolean doubles, row-major). detector may be NULL (the plant alone). On return,
  * *n_rows is the rows written and *time the time of the last communication point reached (of
@@ -90,7 +114,7 @@ BATCH_EXPORT int fmi_batch_closing(const BatchFmu *plant, const BatchFmu *detect
     const double h = p->step;
     double t_end = p->duration;
     int ending = 0, stop_sent = 0;
-    double y[MAX_VALUES], inputs[MAX_VALUES];
+    double y[MAX_VALUES];
     fmi2Boolean flags[MAX_VALUES], closed;
     const fmi2Boolean on = fmi2True;
     size_t k = 0;
@@ -108,15 +132,11 @@ BATCH_EXPORT int fmi_batch_closing(const BatchFmu *plant, const BatchFmu *detect
         row[0] = t;
         for (size_t i = 0; i < n_plant; i++) row[1 + i] = y[i];
         if (detector) {
-            for (size_t i = 0; i < p->n_sensor; i++) inputs[i] = y[p->sensor[i]];
-            CALL(BATCH_DETECTOR_SET_REAL, detector->setReal(detector->component,
-                                                            p->detector_input, p->n_sensor, inputs));
-            CALL(BATCH_DETECTOR_DO_STEP, detector->doStep(detector->component, t, h, fmi2True));
-            CALL(BATCH_DETECTOR_GET_REAL, detector->getReal(detector->component, p->detector_real,
-                                                            n_det, row + 1 + n_plant));
-            CALL(BATCH_DETECTOR_GET_BOOLEAN, detector->getBoolean(detector->component,
-                                                                  p->detector_boolean, n_bool, flags));
-            for (size_t i = 0; i < n_bool; i++) row[1 + n_plant + n_det + i] = (double)flags[i];
+            const int status = detector_point(detector, p, y, t, row, flags);
+            if (status) {
+                *time = t, *n_rows = k;
+                return status;
+            }
             if (p->stop_flag >= 0 && flags[p->stop_flag] && !stop_sent) {
                 CALL(BATCH_PLANT_SET_STOP, plant->setBoolean(plant->component, &p->stop_vr, 1, &on));
                 stop_sent = 1;
@@ -154,42 +174,33 @@ BATCH_EXPORT int fmi_batch_closing(const BatchFmu *plant, const BatchFmu *detect
 /* Replays a recorded open-loop closing into the detector: trace holds n rows of 1 +
  * n_plant_real doubles (time and the plant's recorded Reals, as a plant-only run of
  * fmi_batch_closing writes them); rows gets the n rows a co-simulation of the same closing
- * writes. Valid when the plant does not depend on the detector (no flag wired to its stop):
- * then the plant's rows and their number are the detector's business of no one, and a sweep
- * of detector parameters records each closing once (system.batch). Returns as
- * fmi_batch_closing. */
+ * writes. Valid when no detector flag is wired to the plant's stop: then neither the plant's
+ * rows nor where the closing ends depend on the detector, and a sweep of detector parameters
+ * records each closing once (system.simulation.TraceCache). Returns as fmi_batch_closing. */
 BATCH_EXPORT int fmi_batch_replay(const BatchFmu *detector, const BatchPlan *p, const double *trace,
                                   size_t n, double *rows, size_t *n_rows, double *time) {
     const size_t n_plant = p->n_plant_real, n_det = p->n_detector_real;
     const size_t n_bool = p->n_detector_boolean;
     const size_t width = 1 + n_plant + n_det + n_bool;
     const double h = p->step;
-    double inputs[MAX_VALUES];
     fmi2Boolean flags[MAX_VALUES];
     size_t k = 0;
     *n_rows = 0;
     *time = 0.0;
     if (n_det > MAX_VALUES || n_bool > MAX_VALUES || p->n_sensor > MAX_VALUES)
         return BATCH_TOO_MANY_COLUMNS;
-#define CALL(code, expression) \
-    do { if ((expression) > fmi2Warning) { *time = t; *n_rows = k; return (code); } } while (0)
     for (; k < n; k++) {
         const double t = (double)k * h;
         const double *y = trace + k * (1 + n_plant) + 1;
         double *row = rows + k * width;
         row[0] = t;
         for (size_t i = 0; i < n_plant; i++) row[1 + i] = y[i];
-        for (size_t i = 0; i < p->n_sensor; i++) inputs[i] = y[p->sensor[i]];
-        CALL(BATCH_DETECTOR_SET_REAL, detector->setReal(detector->component, p->detector_input,
-                                                        p->n_sensor, inputs));
-        CALL(BATCH_DETECTOR_DO_STEP, detector->doStep(detector->component, t, h, fmi2True));
-        CALL(BATCH_DETECTOR_GET_REAL, detector->getReal(detector->component, p->detector_real,
-                                                        n_det, row + 1 + n_plant));
-        CALL(BATCH_DETECTOR_GET_BOOLEAN, detector->getBoolean(detector->component,
-                                                              p->detector_boolean, n_bool, flags));
-        for (size_t i = 0; i < n_bool; i++) row[1 + n_plant + n_det + i] = (double)flags[i];
+        const int status = detector_point(detector, p, y, t, row, flags);
+        if (status) {
+            *time = t, *n_rows = k;
+            return status;
+        }
     }
-#undef CALL
     *n_rows = n;
     *time = n ? (double)(n - 1) * h : 0.0;
     return BATCH_OK;
