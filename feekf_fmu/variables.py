@@ -96,6 +96,10 @@ VARIABLES = [
                    "them it does not detect)",
           "force": "the force method watches F_hat against F_max there)"}.get(
            m.name, f"the {m.label} method does not detect there)"), False) for m in _METHODS],
+    ("signature_write_every", "Integer", PARAMETER, None,
+     "Learn and detect-and-update modes: the signature file is written when this many merged "
+     "closings are pending (1: after every one); the closings in between stay in this "
+     "process's memory, where the next closing on the same file reads them", 1),
 ]
 
 #: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,

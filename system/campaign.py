@@ -33,7 +33,7 @@ from system.atomic import write_rows
 from system.plant import DEFAULTS, closing_time
 from feekf_fmu.methods import LABELS
 from system.scenario import DETECTORS, Scenario
-from system.simulation import FLAGS, GateSystem, first_contact_time, write_csv
+from system.simulation import FLAGS, GateSystem, first_contact_time, simulate, write_csv
 
 #: The paper's activation times [ms]: (mean, std), Tables 1 and 2.
 PAPER = {
@@ -102,6 +102,9 @@ class CampaignConfig:
         (:attr:`plant_values`); None keeps the FMU's gains, or the plant's Kp, Ki.
     scheduler : str, optional
         Address of a Dask scheduler for the validation and impact runs (system.executor).
+    engine : {"fmpy", "native"}
+        Master loop of every closing (:mod:`system.batch`): fmpy's, the reference and the
+        default, or the same loop in C (needs the native detector build); same rows.
     """
 
     learn: int = 15
@@ -120,8 +123,12 @@ class CampaignConfig:
     crossover: float | None = None
     phase_margin: float | None = None
     scheduler: str | None = None
+    engine: str = "fmpy"
 
     def __post_init__(self):
+        from system.batch import check_engine
+
+        check_engine(self.engine)
         if self.crossover is not None and ("Kp" in self.plant or "Ki" in self.plant):
             raise ValueError("give a crossover to design the speed controller, or plant Kp/Ki, not both")
         if self.phase_margin is not None and self.crossover is None:
@@ -187,6 +194,20 @@ def run_closings(tasks: list[tuple[Scenario, dict]], fmus: dict[str, bytes], sig
 
 # ----------------------------------------------------------------------------- campaign
 
+#: A chain of learning (or updating) closings keeps the signature in the detector's memory and
+#: writes the file every SIGNATURE_WRITE_EVERY closings and at the chain's last closing (the
+#: detector's signature_write_every; docs/campaign.md): a crash loses at most that many merged
+#: closings, never the file, and the results are those of a write after every closing.
+SIGNATURE_WRITE_EVERY = 25
+
+
+def write_behind(values: list[dict]) -> list[dict]:
+    """Detector start values of a chain of closings on one signature file, in order: each
+    writes the file every SIGNATURE_WRITE_EVERY closings, the last one writes it."""
+    return [{**v, "signature_write_every": 1 if n == len(values) - 1 else SIGNATURE_WRITE_EVERY}
+            for n, v in enumerate(values)]
+
+
 def _seeds(sequence: np.random.SeedSequence, n: int) -> list[int]:
     return [int(s.generate_state(1)[0] & 0x7FFFFFFF) for s in sequence.spawn(n)]
 
@@ -203,8 +224,9 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     # long enough for a whole closing of a slower profile (20 s, the Scenario default, on defaults)
     duration = max(Scenario.duration, closing_time(plant))
     runs = {
-        "learn": [(Scenario(impact="none", seed=s, duration=duration, plant=plant), learn_values)
-                  for s in _seeds(learn_ss, config.learn)],
+        "learn": list(zip([Scenario(impact="none", seed=s, duration=duration, plant=plant)
+                           for s in _seeds(learn_ss, config.learn)],
+                          write_behind([learn_values] * config.learn))),
         "validate": [(Scenario(impact="none", seed=s, duration=duration, plant=plant),
                       detect_values)
                      for s in _seeds(validate_ss, config.validate)],
@@ -254,11 +276,13 @@ DETECT_PHASES = ("validate", *IMPACT_PHASES, "en12453")
 CHUNK = 8  # closings per task of the parallel phase
 
 
-def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: bool = False) -> list[dict]:
-    """Runs the learning closings one after the other; the detector writes `signature`."""
+def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: bool = False,
+                    traces=None) -> list[dict]:
+    """Runs the learning closings one after the other; the detector writes `signature`.
+    With `traces` (a system.simulation.TraceCache), open-loop closings are replayed."""
     from tqdm import tqdm
 
-    rows = [{"phase": "learn", **closing_metrics(scenario, system.run(scenario, values))}
+    rows = [{"phase": "learn", **closing_metrics(scenario, simulate(system, scenario, values, traces))}
             for scenario, values in tqdm(runs["learn"], desc="learn", disable=not progress)]
     if not signature.exists():
         raise RuntimeError(f"learning wrote no signature file {signature}; the detector logged: "
@@ -266,18 +290,23 @@ def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: b
     return rows
 
 
-def run_in_process(config: CampaignConfig, system: GateSystem, workdir: Path) -> list[dict]:
+def run_in_process(config: CampaignConfig, system: GateSystem, workdir: Path,
+                   traces=None) -> list[dict]:
     """The whole campaign of `config` in this process, one closing after the other.
 
     The unit of work of a sweep: a sweep point is a campaign, and its worker keeps `system`
-    (one instance of each FMU) from point to point. The signature lives in `workdir`.
+    (one instance of each FMU) from point to point. The signature lives in `workdir`. With
+    `traces` (a system.simulation.TraceCache) and the native engine, each open-loop closing's
+    plant is recorded once and the detector replayed on it (the same rows); the closed-loop
+    EN 12453 runs are co-simulated.
     """
     signature = (Path(workdir) / "signature.json").resolve()
     signature.unlink(missing_ok=True)
     runs = plan(config, signature)
-    rows = learn_signature(system, runs, signature)
+    rows = learn_signature(system, runs, signature, traces=traces)
     for phase in DETECT_PHASES:
-        rows += [{"phase": phase, **closing_metrics(scenario, system.run(scenario, values))}
+        rows += [{"phase": phase, **closing_metrics(scenario, simulate(system, scenario, values,
+                                                                      traces))}
                  for scenario, values in runs[phase]]
     return rows
 
@@ -291,6 +320,9 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     ``fig7_force.png`` (F_r, the same impact), ``fig7_force_crush.png`` (F_r, a crush-zone contact),
     ``fig8_stiff.png``, ``fig9_soft.png``.
     """
+    from system.batch import check_fmus
+
+    check_fmus(config.engine, plant_fmu, detector_fmu)
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     signature = (output / "signature.json").resolve()
@@ -299,7 +331,7 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     started = time.perf_counter()
     rows: list[dict] = []
 
-    with GateSystem(plant_fmu, detector_fmu) as system:
+    with GateSystem(plant_fmu, detector_fmu, engine=config.engine) as system:
         rows += learn_signature(system, runs, signature, progress)
         examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0]))
                     for kind in ("stiff", "soft", "crush_stiff") if runs[kind]}
@@ -308,7 +340,7 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
 
     tasks = [(phase, task) for phase in DETECT_PHASES for task in runs[phase]]
     chunks = [tasks[i:i + CHUNK] for i in range(0, len(tasks), CHUNK)]
-    fmus, signed = ship_fmus(plant_fmu, detector_fmu), signature.read_bytes()
+    fmus, signed = ship_fmus(plant_fmu, detector_fmu, config.engine), signature.read_bytes()
     executor = make_executor(config.workers, config.scheduler)
     try:
         results = run_in_order(executor, run_closings,

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from feekf_fmu.params import Mode
-from system.campaign import closing_metrics
+from system.campaign import closing_metrics, write_behind
 from system.plant import DEFAULTS
 from system.scenario import DETECTORS, Scenario
 from system.executor import collect, fmus_digest, make_executor, run_tasks, ship_fmus, worker_system
@@ -55,6 +55,9 @@ class ReliabilityConfig:
         Forgetting factor of the signature statistics, so that the signature follows the drift.
     after_contact : float
         Simulated time after a contact; a detector silent for that long missed [s].
+    engine : {"fmpy", "native"}
+        Master loop of every closing (:mod:`system.batch`); the native one needs the native
+        detector build. Same rows either way.
     """
 
     chains: int = 10
@@ -71,6 +74,12 @@ class ReliabilityConfig:
     after_contact: float = 1.0
     workers: int | None = None
     scheduler: str | None = None
+    engine: str = "fmpy"
+
+    def __post_init__(self):
+        from system.batch import check_engine
+
+        check_engine(self.engine)
 
 
 def chain_plan(config: ReliabilityConfig) -> list[dict]:
@@ -106,6 +115,7 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
         signature = str(Path(workdir) / "signature.json")
         phases = (["learn"] * config.learn + ["free"] * config.free + ["stiff"] * config.stiff
                   + ["soft"] * config.soft)
+        writers = write_behind([{}] * (config.learn + config.free))
         for n, (phase, seed) in enumerate(zip(phases, chain["seeds"])):
             drift_index = min(n, config.learn + config.free - 1)  # impacts at the drifted friction
             if phase in ("learn", "free"):
@@ -116,8 +126,10 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
                 scenario = Scenario(impact=phase, x_obstacle=x, seed=seed, duration=CLOSING_LIMIT,
                                     after_contact=config.after_contact, plant=_plant(chain, drift_index))
             mode = {"learn": Mode.LEARN, "free": Mode.DETECT_AND_UPDATE}.get(phase, Mode.DETECT)
-            result = system.run(scenario, {"mode": mode, "signature_file": signature,
-                                           "forgetting": config.forgetting})
+            values = {"mode": mode, "signature_file": signature, "forgetting": config.forgetting}
+            if n < len(writers):  # learning and updating: the chain's write-behind
+                values.update(writers[n])
+            result = system.run(scenario, values)
             rows.append({"chain": chain["chain"], "phase": phase, "closing": n,
                          "m_leaf": chain["m_leaf"], "friction": round(_plant(chain, drift_index)["b_leaf"]
                                                                       / DEFAULTS["b_leaf"], 6),
@@ -126,7 +138,8 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
 
 
 def _chain_id(config: ReliabilityConfig, chain: dict, fmus: str) -> str:
-    settings = {k: v for k, v in asdict(config).items() if k not in ("workers", "scheduler", "chains")}
+    settings = {k: v for k, v in asdict(config).items()
+                if k not in ("workers", "scheduler", "chains", "engine")}
     text = json.dumps({"config": settings, "chain": chain, "fmus": fmus}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -134,9 +147,12 @@ def _chain_id(config: ReliabilityConfig, chain: dict, fmus: str) -> str:
 def run_reliability(config: ReliabilityConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
                     progress: bool = True, log=None) -> str:
     """Runs (or resumes) the scale campaign; writes ``runs.csv`` and ``summary.md``, returns it."""
+    from system.batch import check_fmus
+
+    check_fmus(config.engine, plant_fmu, detector_fmu)
     output = Path(output)
     chains = chain_plan(config)
-    fmus = ship_fmus(plant_fmu, detector_fmu)
+    fmus = ship_fmus(plant_fmu, detector_fmu, config.engine)
     ids = [_chain_id(config, c, fmus_digest(fmus)) for c in chains]
     executor = make_executor(config.workers, config.scheduler)
     try:

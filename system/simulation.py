@@ -47,9 +47,20 @@ class GateSystem:
     step : float
         Communication step [s]; by default the plant's sample time Ts, which the detector's
         sampling time equals (tests/test_definitions.py).
+    engine : {"fmpy", "native"}
+        Who makes the per-step calls (:mod:`system.batch`): this module's Python loop, the
+        reference, or the same loop in C (FMI 2.0 C builds only; the rows are bit for bit the
+        same).
+    engine_library : path, optional
+        The native engine's compiled library; by default ``libfmi_batch.so`` beside the plant
+        FMU (where ``python build_fmu.py`` puts both).
     """
 
-    def __init__(self, plant_fmu, detector_fmu=None, step: float = DEFAULTS["Ts"]):
+    def __init__(self, plant_fmu, detector_fmu=None, step: float = DEFAULTS["Ts"],
+                 engine: str = "fmpy", engine_library=None):
+        from system.batch import check_engine
+
+        self.engine = check_engine(engine)
         self.step_size = step
         self.plant = FmuHost(plant_fmu, "plant")
         self.detector = FmuHost(detector_fmu, "detector") if detector_fmu else None
@@ -68,6 +79,18 @@ class GateSystem:
             self._armed = [a for a in ARMED.values() if a in d.vr]
             self._read_flags = d.boolean_reader([*FLAGS.values(), *self._armed])
             self._step_detector = d.stepper()
+        self._batch = None
+        if engine == "native":
+            from system.batch import LIBRARY, BatchEngine
+
+            try:
+                self._batch = BatchEngine(
+                    engine_library or Path(plant_fmu).parent / LIBRARY, p, self.detector, PLANT_RECORDED,
+                    PLANT_TO_DETECTOR, "F_contact", DETECTOR_RECORDED,
+                    [*FLAGS.values(), *self._armed] if self.detector else ())
+            except Exception:
+                self.close()
+                raise
 
     @property
     def columns(self) -> list[str]:
@@ -102,6 +125,11 @@ class GateSystem:
         rows = np.empty((n_max, len(self.columns)))
         n_plant, n_det = len(PLANT_RECORDED), len(DETECTOR_RECORDED)
         i_contact, sensors = self._i_contact, self._sensors
+        if self._batch:
+            rows = self._batch.run(h, scenario.duration, n_max, scenario.after_contact,
+                                   CLOSED_MARGIN if scenario.impact == "none" else None,
+                                   stop_flag, stop_at_contact)
+            return self._finish(rows, len(rows) - 1)
         t_end = scenario.duration
         ending = False  # t_end was brought forward by a contact or by the closed position
         stop_sent = False
@@ -133,12 +161,64 @@ class GateSystem:
                 break
             self._step_plant(t, h)
             k += 1
-        plant.time = k * h
-        if det:
-            det.time = (k + 1) * h
-            det.terminate()
-        plant.terminate()
-        return np.rec.fromarrays(rows[:k + 1].T, names=self.columns)
+        return self._finish(rows[:k + 1], k)
+
+    def record(self, scenario: Scenario) -> np.ndarray:
+        """The plant's part of :meth:`run` on an open-loop `scenario`, the detector not stepped
+        (native engine): the time and :data:`PLANT_RECORDED` columns, for :meth:`replay`."""
+        if scenario.stop_on in FLAGS or not self._batch:
+            raise ValueError("record needs the native engine and an open-loop scenario")
+        self.plant.start(scenario.plant_start_values())
+        h = self.step_size
+        rows = self._batch.run(h, scenario.duration, int(round(scenario.duration / h)) + 1,
+                               scenario.after_contact,
+                               CLOSED_MARGIN if scenario.impact == "none" else None, None,
+                               scenario.stop_on == STOP_AT_CONTACT, plant_only=True)
+        self.plant.time = (len(rows) - 1) * h
+        self.plant.terminate()
+        return self._records(np.array(rows), ["time", *PLANT_RECORDED])  # a copy: its rows only
+
+    def replay(self, trace: np.ndarray, scenario: Scenario,
+               detector_values: dict | None = None) -> np.ndarray:
+        """The result of :meth:`run` on `scenario`, from a recording of its plant: `trace` is
+        the result of a plant-only GateSystem's ``run(scenario)``.
+
+        Only the detector runs (native engine), so a sweep of detector parameters simulates
+        each open-loop closing's plant once. The rows are bit for bit those of :meth:`run`
+        (tests/test_engine.py), because the plant does not depend on the detector when no flag
+        is wired to its stop; a closed-loop scenario (``stop_on`` a detector) is refused.
+        """
+        if scenario.stop_on in FLAGS:
+            raise ValueError(f"scenario stop_on={scenario.stop_on!r} wires the detector to the "
+                             "plant: a closed loop is co-simulated, not replayed")
+        if not (self._batch and self.detector):
+            raise ValueError("replay needs the native engine and a detector")
+        plant_columns = ["time", *PLANT_RECORDED]
+        if list(trace.dtype.names) != plant_columns:
+            raise ValueError(f"a trace has the columns {plant_columns}")
+        self.detector.start({**scenario.detector, **(detector_values or {})})
+        plain = np.asarray(trace).view(np.float64).reshape(len(trace), len(plant_columns))
+        rows = self._batch.replay(self.step_size, plain)
+        self.detector.time = len(rows) * self.step_size
+        self.detector.terminate()
+        return self._records(rows)
+
+    def _finish(self, rows: np.ndarray, k: int) -> np.ndarray:
+        """Terminates both instances after communication point `k`; the rows as a record array."""
+        h = self.step_size
+        self.plant.time = k * h
+        if self.detector:
+            self.detector.time = (k + 1) * h
+            self.detector.terminate()
+        self.plant.terminate()
+        return self._records(rows)
+
+    def _records(self, rows: np.ndarray, columns=None) -> np.ndarray:
+        """Rows (one per communication point, `columns`: by default :attr:`columns`) as a record
+        array: a view, since they are already the records' memory, not np.rec.fromarrays' copy
+        of every column (about 10 ms a closing)."""
+        dtype = np.dtype([(name, np.float64) for name in columns or self.columns])
+        return np.ascontiguousarray(rows).view(dtype)[:, 0].view(np.recarray)
 
     def close(self) -> None:
         self.plant.close()
@@ -150,6 +230,49 @@ class GateSystem:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class TraceCache:
+    """Plant recordings of open-loop closings, by scenario, for detector-parameter sweeps by
+    replay: a closing's plant is simulated once per worker, its detector once per setting.
+
+    Parameters
+    ----------
+    max_bytes : int
+        Memory held at most [bytes]; the least recently used recordings go first (a 20 s
+        closing's is about 1.6 MB).
+    """
+
+    def __init__(self, max_bytes: int = 256 * 2**20):
+        from collections import OrderedDict
+
+        self.max_bytes = max_bytes
+        self._traces: OrderedDict = OrderedDict()
+        self.recorded = 0  # closings recorded, for tests and benchmarks
+
+    def simulate(self, system: GateSystem, scenario: Scenario, values: dict | None = None):
+        """``system.run(scenario, values)``, by replay of a recording where the loop is open."""
+        if system.engine != "native" or not system.detector or scenario.stop_on in FLAGS:
+            return system.run(scenario, values)
+        import json
+        from dataclasses import asdict
+
+        key = json.dumps(asdict(scenario), sort_keys=True, default=str)
+        trace = self._traces.pop(key, None)
+        if trace is None:
+            trace = system.record(scenario)
+            self.recorded += 1
+        self._traces[key] = trace
+        while sum(t.nbytes for t in self._traces.values()) > self.max_bytes and len(self._traces) > 1:
+            self._traces.popitem(last=False)
+        return system.replay(trace, scenario, values)
+
+
+def simulate(system: GateSystem, scenario: Scenario, values: dict | None = None,
+             traces: TraceCache | None = None) -> np.ndarray:
+    """``system.run(scenario, values)``; with `traces`, by replay where the loop is open."""
+    return system.run(scenario, values) if traces is None else traces.simulate(system, scenario,
+                                                                               values)
 
 
 # ------------------------------------------------------------------------------- results

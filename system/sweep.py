@@ -42,7 +42,7 @@ from pathlib import Path
 from feekf_fmu.methods import LABELS
 from system.campaign import TABLE_ORDER, CampaignConfig, run_in_process
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
-                             run_tasks, ship_fmus, worker_system)
+                             run_tasks, ship_fmus, worker_system, worker_traces)
 
 
 class SweepError(ValueError):
@@ -66,6 +66,15 @@ class SweepConfig:
     plant: dict = field(default_factory=dict)     # GatePlant parameter name -> tuple of values
     workers: int | None = None
     scheduler: str | None = None
+    engine: str = "fmpy"  # master loop of every closing (system.batch); same rows either way
+
+    def __post_init__(self):
+        from system.batch import EngineError, check_engine
+
+        try:
+            check_engine(self.engine)
+        except EngineError as error:
+            raise SweepError(f"engine: {error}") from None
 
     def points(self) -> list[dict]:
         """Every sweep point as a flat dict of settings, in a fixed order."""
@@ -107,7 +116,7 @@ class SweepConfig:
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
     """A name for a point that changes whenever anything that affects its results changes:
     the sweep's settings, the point's, and the FMUs (`fmus`: their :func:`fmus_digest`)."""
-    settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler")}
+    settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler", "engine")}
     for axis in ("crossover", "phase_margin", "Kp", "Ki", "detector", "plant"):
         settings.pop(axis)
     text = json.dumps({"sweep": settings, "point": point, "fmus": fmus}, sort_keys=True, default=str)
@@ -206,7 +215,7 @@ def run_point(sweep: SweepConfig, point: dict, fmus: dict[str, bytes]) -> list[d
     system = worker_system(fmus)
     campaign = sweep.campaign(point)
     with tempfile.TemporaryDirectory(prefix=f"feekf-point-{pid}-") as workdir:
-        rows = run_in_process(campaign, system, Path(workdir))
+        rows = run_in_process(campaign, system, Path(workdir), worker_traces())
     plant = campaign.plant_values
     settings = {"point": pid, **point, "Kp": plant.get("Kp", float("nan")),
                 "Ki": plant.get("Ki", float("nan"))}
@@ -231,9 +240,12 @@ def run_sweep(sweep: SweepConfig, output: Path, plant_fmu: Path, detector_fmu: P
     log : callable, optional
         Receives one line per notable event (skipped points, worker deaths, retries).
     """
+    from system.batch import check_fmus
+
+    check_fmus(sweep.engine, plant_fmu, detector_fmu)
     output = Path(output)
     points = sweep.points()
-    fmus = ship_fmus(plant_fmu, detector_fmu)
+    fmus = ship_fmus(plant_fmu, detector_fmu, sweep.engine)
     digest = fmus_digest(fmus)
     ids = [point_id(sweep, p, digest) for p in points]
     executor = make_executor(sweep.workers, sweep.scheduler)
