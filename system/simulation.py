@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from system.atomic import atomic_path
+from feekf_fmu.params import TS
 from system.plant import DEFAULTS
 from system.fmu_host import FmuHost
 from system.scenario import DETECTORS, STOP_AT_CONTACT, Scenario
@@ -33,6 +34,16 @@ FLAGS = {method: f"impact_{method}" for method in DETECTORS}  # the detector's f
 #: whether each threshold_<method> column is the signature's threshold (else it reads 0)
 ARMED = {method: f"armed_{method}" for method in DETECTORS}
 CLOSED_MARGIN = 0.1  # s simulated after the gate reports closed
+
+
+def detector_ratio(detector_period: float, step: float) -> int:
+    """Plant steps per detector sample: the detector runs at its own period Ts [s], a whole
+    multiple of the communication step [s] (ValueError naming both otherwise)."""
+    ratio = round(float(detector_period) / step)
+    if ratio < 1 or abs(ratio * step - detector_period) > 1e-9 * max(detector_period, step):
+        raise ValueError(f"detector period Ts = {detector_period:g} s is not a whole multiple of "
+                         f"the communication step {step:g} s")
+    return ratio
 
 
 class GateSystem:
@@ -116,9 +127,14 @@ class GateSystem:
         """
         h = self.step_size
         plant, det = self.plant, self.detector
+        values = {**scenario.detector, **(detector_values or {})}
+        ratio = detector_ratio(values.get("Ts", TS), h) if det else 1
+        if ratio != 1 and self._batch:
+            raise ValueError(f"the native engine steps the detector at the plant's step of {h:g} s; "
+                             f"a detector period Ts of {values['Ts']:g} s needs the fmpy engine")
         plant.start(scenario.plant_start_values())
         if det:
-            det.start({**scenario.detector, **(detector_values or {})})
+            det.start(values)
         stop_flag = list(FLAGS).index(scenario.stop_on) if det and scenario.stop_on in FLAGS else None
         stop_at_contact = scenario.stop_on == STOP_AT_CONTACT
         n_max = int(round(scenario.duration / h)) + 1
@@ -140,15 +156,18 @@ class GateSystem:
             row = rows[k]
             row[0] = t
             row[1:1 + n_plant] = y
-            if det:
+            if det and k % ratio == 0:
                 self._write_detector([y[i] for i in sensors])
-                self._step_detector(t, h)
+                self._step_detector(t, h * ratio)
                 row[1 + n_plant:1 + n_plant + n_det] = self._read_detector()
                 flags = self._read_flags()
                 row[1 + n_plant + n_det:] = flags
+                detector_time = t + h * ratio
                 if stop_flag is not None and flags[stop_flag] and not stop_sent:
                     plant.set(stop=True)
                     stop_sent = True
+            elif det:  # between the detector's samples its outputs hold, as a sampled device's
+                row[1 + n_plant:] = rows[k - 1, 1 + n_plant:]
             if stop_at_contact and not stop_sent and y[i_contact] > 0:
                 plant.set(stop=True)
                 stop_sent = True
@@ -161,7 +180,7 @@ class GateSystem:
                 break
             self._step_plant(t, h)
             k += 1
-        return self._finish(rows[:k + 1], k)
+        return self._finish(rows[:k + 1], k, detector_time if det and ratio != 1 else None)
 
     def record(self, scenario: Scenario) -> np.ndarray:
         """The plant's part of :meth:`run` on an open-loop `scenario`, the detector not stepped
@@ -203,12 +222,13 @@ class GateSystem:
         self.detector.terminate()
         return self._records(rows)
 
-    def _finish(self, rows: np.ndarray, k: int) -> np.ndarray:
-        """Terminates both instances after communication point `k`; the rows as a record array."""
+    def _finish(self, rows: np.ndarray, k: int, detector_time: float | None = None) -> np.ndarray:
+        """Terminates both instances after communication point `k` (the detector at
+        `detector_time`, by default one step after it); the rows as a record array."""
         h = self.step_size
         self.plant.time = k * h
         if self.detector:
-            self.detector.time = (k + 1) * h
+            self.detector.time = (k + 1) * h if detector_time is None else detector_time
             self.detector.terminate()
         self.plant.terminate()
         return self._records(rows)

@@ -171,3 +171,11 @@ def test_a_detector_sweep_replays_each_open_loop_closing_once_per_worker(plant_f
     for point in sweep.points():
         run_point(sweep, point, fmus)
     assert executor.worker_traces().recorded == 5 + 1 + 1 + 1
+
+
+def test_the_native_engine_refuses_a_detector_period_other_than_its_step(plant_fmu, native_fmu,
+                                                                         engine_library):
+    """A detector sampled every 10 ms (tests/test_detector_period.py) runs on the fmpy engine."""
+    with GateSystem(plant_fmu, native_fmu, engine="native") as system, \
+            pytest.raises(ValueError, match="needs the fmpy engine"):
+        system.run(Scenario(impact="none", seed=3, detector={"Ts": 0.01}), {"mode": 0})
