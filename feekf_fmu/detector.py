@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from typing import Optional, Sequence
 
+from . import methods as _methods
 from . import params as _p
 from .ekf import FeekfEKF, ForceKF
 from .signature import Debouncer, SignatureSet, SIGNALS
@@ -38,25 +39,37 @@ _INF = float("inf")
 C_MAX = 2.0e4
 
 
-def learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F=_p.Q_F) -> dict:
-    """The parameter record a signature is learned with (checked when loading)."""
+def learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F=_p.Q_F,
+                 resolution=_p.SIGNATURE_RESOLUTION, start_samples=_p.START_SAMPLES,
+                 dwell_samples=_p.DWELL_SAMPLES, v_still=_p.V_STILL) -> dict:
+    """The parameter record a signature is learned with (checked when loading): the model,
+    the filters and the layout of the signature's index."""
     return {"K_t": float(K_t), "tau": float(tau), "J": float(J), "Ts": float(Ts),
             "Q": [float(q) for q in Q], "R": [float(r) for r in R],
-            "use_accelerometer": bool(use_accelerometer), "Q_F": float(Q_F)}
+            "use_accelerometer": bool(use_accelerometer), "Q_F": float(Q_F),
+            "signature_resolution": float(resolution), "start_samples": int(start_samples),
+            "dwell_samples": int(dwell_samples), "v_still": float(v_still)}
+
+
+def index_parts(learned: dict) -> tuple:
+    """Where the parts of a signature's index begin: start, dwell, travel bins."""
+    start = int(learned["start_samples"])
+    return (0, start, start + int(learned["dwell_samples"]))
 
 
 def threshold_curves(signature: SignatureSet, k_factors: dict, std_window: int,
                      n_min: int) -> dict:
-    """Per-sample thresholds ``mean + k*std`` of each signal, NaN where not armed.
+    """Per-index thresholds ``mean + k*std`` of each signal, NaN where not armed.
 
-    A sample is armed only where ``n_min`` closings reached it; a signature of fewer
+    An index is armed only where ``n_min`` closings reached it; a signature of fewer
     than ``n_min`` closings gives empty curves (not armed anywhere).
     """
     curves = {}
     for name in SIGNALS:
         st = signature.stats[name]
         if signature.n_closings >= n_min:
-            curve = st.threshold_curve(k_factors[name], std_window)
+            curve = st.threshold_curve(k_factors[name], std_window,
+                                       index_parts(signature.learned_with))
             curves[name] = [thr if st.effective_count(k) >= n_min - 1e-9 else _NAN
                             for k, thr in enumerate(curve)]
         else:
@@ -94,6 +107,22 @@ class Detector:
     thresholds : dict, optional
         ``threshold_curves(signature, ...)`` computed beforehand for these settings
         (a host running many closings on one signature computes them once).
+    resolution : float
+        Width of the signature's travel bins [m].
+    start_samples : int
+        Samples indexed by time at the start of motion, before the leaf has travelled one bin
+        [samples].
+    dwell_samples : int
+        Samples indexed by time in a standstill after motion (since it began) [samples].
+    v_still : float
+        Below this measured speed a leaf that has not reached a new bin stands still [m/s].
+    offset_window : int
+        Samples of the running-mean start of the closing's resisting-force offset estimate;
+        0: no offset estimate [samples].
+    offset_time_constant : float
+        Time constant of the offset estimate's low-pass after the window [s].
+    offset_max : float
+        Largest resisting-force offset accepted [N].
     """
 
     def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
@@ -108,7 +137,13 @@ class Detector:
                  v_min: float = _p.V_MIN, n_min: int = _p.N_MIN,
                  forgetting: float = _p.FORGETTING,
                  signature: Optional[SignatureSet] = None, c_max: float = C_MAX,
-                 std_window: int = _p.STD_WINDOW, thresholds: Optional[dict] = None):
+                 std_window: int = _p.STD_WINDOW, thresholds: Optional[dict] = None,
+                 resolution: float = _p.SIGNATURE_RESOLUTION,
+                 start_samples: int = _p.START_SAMPLES,
+                 dwell_samples: int = _p.DWELL_SAMPLES, v_still: float = _p.V_STILL,
+                 offset_window: int = _p.OFFSET_WINDOW,
+                 offset_time_constant: float = _p.OFFSET_TIME_CONSTANT,
+                 offset_max: float = _p.OFFSET_MAX):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
         self.force_kf = ForceKF(K_t, tau, J, Ts, (Q_F, Q[1], Q[2]), R, use_accelerometer)
         self.K_t = float(K_t)
@@ -121,7 +156,25 @@ class Detector:
         self.n_min = int(n_min)
         self.c_max = float(c_max)
         self.F_max = float(F_max)
-        self.learned_with = learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F)
+        if not (resolution > 0.0 and resolution < float("inf")):
+            raise ValueError(f"signature_resolution={resolution!r} must be positive and finite")
+        if start_samples < 1:
+            raise ValueError(f"start_samples={start_samples!r} must be >= 1")
+        if offset_window < 0 or not offset_time_constant > 0.0:
+            raise ValueError("offset_window must be >= 0 and offset_time_constant positive")
+        if dwell_samples < 1 or not v_still >= 0.0:
+            raise ValueError(f"dwell_samples={dwell_samples!r} must be >= 1 and "
+                             f"v_still={v_still!r} >= 0")
+        self.resolution = float(resolution)
+        self.start_samples = int(start_samples)
+        self.dwell_samples = int(dwell_samples)
+        self.v_still = float(v_still)
+        self._travel_base = self.start_samples + self.dwell_samples
+        self.offset_window = int(offset_window)
+        self.offset_gain = min(1.0, self.Ts / float(offset_time_constant))
+        self.offset_max = float(offset_max)
+        self.learned_with = learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F,
+                                         resolution, start_samples, dwell_samples, v_still)
         if signature is None:
             signature = SignatureSet(self.learned_with, forgetting)
         self.signature = signature
@@ -130,14 +183,27 @@ class Detector:
         if thresholds is None:
             thresholds = threshold_curves(signature, self.k_factors, std_window, self.n_min)
         self._thr = thresholds
-        self._thr_c = self._thr["feekf"]
-        self._thr_T = self._thr["motor"]
-        self._thr_d = self._thr["inertial"]
-        self._thr_F = self._thr["force"]
+        self._thr_list = tuple(self._thr[n] for n in SIGNALS)
+        self._mean_list = tuple(signature.stats[n].mean_curve() for n in SIGNALS)
+        self._masked = tuple(_methods.method(n).speed_masked for n in SIGNALS)
         self.deb = {name: Debouncer(debounce) for name in SIGNALS}
-        self._deb_c, self._deb_T, self._deb_d, self._deb_F = (self.deb[n] for n in SIGNALS)
+        self._deb_list = tuple(self.deb[n] for n in SIGNALS)
+        # this closing per index, net of the offset: samples, their mean and M2 (Welford)
+        self._cnt = []
         self.buf = {name: [] for name in SIGNALS}
-        self._buf_c, self._buf_T, self._buf_d, self._buf_F = (self.buf[n] for n in SIGNALS)
+        self.buf_M2 = {name: [] for name in SIGNALS}
+        self._buf_list = tuple(self.buf[n] for n in SIGNALS)
+        self._var_list = tuple(self.buf_M2[n] for n in SIGNALS)
+        # where the leaf is: the travel [m], whether it has left the first bin, the bin
+        # reached, the samples of the current dwell (-1: none), the index of the last sample
+        self.travel = 0.0
+        self._moved = False
+        self.bin = -1
+        self.dwell = -1
+        self.index = -1
+        # the closing's resisting-force offset [N] and the samples its estimate has seen
+        self.F_offset = 0.0
+        self._offset_n = 0
         # outputs
         self.k = 0
         self.c_hat = self.ekf.x1
@@ -215,45 +281,101 @@ class Detector:
         self.F_hat = F
         T_m = self.K_t * i_m
         dec = -a_l if use_acc else _NAN
-        self._buf_c.append(c)
-        self._buf_T.append(T_m)
-        self._buf_d.append(dec)
-        self._buf_F.append(F)
         # A faulty sample was skipped above; the valid samples after it are still watched (the
         # closing stays out of the signature): a sensor fault must not leave the gate blind.
-        # --- thresholds at this sample (NaN: none) ---
-        thr_c = self._thr_c[k] if k < len(self._thr_c) else _NAN
-        thr_T = self._thr_T[k] if k < len(self._thr_T) else _NAN
-        thr_d = self._thr_d[k] if k < len(self._thr_d) else _NAN
-        thr_F = self._thr_F[k] if k < len(self._thr_F) else _NAN
-        self.threshold_feekf = thr_c
-        self.threshold_motor = thr_T
-        self.threshold_inertial = thr_d
-        self.threshold_force = thr_F
+        # --- where the leaf is: the index of this sample in the signature ---
+        # The travel is the raw speed integrated, as the resolver angle (the plant's x_meas).
+        # The bin never goes back (a reversal stays in the bin reached); where position does not
+        # advance, time does: the start, then a dwell once the leaf stands still in a bin.
+        travel = self.travel + self.tau * omega_m * self.Ts
+        self.travel = travel
+        fill_from = -1
+        if not self._moved and travel >= self.resolution:
+            self._moved = True
+        if not self._moved:
+            idx = k if k < self.start_samples else self.start_samples - 1
+        else:
+            b = int(travel / self.resolution)
+            if b > self.bin:
+                fill_from = self.bin + 1 if self.bin >= 0 else b
+                self.bin = b
+                self.dwell = -1
+            elif self.dwell < 0 and -self.v_still < v < self.v_still:
+                self.dwell = 0
+            if self.dwell >= 0:
+                dwell = self.dwell
+                idx = self.start_samples + (dwell if dwell < self.dwell_samples
+                                            else self.dwell_samples - 1)
+                self.dwell = dwell + 1
+            else:
+                idx = self._travel_base + self.bin
+        self.index = idx
         moving = v >= self.v_min
-        if not self.armed:
-            thr_c = self.c_max
-        deb = self._deb_c
-        if not deb.flag:
-            if deb.step(moving and c > thr_c):
-                self.impact_feekf = True
-                self.t_detect_feekf = t
-        deb = self._deb_T
-        if not deb.flag:
-            if deb.step(moving and T_m > thr_T):
-                self.impact_motor = True
-                self.t_detect_motor = t
-        deb = self._deb_d
-        if not deb.flag:
-            if deb.step(moving and dec > thr_d):
-                self.impact_inertial = True
-                self.t_detect_inertial = t
-        # the force method: no speed mask; F_max wherever the signature has no threshold
-        deb = self._deb_F
-        if not deb.flag:
-            if deb.step(F > (thr_F if thr_F == thr_F else self.F_max)):
-                self.impact_force = True
-                self.t_detect_force = t
+        # --- the closing's own offset: one resisting force, seen through each method ---
+        # A slowly varying extra force dF (wind, cold grease, wear, this closing's friction) is
+        # estimated from the force method's residual F_r - mean once the leaf moves, and
+        # removed from every method through the model: c by dF/v, T_m by dF*tau; the
+        # deceleration of a speed-controlled leaf does not see it.
+        thr_F = self._thr_list[3]
+        thr_F = thr_F[idx] if idx < len(thr_F) else _NAN
+        mean_F = self._mean_list[3]
+        mean_F = mean_F[idx] if idx < len(mean_F) else _NAN
+        dF = self.F_offset
+        if self.offset_window and moving and mean_F == mean_F:
+            n = self._offset_n = self._offset_n + 1
+            d = F - mean_F - dF
+            if thr_F == thr_F:  # clipped to the threshold band: an impact barely moves it
+                band = thr_F - mean_F
+                d = band if d > band else (-band if d < -band else d)
+            dF += (1.0 / n if n <= self.offset_window else self.offset_gain) * d
+            cap = self.offset_max
+            dF = cap if dF > cap else (-cap if dF < -cap else dF)
+            self.F_offset = dF
+        net = (c - dF / v if moving and v > 0.0 else c, T_m - dF * self.tau, dec, F - dF)
+        # --- this closing's per-index statistics (Welford); bins skipped in travel take this
+        # sample's value ---
+        cnt = self._cnt
+        if idx >= len(cnt):
+            grow = idx + 1 - len(cnt)
+            cnt.extend([0] * grow)
+            for j in range(4):
+                self._buf_list[j].extend([0.0] * grow)
+                self._var_list[j].extend([0.0] * grow)
+        if fill_from >= 0:
+            base = self._travel_base
+            for i in range(base + fill_from, idx):
+                if not cnt[i]:
+                    cnt[i] = 1
+                    for j in range(4):
+                        self._buf_list[j][i] = net[j]
+        n = cnt[idx] + 1
+        cnt[idx] = n
+        thresholds = []
+        for j in range(4):
+            e = net[j]
+            mu = self._buf_list[j]
+            d = e - mu[idx]
+            m = mu[idx] + d / n
+            mu[idx] = m
+            self._var_list[j][idx] += d * (e - m)
+            thr_j = self._thr_list[j]
+            thr = thr_j[idx] if idx < len(thr_j) else _NAN
+            thresholds.append(thr)
+            deb = self._deb_list[j]
+            if deb.flag:
+                continue
+            if j == 3:  # the force method: no speed mask; F_max wherever there is no threshold
+                over = F > self.F_max if thr != thr else e > thr
+            elif j == 0 and not self.armed:  # before arming, the FEEKF watches c against c_max
+                over = moving and c > self.c_max
+            else:
+                over = moving and e > thr
+            if deb.step(over):
+                name = SIGNALS[j]
+                setattr(self, f"impact_{name}", True)
+                setattr(self, f"t_detect_{name}", t)
+        (self.threshold_feekf, self.threshold_motor, self.threshold_inertial,
+         self.threshold_force) = thresholds
         return None
 
     def _fault(self, k, i_m, omega_m, a_l, t, why=None) -> Optional[str]:
@@ -262,8 +384,6 @@ class Detector:
         self.n_fault_samples += 1
         for d in self.deb.values():
             d.count = 0
-        for b in self.buf.values():
-            b.append(_NAN)
         if first:
             why = why or "input not finite or outside plausible range"
             return (f"sensor fault at t={t:.6g} s (sample {k}): {why} "
@@ -280,18 +400,29 @@ class Detector:
         """True if this closing may enter the signature (no impact, no fault)."""
         return self.k > 0 and not self.sensor_fault and not self.any_impact
 
+    def closing_statistics(self):
+        """This closing's per-index means and variances of its samples (NaN: not visited)."""
+        cnt = self._cnt
+        means, variances = {}, {}
+        for j, name in enumerate(SIGNALS):
+            means[name] = [m if n else _NAN for m, n in zip(self._buf_list[j], cnt)]
+            variances[name] = [M2 / n if n else _NAN for M2, n in zip(self._var_list[j], cnt)]
+        return means, variances
+
     def merge_into_signature(self) -> bool:
         """Add this closing to the signature if it is clean; returns whether it was."""
         if not self.closing_is_clean():
             return False
-        self.signature.add_closing(self.buf)
+        self.signature.add_closing(*self.closing_statistics())
         self.n_closings = self.signature.n_closings
         return True
 
     # -- whole internal state, JSON-able (FMU get/set state) ------------------------
     _SCALARS = ("k", "c_hat", "F_hat", *(f"{what}_{name}" for what in
-                                          ("threshold", "impact", "t_detect") for name in SIGNALS),
-                "sensor_fault", "n_fault_samples", "n_closings")
+                                          ("threshold", "impact", "t_detect")
+                                          for name in SIGNALS),
+                "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
+                "dwell", "index", "F_offset", "_offset_n")
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}
@@ -299,6 +430,8 @@ class Detector:
         s["force_kf"] = list(self.force_kf.get_state())
         s["deb"] = {n: [d.count, d.flag] for n, d in self.deb.items()}
         s["buf"] = {n: list(b) for n, b in self.buf.items()}
+        s["buf_M2"] = {n: list(b) for n, b in self.buf_M2.items()}
+        s["cnt"] = list(self._cnt)
         s["sig_n"] = self.signature.n_closings
         s["gate"] = None if self._gate is None else list(self._gate)
         return s
@@ -315,4 +448,7 @@ class Detector:
             self.deb[n].flag = bool(flag)
         for n, values in s["buf"].items():
             self.buf[n][:] = values
+        for n, values in s["buf_M2"].items():
+            self.buf_M2[n][:] = values
+        self._cnt[:] = s["cnt"]
         self._gate = None if s.get("gate") is None else list(s["gate"])

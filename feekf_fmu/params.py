@@ -65,6 +65,37 @@ N_MIN = 15                 # impact-free closings in the signature before arming
 STD_WINDOW = 25            # half-width of the variance-pooling window [samples]
 FORGETTING = 1.0           # forgetting factor of the running statistics (1: Welford)
 
+# --- the signature's index: the measured travel (docs/detector.md, "Signature index") -----------
+# A sample is compared with the signature where the leaf is, not when: the travel is the measured
+# speed integrated, tau * omega_m * Ts per sample (the resolver angle, as the plant's x_meas), in
+# bins of SIGNATURE_RESOLUTION. Where position does not advance, time does instead:
+# * the start: before the leaf has travelled one bin (the drive's start, a leaf pinned at the open
+#   position) the index is the sample count, for at most START_SAMPLES samples (the default gate
+#   travels 1 mm in about 70 ms);
+# * a standstill: once the leaf has moved, a sample slower than V_STILL that has not reached a
+#   new bin starts a dwell, indexed by the samples since it began, for at most DWELL_SAMPLES (the
+#   stop at the closed position, where the drive switches off at half the 0.01 m/s creep speed,
+#   and its transient of some 300 N in F_r within 0.1 s); the dwell ends in the next bin.
+# The index space: [0, START_SAMPLES) start, [START_SAMPLES, START_SAMPLES + DWELL_SAMPLES)
+# dwell, then one index per bin; the variance pooling (STD_WINDOW) stays within each part.
+SIGNATURE_RESOLUTION = 1.0e-3  # width of a travel bin [m]
+START_SAMPLES = 200        # time-indexed samples at the start of motion [samples]
+DWELL_SAMPLES = 1000       # time-indexed samples of a standstill after motion [samples]
+V_STILL = 0.005            # a slower leaf stands still [m/s]
+
+# --- the closing's own offset (docs/detector.md, "Offsets") -------------------------------------
+# A slowly varying extra resisting force of the closing (wind, temperature, wear, this closing's
+# friction) is estimated online from the force method's residual F_r - mean and removed from
+# every method through the model (c by dF/v, T_m by dF*tau) before the comparison: a running mean
+# over the first OFFSET_WINDOW samples where the leaf moves (v >= v_min), then a first-order
+# low-pass of time constant OFFSET_TIME_CONSTANT. Each update is clipped to the force threshold
+# band (k_force * std), so an impact moves the estimate by at most k*std*Ts/OFFSET_TIME_CONSTANT
+# per sample; it never exceeds OFFSET_MAX, and it starts from 0 in every closing (an obstacle is
+# never carried over). OFFSET_WINDOW = 0 switches the estimate off.
+OFFSET_WINDOW = 50         # samples of the running-mean start of the offset estimate [samples]
+OFFSET_TIME_CONSTANT = 1.0  # time constant of the offset's low-pass after the window [s]
+OFFSET_MAX = 400.0         # largest offset accepted [N] (wind of 200 N and 40 % more friction)
+
 # --- sensor plausibility limits (beyond them a sample is a sensor fault) ---------------
 I_ABS_MAX = 1.0e3          # motor current [A]
 OMEGA_ABS_MAX = 1.0e4      # motor speed [rad/s]
@@ -105,6 +136,8 @@ class Mode(IntEnum):
     LEARN = 0                # learn: every clean closing is merged into the signature file
     DETECT = 1               # detect with a fixed signature
     DETECT_AND_UPDATE = 2    # detect, and merge every closing without a flag or a fault
+    RELEARN = 3              # maintenance: forget the file's signature, learn this closing as
+                             # the first of a new one (then learn, mode 0)
 
 
-MODE_LEARN, MODE_DETECT, MODE_DETECT_AND_UPDATE = Mode  # the names the C header and the FMU use
+MODE_LEARN, MODE_DETECT, MODE_DETECT_AND_UPDATE, MODE_RELEARN = Mode  # the names the C header and the FMU use

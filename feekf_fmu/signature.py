@@ -1,11 +1,16 @@
-"""Signature of the gate (section 4.3): per-sample statistics over impact-free closings.
+"""Signature of the gate (section 4.3): per-index statistics over impact-free closings.
 
-For every sample index ``k`` of a closing (index since the start of the simulation, which
-is the start of motion) the signature holds exponentially weighted running statistics of
-one signal over the impact-free closings seen so far (Welford/West update; with
-forgetting factor ``lam`` = 1 it is the exact Welford mean and sample variance).  The
-threshold curve is ``mean + k * std``; an impact is declared after ``N`` consecutive
-samples over it (:class:`Debouncer`).
+For every index ``k`` of a closing the signature holds exponentially weighted running
+statistics of one signal over the impact-free closings seen so far (Welford/West update; with
+forgetting factor ``lam`` = 1 it is the exact Welford mean and sample variance).  The index is
+where the leaf is (:meth:`feekf_fmu.detector.Detector.step`): the sample count for the first
+``start_samples`` samples, while the leaf has not yet travelled one bin, then the measured travel
+in bins of ``resolution``.  A closing contributes to each index it visits the mean ``x`` of its
+samples there and their variance ``v`` (0 for one sample), and nothing to the indices it skips
+(NaN).  The variance of a sample at an index is the variance of the closings' means there plus
+the mean of their variances within it, so a bin of many samples (a slow leaf) has the threshold
+a single sample would have.  The threshold curve is ``mean + k * std``; an impact is declared after ``N`` consecutive samples over it
+(:class:`Debouncer`).
 
 Weighted running statistics, one closing at a time, with weight 1 for the newest closing
 and ``lam**j`` for the closing ``j`` closings ago::
@@ -15,7 +20,8 @@ and ``lam**j`` for the closing ``j`` closings ago::
     d    = x - mean
     mean <- mean + d / W
     S   <- lam * S + d * (x - mean)    (weighted sum of squared deviations)
-    var  = S / (W - V2 / W)            (unbiased for reliability weights;
+    U   <- U + (v - U) / W             (weighted mean of the within-index variances)
+    var  = S / (W - V2 / W) + U        (the first term unbiased for reliability weights;
                                         = S / (n - 1) when lam = 1)
 
 Pure Python (lists of float): the FMU runs it without numpy.
@@ -26,12 +32,12 @@ import json
 import math
 import os
 import tempfile
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 from . import methods as _methods
 
 FORMAT_NAME = "feekf-signature"
-FORMAT_VERSION = 2  # 2: the force method's signal and Q_F in the parameters
+FORMAT_VERSION = 3  # 2: the force method and Q_F; 3: indexed by travel, values net of offsets
 SIGNALS = _methods.NAMES  # one signature per detection method (feekf_fmu.methods)
 
 __all__ = ["RunningStats", "Debouncer", "SignatureSet", "SignatureError",
@@ -54,12 +60,13 @@ class RunningStats:
 
     Attributes
     ----------
-    W, V2, mean, S : list of float
-        Per-sample sum of weights, sum of squared weights, mean and weighted sum of
-        squared deviations.
+    W, V2, mean, S, within : list of float
+        Per-index sum of weights, sum of squared weights, mean, weighted sum of squared
+        deviations and weighted mean of the closings' variances within the index.
     """
 
-    __slots__ = ("forgetting", "W", "V2", "mean", "S")
+    __slots__ = ("forgetting", "W", "V2", "mean", "S", "within")
+    COLUMNS = ("W", "V2", "mean", "S", "within")
 
     def __init__(self, forgetting: float = 1.0):
         if not 0.0 < forgetting <= 1.0:
@@ -69,23 +76,32 @@ class RunningStats:
         self.V2: List[float] = []
         self.mean: List[float] = []
         self.S: List[float] = []
+        self.within: List[float] = []
 
     def __len__(self) -> int:
         return len(self.mean)
 
-    def add_closing(self, values: Sequence[float]) -> None:
-        """Merge one impact-free closing (one value per sample index)."""
+    def add_closing(self, values: Sequence[float],
+                    within: Optional[Sequence[float]] = None) -> None:
+        """Merge one impact-free closing: its mean and (optional, else 0) variance at each
+        index; NaN: the closing did not visit the index, which keeps its statistics, and a new
+        index starts with weight 0."""
         lam = self.forgetting
         lam2 = lam * lam
-        W, V2, mean, S = self.W, self.V2, self.mean, self.S
+        W, V2, mean, S, U = self.W, self.V2, self.mean, self.S, self.within
         n_old = len(mean)
         for k, x in enumerate(values):
             x = float(x)
+            v = float(within[k]) if within is not None else 0.0
             if k >= n_old:
-                W.append(1.0)
-                V2.append(1.0)
-                mean.append(x)
+                ok = x == x
+                W.append(1.0 if ok else 0.0)
+                V2.append(1.0 if ok else 0.0)
+                mean.append(x if ok else 0.0)
                 S.append(0.0)
+                U.append(v if ok else 0.0)
+                continue
+            if x != x:
                 continue
             w = lam * W[k] + 1.0
             W[k] = w
@@ -95,34 +111,37 @@ class RunningStats:
             m += d / w
             mean[k] = m
             S[k] = lam * S[k] + d * (x - m)
+            U[k] += (v - U[k]) / w
 
     def effective_count(self, k: int) -> float:
         """Kish effective number of closings at sample ``k`` (= n when lam = 1)."""
-        if k >= len(self.W):
+        if k >= len(self.W) or self.V2[k] <= 0.0:
             return 0.0
         return self.W[k] * self.W[k] / self.V2[k]
 
     def var(self, k: int) -> float:
-        """Unbiased weighted variance at sample ``k`` (NaN with fewer than 2 closings)."""
-        if k >= len(self.W):
+        """Variance of a sample at index ``k``: the unbiased weighted variance of the closings'
+        means plus the mean variance within the index (NaN with fewer than 2 closings)."""
+        if k >= len(self.W) or self.W[k] <= 0.0:
             return _NAN
         w = self.W[k]
         denom = w - self.V2[k] / w
         if denom <= 1e-12:
             return _NAN
-        return max(self.S[k], 0.0) / denom
+        return max(self.S[k], 0.0) / denom + self.within[k]
 
     def std(self, k: int) -> float:
         v = self.var(k)
         return math.sqrt(v) if v == v else _NAN
 
-    def pooled_std(self, window: int = 0) -> List[float]:
-        """Per-sample std, the variance averaged over samples ``k-window..k+window``.
+    def pooled_std(self, window: int = 0, parts: Sequence[int] = (0,)) -> List[float]:
+        """Per-index std, the variance averaged over indices ``k-window..k+window``.
 
-        With 15 closings the per-sample std is itself uncertain (a chi distribution
-        with 14 degrees of freedom); averaging the variance over neighbouring samples
-        steadies it without shifting the mean curve.  ``window = 0`` is the plain
-        per-sample std.  NaN where no variance is defined.
+        With 15 closings the per-index std is itself uncertain (a chi distribution
+        with 14 degrees of freedom); averaging the variance over neighbouring indices
+        steadies it without shifting the mean curve.  The average stays within the part of
+        the index that holds ``k`` (``parts``: where each part begins, ascending, the first
+        0).  ``window = 0`` is the plain per-index std.  NaN where no variance is defined.
         """
         n = len(self.mean)
         var = [self.var(k) for k in range(n)]
@@ -135,40 +154,51 @@ class RunningStats:
             ok = v == v
             acc.append(acc[-1] + (v if ok else 0.0))
             cnt.append(cnt[-1] + (1 if ok else 0))
+        bounds = list(parts[1:]) + [n]
         out = []
+        part, part_lo = 0, 0
         for k in range(n):
+            while part < len(bounds) - 1 and k >= bounds[part]:
+                part_lo = bounds[part]
+                part += 1
             if var[k] != var[k]:
                 out.append(_NAN)
                 continue
-            lo = max(0, k - window)
-            hi = min(n, k + window + 1)
+            lo = max(part_lo, k - window)
+            hi = min(bounds[part], n, k + window + 1)
             out.append(math.sqrt((acc[hi] - acc[lo]) / (cnt[hi] - cnt[lo])))
         return out
 
-    def threshold_curve(self, k_factor: float, window: int = 0) -> List[float]:
-        """``mean + k_factor * std`` for every sample (NaN where undefined).
+    def mean_curve(self) -> List[float]:
+        """The mean at every index, NaN where no closing has visited it."""
+        return [m if w > 0.0 else _NAN for m, w in zip(self.mean, self.W)]
 
-        ``std`` is :meth:`pooled_std` with the given ``window`` [samples].
+    def threshold_curve(self, k_factor: float, window: int = 0,
+                        parts: Sequence[int] = (0,)) -> List[float]:
+        """``mean + k_factor * std`` for every index (NaN where undefined).
+
+        ``std`` is :meth:`pooled_std` with the given ``window`` [indices] and ``parts``.
         """
         return [m + k_factor * s if s == s else _NAN
-                for m, s in zip(self.mean, self.pooled_std(window))]
+                for m, s in zip(self.mean, self.pooled_std(window, parts))]
 
     def to_dict(self) -> Dict[str, list]:
-        return {"W": list(self.W), "V2": list(self.V2), "mean": list(self.mean),
-                "S": list(self.S)}
+        return {key: list(getattr(self, key)) for key in self.COLUMNS}
 
     @classmethod
     def from_dict(cls, d: dict, forgetting: float) -> "RunningStats":
         rs = cls(forgetting)
-        cols = [d[key] for key in ("W", "V2", "mean", "S")]
+        cols = [d[key] for key in cls.COLUMNS]
         n = len(cols[0])
         if any(len(col) != n for col in cols):
-            raise ValueError("arrays W, V2, mean, S have different lengths")
-        rs.W, rs.V2, rs.mean, rs.S = ([float(v) for v in col] for col in cols)
-        if any(not math.isfinite(v) for col in (rs.W, rs.V2, rs.mean, rs.S) for v in col):
+            raise ValueError(f"arrays {', '.join(cls.COLUMNS)} have different lengths")
+        rs.W, rs.V2, rs.mean, rs.S, rs.within = ([float(v) for v in col] for col in cols)
+        if any(not math.isfinite(v) for col in (rs.W, rs.V2, rs.mean, rs.S, rs.within)
+               for v in col):
             raise ValueError("non-finite value in the statistics")
-        if any(w <= 0.0 for w in rs.W):
-            raise ValueError("non-positive weight in the statistics")
+        if any(w < 0.0 for w in rs.W) or any(v < 0.0 for v in rs.V2) or \
+                any(u < 0.0 for u in rs.within):
+            raise ValueError("negative weight or variance in the statistics")
         return rs
 
 
@@ -219,10 +249,12 @@ class SignatureSet:
         self.n_closings = 0
         self.stats = {name: RunningStats(forgetting) for name in SIGNALS}
 
-    def add_closing(self, traces: Dict[str, Sequence[float]]) -> None:
-        """Merge one impact-free closing: ``traces[name]`` per signal."""
+    def add_closing(self, traces: Dict[str, Sequence[float]],
+                    within: Optional[Dict[str, Sequence[float]]] = None) -> None:
+        """Merge one impact-free closing: ``traces[name]`` (and optionally ``within[name]``,
+        the variance within each index) per signal."""
         for name in SIGNALS:
-            self.stats[name].add_closing(traces[name])
+            self.stats[name].add_closing(traces[name], None if within is None else within[name])
         self.n_closings += 1
 
     # -- file I/O ----------------------------------------------------------------

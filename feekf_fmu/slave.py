@@ -68,8 +68,8 @@ class _SignatureCache:
         out.n_closings = sig.n_closings
         for name, stats in sig.stats.items():
             mine = out.stats[name]
-            mine.W, mine.V2, mine.mean, mine.S = (list(stats.W), list(stats.V2),
-                                                  list(stats.mean), list(stats.S))
+            for key in stats.COLUMNS:
+                setattr(mine, key, list(getattr(stats, key)))
         return out
 
     def read(self, path: str, must_exist: bool, learned_with: dict, forgetting: float,
@@ -264,9 +264,9 @@ class FeekfDetector(Fmi2Slave):
 
     @_guarded(_none)
     def exit_initialization_mode(self):
-        if self.mode not in (_p.MODE_LEARN, _p.MODE_DETECT, _p.MODE_DETECT_AND_UPDATE):
-            self._fail(f"parameter mode={self.mode} is not 0 (learn), 1 (detect) or "
-                       f"2 (detect and update)")
+        if self.mode not in tuple(_p.Mode):
+            self._fail(f"parameter mode={self.mode} is not 0 (learn), 1 (detect), "
+                       f"2 (detect and update) or 3 (relearn)")
         for name in ("K_t", "tau", "J", "Ts", "R_omega_dot", "R_omega"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -278,7 +278,9 @@ class FeekfDetector(Fmi2Slave):
         kw = dict(K_t=self.K_t, tau=self.tau, J=self.J, Ts=self.Ts,
                   Q=(self.Q_c, self.Q_omega_dot, self.Q_omega),
                   R=(self.R_omega_dot, self.R_omega),
-                  use_accelerometer=bool(self.use_accelerometer), Q_F=self.Q_F)
+                  use_accelerometer=bool(self.use_accelerometer), Q_F=self.Q_F,
+                  resolution=self.signature_resolution, start_samples=self.start_samples,
+                  dwell_samples=self.dwell_samples, v_still=self.v_still)
         try:
             probe = Detector(**kw)      # also validates Q and R
         except ValueError as e:
@@ -301,7 +303,7 @@ class FeekfDetector(Fmi2Slave):
             except OSError:
                 key = None  # SignatureSet.load reports the missing file below
             sig, thresholds = _DETECT_CACHE.get(key, (None, None))
-        if sig is None:
+        if sig is None and self.mode != _p.MODE_RELEARN:
             try:
                 sig = _SIGNATURES.read(path, self.mode != _p.MODE_LEARN, probe.learned_with,
                                        self.forgetting, self.mode != _p.MODE_DETECT)
@@ -326,7 +328,9 @@ class FeekfDetector(Fmi2Slave):
                              debounce=self.debounce, v_min=self.v_min, n_min=self.n_min,
                              forgetting=self.forgetting, signature=sig,
                              c_max=self.c_max, F_max=self.F_max, std_window=self.std_window,
-                             thresholds=thresholds, **kw)
+                             thresholds=thresholds, offset_window=self.offset_window,
+                             offset_time_constant=self.offset_time_constant,
+                             offset_max=self.offset_max, **kw)
         self._sig_path = path
         self._copy_outputs()
 
@@ -421,7 +425,10 @@ class FeekfDetector(Fmi2Slave):
                 if _SIGNATURES.flush(self._sig_path, self.signature_write_every):
                     self.log(f"signature {self._sig_path!r} written", Fmi2Status.ok)
                 return
-            written = _SIGNATURES.store(self._sig_path, det.signature, self.signature_write_every)
+            # a relearn is written at once: the old signature is gone from the file
+            written = _SIGNATURES.store(self._sig_path, det.signature,
+                                        1 if self.mode == _p.MODE_RELEARN
+                                        else self.signature_write_every)
         except OSError as e:
             self._fail(f"cannot write signature file {self._sig_path!r}: {e}")
         self.n_closings = det.n_closings

@@ -68,8 +68,28 @@ VARIABLES = [
     ("forgetting", "Real", PARAMETER, "1",
      "Forgetting factor of the signature running statistics (1: Welford)",
      _p.FORGETTING),
+    ("signature_resolution", "Real", PARAMETER, "m",
+     "Width of the signature's travel bins: samples are compared with the signature where the "
+     "leaf is (the measured speed integrated)", _p.SIGNATURE_RESOLUTION),
+    ("start_samples", "Integer", PARAMETER, None,
+     "Samples indexed by time at the start of motion, before the leaf has travelled one bin",
+     _p.START_SAMPLES),
+    ("dwell_samples", "Integer", PARAMETER, None,
+     "Samples indexed by time in a standstill after motion (the stop at the closed position), "
+     "since it began", _p.DWELL_SAMPLES),
+    ("v_still", "Real", PARAMETER, "m/s",
+     "Below this measured leaf speed a leaf that has not reached a new bin stands still",
+     _p.V_STILL),
+    ("offset_window", "Integer", PARAMETER, None,
+     "Samples of the running-mean start of the estimate of the closing's own resisting-force "
+     "offset from its signature, once the leaf moves (0: no offset estimate)", _p.OFFSET_WINDOW),
+    ("offset_time_constant", "Real", PARAMETER, "s",
+     "Time constant of the offset estimate's low-pass after its window", _p.OFFSET_TIME_CONSTANT),
+    ("offset_max", "Real", PARAMETER, "N", "Largest resisting-force offset the estimate accepts",
+     _p.OFFSET_MAX),
     ("mode", "Integer", PARAMETER, None,
-     "0 learn, 1 detect, 2 detect and update the signature", _p.MODE_LEARN),
+     "0 learn, 1 detect, 2 detect and update the signature, 3 relearn (maintenance: this "
+     "closing starts a new signature, then learn)", _p.MODE_LEARN),
     ("signature_file", "String", PARAMETER, None,
      "Signature file (JSON); relative paths are relative to the working directory",
      "feekf_signature.json"),
@@ -79,6 +99,13 @@ VARIABLES = [
     ("F_hat", "Real", OUTPUT, "N",
      "Force filter's estimate of the resisting force F_r on the leaf (friction plus any contact)",
      _p.F0),
+    ("travel", "Real", OUTPUT, "m",
+     "Leaf travel since the start of the closing, the measured speed integrated (the "
+     "signature's index)", 0.0),
+    ("F_offset", "Real", OUTPUT, "N",
+     "This closing's estimated extra resisting force (wind, cold, wear) against its signature, "
+     "removed from every method before the comparison (c by F_offset/v, T_m by F_offset*tau)",
+     0.0),
     *[(f"threshold_{m.name}", "Real", OUTPUT, m.unit,
        f"Current {m.label} threshold mean + k*std on {m.signal}; 0 where armed_{m.name} is false",
        _p.THRESHOLD_UNARMED) for m in _METHODS],

@@ -119,6 +119,7 @@ def generate_detector_params_h() -> str:
         f"#define FEEKF_MODE_LEARN {int(p.MODE_LEARN)}",
         f"#define FEEKF_MODE_DETECT {int(p.MODE_DETECT)}",
         f"#define FEEKF_MODE_DETECT_AND_UPDATE {int(p.MODE_DETECT_AND_UPDATE)}",
+        f"#define FEEKF_MODE_RELEARN {int(p.MODE_RELEARN)}",
         f"#define FEEKF_FORMAT_NAME {c_string(signature.FORMAT_NAME)}",
         f"#define FEEKF_FORMAT_VERSION {int(signature.FORMAT_VERSION)}",
         f"#define FEEKF_CREATED_BY {c_string(f'feekf_fmu {feekf_fmu.__version__} (native C build)')}",
@@ -128,6 +129,9 @@ def generate_detector_params_h() -> str:
         "/* the detection methods of feekf_fmu/methods.py, in its order */",
         "enum { " + ", ".join(f"SIG_{m.name.upper()}" for m in METHODS) + ", N_SIGNALS };",
         "#define FEEKF_SIGNAL_NAMES {" + ", ".join(c_string(m.name) for m in METHODS) + "}",
+        "/* per method: is detection masked below v_min */",
+        "static const int FEEKF_SIGNAL_SPEED_MASKED[N_SIGNALS] = {"
+        + ", ".join(str(int(m.speed_masked)) for m in METHODS) + "};",
         "#endif",
         "",
     ]

@@ -244,7 +244,7 @@ def test_python_build_refuses_bad_input_with_fmi2error_in_the_c_host(
     res = run_host(host_exe, unzipped(detector_fmu), inputs, sets, env={})
     assert res.returncode == 1
     assert (f"signature file '{missing}' does not exist" if bad == "signature file" else
-            "parameter mode=7 is not 0 (learn), 1 (detect) or 2") in res.stderr, res.stderr
+            "parameter mode=7 is not 0 (learn), 1 (detect), 2 (detect and update) or 3") in res.stderr, res.stderr
     assert "[Error]" in res.stderr and "[Fatal]" not in res.stderr
     assert "fmi2ExitInitializationMode failed (status 3)" in res.stderr
 

@@ -3,7 +3,10 @@
 Each test hands the FMU a signature file whose curves are chosen by the test, then feeds it sensor
 samples whose verdict is known from the documented rules alone (docs/detector.md):
 
-* the threshold output at sample k is ``mean(k) + k_factor * pooled_std(k)`` of that very sample;
+* the threshold output at sample k is ``mean(i) + k_factor * pooled_std(i)`` at that sample's
+  signature index i: the sample count while the leaf has not travelled one bin (at most
+  ``start_samples``), then ``start_samples + dwell_samples + floor(travel /
+  signature_resolution)``, never going back, for a leaf that does not stand still;
 * a flag is raised only where the measured leaf speed ``tau * omega_m`` is at least ``v_min``;
 * in detect-and-update mode a closing flagged by *any* method leaves the signature file as it was;
 * a signature is saved atomically: the previous file is never written in place.
@@ -25,7 +28,7 @@ from feekf_fmu.methods import METHODS
 from feekf_fmu.signature import SIGNALS, SignatureSet
 from system.detector_host import DetectorHost
 
-N_SAMPLES = 1500          # samples of the signature and of the closings fed [-]
+N_SAMPLES = 2500          # indices of the signature and samples of the closings fed [-]
 CRUISE_V = 0.2            # leaf speed of the closings fed [m/s]
 SPREAD = (-2.0, -1.0, 0.0, 1.0, 2.0)  # per-closing offsets in units of the chosen std
 LOW, HIGH = "low", "high"  # a signature the fed closing is far over, or far under
@@ -78,8 +81,25 @@ def flags(out: dict) -> dict:
 
 # ------------------------------------------------------------------ threshold at sample k
 
-def test_threshold_output_at_sample_k_is_the_signature_curve_at_k(host, tmp_path):
-    """Curves that differ from sample to sample: an off-by-one index shows at every sample."""
+TRAVEL_BASE = params.START_SAMPLES + params.DWELL_SAMPLES  # index of the first travel bin
+
+
+def signature_indices(travel: list, resolution: float = params.SIGNATURE_RESOLUTION) -> list:
+    """The documented index of every sample of a leaf that never stands still, from the travel
+    the detector reports."""
+    out, moved, last = [], False, -1
+    for k, x in enumerate(travel):
+        moved = moved or x >= resolution
+        i = TRAVEL_BASE + int(x / resolution) if moved else min(k, params.START_SAMPLES - 1)
+        last = max(last, i)
+        out.append(last)
+    return out
+
+
+@pytest.mark.parametrize("v", [CRUISE_V, 0.13])
+def test_threshold_output_at_sample_k_is_the_signature_curve_at_its_index(host, tmp_path, v):
+    """Curves that differ from index to index: an off-by-one index shows at every index, and at
+    another speed the same travel reads the same index."""
     path = tmp_path / "signature.json"
     means = {"feekf": [600.0 + 150.0 * math.sin(0.7 * k) + 0.05 * k for k in range(N_SAMPLES)],
              "motor": [0.3 + 0.1 * math.cos(1.3 * k) for k in range(N_SAMPLES)],
@@ -93,13 +113,17 @@ def test_threshold_output_at_sample_k_is_the_signature_curve_at_k(host, tmp_path
     k_factors = {"feekf": 2.5, "motor": 1.5, "inertial": 3.5, "force": 2.0}
     window = 3
     expected = threshold_curves(sig, k_factors, window, params.N_MIN)
-    record = [f"threshold_{name}" for name in SIGNALS]
-    out = host.run_closing(*cruise(CRUISE_V, N_SAMPLES - 10), mode=params.MODE_DETECT,
+    record = [f"threshold_{name}" for name in SIGNALS] + ["travel"]
+    out = host.run_closing(*cruise(v, 4000), mode=params.MODE_DETECT,
                            signature_file=str(path), std_window=window, record=record,
                            **{f"k_{name}": k for name, k in k_factors.items()})
+    travel = out["travel"]
+    assert travel[-1] == pytest.approx(4000 * v * params.TS, rel=1e-9)
+    index = signature_indices(travel)
+    assert index[0] == 0 and TRAVEL_BASE + 400 < index[-1] < N_SAMPLES
     for name in SIGNALS:
         got = out[f"threshold_{name}"]
-        want = expected[name][:len(got)]
+        want = [expected[name][i] for i in index]
         assert all(math.isfinite(w) for w in want)
         bad = [k for k, (g, w) in enumerate(zip(got, want))
                if not math.isclose(g, w, rel_tol=1e-9, abs_tol=1e-12)]
@@ -142,8 +166,8 @@ def test_force_watches_F_max_wherever_its_signature_has_no_threshold(host, tmp_p
         level_signature(path, {name: HIGH for name in SIGNALS})
         sig = SignatureSet.load(str(path), Detector().learned_with, 1.0)
         for st in sig.stats.values():
-            for column in (st.W, st.V2, st.mean, st.S):
-                del column[100:]
+            for column in st.COLUMNS:
+                del getattr(st, column)[100:]
         sig.save(str(path))
         values = {"mode": params.MODE_DETECT}
     n = 600

@@ -15,7 +15,8 @@ import pytest
 from fmpy import read_model_description
 
 from feekf_fmu import params
-from feekf_fmu.signature import SIGNALS, SignatureSet
+from feekf_fmu import signature
+from feekf_fmu.signature import SIGNALS, RunningStats, SignatureSet
 from feekf_fmu.detector import learned_with
 from feekf_fmu.variables import OUTPUT, VARIABLES
 from system.build import detector_native_model
@@ -135,7 +136,7 @@ def test_learned_signatures_are_equal_and_c_hat_matches(learned):
     assert nat["format"] == py["format"] and nat["format_version"] == py["format_version"]
     assert nat["parameters"] == py["parameters"] and nat["n_closings"] == py["n_closings"] == 15
     for name in SIGNALS:
-        for column in ("W", "V2", "mean", "S"):
+        for column in RunningStats.COLUMNS:
             assert_close(nat["signals"][name][column], py["signals"][name][column],
                          f"{name}.{column}")
 
@@ -209,7 +210,7 @@ def test_learning_with_forgetting_matches_python(native_fmu, detector_fmu, closi
             for i_m, omega_m, a_l, _ in closings["learn"][:3]:
                 host.run_closing(i_m, omega_m, a_l, mode=0, forgetting=0.9, signature_file=str(path))
         out[build] = json.loads(path.read_text())["signals"]
-    for column in ("W", "V2", "mean", "S"):
+    for column in RunningStats.COLUMNS:
         assert_close(out["native"]["feekf"][column], out["python"]["feekf"][column], column)
 
 
@@ -221,8 +222,8 @@ def _bad_files(tmp_path, good):
     p.write_text(good.read_text()[:5000])
     cases["corrupt"] = (p, "not readable JSON")
     p = tmp_path / "version.json"
-    p.write_text(json.dumps({**d, "format_version": 1}))  # a file of the three-method release
-    cases["version"] = (p, "format_version 1, expected 2")
+    p.write_text(json.dumps({**d, "format_version": 2}))  # a time-indexed file of the last release
+    cases["version"] = (p, f"format_version 2, expected {signature.FORMAT_VERSION}")
     p = tmp_path / "other.json"
     p.write_text(json.dumps({"format": "something-else"}))
     cases["format"] = (p, "is not a feekf-signature file")
@@ -230,11 +231,11 @@ def _bad_files(tmp_path, good):
     p.write_text(json.dumps({**d, "parameters": {**d["parameters"], "J": 650.0}}))
     cases["parameters"] = (p, "learned with other parameters: J=650")
     p = tmp_path / "indented.json"  # leading whitespace and indentation are still JSON
-    p.write_text("\n  " + json.dumps({**d, "format_version": 3}, indent=1))
-    cases["indented"] = (p, "format_version 3")
+    p.write_text("\n  " + json.dumps({**d, "format_version": 99}, indent=1))
+    cases["indented"] = (p, "format_version 99")
     p = tmp_path / "too_long.json"
     n = 30001  # one more than FEEKF_MAX_SAMPLES
-    long = {**d, "signals": {name: {c: [1.0] * n for c in ("W", "V2", "mean", "S")}
+    long = {**d, "signals": {name: {c: [1.0] * n for c in RunningStats.COLUMNS}
                              for name in SIGNALS}}
     p.write_text(json.dumps(long))
     cases["too_long"] = (p, "longer than the 30000 samples")
@@ -315,8 +316,10 @@ def test_state_restore_and_serialisation_replay_identically(native_fmu, closings
         assert np.array_equal(np.array(run(k0), float), np.array(first, float), equal_nan=True)
         host.slave.freeFMUstate(state)
         host.slave.freeFMUstate(restored)
-        # the flat ModelData: 6 arrays of 30 000 samples per method
-        assert 6 * 30_000 * 8 * len(SIGNALS) < len(blob) < 1.05 * 6 * 30_000 * 8 * len(SIGNALS)
+        # the flat ModelData: 8 arrays of 30 000 indices per method (the signature's five
+        # columns, the thresholds, the closing's means and M2) and the closing's counts
+        size = 8 * 30_000 * 8 * len(SIGNALS) + 30_000 * 4
+        assert size < len(blob) < 1.05 * size
 
 
 def test_two_instances_in_one_process_are_independent(native_fmu, closings, learned):
@@ -353,10 +356,13 @@ def test_fmpy_simulate_with_the_defaults_learns_into_the_working_directory(nativ
 
 
 def test_a_closing_longer_than_the_buffers_is_processed_but_not_learned(native_fmu, tmp_path):
-    n = 30010  # FEEKF_MAX_SAMPLES = 30 000
+    # FEEKF_MAX_SAMPLES = 30 000 indices: 200 time-indexed samples, then 1 mm bins; at 1 m/s
+    # (1000 rad/s, 1 mm per sample) 30 010 samples travel past the last bin
+    n = 30010
     path = tmp_path / "sig.json"
     with DetectorHost(native_fmu, "long") as host:
-        out = host.run_closing([0.0] * n, [0.0] * n, [0.0] * n, mode=0, signature_file=str(path))
+        out = host.run_closing([0.0] * n, [1000.0] * n, [0.0] * n, mode=0,
+                               signature_file=str(path))
         assert not out["sensor_fault"] and not out["impact_feekf"]
-        assert any("longer than 30000 samples" in m for _, _, m in host.messages)
+        assert any("longer than 30000 signature indices" in m for _, _, m in host.messages)
     assert not path.exists()

@@ -27,7 +27,7 @@ import pytest
 
 from feekf_fmu import params
 from feekf_fmu.detector import Detector
-from feekf_fmu.signature import SIGNALS, SignatureError, SignatureSet
+from feekf_fmu.signature import SIGNALS, RunningStats, SignatureError, SignatureSet
 from feekf_fmu.synthetic import simulate_closings
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
@@ -124,6 +124,8 @@ CORRUPTIONS = {
                      "is not a feekf-signature file"),
     "format_version 1": (lambda t: _mutate(t, lambda d: d.update(format_version=1)),
                          "has format_version 1"),  # a file of the three-method release
+    "format_version 2": (lambda t: _mutate(t, lambda d: d.update(format_version=2)),
+                         "has format_version 2, expected 3"),  # time-indexed, the last release
     "no parameters": (lambda t: _mutate(t, lambda d: d.pop("parameters")),
                       "has no parameters record"),
     "signals missing": (lambda t: _mutate(t, lambda d: d.pop("signals")), "is corrupt"),
@@ -132,12 +134,12 @@ CORRUPTIONS = {
     "NaN in the mean": (
         lambda t: _mutate(t, lambda d: d["signals"]["motor"]["mean"].__setitem__(3, float("nan"))),
         "is corrupt"),
-    "zero weight": (
-        lambda t: _mutate(t, lambda d: d["signals"]["motor"]["W"].__setitem__(0, 0.0)),
+    "negative weight": (  # 0 is an index no closing visited; below 0 is nothing
+        lambda t: _mutate(t, lambda d: d["signals"]["motor"]["W"].__setitem__(0, -1.0)),
         "is corrupt"),
     "signals of different lengths": (
         lambda t: _mutate(t, lambda d: [d["signals"]["inertial"][k].pop()
-                                        for k in ("W", "V2", "mean", "S")]), "is corrupt"),
+                                        for k in RunningStats.COLUMNS]), "is corrupt"),
     "negative n_closings": (lambda t: _mutate(t, lambda d: d.update(n_closings=-1)),
                             "is corrupt"),
 }

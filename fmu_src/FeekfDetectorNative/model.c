@@ -36,10 +36,11 @@ double model_time(const ModelData *m) { return (double)m->k * m->Ts; }
 
 static double stats_var(const ModelData *m, int s, int32_t k) {
     double w = m->sig_W[s][k];
+    if (w <= 0.0) return NAN;
     double denom = w - m->sig_V2[s][k] / w;
     if (denom <= 1e-12) return NAN;
     double S = m->sig_S[s][k];
-    return (S < 0.0 ? 0.0 : S) / denom;
+    return (S < 0.0 ? 0.0 : S) / denom + m->sig_within[s][k];
 }
 
 /* feekf_fmu.detector.threshold_curves: mean + k*pooled_std, NaN where fewer than n_min
@@ -69,20 +70,27 @@ static int compute_thresholds(FmuInstance *inst, ModelData *m) {
             acc[k + 1] = acc[k] + (ok ? var[k] : 0.0);
             cnt[k + 1] = cnt[k] + (ok ? 1 : 0);
         }
+        /* the parts of the index (start, dwell, travel): the pooling stays within each */
+        const int64_t parts[3] = {0, m->start_samples,
+                                  (int64_t)m->start_samples + m->dwell_samples};
         for (int32_t k = 0; k < n; k++) {
+            int64_t part_lo = 0, part_hi = n;
+            for (int p = 0; p < 3; p++)
+                if (k >= parts[p]) part_lo = parts[p], part_hi = p < 2 ? parts[p + 1] : n;
+            if (part_hi > n) part_hi = n;
             double sd;
             if (var[k] != var[k]) {
                 sd = NAN;
             } else if (window <= 0) {
                 sd = sqrt(var[k]);
             } else {
-                int32_t lo = k - window > 0 ? k - window : 0;
-                int32_t hi = k + window + 1 < n ? k + window + 1 : n;
+                int64_t lo = k - window > part_lo ? k - window : part_lo;
+                int64_t hi = k + window + 1 < part_hi ? k + window + 1 : part_hi;
                 sd = sqrt((acc[hi] - acc[lo]) / (double)(cnt[hi] - cnt[lo]));
             }
             double thr = sd == sd ? m->sig_mean[s][k] + k_factor[s] * sd : NAN;
             double w = m->sig_W[s][k];
-            double n_eff = w * w / m->sig_V2[s][k];
+            double n_eff = m->sig_V2[s][k] > 0.0 ? w * w / m->sig_V2[s][k] : 0.0;
             m->thr[s][k] = n_eff >= m->n_min - 1e-9 ? thr : NAN;
         }
     }
@@ -138,13 +146,18 @@ static void learned_with(const ModelData *m, SignatureParameters *p) {
     p->R[0] = m->R_omega_dot, p->R[1] = m->R_omega;
     p->use_accelerometer = m->use_accelerometer != 0;
     p->Q_F = m->Q_F;
+    p->signature_resolution = m->signature_resolution;
+    p->start_samples = m->start_samples;
+    p->dwell_samples = m->dwell_samples;
+    p->v_still = m->v_still;
 }
 
 fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     /* the checks of feekf_fmu.slave.FeekfDetector.exit_initialization_mode, in its order */
     if (m->mode != FEEKF_MODE_LEARN && m->mode != FEEKF_MODE_DETECT &&
-        m->mode != FEEKF_MODE_DETECT_AND_UPDATE)
-        FAIL("parameter mode=%d is not 0 (learn), 1 (detect) or 2 (detect and update)", m->mode);
+        m->mode != FEEKF_MODE_DETECT_AND_UPDATE && m->mode != FEEKF_MODE_RELEARN)
+        FAIL("parameter mode=%d is not 0 (learn), 1 (detect), 2 (detect and update) or 3 "
+             "(relearn)", m->mode);
     const struct { const char *name; double value; } positive[] = {
         {"K_t", m->K_t}, {"tau", m->tau}, {"J", m->J}, {"Ts", m->Ts},
         {"R_omega_dot", m->R_omega_dot}, {"R_omega", m->R_omega}};
@@ -157,6 +170,16 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     if (m->debounce < 1 || m->n_min < 1) FAIL("parameters debounce and n_min must be >= 1");
     if (!(m->Q_c >= 0.0 && m->Q_omega_dot >= 0.0 && m->Q_omega >= 0.0 && m->Q_F >= 0.0))
         FAIL("invalid parameters: Q needs 3 non-negative and R 2 positive variances");
+    if (!(isfinite(m->signature_resolution) && m->signature_resolution > 0.0))
+        FAIL("invalid parameters: signature_resolution=%.17g must be positive and finite",
+             m->signature_resolution);
+    if (m->start_samples < 1)
+        FAIL("invalid parameters: start_samples=%d must be >= 1", m->start_samples);
+    if (m->dwell_samples < 1 || !(m->v_still >= 0.0))
+        FAIL("invalid parameters: dwell_samples=%d must be >= 1 and v_still=%.17g >= 0",
+             m->dwell_samples, m->v_still);
+    if (m->offset_window < 0 || !(m->offset_time_constant > 0.0))
+        FAIL("invalid parameters: offset_window must be >= 0 and offset_time_constant positive");
     if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
     if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
         FAIL("signature file '%s': path too long or working directory unknown",
@@ -173,7 +196,9 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     learned_with(m, &expected);
     char error[1024];
     int found = 0;
-    if (!signature_read(m->sig_path, m->mode != FEEKF_MODE_LEARN, &expected, m, &found, error,
+    /* a relearn starts a new signature: the file's is not read */
+    if (m->mode != FEEKF_MODE_RELEARN &&
+        !signature_read(m->sig_path, m->mode != FEEKF_MODE_LEARN, &expected, m, &found, error,
                         sizeof error))
         FAIL("%s (mode=%d)", error, m->mode);
     if (found && m->mode != FEEKF_MODE_LEARN && m->sig_n_closings < m->n_min)
@@ -194,7 +219,14 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->gate_n = 0;
     m->overflow = 0;
     m->buf_len = 0;
+    m->travel = 0.0;
+    m->moved = 0;
+    m->bin = -1;
+    m->dwell = -1;
+    m->index = -1;
     for (int s = 0; s < N_SIGNALS; s++) m->deb_count[s] = m->deb_flag[s] = 0;
+    m->F_offset = 0.0;
+    m->offset_n = 0;
     m->warned_step = 0;
     m->terminated = 0;
 
@@ -330,18 +362,41 @@ static int filter_update(const ModelData *m, KinematicFilter *f, double z_omega_
 
 /* ------------------------------------------------------------------------- the detector */
 
-static void buffer_sample(FmuInstance *inst, ModelData *m, const double x[N_SIGNALS]) {
-    if (m->buf_len >= FEEKF_MAX_SAMPLES) {
+/* Detector.step's per-index statistics of the closing: the bins skipped in travel from
+ * fill_from take this sample's value; the sample enters its index (Welford). Returns 0 past the
+ * buffer (the closing is then not learned). */
+static int buffer_sample(FmuInstance *inst, ModelData *m, int64_t fill_from, int64_t idx,
+                         const double e[N_SIGNALS]) {
+    if (idx >= FEEKF_MAX_SAMPLES) {
         if (!m->overflow)
             fmu_log(inst, fmi2Warning,
-                    "closing longer than %d samples: the rest is not buffered and the closing "
-                    "will not enter the signature",
+                    "closing longer than %d signature indices: the rest is not buffered and the "
+                    "closing will not enter the signature",
                     FEEKF_MAX_SAMPLES);
         m->overflow = 1;
-        return;
+        return 0;
     }
-    for (int s = 0; s < N_SIGNALS; s++) m->buf[s][m->buf_len] = x[s];
-    m->buf_len++;
+    for (int64_t i = m->buf_len; i <= idx; i++) {
+        m->buf_n[i] = 0;
+        for (int s = 0; s < N_SIGNALS; s++) m->buf[s][i] = m->buf_M2[s][i] = 0.0;
+    }
+    if (idx >= m->buf_len) m->buf_len = (int32_t)idx + 1;
+    if (fill_from >= 0) {
+        const int64_t base = (int64_t)m->start_samples + m->dwell_samples;
+        for (int64_t i = base + fill_from; i < idx; i++)
+            if (!m->buf_n[i]) {
+                m->buf_n[i] = 1;
+                for (int s = 0; s < N_SIGNALS; s++) m->buf[s][i] = e[s];
+            }
+    }
+    const int32_t n = ++m->buf_n[idx];
+    for (int s = 0; s < N_SIGNALS; s++) {
+        double d = e[s] - m->buf[s][idx];
+        double mb = m->buf[s][idx] + d / (double)n;
+        m->buf[s][idx] = mb;
+        m->buf_M2[s][idx] += d * (e[s] - mb);
+    }
+    return 1;
 }
 
 static void sensor_fault(FmuInstance *inst, ModelData *m, int64_t k, double t, const char *why) {
@@ -349,9 +404,6 @@ static void sensor_fault(FmuInstance *inst, ModelData *m, int64_t k, double t, c
     m->sensor_fault = 1;
     m->n_fault_samples++;
     for (int s = 0; s < N_SIGNALS; s++) m->deb_count[s] = 0;
-    double none[N_SIGNALS];
-    for (int s = 0; s < N_SIGNALS; s++) none[s] = NAN;
-    buffer_sample(inst, m, none);
     if (first)
         fmu_log(inst, fmi2Warning,
                 "sensor fault at t=%.6g s (sample %lld): %s (i_m=%.17g A, omega_m=%.17g rad/s, "
@@ -418,35 +470,86 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     m->F_hat = F;
     double T_m = m->K_t * i_m;
     double dec = use_acc ? -a_l : NAN;
-    double x[N_SIGNALS];
-    x[SIG_FEEKF] = c, x[SIG_MOTOR] = T_m, x[SIG_INERTIAL] = dec, x[SIG_FORCE] = F;
-    buffer_sample(inst, m, x);
     /* Valid samples after a sensor fault are still watched, as in feekf_fmu.detector. */
-    int in = k < m->thr_len;
+    /* where the leaf is: the raw speed integrated; the bin never goes back; where position
+     * does not advance, time does: the start, then a dwell once the leaf stands still */
+    double travel = m->travel + m->tau * omega_m * m->Ts;
+    m->travel = travel;
+    int64_t fill_from = -1, idx;
+    if (!m->moved && travel >= m->signature_resolution) m->moved = 1;
+    if (!m->moved) {
+        idx = k < m->start_samples ? k : m->start_samples - 1;
+    } else {
+        double bins = travel / m->signature_resolution;
+        int64_t b = bins < 1e15 ? (int64_t)bins : (int64_t)1e15;
+        if (b > m->bin) {
+            fill_from = m->bin >= 0 ? m->bin + 1 : b;
+            m->bin = b;
+            m->dwell = -1;
+        } else if (m->dwell < 0 && -m->v_still < v && v < m->v_still) {
+            m->dwell = 0;
+        }
+        if (m->dwell >= 0) {
+            int64_t dwell = m->dwell;
+            idx = m->start_samples + (dwell < m->dwell_samples ? dwell : m->dwell_samples - 1);
+            m->dwell = dwell + 1;
+        } else {
+            idx = (int64_t)m->start_samples + m->dwell_samples + m->bin;
+        }
+    }
+    if (idx > INT32_MAX - 1) idx = INT32_MAX - 1;
+    m->index = (int32_t)idx;
+    const int moving = v >= m->v_min;
+    /* the closing's own offset: one resisting force dF, estimated from the force method's
+     * residual once the leaf moves, removed from every method through the model */
+    const int in_thr = idx < m->thr_len, in_sig = idx < m->sig_len;
+    const double thr_F = in_thr ? m->thr[SIG_FORCE][idx] : NAN;
+    const double mean_F =
+        in_sig && m->sig_W[SIG_FORCE][idx] > 0.0 ? m->sig_mean[SIG_FORCE][idx] : NAN;
+    double dF = m->F_offset;
+    if (m->offset_window && moving && mean_F == mean_F) {
+        int64_t n = ++m->offset_n;
+        double d = F - mean_F - dF;
+        if (thr_F == thr_F) { /* clipped to the threshold band: an impact barely moves it */
+            double band = thr_F - mean_F;
+            d = d > band ? band : (d < -band ? -band : d);
+        }
+        double gain = m->Ts / m->offset_time_constant;
+        if (gain > 1.0) gain = 1.0;
+        dF += (n <= m->offset_window ? 1.0 / (double)n : gain) * d;
+        dF = dF > m->offset_max ? m->offset_max : (dF < -m->offset_max ? -m->offset_max : dF);
+        m->F_offset = dF;
+    }
+    double net[N_SIGNALS];
+    net[SIG_FEEKF] = moving && v > 0.0 ? c - dF / v : c;
+    net[SIG_MOTOR] = T_m - dF * m->tau;
+    net[SIG_INERTIAL] = dec;
+    net[SIG_FORCE] = F - dF;
+    if (!m->overflow) buffer_sample(inst, m, fill_from, idx, net);
+    /* each method: comparison with mean + k*std at this index, debounce */
     double thr[N_SIGNALS];
-    for (int s = 0; s < N_SIGNALS; s++) thr[s] = in ? m->thr[s][k] : NAN;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        const double t_s = in_thr ? m->thr[s][idx] : NAN;
+        const double e = net[s];
+        thr[s] = t_s;
+        if (m->deb_flag[s]) continue;
+        int over;
+        if (s == SIG_FORCE) /* no speed mask; F_max wherever there is no threshold */
+            over = t_s != t_s ? F > m->F_max : e > t_s;
+        else if (s == SIG_FEEKF && !m->armed) /* before arming: c against c_max */
+            over = moving && c > m->c_max;
+        else
+            over = moving && e > t_s;
+        if (debounce(m, s, over)) {
+            switch (s) {
+            case SIG_FEEKF: m->impact_feekf = 1, m->t_detect_feekf = t; break;
+            case SIG_MOTOR: m->impact_motor = 1, m->t_detect_motor = t; break;
+            case SIG_INERTIAL: m->impact_inertial = 1, m->t_detect_inertial = t; break;
+            case SIG_FORCE: m->impact_force = 1, m->t_detect_force = t; break;
+            }
+        }
+    }
     set_threshold_outputs(m, thr);
-    double thr_c = thr[SIG_FEEKF], thr_T = thr[SIG_MOTOR], thr_d = thr[SIG_INERTIAL];
-    int moving = v >= m->v_min;
-    if (!m->armed) thr_c = m->c_max;
-    if (!m->deb_flag[SIG_FEEKF] && debounce(m, SIG_FEEKF, moving && c > thr_c)) {
-        m->impact_feekf = 1;
-        m->t_detect_feekf = t;
-    }
-    if (!m->deb_flag[SIG_MOTOR] && debounce(m, SIG_MOTOR, moving && T_m > thr_T)) {
-        m->impact_motor = 1;
-        m->t_detect_motor = t;
-    }
-    if (!m->deb_flag[SIG_INERTIAL] && debounce(m, SIG_INERTIAL, moving && dec > thr_d)) {
-        m->impact_inertial = 1;
-        m->t_detect_inertial = t;
-    }
-    /* the force method: no speed mask; F_max wherever the signature has no threshold */
-    double thr_F = thr[SIG_FORCE] == thr[SIG_FORCE] ? thr[SIG_FORCE] : m->F_max;
-    if (!m->deb_flag[SIG_FORCE] && debounce(m, SIG_FORCE, F > thr_F)) {
-        m->impact_force = 1;
-        m->t_detect_force = t;
-    }
 }
 
 fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
@@ -476,18 +579,24 @@ fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
 
 /* ------------------------------------------------------------------------------ terminate */
 
-/* RunningStats.add_closing for every signal, then n_closings + 1. */
+/* RunningStats.add_closing for every signal (the index being filled finished first), then
+ * n_closings + 1. */
 static void merge_closing(ModelData *m) {
     double lam = m->forgetting, lam2 = lam * lam;
-    int32_t n_old = m->sig_len;
+    int32_t n_old = m->sig_len, n_new = m->buf_len;
     for (int s = 0; s < N_SIGNALS; s++) {
         double *W = m->sig_W[s], *V2 = m->sig_V2[s], *mean = m->sig_mean[s], *S = m->sig_S[s];
-        for (int32_t k = 0; k < m->buf_len; k++) {
-            double x = m->buf[s][k];
+        double *U = m->sig_within[s];
+        for (int32_t k = 0; k < n_new; k++) {
+            const int32_t n = m->buf_n[k];
+            double x = n ? m->buf[s][k] : NAN, v = n ? m->buf_M2[s][k] / (double)n : NAN;
             if (k >= n_old) {
-                W[k] = 1.0, V2[k] = 1.0, mean[k] = x, S[k] = 0.0;
+                int ok = x == x;
+                W[k] = ok ? 1.0 : 0.0, V2[k] = ok ? 1.0 : 0.0, mean[k] = ok ? x : 0.0;
+                S[k] = 0.0, U[k] = ok ? v : 0.0;
                 continue;
             }
+            if (x != x) continue;
             double w = lam * W[k] + 1.0;
             W[k] = w;
             V2[k] = lam2 * V2[k] + 1.0;
@@ -496,9 +605,10 @@ static void merge_closing(ModelData *m) {
             mk += d / w;
             mean[k] = mk;
             S[k] = lam * S[k] + d * (x - mk);
+            U[k] += (v - U[k]) / w;
         }
     }
-    if (m->buf_len > n_old) m->sig_len = m->buf_len;
+    if (n_new > n_old) m->sig_len = n_new;
     m->sig_n_closings++;
 }
 
@@ -528,8 +638,10 @@ fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
     m->n_closings = m->sig_n_closings;
     SignatureParameters p;
     learned_with(m, &p);
-    if (!signature_store(m->sig_path, &p, m, m->signature_write_every, &written, error,
-                         sizeof error))
+    /* a relearn is written at once: the old signature is gone from the file */
+    if (!signature_store(m->sig_path, &p, m,
+                         m->mode == FEEKF_MODE_RELEARN ? 1 : m->signature_write_every, &written,
+                         error, sizeof error))
         FAIL("%s", error);
     fmu_log(inst, fmi2OK, "signature '%s' updated: %d closings%s", m->sig_path, m->n_closings,
             written ? "" : " (in memory; the file is written every signature_write_every)");

@@ -10,9 +10,9 @@
  *
  * The struct is flat (no pointers), so the FMU state is a plain copy. A closing's buffered
  * signals, the signature statistics and the threshold curves are fixed-size arrays of
- * FEEKF_MAX_SAMPLES samples: 30 000 samples is a 30 s closing at Ts = 1 ms (a 3 m closing at
- * 0.2 m/s takes about 17 s). That makes ModelData about 5.8 MB; fmi2GetFMUstate copies it
- * (about 1 ms). A longer closing is processed (estimate, flags) but never learned.
+ * FEEKF_MAX_SAMPLES indices: the start's time-indexed samples and then one per travel bin, so a
+ * 29.8 m travel at the default 1 mm bins. That makes ModelData about 7.7 MB; fmi2GetFMUstate copies it
+ * (about 1.5 ms). A longer closing is processed (estimate, flags) but never learned.
  */
 #ifndef FEEKF_DETECTOR_NATIVE_MODEL_H
 #define FEEKF_DETECTOR_NATIVE_MODEL_H
@@ -65,12 +65,21 @@ typedef struct {
     double F_max;
     int n_min;
     double forgetting;
+    double signature_resolution;
+    int start_samples;
+    int dwell_samples;
+    double v_still;
+    int offset_window;
+    double offset_time_constant;
+    double offset_max;
     int mode;
     char signature_file[FEEKF_PATH_MAX];
     int signature_write_every;  /* merged closings kept in memory before the file is written */
     /* outputs */
     double c_hat;
     double F_hat;
+    double travel;
+    double F_offset;
     double threshold_feekf;
     double threshold_motor;
     double threshold_inertial;
@@ -106,7 +115,14 @@ typedef struct {
     double gate[6];              /* i_m, omega_m the EKF used last; the two previous raw i_m, omega_m */
     int deb_count[N_SIGNALS];
     int deb_flag[N_SIGNALS];
-    int overflow;                /* closing longer than FEEKF_MAX_SAMPLES */
+    int overflow;                /* closing longer than FEEKF_MAX_SAMPLES indices */
+    /* where the leaf is (feekf_fmu.detector): travel [m] is an output; left the first bin?
+     * the bin reached (-1 before), the samples of the current dwell (-1: none) */
+    int moved;
+    int64_t bin;
+    int64_t dwell;
+    int32_t index;               /* index of the last sample in the signature, -1 before */
+    int64_t offset_n;            /* samples the estimate of F_offset has seen */
     /* signature in use: per-sample weighted running statistics of each signal */
     int sig_n_closings;
     int32_t sig_len;
@@ -114,13 +130,17 @@ typedef struct {
     double sig_V2[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_mean[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_S[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double sig_within[N_SIGNALS][FEEKF_MAX_SAMPLES]; /* mean variance within the index */
     /* threshold curves mean + k*std, NaN where not armed; thr_len 0 when not armed (the
      * outputs never carry the NaN: threshold_* reads FEEKF_THRESHOLD_UNARMED, armed_* 0) */
     int32_t thr_len;
     double thr[N_SIGNALS][FEEKF_MAX_SAMPLES];
-    /* this closing's signals: c(k|k), T_m, -a_l, F_r(k|k) */
+    /* this closing's signals net of the offset, per index: the samples there (buf_n), their
+     * mean (buf) and M2 (Welford): c(k|k), T_m, -a_l, F_r(k|k); indices below buf_len */
     int32_t buf_len;
+    int32_t buf_n[FEEKF_MAX_SAMPLES];
     double buf[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double buf_M2[N_SIGNALS][FEEKF_MAX_SAMPLES];
 } ModelData;
 
 #endif

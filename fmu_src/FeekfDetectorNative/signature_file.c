@@ -19,7 +19,8 @@
 #define MAX_DEPTH 64
 
 static const char *const SIGNALS[N_SIGNALS] = FEEKF_SIGNAL_NAMES;
-static const char *const COLUMNS[4] = {"W", "V2", "mean", "S"};
+#define N_COLUMNS 5
+static const char *const COLUMNS[N_COLUMNS] = {"W", "V2", "mean", "S", "within"};
 
 static void set_error(char *error, size_t size, const char *fmt, ...) {
     va_list args;
@@ -253,7 +254,8 @@ typedef struct {
 } Param;
 
 typedef struct {
-    Param K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F;
+    Param K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F, signature_resolution, start_samples,
+        dwell_samples, v_still;
 } Params;
 
 static void param_at(Json *j, Param *p) {
@@ -275,7 +277,11 @@ static int param_member(Json *j, const char *key, void *ctx) {
              : !strcmp(key, "J") ? &ps->J : !strcmp(key, "Ts") ? &ps->Ts
              : !strcmp(key, "Q") ? &ps->Q : !strcmp(key, "R") ? &ps->R
              : !strcmp(key, "use_accelerometer") ? &ps->use_accelerometer
-             : !strcmp(key, "Q_F") ? &ps->Q_F : NULL;
+             : !strcmp(key, "Q_F") ? &ps->Q_F
+             : !strcmp(key, "signature_resolution") ? &ps->signature_resolution
+             : !strcmp(key, "start_samples") ? &ps->start_samples
+             : !strcmp(key, "dwell_samples") ? &ps->dwell_samples
+             : !strcmp(key, "v_still") ? &ps->v_still : NULL;
     if (p) param_at(j, p);
     return 1;
 }
@@ -324,7 +330,7 @@ typedef struct {
     const char *path;
     char *error;
     size_t error_size;
-    long length[N_SIGNALS][4];
+    long length[N_SIGNALS][N_COLUMNS];
     int found[N_SIGNALS];
     int ok;
 } SignalsCtx;
@@ -332,15 +338,16 @@ typedef struct {
 typedef struct {
     SignalsCtx *sc;
     int s;
-    int found[4];
+    int found[N_COLUMNS];
 } ColumnsCtx;
 
 static int column_member(Json *j, const char *key, void *ctx) {
     ColumnsCtx *cc = ctx;
     SignalsCtx *sc = cc->sc;
     ModelData *m = sc->m;
-    double *targets[4] = {m->sig_W[cc->s], m->sig_V2[cc->s], m->sig_mean[cc->s], m->sig_S[cc->s]};
-    for (int c = 0; c < 4; c++) {
+    double *targets[N_COLUMNS] = {m->sig_W[cc->s], m->sig_V2[cc->s], m->sig_mean[cc->s],
+                                  m->sig_S[cc->s], m->sig_within[cc->s]};
+    for (int c = 0; c < N_COLUMNS; c++) {
         if (strcmp(key, COLUMNS[c])) continue;
         if (kind_at(j) != V_ARRAY) {
             set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: %s.%s is not a list",
@@ -377,7 +384,7 @@ static int signal_member(Json *j, const char *key, void *ctx) {
         }
         ColumnsCtx cc = {sc, s, {0}};
         if (!members(j, column_member, &cc)) return 0;
-        for (int c = 0; c < 4; c++)
+        for (int c = 0; c < N_COLUMNS; c++)
             if (!cc.found[c]) {
                 set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: signal %s has no %s",
                           sc->path, key, COLUMNS[c]);
@@ -475,6 +482,13 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
     check_list("Q", &ps.Q, expected->Q, 3, bad, sizeof bad);
     check_list("R", &ps.R, expected->R, 2, bad, sizeof bad);
     check_number("Q_F", &ps.Q_F, expected->Q_F, bad, sizeof bad);
+    check_number("signature_resolution", &ps.signature_resolution,
+                 expected->signature_resolution, bad, sizeof bad);
+    check_number("start_samples", &ps.start_samples, (double)expected->start_samples, bad,
+                 sizeof bad);
+    check_number("dwell_samples", &ps.dwell_samples, (double)expected->dwell_samples, bad,
+                 sizeof bad);
+    check_number("v_still", &ps.v_still, expected->v_still, bad, sizeof bad);
     if (ps.use_accelerometer.kind != V_BOOL ||
         ps.use_accelerometer.boolean != (expected->use_accelerometer != 0)) {
         size_t len = strlen(bad);
@@ -514,24 +528,25 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
         }
     for (int s = 0; s < N_SIGNALS; s++) {
         long n = sc.length[s][0];
-        for (int c = 1; c < 4; c++)
+        for (int c = 1; c < N_COLUMNS; c++)
             if (sc.length[s][c] != n) {
                 set_error(error, error_size,
-                          "signature file '%s' is corrupt: arrays W, V2, mean, S of %s have different lengths",
+                          "signature file '%s' is corrupt: arrays W, V2, mean, S, within of %s have different lengths",
                           path, SIGNALS[s]);
                 goto fail;
             }
         for (long k = 0; k < n; k++) {
             if (!isfinite(m->sig_W[s][k]) || !isfinite(m->sig_V2[s][k]) ||
-                !isfinite(m->sig_mean[s][k]) || !isfinite(m->sig_S[s][k])) {
+                !isfinite(m->sig_mean[s][k]) || !isfinite(m->sig_S[s][k]) ||
+                !isfinite(m->sig_within[s][k])) {
                 set_error(error, error_size,
                           "signature file '%s' is corrupt: non-finite value in the statistics of %s",
                           path, SIGNALS[s]);
                 goto fail;
             }
-            if (m->sig_W[s][k] <= 0.0) {
+            if (m->sig_W[s][k] < 0.0 || m->sig_V2[s][k] < 0.0 || m->sig_within[s][k] < 0.0) {
                 set_error(error, error_size,
-                          "signature file '%s' is corrupt: non-positive weight in the statistics of %s",
+                          "signature file '%s' is corrupt: negative weight or variance in the statistics of %s",
                           path, SIGNALS[s]);
                 goto fail;
             }
@@ -612,7 +627,8 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
                    char *error, size_t error_size) {
     for (int s = 0; s < N_SIGNALS; s++)
         for (int32_t k = 0; k < m->sig_len; k++)
-            if (!isfinite(m->sig_W[s][k] + m->sig_V2[s][k] + m->sig_mean[s][k] + m->sig_S[s][k])) {
+            if (!isfinite(m->sig_W[s][k] + m->sig_V2[s][k] + m->sig_mean[s][k] + m->sig_S[s][k] +
+                          m->sig_within[s][k])) {
                 set_error(error, error_size,
                           "cannot write signature file '%s': non-finite statistics of %s at sample %ld",
                           path, SIGNALS[s], (long)k);
@@ -659,13 +675,19 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     write_array(f, p->R, 2);
     fprintf(f, ",\"use_accelerometer\":%s,\"Q_F\":", p->use_accelerometer ? "true" : "false");
     write_number(f, p->Q_F);
+    fprintf(f, ",\"signature_resolution\":");
+    write_number(f, p->signature_resolution);
+    fprintf(f, ",\"start_samples\":%d,\"dwell_samples\":%d,\"v_still\":", p->start_samples,
+            p->dwell_samples);
+    write_number(f, p->v_still);
     fprintf(f, "},\"forgetting\":");
     write_number(f, m->forgetting);
     fprintf(f, ",\"n_closings\":%d,\"signals\":{", m->sig_n_closings);
     for (int s = 0; s < N_SIGNALS; s++) {
         fprintf(f, "%s\"%s\":{", s ? "," : "", SIGNALS[s]);
-        const double *columns[4] = {m->sig_W[s], m->sig_V2[s], m->sig_mean[s], m->sig_S[s]};
-        for (int c = 0; c < 4; c++) {
+        const double *columns[N_COLUMNS] = {m->sig_W[s], m->sig_V2[s], m->sig_mean[s],
+                                            m->sig_S[s], m->sig_within[s]};
+        for (int c = 0; c < N_COLUMNS; c++) {
             fprintf(f, "%s\"%s\":", c ? "," : "", COLUMNS[c]);
             write_array(f, columns[c], m->sig_len);
         }
@@ -724,7 +746,10 @@ static int same_parameters(const SignatureParameters *a, const SignatureParamete
     return a->K_t == b->K_t && a->tau == b->tau && a->J == b->J && a->Ts == b->Ts &&
            a->Q[0] == b->Q[0] && a->Q[1] == b->Q[1] && a->Q[2] == b->Q[2] &&
            a->R[0] == b->R[0] && a->R[1] == b->R[1] &&
-           (a->use_accelerometer != 0) == (b->use_accelerometer != 0);
+           (a->use_accelerometer != 0) == (b->use_accelerometer != 0) && a->Q_F == b->Q_F &&
+           a->signature_resolution == b->signature_resolution &&
+           a->start_samples == b->start_samples && a->dwell_samples == b->dwell_samples &&
+           a->v_still == b->v_still;
 }
 
 /* One entry: a closing chain runs on one file. The statistics live in a ModelData so that
@@ -757,6 +782,7 @@ static void copy_signature(ModelData *to, const ModelData *from) {
         memcpy(to->sig_V2[s], from->sig_V2[s], bytes);
         memcpy(to->sig_mean[s], from->sig_mean[s], bytes);
         memcpy(to->sig_S[s], from->sig_S[s], bytes);
+        memcpy(to->sig_within[s], from->sig_within[s], bytes);
     }
 }
 

@@ -1,7 +1,8 @@
 /* The signature file of feekf_fmu.signature.SignatureSet, read and written in C.
  *
- * JSON: {"format": "feekf-signature", "format_version": 2, "created_by": ...,
- *        "parameters": {"K_t", "tau", "J", "Ts", "Q": [3], "R": [2], "use_accelerometer", "Q_F"},
+ * JSON: {"format": "feekf-signature", "format_version": 3, "created_by": ...,
+ *        "parameters": {"K_t", "tau", "J", "Ts", "Q": [3], "R": [2], "use_accelerometer", "Q_F",
+ *                       "signature_resolution", "start_samples", "dwell_samples", "v_still"},
  *        "forgetting": ..., "n_closings": ...,
  *        "signals": {<each method of feekf_fmu/methods.py>: {"W": [], "V2": [], "mean": [], "S": []}}}
  * Numbers are written with the fewest digits that read back to the same double (like Python's
@@ -20,6 +21,10 @@ typedef struct {
     double R[2];
     int use_accelerometer;
     double Q_F;
+    double signature_resolution; /* [m] */
+    int start_samples;
+    int dwell_samples;
+    double v_still; /* [m/s] */
 } SignatureParameters;
 
 /* Reads `path` into m->sig_* and m->sig_n_closings, checking the format, the version and the
