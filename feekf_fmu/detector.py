@@ -313,21 +313,25 @@ class Detector:
         moving = v >= self.v_min
         # --- the closing's own offset: one resisting force, seen through each method ---
         # A slowly varying extra force dF (wind, cold grease, wear, this closing's friction) is
-        # estimated from the force method's residual F_r - mean once the leaf moves, and
-        # removed from every method through the model: c by dF/v, T_m by dF*tau; the
+        # estimated from the force method's residual F_r - mean once the leaf has travelled one
+        # bin, and removed from every method through the model: c by dF/v, T_m by dF*tau; the
         # deceleration of a speed-controlled leaf does not see it.
         thr_F = self._thr_list[3]
         thr_F = thr_F[idx] if idx < len(thr_F) else _NAN
         mean_F = self._mean_list[3]
         mean_F = mean_F[idx] if idx < len(mean_F) else _NAN
         dF = self.F_offset
-        if self.offset_window and moving and mean_F == mean_F:
+        window = self.offset_window
+        if window and self._moved and mean_F == mean_F:
             n = self._offset_n = self._offset_n + 1
             d = F - mean_F - dF
-            if thr_F == thr_F:  # clipped to the threshold band: an impact barely moves it
-                band = thr_F - mean_F
-                d = band if d > band else (-band if d < -band else d)
-            dF += (1.0 / n if n <= self.offset_window else self.offset_gain) * d
+            if n <= window:  # the closing's offset: the mean residual of its first samples
+                dF += d / n
+            else:  # then slowly, each update clipped to the threshold band: an impact barely
+                if thr_F == thr_F:  # moves it
+                    band = thr_F - mean_F
+                    d = band if d > band else (-band if d < -band else d)
+                dF += self.offset_gain * d
             cap = self.offset_max
             dF = cap if dF > cap else (-cap if dF < -cap else dF)
             self.F_offset = dF
@@ -365,7 +369,15 @@ class Detector:
             if deb.flag:
                 continue
             if j == 3:  # the force method: no speed mask; F_max wherever there is no threshold
-                over = F > self.F_max if thr != thr else e > thr
+                if thr != thr:
+                    over = F > self.F_max
+                elif self._moved or not window:
+                    over = e > thr
+                else:  # before the leaf moves its offset is unknown: up to offset_max (and at
+                    # most up to F_max) is allowed
+                    raised = thr + self.offset_max
+                    over = e > (thr if thr > self.F_max else
+                                (raised if raised < self.F_max else self.F_max))
             elif j == 0 and not self.armed:  # before arming, the FEEKF watches c against c_max
                 over = moving and c > self.c_max
             else:

@@ -78,7 +78,7 @@ FORGETTING = 1.0           # forgetting factor of the running statistics (1: Wel
 #   and its transient of some 300 N in F_r within 0.1 s); the dwell ends in the next bin.
 # The index space: [0, START_SAMPLES) start, [START_SAMPLES, START_SAMPLES + DWELL_SAMPLES)
 # dwell, then one index per bin; the variance pooling (STD_WINDOW) stays within each part.
-SIGNATURE_RESOLUTION = 1.0e-3  # width of a travel bin [m]
+SIGNATURE_RESOLUTION = 0.5e-3  # width of a travel bin [m]; 1 mm doubles the FEEKF's spread at the start
 START_SAMPLES = 200        # time-indexed samples at the start of motion [samples]
 DWELL_SAMPLES = 1000       # time-indexed samples of a standstill after motion [samples]
 V_STILL = 0.005            # a slower leaf stands still [m/s]
@@ -86,12 +86,14 @@ V_STILL = 0.005            # a slower leaf stands still [m/s]
 # --- the closing's own offset (docs/detector.md, "Offsets") -------------------------------------
 # A slowly varying extra resisting force of the closing (wind, temperature, wear, this closing's
 # friction) is estimated online from the force method's residual F_r - mean and removed from
-# every method through the model (c by dF/v, T_m by dF*tau) before the comparison: a running mean
-# over the first OFFSET_WINDOW samples where the leaf moves (v >= v_min), then a first-order
-# low-pass of time constant OFFSET_TIME_CONSTANT. Each update is clipped to the force threshold
-# band (k_force * std), so an impact moves the estimate by at most k*std*Ts/OFFSET_TIME_CONSTANT
-# per sample; it never exceeds OFFSET_MAX, and it starts from 0 in every closing (an obstacle is
-# never carried over). OFFSET_WINDOW = 0 switches the estimate off.
+# every method through the model (c by dF/v, T_m by dF*tau) before the comparison: the mean
+# residual of the first OFFSET_WINDOW samples after the leaf has travelled one bin (before the
+# speed-masked methods watch, at v_min), then a first-order low-pass of time constant
+# OFFSET_TIME_CONSTANT whose every update is clipped to the force threshold band (k_force * std),
+# so an impact moves it by at most k*std*Ts/OFFSET_TIME_CONSTANT per sample. It never exceeds
+# OFFSET_MAX and starts from 0 in every closing (an obstacle is never carried over); before the
+# leaf moves, the force method allows up to OFFSET_MAX over its threshold (at most up to F_MAX).
+# OFFSET_WINDOW = 0 switches the estimate off.
 OFFSET_WINDOW = 50         # samples of the running-mean start of the offset estimate [samples]
 OFFSET_TIME_CONSTANT = 1.0  # time constant of the offset's low-pass after the window [s]
 OFFSET_MAX = 400.0         # largest offset accepted [N] (wind of 200 N and 40 % more friction)

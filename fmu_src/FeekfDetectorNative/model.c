@@ -507,16 +507,20 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     const double mean_F =
         in_sig && m->sig_W[SIG_FORCE][idx] > 0.0 ? m->sig_mean[SIG_FORCE][idx] : NAN;
     double dF = m->F_offset;
-    if (m->offset_window && moving && mean_F == mean_F) {
+    if (m->offset_window && m->moved && mean_F == mean_F) {
         int64_t n = ++m->offset_n;
         double d = F - mean_F - dF;
-        if (thr_F == thr_F) { /* clipped to the threshold band: an impact barely moves it */
-            double band = thr_F - mean_F;
-            d = d > band ? band : (d < -band ? -band : d);
+        if (n <= m->offset_window) { /* the mean residual of the first samples */
+            dF += d / (double)n;
+        } else { /* then slowly, clipped to the threshold band: an impact barely moves it */
+            if (thr_F == thr_F) {
+                double band = thr_F - mean_F;
+                d = d > band ? band : (d < -band ? -band : d);
+            }
+            double gain = m->Ts / m->offset_time_constant;
+            if (gain > 1.0) gain = 1.0;
+            dF += gain * d;
         }
-        double gain = m->Ts / m->offset_time_constant;
-        if (gain > 1.0) gain = 1.0;
-        dF += (n <= m->offset_window ? 1.0 / (double)n : gain) * d;
         dF = dF > m->offset_max ? m->offset_max : (dF < -m->offset_max ? -m->offset_max : dF);
         m->F_offset = dF;
     }
@@ -534,8 +538,16 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         thr[s] = t_s;
         if (m->deb_flag[s]) continue;
         int over;
-        if (s == SIG_FORCE) /* no speed mask; F_max wherever there is no threshold */
-            over = t_s != t_s ? F > m->F_max : e > t_s;
+        if (s == SIG_FORCE) { /* no speed mask; F_max wherever there is no threshold */
+            if (t_s != t_s) {
+                over = F > m->F_max;
+            } else if (m->moved || !m->offset_window) {
+                over = e > t_s;
+            } else { /* before the leaf moves: up to offset_max over, at most up to F_max */
+                double raised = t_s + m->offset_max;
+                over = e > (t_s > m->F_max ? t_s : (raised < m->F_max ? raised : m->F_max));
+            }
+        }
         else if (s == SIG_FEEKF && !m->armed) /* before arming: c against c_max */
             over = moving && c > m->c_max;
         else
