@@ -7,7 +7,8 @@ Records GatePlant traces once with the campaign's own seeds (system.campaign.pla
 replays each through the detector core (feekf_fmu.detector.Detector, which the FMU runs sample for
 sample) once per Q_F to get F_hat, learns the force signature on the learning closings, then
 applies mean + k*std with the debounce and F_max for each k. Writes docs/generated/tune_force.md
-(included in docs/detector.md) and prints it.
+(included in docs/detector.md) and prints it. The signature here is indexed by the sample count,
+as the release that chose Q_F did; bench/tune_signature.py measures the detector as it is.
 """
 
 from __future__ import annotations
@@ -41,11 +42,14 @@ def record(runs, system):
 
 
 def force_estimate(trace, Q_F: float) -> np.ndarray:
+    """F_hat at every sample (the force filter alone: no signature, so no offset)."""
     det = Detector(Q_F=Q_F)
     i, w, a, t, _ = trace
+    F = []
     for k in range(len(i)):
         det.step(i[k], w[k], a[k], t[k])
-    return np.asarray(det.buf["force"])
+        F.append(det.F_hat)
+    return np.asarray(F)
 
 
 def first_flag(F: np.ndarray, threshold: np.ndarray, debounce: int = params.DEBOUNCE) -> int | None:

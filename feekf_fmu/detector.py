@@ -101,6 +101,9 @@ class Detector:
         Absolute limit on c before the FEEKF signature is armed [N*s/m].
     F_max : float
         Absolute limit on F_r wherever the force signature has no threshold [N].
+    F_drive_min : float
+        The force method watches only while the drive force ``|K_t*i_m/tau|`` is at least
+        this [N].
     std_window : int
         Half-width of the window over which the per-sample variance is averaged
         for the threshold [samples] (see ``RunningStats.pooled_std``).
@@ -133,6 +136,7 @@ class Detector:
                  k_feekf: float = _p.K_FEEKF, k_motor: float = _p.K_MOTOR,
                  k_inertial: float = _p.K_INERTIAL, k_force: float = _p.K_FORCE,
                  Q_F: float = _p.Q_F, F_max: float = _p.F_MAX,
+                 F_drive_min: float = _p.F_DRIVE_MIN,
                  debounce: int = _p.DEBOUNCE,
                  v_min: float = _p.V_MIN, n_min: int = _p.N_MIN,
                  forgetting: float = _p.FORGETTING,
@@ -156,6 +160,7 @@ class Detector:
         self.n_min = int(n_min)
         self.c_max = float(c_max)
         self.F_max = float(F_max)
+        self.F_drive_min = float(F_drive_min)
         if not (resolution > 0.0 and resolution < float("inf")):
             raise ValueError(f"signature_resolution={resolution!r} must be positive and finite")
         if start_samples < 1:
@@ -292,7 +297,7 @@ class Detector:
         fill_from = -1
         if not self._moved and travel >= self.resolution:
             self._moved = True
-        if not self._moved:
+        if k < self.start_samples or not self._moved:
             idx = k if k < self.start_samples else self.start_samples - 1
         else:
             b = int(travel / self.resolution)
@@ -369,7 +374,9 @@ class Detector:
             if deb.flag:
                 continue
             if j == 3:  # the force method: no speed mask; F_max wherever there is no threshold
-                if thr != thr:
+                if not (u >= self.F_drive_min or u <= -self.F_drive_min):
+                    over = False  # the drive is off: nothing to stop
+                elif thr != thr:
                     over = F > self.F_max
                 elif self._moved or not window:
                     over = e > thr

@@ -54,11 +54,17 @@ F0 = 0.0                   # initial F_r [N]: the leaf at rest, the drive off
 P0_F = 1.0e6               # initial variance of F_r [N^2]
 
 # --- signature and detection (section 4.3) --------------------------------------------
-K_FEEKF = 6.0              # threshold = mean + k * std, FEEKF (c); see docs/detector.md
-K_MOTOR = 3.0              # motor-side baseline (motor torque)
+K_FEEKF = 4.0              # threshold = mean + k * std, FEEKF (c); see docs/detector.md
+K_MOTOR = 2.5              # motor-side baseline (motor torque)
 K_INERTIAL = 5.5           # pure-inertial baseline (deceleration -a_l)
 K_FORCE = 4.0              # force method (resisting force F_r); see docs/detector.md
 F_MAX = 600.0              # absolute limit on F_r where the force signature has no threshold [N]
+# The force method watches only while the drive pushes, |K_t*i_m/tau| >= F_DRIVE_MIN: with the
+# drive off (before the start, after the limit switch at the closed position) a flag has nothing
+# to stop, and the force filter's estimate swings on the drive's own cut (a 300 N transient at
+# the closed position, larger when a headwind made the drive push harder). 25 N is 4 std of the
+# current noise (0.05 A) as a force; the drive holds about 90 N at the creep speed.
+F_DRIVE_MIN = 25.0         # [N]
 DEBOUNCE = 5               # consecutive samples over the threshold to raise a flag
 V_MIN = 0.05               # detection masked below this leaf speed [m/s]
 N_MIN = 15                 # impact-free closings in the signature before arming
@@ -68,18 +74,21 @@ FORGETTING = 1.0           # forgetting factor of the running statistics (1: Wel
 # --- the signature's index: the measured travel (docs/detector.md, "Signature index") -----------
 # A sample is compared with the signature where the leaf is, not when: the travel is the measured
 # speed integrated, tau * omega_m * Ts per sample (the resolver angle, as the plant's x_meas), in
-# bins of SIGNATURE_RESOLUTION. Where position does not advance, time does instead:
-# * the start: before the leaf has travelled one bin (the drive's start, a leaf pinned at the open
-#   position) the index is the sample count, for at most START_SAMPLES samples (the default gate
-#   travels 1 mm in about 70 ms);
+# bins of SIGNATURE_RESOLUTION. Time is the index where position does not advance or where the
+# closing is a transient in time:
+# * the start: the first START_SAMPLES samples (and longer, while the leaf has not travelled one
+#   bin) are indexed by the sample count: the drive's start, a leaf pinned at the open position,
+#   and the speed ramp-up of t_ramp = 0.5 s, whose end excites the drivetrain at a time, not at a
+#   place: indexed by travel, a cruise 15-30 % slower or faster alarms there on every closing
+#   (bench/tune_signature.py);
 # * a standstill: once the leaf has moved, a sample slower than V_STILL that has not reached a
 #   new bin starts a dwell, indexed by the samples since it began, for at most DWELL_SAMPLES (the
-#   stop at the closed position, where the drive switches off at half the 0.01 m/s creep speed,
-#   and its transient of some 300 N in F_r within 0.1 s); the dwell ends in the next bin.
+#   stop at the closed position, where the limit switch cuts the drive at the 0.01 m/s creep
+#   speed); the dwell ends in the next bin.
 # The index space: [0, START_SAMPLES) start, [START_SAMPLES, START_SAMPLES + DWELL_SAMPLES)
 # dwell, then one index per bin; the variance pooling (STD_WINDOW) stays within each part.
 SIGNATURE_RESOLUTION = 0.5e-3  # width of a travel bin [m]; 1 mm doubles the FEEKF's spread at the start
-START_SAMPLES = 200        # time-indexed samples at the start of motion [samples]
+START_SAMPLES = 800        # time-indexed samples at the start of a closing [samples]
 DWELL_SAMPLES = 1000       # time-indexed samples of a standstill after motion [samples]
 V_STILL = 0.005            # a slower leaf stands still [m/s]
 

@@ -327,7 +327,8 @@ class FeekfDetector(Fmi2Slave):
         self._det = Detector(**{f"k_{name}": k for name, k in k_factors.items()},
                              debounce=self.debounce, v_min=self.v_min, n_min=self.n_min,
                              forgetting=self.forgetting, signature=sig,
-                             c_max=self.c_max, F_max=self.F_max, std_window=self.std_window,
+                             c_max=self.c_max, F_max=self.F_max, F_drive_min=self.F_drive_min,
+                             std_window=self.std_window,
                              thresholds=thresholds, offset_window=self.offset_window,
                              offset_time_constant=self.offset_time_constant,
                              offset_max=self.offset_max, **kw)

@@ -63,6 +63,9 @@ VARIABLES = [
     ("F_max", "Real", PARAMETER, "N",
      "Absolute limit on the force filter's F_hat wherever the force signature has no threshold "
      "(before arming, past the samples it reaches)", _p.F_MAX),
+    ("F_drive_min", "Real", PARAMETER, "N",
+     "The force method watches only while the drive force |K_t*i_m/tau| is at least this (with "
+     "the drive off a flag has nothing to stop)", _p.F_DRIVE_MIN),
     ("n_min", "Integer", PARAMETER, None,
      "Impact-free closings in the signature before detection is armed", _p.N_MIN),
     ("forgetting", "Real", PARAMETER, "1",

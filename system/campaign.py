@@ -461,6 +461,11 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
     for r in sorted(en, key=lambda r: (r["impact"] != "stiff", r["x_obstacle"], TABLE_ORDER.index(r["stop_on"]))):
         method = r["stop_on"]
         act = r[f"activation_ms_{method}"]
+        if "F_peak" not in r:  # stopped by an alarm before it reached the body
+            lines.append(f"| {r['impact']} | {r['x_obstacle']:.3f} | "
+                         f"{(stroke - r['x_obstacle']) * 1e3:.0f} | - | {METHOD_NAMES[method]} | "
+                         "alarm before contact | - | - | - | no contact: a false stop |")
+            continue
         ok_release = r["t_release"] == r["t_release"] and r["t_release"] <= T_RELEASE
         ok_end = r["F_end"] <= F_END
         verdict = []

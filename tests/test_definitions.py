@@ -36,8 +36,9 @@ def test_the_native_build_takes_its_methods_from_the_method_table():
 
 
 def test_modes_are_one_enumeration():
-    assert [int(m) for m in params.Mode] == [0, 1, 2]
-    assert (params.MODE_LEARN, params.MODE_DETECT, params.MODE_DETECT_AND_UPDATE) == tuple(params.Mode)
+    assert [int(m) for m in params.Mode] == [0, 1, 2, 3]
+    assert (params.MODE_LEARN, params.MODE_DETECT, params.MODE_DETECT_AND_UPDATE,
+            params.MODE_RELEARN) == tuple(params.Mode)
     mode = next(v for v in variables.VARIABLES if v[0] == "mode")
     assert mode[-1] == params.Mode.LEARN
 

@@ -4,8 +4,8 @@ Each test hands the FMU a signature file whose curves are chosen by the test, th
 samples whose verdict is known from the documented rules alone (docs/detector.md):
 
 * the threshold output at sample k is ``mean(i) + k_factor * pooled_std(i)`` at that sample's
-  signature index i: the sample count while the leaf has not travelled one bin (at most
-  ``start_samples``), then ``start_samples + dwell_samples + floor(travel /
+  signature index i: the sample count for the first ``start_samples`` samples (and while the leaf
+  has not travelled one bin), then ``start_samples + dwell_samples + floor(travel /
   signature_resolution)``, never going back, for a leaf that does not stand still;
 * a flag is raised only where the measured leaf speed ``tau * omega_m`` is at least ``v_min``;
 * in detect-and-update mode a closing flagged by *any* method leaves the signature file as it was;
@@ -28,7 +28,7 @@ from feekf_fmu.methods import METHODS
 from feekf_fmu.signature import SIGNALS, SignatureSet
 from system.detector_host import DetectorHost
 
-N_SAMPLES = 2500          # indices of the signature and samples of the closings fed [-]
+N_SAMPLES = 3600          # indices of the signature and samples of the closings fed [-]
 CRUISE_V = 0.2            # leaf speed of the closings fed [m/s]
 SPREAD = (-2.0, -1.0, 0.0, 1.0, 2.0)  # per-closing offsets in units of the chosen std
 LOW, HIGH = "low", "high"  # a signature the fed closing is far over, or far under
@@ -90,7 +90,8 @@ def signature_indices(travel: list, resolution: float = params.SIGNATURE_RESOLUT
     out, moved, last = [], False, -1
     for k, x in enumerate(travel):
         moved = moved or x >= resolution
-        i = TRAVEL_BASE + int(x / resolution) if moved else min(k, params.START_SAMPLES - 1)
+        i = (TRAVEL_BASE + int(x / resolution) if moved and k >= params.START_SAMPLES
+             else min(k, params.START_SAMPLES - 1))
         last = max(last, i)
         out.append(last)
     return out

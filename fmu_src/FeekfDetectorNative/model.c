@@ -477,7 +477,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     m->travel = travel;
     int64_t fill_from = -1, idx;
     if (!m->moved && travel >= m->signature_resolution) m->moved = 1;
-    if (!m->moved) {
+    if (k < m->start_samples || !m->moved) {
         idx = k < m->start_samples ? k : m->start_samples - 1;
     } else {
         double bins = travel / m->signature_resolution;
@@ -539,7 +539,9 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         if (m->deb_flag[s]) continue;
         int over;
         if (s == SIG_FORCE) { /* no speed mask; F_max wherever there is no threshold */
-            if (t_s != t_s) {
+            if (!(u >= m->F_drive_min || u <= -m->F_drive_min)) {
+                over = 0; /* the drive is off: nothing to stop */
+            } else if (t_s != t_s) {
                 over = F > m->F_max;
             } else if (m->moved || !m->offset_window) {
                 over = e > t_s;

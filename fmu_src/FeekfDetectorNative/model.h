@@ -11,7 +11,7 @@
  * The struct is flat (no pointers), so the FMU state is a plain copy. A closing's buffered
  * signals, the signature statistics and the threshold curves are fixed-size arrays of
  * FEEKF_MAX_SAMPLES indices: the start's time-indexed samples and then one per travel bin, so a
- * 14.4 m travel at the default 0.5 mm bins. That makes ModelData about 7.7 MB; fmi2GetFMUstate copies it
+ * 14.1 m travel at the default 0.5 mm bins. That makes ModelData about 7.7 MB; fmi2GetFMUstate copies it
  * (about 1.5 ms). A longer closing is processed (estimate, flags) but never learned.
  */
 #ifndef FEEKF_DETECTOR_NATIVE_MODEL_H
@@ -63,6 +63,7 @@ typedef struct {
     double v_min;
     double c_max;
     double F_max;
+    double F_drive_min;
     int n_min;
     double forgetting;
     double signature_resolution;

@@ -1,0 +1,106 @@
+"""Signatures that survive a changing world, through the real FMUs (native detector, fmpy master):
+a slower cruise compared where the leaf is, an offset of the whole closing removed, an obstacle
+that stays where it is never learned, and the relearn mode.
+
+The signature is the session's ``native_signature``: 15 impact-free closings of the default plant.
+"""
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from feekf_fmu import params
+from system.campaign import closing_metrics
+from system.plant import DEFAULTS
+from system.scenario import Scenario
+from system.simulation import GateSystem
+
+SLOW = {"v_max": 0.7 * DEFAULTS["v_max"]}  # a cruise 30 % slower: 0.14 m/s
+COLD = {name: 1.4 * DEFAULTS[name] for name in ("mu_roll", "b_leaf", "b_motor")}  # +40 % friction
+
+
+@pytest.fixture(scope="module")
+def system(plant_fmu, native_fmu):
+    with GateSystem(plant_fmu, native_fmu) as s:
+        yield s
+
+
+@pytest.fixture
+def signature(native_signature, tmp_path):
+    path = tmp_path / "signature.json"
+    shutil.copy(native_signature, path)
+    return path
+
+
+def run(system, signature, mode=params.MODE_DETECT, **scenario):
+    sc = Scenario(duration=30.0, **scenario)
+    result = system.run(sc, {"mode": mode, "signature_file": str(signature)})
+    return result, closing_metrics(sc, result)
+
+
+def test_a_slower_cruise_is_watched_to_the_end_of_its_travel_without_relearning(system, signature):
+    """At 0.14 m/s the closing lasts some 5 s longer than the 17 s the signature was learned on.
+    Indexed by time, its last part had no threshold at all; indexed by travel every method is armed
+    to the closed position, the force method raises no alarm, and a contact 0.3 m before the end
+    is flagged by force. (The FEEKF alarms in the slower ramp-up, where c = F/v differs at the
+    same travel: docs/reliability.md gives its rate; a new speed is a relearn for it.)"""
+    result, row = run(system, signature, impact="none", seed=801, plant=SLOW)
+    assert row["t_detect_force"] != row["t_detect_force"], row
+    learned_duration = 17.3  # s, a default closing
+    late = result["time"] > learned_duration + 1.0
+    moving = result["v_true"] > params.V_MIN
+    assert np.all(result["armed_force"][late & moving]) and np.all(result["armed_feekf"][late & moving])
+    _, hit = run(system, signature, impact="stiff", seed=802, x_obstacle=2.7, after_contact=0.5,
+                 plant=SLOW)
+    assert hit["t_contact"] > learned_duration
+    assert 0 <= hit["activation_ms_force"] < 50, hit
+
+
+def test_a_closing_offset_is_removed_and_an_impact_on_top_of_it_still_flags(system, signature):
+    """40 % more friction (cold grease): without the offset estimate the force method alarms on
+    an impact-free closing; with it, neither force nor motor-side does, F_offset reads the extra
+    force, and a soft impact is still flagged."""
+    result, row = run(system, signature, impact="none", seed=803, plant=COLD)
+    assert not any(row[f"t_detect_{m}"] == row[f"t_detect_{m}"] for m in ("motor", "force")), row
+    cruise = (result["x_leaf"] > 1.0) & (result["x_leaf"] < 2.0)
+    warm, _ = run(system, signature, impact="none", seed=803)
+    warm_cruise = (warm["x_leaf"] > 1.0) & (warm["x_leaf"] < 2.0)
+    extra = np.median(result["F_hat"][cruise]) - np.median(warm["F_hat"][warm_cruise])
+    assert extra > 30.0  # N: the cold closing's extra resisting force, as the filter sees it
+    assert np.median(result["F_offset"][cruise]) == pytest.approx(extra, rel=0.2)
+    sc = Scenario(duration=30.0, impact="none", seed=803, plant=COLD)
+    off = closing_metrics(sc, system.run(sc, {"mode": params.MODE_DETECT, "offset_window": 0,
+                                              "signature_file": str(signature)}))
+    assert off["t_detect_force"] == off["t_detect_force"], off  # the offset is what it takes
+    _, hit = run(system, signature, impact="soft", seed=804, x_obstacle=1.5, after_contact=0.5,
+                 plant=COLD)
+    assert 0 <= hit["activation_ms_force"] < 60, hit
+
+
+def test_an_obstacle_that_stays_where_it_is_is_never_learned(system, signature):
+    """Detect and update with the stop on force, a stiff obstacle at the same place every closing:
+    every closing stops on it, none is merged, the signature file keeps its 15 closings."""
+    before = json.loads(signature.read_text())
+    for seed in (805, 806, 807):
+        _, row = run(system, signature, mode=params.MODE_DETECT_AND_UPDATE, impact="stiff",
+                     x_obstacle=2.0, seed=seed, stop_on="force", after_contact=1.0)
+        assert 0 <= row["activation_ms_force"] < 50, row
+    after = json.loads(signature.read_text())
+    assert after["n_closings"] == before["n_closings"] == params.N_MIN
+    assert after["signals"] == before["signals"]
+    # and an impact-free closing after it is merged: the file was not frozen
+    run(system, signature, mode=params.MODE_DETECT_AND_UPDATE, impact="none", seed=808)
+    assert json.loads(signature.read_text())["n_closings"] == params.N_MIN + 1
+
+
+def test_relearn_starts_a_new_signature_from_this_closing(system, signature):
+    run(system, signature, mode=params.MODE_RELEARN, impact="none", seed=809, plant=SLOW)
+    relearned = json.loads(signature.read_text())
+    assert relearned["n_closings"] == 1
+    run(system, signature, mode=params.MODE_LEARN, impact="none", seed=810, plant=SLOW)
+    assert json.loads(signature.read_text())["n_closings"] == 2
+    # a relearn closing that hits something leaves the file as it was
+    run(system, signature, mode=params.MODE_RELEARN, impact="stiff", x_obstacle=0.001, seed=811,
+        stop_on="force", after_contact=0.5)
+    assert json.loads(signature.read_text())["n_closings"] == 2
