@@ -81,7 +81,7 @@ def test_model_description_describes_the_fmi2_variables_with_fmi3_types(twins):
 def test_fmu_carries_its_sources_and_rebuilds_from_its_build_description(twins, tmp_path):
     fmu2, fmu3 = twins
     names = zipfile.ZipFile(fmu3).namelist()
-    for source in ("model.c", "model.h", "variables.c", "fmu.h", "fmi3_cosim.c",
+    for source in ("model.c", "model.h", "variables.c", "fmu.h", "fmi3_cosim.c", "fmu_core.c",
                    "fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h",
                    "buildDescription.xml"):
         assert f"sources/{source}" in names
@@ -89,7 +89,7 @@ def test_fmu_carries_its_sources_and_rebuilds_from_its_build_description(twins, 
     md = read_model_description(str(fmu3))
     (config,) = md.buildConfigurations
     files = [f for s in config.sourceFileSets for f in s.sourceFiles]
-    assert "fmi3_cosim.c" in files and "model.c" in files
+    assert {"fmi3_cosim.c", "fmu_core.c", "model.c"} <= set(files)
     # Rebuild the binary from sources/ as a user on another platform would, swap it in, rerun.
     folder = tmp_path / "unzipped"
     extract(str(fmu3), unzipdir=str(folder))

@@ -54,10 +54,10 @@ def test_fmu_carries_its_sources(plant_fmu):
         names = zf.namelist()
         xml = ET.fromstring(zf.read("modelDescription.xml"))
     for source in ("sources/model.c", "sources/model.h", "sources/fmi2_cosim.c",
-                   "sources/variables.c", "sources/fmi2Functions.h"):
+                   "sources/fmu_core.c", "sources/variables.c", "sources/fmi2Functions.h"):
         assert source in names
     listed = {f.get("name") for f in xml.iter("File")}
-    assert listed == {"fmi2_cosim.c", "model.c", "variables.c"}
+    assert listed == {"fmi2_cosim.c", "fmu_core.c", "model.c", "variables.c"}
 
 
 # ---------------------------------------------------------------------------- the closing
