@@ -35,13 +35,9 @@ static void put_boolean(void *values, size_t i, int flag) {
 }
 
 static const FmuFrontEnd FMI2 = {
-    .log = log_fmi2,
-    .get_boolean = get_boolean,
-    .put_boolean = put_boolean,
-    .snapshot_magic = 0x46454b46534e4150ULL, /* "FEKFSNAP" */
-    .token_name = "GUID",
-    .state_name = "FMUstate",
-    .time_variable = 0,
+    .log = log_fmi2, .get_boolean = get_boolean, .put_boolean = put_boolean,
+    .snapshot_magic = 0x46454b46534e4150ULL /* "FEKFSNAP" */, .time_variable = 0,
+    .token_name = "GUID", .state_name = "FMUstate",
 };
 
 /* ---------------------------------------------------------------- inquiry and lifecycle */

@@ -44,14 +44,10 @@ static void put_boolean(void *values, size_t i, int flag) {
 }
 
 static const FmuFrontEnd FMI3 = {
-    .log = log_fmi3,
-    .get_boolean = get_boolean,
-    .put_boolean = put_boolean,
+    .log = log_fmi3, .get_boolean = get_boolean, .put_boolean = put_boolean, .time_variable = 1,
+    .token_name = "instantiation token", .state_name = "FMUState",
     /* Not the FMI 2 build's magic: a state serialised by one build is refused by the other. */
     .snapshot_magic = 0x46454b4633534e50ULL, /* "FEKF3SNP" */
-    .token_name = "instantiation token",
-    .state_name = "FMUState",
-    .time_variable = 1,
 };
 
 /* A call this FMU does not support (its capability flag is false): refused with a message. */

@@ -202,30 +202,40 @@ fmi2Status fmu_setup_experiment(FmuInstance *inst, const char *function, double 
     return fmi2OK;
 }
 
-fmi2Status fmu_enter_initialization_mode(FmuInstance *inst, const char *function) {
-    if (!fmu_allowed(inst, function, FMU_STATE_INSTANTIATED)) return fmi2Error;
-    inst->state = FMU_STATE_INITIALIZATION;
+/* A transition of the state machine: from one of the states `from` to `to`, through the model's
+ * callback `hook` (NULL: none); a refusal by the hook leaves the instance in `if_refused`. */
+static fmi2Status transition(FmuInstance *inst, const char *function, int from, FmuState to,
+                             fmi2Status (*hook)(FmuInstance *, ModelData *),
+                             FmuState if_refused) {
+    if (!fmu_allowed(inst, function, from)) return fmi2Error;
+    inst->state = to;
+    if (hook && hook(inst, &inst->model) != fmi2OK) {
+        inst->state = if_refused;
+        return fmi2Error;
+    }
     return fmi2OK;
+}
+
+fmi2Status fmu_enter_initialization_mode(FmuInstance *inst, const char *function) {
+    return transition(inst, function, FMU_STATE_INSTANTIATED, FMU_STATE_INITIALIZATION, NULL,
+                      FMU_STATE_INITIALIZATION);
 }
 
 fmi2Status fmu_exit_initialization_mode(FmuInstance *inst, const char *function) {
-    if (!fmu_allowed(inst, function, FMU_STATE_INITIALIZATION)) return fmi2Error;
-    if (model_initialize(inst, &inst->model) != fmi2OK) {
-        inst->state = FMU_STATE_ERROR;
-        return fmi2Error;
-    }
     /* No event mode (FMI 3): straight to Step Mode. */
-    inst->state = FMU_STATE_STEP_COMPLETE;
-    return fmi2OK;
+    return transition(inst, function, FMU_STATE_INITIALIZATION, FMU_STATE_STEP_COMPLETE,
+                      model_initialize, FMU_STATE_ERROR);
 }
 
 fmi2Status fmu_terminate(FmuInstance *inst, const char *function) {
-    if (!fmu_allowed(inst, function, FMU_STATE_STEP_COMPLETE)) return fmi2Error;
-    inst->state = FMU_STATE_TERMINATED;
+    /* Terminated even if the model's terminate fails: the closing is merged at most once. */
 #ifdef FMU_HAS_TERMINATE
-    if (model_terminate(inst, &inst->model) != fmi2OK) return fmi2Error;
+    return transition(inst, function, FMU_STATE_STEP_COMPLETE, FMU_STATE_TERMINATED,
+                      model_terminate, FMU_STATE_TERMINATED);
+#else
+    return transition(inst, function, FMU_STATE_STEP_COMPLETE, FMU_STATE_TERMINATED, NULL,
+                      FMU_STATE_TERMINATED);
 #endif
-    return fmi2OK;
 }
 
 fmi2Status fmu_reset(FmuInstance *inst, const char *function) {
