@@ -83,17 +83,24 @@ def c_string(text: str) -> str:
     return f'"{out}"'
 
 
-def _c_literal(v, value) -> str:
+#: How the special start values are spelled: in C (variables.c), in the model description (XML).
+_C_SPELLING = {"nan": "NAN", "inf": "INFINITY", "-inf": "(-INFINITY)", "true": "1", "false": "0"}
+_XML_SPELLING = {"nan": "NaN", "inf": "INF", "-inf": "-INF", "true": "true", "false": "false"}
+
+
+def _start_literal(v, value, spelling: dict) -> str:
+    """The start `value` of variable `v` as text: a Real by repr (it reads back exactly), NaN,
+    the infinities and the Booleans as `spelling` (_C_SPELLING or _XML_SPELLING) writes them."""
     if v.type == "Real":
         value = float(value)
         if value != value:
-            return "NAN"
+            return spelling["nan"]
         if value in (float("inf"), float("-inf")):
-            return "INFINITY" if value > 0 else "(-INFINITY)"
+            return spelling["inf" if value > 0 else "-inf"]
         return repr(value)
     if v.type == "Boolean":
-        return "1" if value else "0"
-    return str(int(value))
+        return spelling["true" if value else "false"]
+    return str(value) if v.type == "String" else str(int(value))
 
 
 def generate_variables_c(model: CModel) -> str:
@@ -108,7 +115,7 @@ def generate_variables_c(model: CModel) -> str:
                 starts.append(f'    snprintf(m->{v.name}, sizeof m->{v.name}, "%s", '
                               f'{c_string(str(start))});')
             else:
-                starts.append(f"    m->{v.name} = {_c_literal(v, start)};")
+                starts.append(f"    m->{v.name} = {_start_literal(v, start, _C_SPELLING)};")
     # The compiler checks each field's type against the table (a negative array size fails).
     c_field = {"Real": "sizeof(double)", "Integer": "sizeof(int)", "Boolean": "sizeof(int)"}
     checks = [f"typedef char check_{v.name}[sizeof(((ModelData *)0)->{v.name}) == {c_field[v.type]} "
@@ -135,18 +142,6 @@ def generate_variables_c(model: CModel) -> str:
         "",
     ])
 
-
-def _format_start(v, value) -> str:
-    if v.type == "Real":
-        value = float(value)
-        if value != value:
-            return "NaN"
-        if value in (float("inf"), float("-inf")):
-            return "INF" if value > 0 else "-INF"
-        return repr(value)
-    if v.type == "Boolean":
-        return "true" if value else "false"
-    return str(value)
 
 #: FMI 3.0 type element of each type of the variable tables.
 _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
@@ -216,7 +211,7 @@ def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
         start = model.start(v)
         with_start = v.causality != "output" or model.outputs_initial_exact
         if with_start and start is not None:
-            type_attrs["start"] = _format_start(v, start)
+            type_attrs["start"] = _start_literal(v, start, _XML_SPELLING)
         ET.SubElement(sv, v.type, type_attrs)
         if v.causality == "output":
             outputs.append(vr + 1)  # ModelStructure indices are 1-based
@@ -291,7 +286,7 @@ def generate_model_description_fmi3(model: CModel) -> bytes:
         start = model.start(v)
         with_start = (v.causality != "output" or model.outputs_initial_exact) and start is not None
         if with_start and v.type != "String":
-            attrs["start"] = _format_start(v, start)
+            attrs["start"] = _start_literal(v, start, _XML_SPELLING)
         element = ET.SubElement(variables, _FMI3_TYPE[v.type], attrs)
         if with_start and v.type == "String":
             ET.SubElement(element, "Start", {"value": str(start)})
