@@ -47,10 +47,14 @@ def cmd_build(args) -> int:
     return 0
 
 
+def _given(args, *keys: str) -> dict:
+    """The options among `keys` given on the command line (argparse's None: not given)."""
+    return {key: getattr(args, key) for key in keys if getattr(args, key) is not None}
+
+
 def _scenario_from_args(args) -> Scenario:
     scenario = load_scenario(args.scenario) if args.scenario else Scenario()
-    changes = {key: getattr(args, key) for key in ("impact", "x_obstacle", "seed", "stop_on", "duration")
-               if getattr(args, key) is not None}
+    changes = _given(args, "impact", "x_obstacle", "seed", "stop_on", "duration")
     try:
         return scenario.replace(**changes)
     except ScenarioError as error:
@@ -124,8 +128,7 @@ def read_plant_table(path: Path) -> dict:
 def cmd_envelope(args) -> int:
     from system.envelope import EnvelopeConfig, run_envelope
 
-    changes = {key: getattr(args, key) for key in ("seeds", "refine", "workers")
-               if getattr(args, key) is not None}
+    changes = _given(args, "seeds", "refine", "workers")
     if args.plant:
         changes["plant"] = read_plant_table(args.plant)
     try:
@@ -159,9 +162,7 @@ def cmd_sweep(args) -> int:
             changes["plant"] = {**sweep.plant, **plant_axes(dict(args.plant))}
         except SweepError as error:
             raise CliError(f"--plant: {error}") from None
-    for key in ("validate", "impacts", "workers", "scheduler", "seed"):
-        if getattr(args, key) is not None:
-            changes[key] = getattr(args, key)
+    changes.update(_given(args, "validate", "impacts", "workers", "scheduler", "seed"))
     changes["engine"] = args.engine
     import dataclasses
 

@@ -143,6 +143,34 @@ def generate_variables_c(model: CModel) -> str:
     ])
 
 
+def _description_body(root, model: CModel) -> None:
+    """What both versions' model descriptions hold alike: the units, the log categories and the
+    default experiment."""
+    _unit_definitions(root, model)
+    categories = ET.SubElement(root, "LogCategories")
+    for name, text in _LOG_CATEGORIES:
+        ET.SubElement(categories, "Category", {"name": name, "description": text})
+    ET.SubElement(root, "DefaultExperiment", {
+        "startTime": "0.0", "stopTime": repr(model.stop_time), "stepSize": repr(model.step_size)})
+
+
+def _variable_attributes(model: CModel, vr: int, v) -> dict:
+    """The attributes of variable `v` (value reference `vr`) that both versions write."""
+    attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
+             "causality": v.causality, "variability": v.variability}
+    if v.causality == "parameter" or (v.causality == "output" and model.outputs_initial_exact):
+        attrs["initial"] = "exact"
+    return attrs
+
+
+def _declared_start(model: CModel, v):
+    """The start value the model description declares for `v`, or None: outputs have none
+    unless they are initial="exact"."""
+    if v.causality == "output" and not model.outputs_initial_exact:
+        return None
+    return model.start(v)
+
+
 #: FMI 3.0 type element of each type of the variable tables.
 _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 
@@ -189,28 +217,17 @@ def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
         if name.endswith(".c"):
             ET.SubElement(files, "File", {"name": name})
 
-    _unit_definitions(root, model)
-    categories = ET.SubElement(root, "LogCategories")
-    for name, text in _LOG_CATEGORIES:
-        ET.SubElement(categories, "Category", {"name": name, "description": text})
-
-    ET.SubElement(root, "DefaultExperiment", {
-        "startTime": "0.0", "stopTime": repr(model.stop_time), "stepSize": repr(model.step_size)})
+    _description_body(root, model)
 
     variables = ET.SubElement(root, "ModelVariables")
     outputs = []
     for vr, v in enumerate(model.variables):
-        attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
-                 "causality": v.causality, "variability": v.variability}
-        if v.causality == "parameter" or (v.causality == "output" and model.outputs_initial_exact):
-            attrs["initial"] = "exact"
-        sv = ET.SubElement(variables, "ScalarVariable", attrs)
+        sv = ET.SubElement(variables, "ScalarVariable", _variable_attributes(model, vr, v))
         type_attrs = {}
         if v.type == "Real":
             type_attrs["unit"] = v.unit
-        start = model.start(v)
-        with_start = v.causality != "output" or model.outputs_initial_exact
-        if with_start and start is not None:
+        start = _declared_start(model, v)
+        if start is not None:
             type_attrs["start"] = _start_literal(v, start, _XML_SPELLING)
         ET.SubElement(sv, v.type, type_attrs)
         if v.causality == "output":
@@ -263,12 +280,7 @@ def generate_model_description_fmi3(model: CModel) -> bytes:
         "hasEventMode": "false",
         "providesEvaluateDiscreteStates": "false",
     })
-    _unit_definitions(root, model)
-    categories = ET.SubElement(root, "LogCategories")
-    for name, text in _LOG_CATEGORIES:
-        ET.SubElement(categories, "Category", {"name": name, "description": text})
-    ET.SubElement(root, "DefaultExperiment", {
-        "startTime": "0.0", "stopTime": repr(model.stop_time), "stepSize": repr(model.step_size)})
+    _description_body(root, model)
 
     variables = ET.SubElement(root, "ModelVariables")
     time_vr = len(model.variables)
@@ -277,18 +289,14 @@ def generate_model_description_fmi3(model: CModel) -> bytes:
         "variability": "continuous", "unit": "s", "description": "Simulation time"})
     outputs = []
     for vr, v in enumerate(model.variables):
-        attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
-                 "causality": v.causality, "variability": v.variability}
-        if v.causality == "parameter" or (v.causality == "output" and model.outputs_initial_exact):
-            attrs["initial"] = "exact"
+        attrs = _variable_attributes(model, vr, v)
         if v.type == "Real":
             attrs["unit"] = v.unit
-        start = model.start(v)
-        with_start = (v.causality != "output" or model.outputs_initial_exact) and start is not None
-        if with_start and v.type != "String":
+        start = _declared_start(model, v)
+        if start is not None and v.type != "String":
             attrs["start"] = _start_literal(v, start, _XML_SPELLING)
         element = ET.SubElement(variables, _FMI3_TYPE[v.type], attrs)
-        if with_start and v.type == "String":
+        if start is not None and v.type == "String":
             ET.SubElement(element, "Start", {"value": str(start)})
         if v.causality == "output":
             outputs.append(vr)
