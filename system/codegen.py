@@ -3,9 +3,10 @@
 ``sources/``.
 
 A C model is a folder of ``fmu_src/`` (``model.h``, ``model.c``) plus a :class:`CModel`: its
-variable table and start values. The same sources and table give the FMI 2.0 build
-(``fmi2_cosim.c``) and the FMI 3.0 one (``fmi3_cosim.c``), as Reference-FMUs selects its FMI
-plumbing at build time. The models themselves are specified in :mod:`system.build`.
+variable table and start values. The same sources, table and plumbing core (``fmu_core.c``) give
+the FMI 2.0 build (front end ``fmi2_cosim.c``) and the FMI 3.0 one (``fmi3_cosim.c``), as
+Reference-FMUs selects its FMI plumbing at build time. The models themselves are specified in
+:mod:`system.build`.
 """
 
 from __future__ import annotations
@@ -251,7 +252,7 @@ def generate_model_description_fmi3(model: CModel) -> bytes:
     """modelDescription.xml (FMI 3.0, co-simulation) from the same variable table as FMI 2.0.
 
     The table's value references are kept; FMI 3 requires one independent variable, ``time``,
-    which takes the next reference (``len(model.variables)``, served by fmi3_cosim.c). The
+    which takes the next reference (``len(model.variables)``, served by fmu_core.c). The
     source files are listed in ``sources/buildDescription.xml`` (FMI 3 moved them there).
     """
     root = ET.Element("fmiModelDescription", {
@@ -373,9 +374,10 @@ def _write_zip_atomically(folder: Path, target: Path) -> None:
 def _plumbing_file(name: str, fmi_version: int) -> bool:
     """Whether a file of fmu_src/include or fmu_src/common belongs to the FMI `fmi_version` build.
 
-    FMI 2 takes the fmi2 headers and fmi2_cosim.c, as before FMI 3 existed. FMI 3 takes the fmi3
-    headers and fmi3_cosim.c, plus the fmi2 type headers for the status type of the model
-    callbacks (fmu.h), not fmi2Functions.h, so that it exports no fmi2 function.
+    Both take the core (fmu_core.c, fmu_core.h, fmu.h). FMI 2 takes the fmi2 headers and the
+    front end fmi2_cosim.c, as before FMI 3 existed. FMI 3 takes the fmi3 headers and
+    fmi3_cosim.c, plus the fmi2 type headers for the status type of the model callbacks and the
+    core (fmu.h), not fmi2Functions.h, so that it exports no fmi2 function.
     """
     if fmi_version == 2:
         return not name.startswith("fmi3")

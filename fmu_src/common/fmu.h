@@ -1,5 +1,6 @@
-/* Shared FMI co-simulation plumbing: the contract between one model and the interface it is
- * compiled with, fmi2_cosim.c (FMI 2.0) or fmi3_cosim.c (FMI 3.0), chosen by build_fmu.py.
+/* Shared FMI co-simulation plumbing: the contract between one model and the plumbing it is
+ * compiled with, the core fmu_core.c behind the front end fmi2_cosim.c (FMI 2.0) or fmi3_cosim.c
+ * (FMI 3.0), chosen by build_fmu.py (docs/toolchains.md, "The FMI plumbing").
  *
  * A model provides, in its own folder:
  *   model.h      - `typedef struct {...} ModelData;` a flat struct (no pointers), so that the
@@ -48,10 +49,11 @@ void fmu_log(const FmuInstance *inst, fmi2Status status, const char *fmt, ...)
 
 /* Model callbacks (model.c). Each returns fmi2OK or logs and returns fmi2Error. */
 
-/* Checks the parameters and computes the initial state; called by fmi2ExitInitializationMode. */
+/* Checks the parameters and computes the initial state; called by fmi2/fmi3ExitInitializationMode.
+ */
 fmi2Status model_initialize(FmuInstance *inst, ModelData *m);
 
-/* Advances the model by `h` seconds from its current time; called by fmi2DoStep. */
+/* Advances the model by `h` seconds from its current time; called by fmi2DoStep/fmi3DoStep. */
 fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h);
 
 /* The model's current time [s], used to check the communication point. */
@@ -83,9 +85,9 @@ int64_t fmu_grid_periods(FmuInstance *inst, double grid, int64_t count, double h
                          int64_t max_periods, const char *what);
 
 /* Optional, opted into by defining these macros in model.h (models without them are unchanged):
- *   FMU_HAS_TERMINATE       the model provides model_terminate, called by fmi2Terminate;
- *   FMU_NONFINITE_INPUTS    fmi2SetReal accepts NaN and inf on inputs (a detector that must
- *                           see bad sensor values); parameters stay finite. */
+ *   FMU_HAS_TERMINATE       the model provides model_terminate, called by fmi2/fmi3Terminate;
+ *   FMU_NONFINITE_INPUTS    fmi2SetReal and fmi3SetFloat64 accept NaN and inf on inputs (a
+ *                           detector that must see bad sensor values); parameters stay finite. */
 #ifdef FMU_HAS_TERMINATE
 fmi2Status model_terminate(FmuInstance *inst, ModelData *m);
 #endif

@@ -18,7 +18,7 @@ struct FmuInstance {
     FmuState state;
     double start_time;
     double step_point;         /* currentCommunicationPoint of the doStep in progress [s] */
-    const char *step_function; /* the FMI call of that doStep, named in fmu_grid_periods' messages */
+    const char *step_function; /* its FMI call, named in fmu_grid_periods' messages */
     ModelData model;
 };
 

@@ -55,7 +55,7 @@ typedef struct {
     /* Entry i of the host's Boolean array, as 0 or 1; and the reverse. */
     int (*get_boolean)(const void *values, size_t i);
     void (*put_boolean)(void *values, size_t i, int flag);
-    /* Opens every FMU state: a state serialised by one version's build is refused by the other's. */
+    /* Opens every FMU state: one version's serialised state is refused by the other's build. */
     uint64_t snapshot_magic;
     const char *token_name; /* "GUID", "instantiation token": in messages */
     const char *state_name; /* "FMUstate", "FMUState": the argument, in messages */
