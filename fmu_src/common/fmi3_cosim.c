@@ -269,25 +269,17 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
 
 /* ---------------------------------------------------------------- derivatives */
 
-fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
-                                        size_t nUnknowns, const fmi3ValueReference knowns[],
-                                        size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
-                                        fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed,
-        (void)sensitivity, (void)nSensitivity;
-    return unsupported(instance, "fmi3GetDirectionalDerivative",
-                       "providesDirectionalDerivatives=\"false\"");
-}
-
-fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
-                                    size_t nUnknowns, const fmi3ValueReference knowns[],
-                                    size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
-                                    fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed,
-        (void)sensitivity, (void)nSensitivity;
-    return unsupported(instance, "fmi3GetAdjointDerivative",
-                       "providesAdjointDerivatives=\"false\"");
-}
+#define DERIVATIVE_CALL(name, why)                                                            \
+    fmi3Status name(fmi3Instance instance, const fmi3ValueReference unknowns[],               \
+                    size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns,      \
+                    const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],        \
+                    size_t nSensitivity) {                                                    \
+        (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed, \
+            (void)sensitivity, (void)nSensitivity;                                            \
+        return unsupported(instance, #name, why);                                            \
+    }
+DERIVATIVE_CALL(fmi3GetDirectionalDerivative, "providesDirectionalDerivatives=\"false\"")
+DERIVATIVE_CALL(fmi3GetAdjointDerivative, "providesAdjointDerivatives=\"false\"")
 
 /* ---------------------------------------------------------------- configuration, clocks, events */
 
@@ -389,45 +381,25 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
     return unsupported(instance, "fmi3SetTime", ME_ONLY);
 }
 
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates) {
-    (void)continuousStates, (void)nContinuousStates;
-    return unsupported(instance, "fmi3SetContinuousStates", ME_ONLY);
-}
-
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
-                                             size_t nContinuousStates) {
-    (void)derivatives, (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetContinuousStateDerivatives", ME_ONLY);
-}
-
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
-                                  size_t nEventIndicators) {
-    (void)eventIndicators, (void)nEventIndicators;
-    return unsupported(instance, "fmi3GetEventIndicators", ME_ONLY);
-}
-
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates) {
-    (void)continuousStates, (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetContinuousStates", ME_ONLY);
-}
-
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
-                                             size_t nContinuousStates) {
-    (void)nominals, (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetNominalsOfContinuousStates", ME_ONLY);
-}
-
-fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
-    (void)nEventIndicators;
-    return unsupported(instance, "fmi3GetNumberOfEventIndicators", ME_ONLY);
-}
-
-fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
-    (void)nContinuousStates;
-    return unsupported(instance, "fmi3GetNumberOfContinuousStates", ME_ONLY);
-}
+/* The calls on an array of continuous states, their derivatives, nominals or event indicators,
+ * and on their numbers. */
+#define ME_ARRAY_CALL(name, qualifier)                                                        \
+    fmi3Status name(fmi3Instance instance, qualifier fmi3Float64 values[], size_t n) {       \
+        (void)values, (void)n;                                                               \
+        return unsupported(instance, #name, ME_ONLY);                                        \
+    }
+#define ME_COUNT_CALL(name)                                                                   \
+    fmi3Status name(fmi3Instance instance, size_t *n) {                                      \
+        (void)n;                                                                             \
+        return unsupported(instance, #name, ME_ONLY);                                        \
+    }
+ME_ARRAY_CALL(fmi3SetContinuousStates, const)
+ME_ARRAY_CALL(fmi3GetContinuousStateDerivatives, )
+ME_ARRAY_CALL(fmi3GetEventIndicators, )
+ME_ARRAY_CALL(fmi3GetContinuousStates, )
+ME_ARRAY_CALL(fmi3GetNominalsOfContinuousStates, )
+ME_COUNT_CALL(fmi3GetNumberOfEventIndicators)
+ME_COUNT_CALL(fmi3GetNumberOfContinuousStates)
 
 /* ---------------------------------------------------------------- co-simulation */
 
