@@ -114,17 +114,23 @@ static int is_time(const FmuInstance *inst, fmi2ValueReference vr) {
     return inst->front->time_variable && vr == (fmi2ValueReference)fmu_variable_count;
 }
 
-static const FmuVariable *find_variable(FmuInstance *inst, fmi2ValueReference vr, FmuType type,
-                                        const char *function) {
+/* The variable of `type` at `vr`, or NULL. Apart from unknown_variable: this part runs for every
+ * value a host gets or sets, and the compiler inlines it. */
+static const FmuVariable *find_variable(fmi2ValueReference vr, FmuType type) {
     if (vr < fmu_variable_count && fmu_variables[vr].vr == vr && fmu_variables[vr].type == type)
         return &fmu_variables[vr];
+    return NULL;
+}
+
+/* Why find_variable found none: logged (the cold part of the lookup). */
+static void unknown_variable(FmuInstance *inst, fmi2ValueReference vr, FmuType type,
+                             const char *function) {
     /* The getter reads time before looking it up: only a setter comes here with it. */
     if (type == FMU_REAL && is_time(inst, vr))
         fmu_log(inst, fmi2Error, "%s: time (value reference %u) is the independent variable and "
                 "cannot be set", function, vr);
     else
         fmu_log(inst, fmi2Error, "%s: unknown value reference %u for this type", function, vr);
-    return NULL;
 }
 
 static int can_set(FmuInstance *inst, const FmuVariable *v, const char *function) {
@@ -253,21 +259,29 @@ fmi2Status fmu_get(FmuInstance *inst, const char *function, FmuType type,
                    const fmi2ValueReference vr[], size_t nvr, void *values, size_t n_values) {
     if (!fmu_allowed(inst, function, FMU_CAN_GET)) return fmi2Error;
     if (!arrays_given(inst, function, nvr, vr, values, n_values)) return fmi2Error;
-    for (size_t i = 0; i < nvr; i++) {
-        if (type == FMU_REAL && is_time(inst, vr[i])) {
-            ((double *)values)[i] = fmu_time(inst);
-            continue;
-        }
-        const FmuVariable *v = find_variable(inst, vr[i], type, function);
-        if (!v) return fmi2Error;
-        const void *p = field(inst, v);
-        switch (type) {
-        case FMU_REAL: ((double *)values)[i] = *(const double *)p; break;
-        case FMU_INTEGER: ((int *)values)[i] = *(const int *)p; break;
-        case FMU_BOOLEAN: inst->front->put_boolean(values, i, *(const int *)p != 0); break;
-        case FMU_STRING: ((const char **)values)[i] = p; break;
-        }
+    /* One loop per type, the type being that of the whole call: the copy is chosen once, not
+     * for every value (a host reads many values every step). FMI 3's time is no table variable:
+     * it is looked for only where the table has none. */
+#define GET_EACH(COPY)                                                                         \
+    for (size_t i = 0; i < nvr; i++) {                                                         \
+        const FmuVariable *v = find_variable(vr[i], type);                                     \
+        if (v) {                                                                               \
+            const void *p = field(inst, v);                                                    \
+            COPY;                                                                              \
+        } else if (type == FMU_REAL && is_time(inst, vr[i])) {                                 \
+            ((double *)values)[i] = fmu_time(inst);                                            \
+        } else {                                                                               \
+            unknown_variable(inst, vr[i], type, function);                                     \
+            return fmi2Error;                                                                  \
+        }                                                                                      \
     }
+    switch (type) {
+    case FMU_REAL: GET_EACH(((double *)values)[i] = *(const double *)p); break;
+    case FMU_INTEGER: GET_EACH(((int *)values)[i] = *(const int *)p); break;
+    case FMU_BOOLEAN: GET_EACH(inst->front->put_boolean(values, i, *(const int *)p != 0)); break;
+    case FMU_STRING: GET_EACH(((const char **)values)[i] = p); break;
+    }
+#undef GET_EACH
     return fmi2OK;
 }
 
@@ -299,8 +313,12 @@ fmi2Status fmu_set(FmuInstance *inst, const char *function, FmuType type,
     /* Every entry is checked before any is written: a host that gets fmi2Error for one bad
      * entry must not find the entries before it applied. */
     for (size_t i = 0; i < nvr; i++) {
-        const FmuVariable *v = find_variable(inst, vr[i], type, function);
-        if (!v || !can_set(inst, v, function) || !value_fits(inst, function, v, values, i))
+        const FmuVariable *v = find_variable(vr[i], type);
+        if (!v) {
+            unknown_variable(inst, vr[i], type, function);
+            return fmi2Error;
+        }
+        if (!can_set(inst, v, function) || !value_fits(inst, function, v, values, i))
             return fmi2Error;
     }
     for (size_t i = 0; i < nvr; i++) {
