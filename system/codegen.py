@@ -3,9 +3,10 @@
 ``sources/``.
 
 A C model is a folder of ``fmu_src/`` (``model.h``, ``model.c``) plus a :class:`CModel`: its
-variable table and start values. The same sources and table give the FMI 2.0 build
-(``fmi2_cosim.c``) and the FMI 3.0 one (``fmi3_cosim.c``), as Reference-FMUs selects its FMI
-plumbing at build time. The models themselves are specified in :mod:`system.build`.
+variable table and start values. The same sources, table and plumbing core (``fmu_core.c``) give
+the FMI 2.0 build (front end ``fmi2_cosim.c``) and the FMI 3.0 one (``fmi3_cosim.c``), as
+Reference-FMUs selects its FMI plumbing at build time. The models themselves are specified in
+:mod:`system.build`.
 """
 
 from __future__ import annotations
@@ -83,17 +84,24 @@ def c_string(text: str) -> str:
     return f'"{out}"'
 
 
-def _c_literal(v, value) -> str:
+#: How the special start values are spelled: in C (variables.c), in the model description (XML).
+_C_SPELLING = {"nan": "NAN", "inf": "INFINITY", "-inf": "(-INFINITY)", "true": "1", "false": "0"}
+_XML_SPELLING = {"nan": "NaN", "inf": "INF", "-inf": "-INF", "true": "true", "false": "false"}
+
+
+def _start_literal(v, value, spelling: dict) -> str:
+    """The start `value` of variable `v` as text: a Real by repr (it reads back exactly), NaN,
+    the infinities and the Booleans as `spelling` (_C_SPELLING or _XML_SPELLING) writes them."""
     if v.type == "Real":
         value = float(value)
         if value != value:
-            return "NAN"
+            return spelling["nan"]
         if value in (float("inf"), float("-inf")):
-            return "INFINITY" if value > 0 else "(-INFINITY)"
+            return spelling["inf" if value > 0 else "-inf"]
         return repr(value)
     if v.type == "Boolean":
-        return "1" if value else "0"
-    return str(int(value))
+        return spelling["true" if value else "false"]
+    return str(value) if v.type == "String" else str(int(value))
 
 
 def generate_variables_c(model: CModel) -> str:
@@ -108,7 +116,7 @@ def generate_variables_c(model: CModel) -> str:
                 starts.append(f'    snprintf(m->{v.name}, sizeof m->{v.name}, "%s", '
                               f'{c_string(str(start))});')
             else:
-                starts.append(f"    m->{v.name} = {_c_literal(v, start)};")
+                starts.append(f"    m->{v.name} = {_start_literal(v, start, _C_SPELLING)};")
     # The compiler checks each field's type against the table (a negative array size fails).
     c_field = {"Real": "sizeof(double)", "Integer": "sizeof(int)", "Boolean": "sizeof(int)"}
     checks = [f"typedef char check_{v.name}[sizeof(((ModelData *)0)->{v.name}) == {c_field[v.type]} "
@@ -136,17 +144,33 @@ def generate_variables_c(model: CModel) -> str:
     ])
 
 
-def _format_start(v, value) -> str:
-    if v.type == "Real":
-        value = float(value)
-        if value != value:
-            return "NaN"
-        if value in (float("inf"), float("-inf")):
-            return "INF" if value > 0 else "-INF"
-        return repr(value)
-    if v.type == "Boolean":
-        return "true" if value else "false"
-    return str(value)
+def _description_body(root, model: CModel) -> None:
+    """What both versions' model descriptions hold alike: the units, the log categories and the
+    default experiment."""
+    _unit_definitions(root, model)
+    categories = ET.SubElement(root, "LogCategories")
+    for name, text in _LOG_CATEGORIES:
+        ET.SubElement(categories, "Category", {"name": name, "description": text})
+    ET.SubElement(root, "DefaultExperiment", {
+        "startTime": "0.0", "stopTime": repr(model.stop_time), "stepSize": repr(model.step_size)})
+
+
+def _variable_attributes(model: CModel, vr: int, v) -> dict:
+    """The attributes of variable `v` (value reference `vr`) that both versions write."""
+    attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
+             "causality": v.causality, "variability": v.variability}
+    if v.causality == "parameter" or (v.causality == "output" and model.outputs_initial_exact):
+        attrs["initial"] = "exact"
+    return attrs
+
+
+def _declared_start(model: CModel, v):
+    """The start value the model description declares for `v`, or None: outputs have none
+    unless they are initial="exact"."""
+    if v.causality == "output" and not model.outputs_initial_exact:
+        return None
+    return model.start(v)
+
 
 #: FMI 3.0 type element of each type of the variable tables.
 _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
@@ -194,29 +218,18 @@ def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
         if name.endswith(".c"):
             ET.SubElement(files, "File", {"name": name})
 
-    _unit_definitions(root, model)
-    categories = ET.SubElement(root, "LogCategories")
-    for name, text in _LOG_CATEGORIES:
-        ET.SubElement(categories, "Category", {"name": name, "description": text})
-
-    ET.SubElement(root, "DefaultExperiment", {
-        "startTime": "0.0", "stopTime": repr(model.stop_time), "stepSize": repr(model.step_size)})
+    _description_body(root, model)
 
     variables = ET.SubElement(root, "ModelVariables")
     outputs = []
     for vr, v in enumerate(model.variables):
-        attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
-                 "causality": v.causality, "variability": v.variability}
-        if v.causality == "parameter" or (v.causality == "output" and model.outputs_initial_exact):
-            attrs["initial"] = "exact"
-        sv = ET.SubElement(variables, "ScalarVariable", attrs)
+        sv = ET.SubElement(variables, "ScalarVariable", _variable_attributes(model, vr, v))
         type_attrs = {}
         if v.type == "Real":
             type_attrs["unit"] = v.unit
-        start = model.start(v)
-        with_start = v.causality != "output" or model.outputs_initial_exact
-        if with_start and start is not None:
-            type_attrs["start"] = _format_start(v, start)
+        start = _declared_start(model, v)
+        if start is not None:
+            type_attrs["start"] = _start_literal(v, start, _XML_SPELLING)
         ET.SubElement(sv, v.type, type_attrs)
         if v.causality == "output":
             outputs.append(vr + 1)  # ModelStructure indices are 1-based
@@ -239,7 +252,7 @@ def generate_model_description_fmi3(model: CModel) -> bytes:
     """modelDescription.xml (FMI 3.0, co-simulation) from the same variable table as FMI 2.0.
 
     The table's value references are kept; FMI 3 requires one independent variable, ``time``,
-    which takes the next reference (``len(model.variables)``, served by fmi3_cosim.c). The
+    which takes the next reference (``len(model.variables)``, served by fmu_core.c). The
     source files are listed in ``sources/buildDescription.xml`` (FMI 3 moved them there).
     """
     root = ET.Element("fmiModelDescription", {
@@ -268,12 +281,7 @@ def generate_model_description_fmi3(model: CModel) -> bytes:
         "hasEventMode": "false",
         "providesEvaluateDiscreteStates": "false",
     })
-    _unit_definitions(root, model)
-    categories = ET.SubElement(root, "LogCategories")
-    for name, text in _LOG_CATEGORIES:
-        ET.SubElement(categories, "Category", {"name": name, "description": text})
-    ET.SubElement(root, "DefaultExperiment", {
-        "startTime": "0.0", "stopTime": repr(model.stop_time), "stepSize": repr(model.step_size)})
+    _description_body(root, model)
 
     variables = ET.SubElement(root, "ModelVariables")
     time_vr = len(model.variables)
@@ -282,18 +290,14 @@ def generate_model_description_fmi3(model: CModel) -> bytes:
         "variability": "continuous", "unit": "s", "description": "Simulation time"})
     outputs = []
     for vr, v in enumerate(model.variables):
-        attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
-                 "causality": v.causality, "variability": v.variability}
-        if v.causality == "parameter" or (v.causality == "output" and model.outputs_initial_exact):
-            attrs["initial"] = "exact"
+        attrs = _variable_attributes(model, vr, v)
         if v.type == "Real":
             attrs["unit"] = v.unit
-        start = model.start(v)
-        with_start = (v.causality != "output" or model.outputs_initial_exact) and start is not None
-        if with_start and v.type != "String":
-            attrs["start"] = _format_start(v, start)
+        start = _declared_start(model, v)
+        if start is not None and v.type != "String":
+            attrs["start"] = _start_literal(v, start, _XML_SPELLING)
         element = ET.SubElement(variables, _FMI3_TYPE[v.type], attrs)
-        if with_start and v.type == "String":
+        if start is not None and v.type == "String":
             ET.SubElement(element, "Start", {"value": str(start)})
         if v.causality == "output":
             outputs.append(vr)
@@ -370,9 +374,10 @@ def _write_zip_atomically(folder: Path, target: Path) -> None:
 def _plumbing_file(name: str, fmi_version: int) -> bool:
     """Whether a file of fmu_src/include or fmu_src/common belongs to the FMI `fmi_version` build.
 
-    FMI 2 takes the fmi2 headers and fmi2_cosim.c, as before FMI 3 existed. FMI 3 takes the fmi3
-    headers and fmi3_cosim.c, plus the fmi2 type headers for the status type of the model
-    callbacks (fmu.h), not fmi2Functions.h, so that it exports no fmi2 function.
+    Both take the core (fmu_core.c, fmu_core.h, fmu.h). FMI 2 takes the fmi2 headers and the
+    front end fmi2_cosim.c, as before FMI 3 existed. FMI 3 takes the fmi3 headers and
+    fmi3_cosim.c, plus the fmi2 type headers for the status type of the model callbacks and the
+    core (fmu.h), not fmi2Functions.h, so that it exports no fmi2 function.
     """
     if fmi_version == 2:
         return not name.startswith("fmi3")
