@@ -139,7 +139,8 @@ PARAMETERS: tuple[Variable, ...] = (
        "(bench/measure_speed_slew.py, docs/generated/speed_slew.md)"),
     # --- sensors ---------------------------------------------------------------------------------
     _p("noise_enabled", "", True,
-       "false switches every random source off (sensor noise and rolling vibration)",
+       "false switches the sensor noise and the rolling vibration off (the per-closing "
+       "variation and the gusts have their own parameters)",
        type_="Boolean"),
     _p("seed", "", 1, "Seed of every random source of the plant", type_="Integer"),
     _p("sigma_current", "A", 0.05, "Standard deviation of the current measurement noise"),
@@ -211,6 +212,23 @@ PARAMETERS: tuple[Variable, ...] = (
        "a_meas and x_meas (sample and hold, a whole multiple of Ts); the speed loop still runs "
        "at Ts. 0: every Ts",
        "gate controllers sample their safety inputs at 1-10 ms"),
+    # --- the world: external force and drag zone (docs/plant.md, "The world"); appended ---------
+    _p("F_external", "N", 0.0,
+       "Constant external force on the leaf along the travel, positive pushing in the closing "
+       "direction (a headwind against the closing is negative); acts whether or not the drive is on",
+       "the along-travel wind load of a clad leaf is of the order of 100-500 N in a strong wind"),
+    _p("gust_rms", "N", 0.0,
+       "RMS of the gusts added to F_external: first-order Gauss-Markov noise from its own random "
+       "stream derived from seed (noise_enabled does not switch it); 0: none"),
+    _p("gust_bandwidth", "Hz", 0.5,
+       "Corner frequency of the gusts' first-order spectrum, correlation time "
+       "1/(2 pi gust_bandwidth); at most 1/(2 Ts)",
+       "wind gusts carry their energy below about 1 Hz"),
+    _p("drag_force", "N", 0.0,
+       "Extra resisting force of the drag zone (debris on the rail), against the motion and "
+       "smoothed near zero speed like the Coulomb friction (tanh(v/v_coulomb)); 0: none"),
+    _p("drag_start", "m", 1.0, "Start of the drag zone along the travel (x_leaf >= drag_start)"),
+    _p("drag_end", "m", 1.5, "End of the drag zone along the travel (x_leaf < drag_end), >= drag_start"),
 )
 
 #: Plausible ranges [lower, upper] of the parameters `feekf calibrate` may fit (SI units, as in
@@ -265,6 +283,8 @@ OUTPUTS: tuple[Variable, ...] = (
     _out("friction_factor", "1", "Friction multiplier of this closing (per-closing variation)"),
     _out("closed", "", "The leaf has reached the closed position", type_="Boolean"),
     _out("stopped", "", "A stop request has been received", type_="Boolean"),
+    _out("F_wind", "N", "External force on the leaf, F_external plus the gust, + closing"),
+    _out("F_drag", "N", "Force of the drag zone against the motion (positive while closing)"),
 )
 
 VARIABLES: tuple[Variable, ...] = PARAMETERS + INPUTS + OUTPUTS

@@ -106,8 +106,10 @@ def reference_trajectory(p, t_end):
         F_roll = (p["mu_roll"] * m_l * g * (1 + p["ripple_amplitude"] * math.sin(
             2 * math.pi * x_l / p["ripple_wavelength"])) * math.tanh(v_l / p["v_coulomb"]))
         F_s = p["k_drive"] * (x_m - x_l) + p["d_drive"] * (v_m - v_l)
+        in_zone = p["drag_start"] <= x_l < p["drag_end"]
+        F_world = p["F_external"] - (p["drag_force"] * math.tanh(v_l / p["v_coulomb"]) if in_zone else 0)
         return [v_m, (F_motor - p["b_motor"] * v_m - F_s) / m_m,
-                v_l, (F_s - F_roll - p["b_leaf"] * v_l) / m_l,
+                v_l, (F_s - F_roll - p["b_leaf"] * v_l + F_world) / m_l,
                 (i_applied - i) / p["T_current"]]
 
     s = np.zeros(5)
@@ -135,13 +137,17 @@ def reference_trajectory(p, t_end):
     return np.array(samples)
 
 
-def test_noise_free_trajectory_matches_solve_ivp_reference(plant_fmu):
+@pytest.mark.parametrize("world", [{}, {"F_external": -150.0, "drag_force": 60.0,
+                                         "drag_start": 0.1, "drag_end": 0.2}],
+                         ids=["defaults", "headwind and drag zone"])
+def test_noise_free_trajectory_matches_solve_ivp_reference(plant_fmu, world):
     md = read_model_description(str(plant_fmu))
     p = {v.name: float(v.start) for v in md.modelVariables
          if v.causality == "parameter" and v.type == "Real"}
+    p.update(world)
     t_end = 1.5  # ramp-up and the start of the cruise
     ref = reference_trajectory(p, t_end)
-    fmu = run(plant_fmu, t_end, **IDEAL)
+    fmu = run(plant_fmu, t_end, **IDEAL, **world)
     # Stated tolerance: 1 um in position and 1e-5 m/s in speed (RK4 at Ts/10 vs DOP853).
     assert np.max(np.abs(fmu["x_leaf"] - ref[:, 1])) < 1e-6
     assert np.max(np.abs(fmu["v_true"] - ref[:, 2])) < 1e-5
@@ -311,6 +317,12 @@ def test_two_instances_are_independent(plant_fmu):
     ("torque_report_lag", -0.01, "torque_report_lag"),
     ("speed_report_delay", -1e-3, "speed_report_delay"),
     ("accel_lag", -0.01, "accel_lag"),
+    ("gust_rms", -1.0, "gust_rms"),
+    ("gust_bandwidth", 0.0, "gust_bandwidth"),
+    ("gust_bandwidth", 501.0, "gust_bandwidth"),
+    ("drag_force", -10.0, "drag_force"),
+    ("drag_start", -0.1, "drag_start"),
+    ("drag_end", 0.5, "drag_end"),
 ])
 def test_invalid_parameter_fails_initialisation_naming_it(host, name, value, fragment):
     with pytest.raises(FmuError, match=f"ExitInitializationMode failed: invalid parameter {fragment}"):
@@ -503,3 +515,67 @@ def test_report_delay_lag_and_sensor_period_act_on_the_outputs_only(plant_fmu):
     for name in ("i_meas", "omega_meas", "a_meas", "x_meas"):
         assert np.array_equal(held[name][::10], base[name][::10])
         assert np.array_equal(np.repeat(held[name][::10], 10)[:len(held)], held[name])
+
+
+# ------------------------------------------------------------ the world: wind, gusts, drag
+
+def cruise_mean(result, name, lo=3.0, hi=6.0):
+    t = result["time"]
+    return float(result[name][(t > lo) & (t < hi)].mean())
+
+
+@pytest.mark.parametrize("force", [200.0, -200.0])
+def test_a_constant_external_force_shifts_the_cruise_current_by_its_drive_equivalent(plant_fmu, force):
+    """Positive F_external pushes the leaf towards closed: the drive needs F tau / (eta K_t) less
+    current at cruise (the PI's integrator takes it up); a headwind needs as much more."""
+    base = run(plant_fmu, 6.0, **QUIET)
+    wind = run(plant_fmu, 6.0, **QUIET, F_external=force)
+    p = plant.DEFAULTS
+    expected = -force * plant.transmission_ratio() / (p["efficiency"] * p["K_t"])
+    shift = cruise_mean(wind, "i_meas") - cruise_mean(base, "i_meas")
+    assert shift == pytest.approx(expected, rel=0.02)
+    assert np.all(wind["F_wind"] == force)
+    assert cruise_mean(wind, "v_true") == pytest.approx(0.2, rel=1e-3)  # the speed loop holds
+
+
+def test_gusts_have_the_documented_rms_and_bandwidth_and_their_own_stream(plant_fmu):
+    """F_wind's rms is gust_rms, its autocorrelation exp(-2 pi f_b lag); a seed gives the same
+    gusts bit for bit, another seed others; the main stream (sensor noise) is untouched."""
+    gusts = {"gust_rms": 100.0, "gust_bandwidth": 5.0}
+    quiet_sensors = {"vibration_rms": 0.0, "mass_variation": 0.0, "friction_variation": 0.0}
+    a = run(plant_fmu, 20.0, seed=4, **gusts, **quiet_sensors)
+    again = run(plant_fmu, 20.0, seed=4, **gusts, **quiet_sensors)
+    other = run(plant_fmu, 20.0, seed=5, **gusts, **quiet_sensors)
+    calm = run(plant_fmu, 20.0, seed=4, **quiet_sensors)
+    silent = run(plant_fmu, 20.0, seed=4, **gusts, **QUIET)
+    assert np.array_equal(a, again)
+    assert not np.array_equal(a["F_wind"], other["F_wind"])
+    assert np.array_equal(a["F_wind"], silent["F_wind"])  # noise_enabled does not switch gusts
+    # the accelerometer's white noise comes from the main stream: the same draws with gusts
+    # (equal up to the rounding of the subtraction, a_true differs)
+    assert np.allclose(a["a_meas"] - a["a_true"], calm["a_meas"] - calm["a_true"], rtol=0, atol=1e-12)
+    g = a["F_wind"]
+    # correlation time 1/(2 pi 5 Hz) = 32 ms: ~600 independent stretches in 20 s, the rms
+    # estimate's sd is ~3 %
+    assert np.sqrt(np.mean(g**2)) == pytest.approx(100.0, rel=0.12)
+    lag = 32  # samples of 1 ms, about one correlation time
+    rho = np.corrcoef(g[:-lag], g[lag:])[0, 1]
+    assert rho == pytest.approx(math.exp(-2 * math.pi * 5.0 * lag * 1e-3), abs=0.12)
+    assert not np.array_equal(a["x_leaf"], calm["x_leaf"])  # the gusts push the leaf
+
+
+def test_the_drag_zone_raises_the_drive_current_only_inside_it(plant_fmu):
+    drag = {"drag_force": 150.0, "drag_start": 1.0, "drag_end": 1.5}
+    base = run(plant_fmu, 12.0, **QUIET)
+    dragged = run(plant_fmu, 12.0, **QUIET, **drag)
+    p = plant.DEFAULTS
+    per_newton = plant.transmission_ratio() / (p["efficiency"] * p["K_t"])
+    # both at 0.2 m/s here: compare at the same times, away from the zone's edges (the PI settles)
+    t = base["time"]
+    inside = (dragged["x_leaf"] > 1.15) & (dragged["x_leaf"] < 1.45)
+    before = (t > 2.0) & (dragged["x_leaf"] < 0.98)
+    assert np.array_equal(dragged["i_meas"][before], base["i_meas"][before])
+    shift = dragged["i_meas"][inside].mean() - base["i_meas"][inside].mean()
+    assert shift == pytest.approx(150.0 * per_newton, rel=0.05)
+    assert np.all(dragged["F_drag"][inside] == pytest.approx(150.0, rel=1e-6))
+    assert np.all(dragged["F_drag"][(dragged["x_leaf"] < 1.0) | (dragged["x_leaf"] >= 1.5)] == 0)

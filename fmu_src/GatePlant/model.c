@@ -2,11 +2,12 @@
  *
  * Equations (linear frame, see docs/plant.md):
  *   m_m dv_m/dt = eta K_t i / tau - b_m f v_m - F_s           (motor, reflected mass J_m/tau^2)
- *   m_l dv_l/dt = F_s - F_roll(x_l, v_l) - b_l f v_l - F_c     (leaf)
+ *   m_l dv_l/dt = F_s - F_roll(x_l, v_l) - b_l f v_l - F_c + F_w - F_d   (leaf)
  *   F_s = k_d (x_m - x_l) + d_d (v_m - v_l)                     (drivetrain compliance)
  *   F_roll = mu m_l g f (1 + r sin(2 pi x_l / lambda)) tanh(v_l / v_c)
  *   di/dt = (i_applied - i) / T_current                         (inner current loop)
- * with f the per-closing friction factor and F_c the obstacle's contact force.
+ * with f the per-closing friction factor, F_c the obstacle's contact force, F_w the external force
+ * (F_external plus the gusts, + closing) and F_d the drag zone's force against the motion.
  * The controller and the sensors run at Ts; the integration is RK4 at Ts / 10.
  */
 #include <math.h>
@@ -18,6 +19,9 @@
 #define TWO_PI 6.283185307179586
 #define MAX_SUBSTEPS_PER_CALL 10000000LL /* refuse steps that would hang the host */
 #define MAX_FAULT_TIME 1e6                /* s, bound of the fault timing parameters */
+/* The gusts' stream: seed in the low 32 bits, this tag in the high ones, so that it is never the
+ * main stream's (seeded by the 32-bit seed alone) and draws from neither change the other. */
+#define GUST_STREAM 0x6775737400000000ULL /* "gust" */
 
 double model_time(const ModelData *m) {
     return (double)m->n_substeps * (m->Ts / SUBSTEPS_PER_SAMPLE);
@@ -124,6 +128,15 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
                     (n >= 1 - 1e-9 && n <= 1e6 && fabs(n - round(n)) < 1e-6)),
                 sensor_period, "must be 0 (every Ts) or a whole multiple of Ts");
     }
+    REQUIRE(isfinite(m->F_external), F_external, "must be finite");
+    NON_NEGATIVE(gust_rms);
+    REQUIRE(isfinite(m->gust_bandwidth) && m->gust_bandwidth > 0 &&
+                m->gust_bandwidth <= 0.5 / m->Ts,
+            gust_bandwidth, "must be in (0, 1/(2 Ts)]");
+    NON_NEGATIVE(drag_force);
+    NON_NEGATIVE(drag_start);
+    REQUIRE(isfinite(m->drag_end) && m->drag_end >= m->drag_start, drag_end,
+            "must be >= drag_start");
     return fmi2OK;
 }
 
@@ -144,6 +157,19 @@ static double contact_force(const ModelData *m, double x, double v) {
     return f > 0 ? f : 0.0; /* a contact pushes, it never pulls */
 }
 
+/* The drag zone's force against the motion at position x [m], speed v [m/s]: drag_force within
+ * [drag_start, drag_end), smoothed near zero speed like the Coulomb friction. */
+static double drag_zone_force(const ModelData *m, double x, double v) {
+    if (m->drag_force == 0 || x < m->drag_start || x >= m->drag_end) return 0.0;
+    return m->drag_force * tanh(v / m->v_coulomb);
+}
+
+/* The world's force on the leaf, + closing: the external force with its gust, less the drag.
+ * Exactly +0.0 on defaults, so that subtracting it leaves the resisting force bit for bit. */
+static double world_force(const ModelData *m, double x, double v) {
+    return (m->F_external + m->gust) - drag_zone_force(m, x, v);
+}
+
 /* Time derivative ds of the continuous state s; returns the leaf acceleration via a_leaf. */
 static void derivatives(const ModelData *m, const double *s, double *ds, double *a_leaf) {
     const double f = m->friction_factor;
@@ -152,7 +178,8 @@ static void derivatives(const ModelData *m, const double *s, double *ds, double 
     const double F_roll = m->mu_roll * m->m_leaf_actual * GRAVITY * f *
                           (1.0 + m->ripple_amplitude * sin(TWO_PI * x_l / m->ripple_wavelength)) *
                           tanh(v_l / m->v_coulomb);
-    const double F_leaf = F_roll + m->b_leaf * f * v_l + contact_force(m, x_l, v_l);
+    const double F_leaf =
+        F_roll + m->b_leaf * f * v_l + contact_force(m, x_l, v_l) - world_force(m, x_l, v_l);
 
     ds[S_CURRENT] = (m->i_applied - s[S_CURRENT]) / m->T_current;
     if (m->rigid_drivetrain) {
@@ -192,6 +219,15 @@ static void update_true_outputs(ModelData *m) {
     m->v_true = m->s[S_V_LEAF];
     m->omega_true = m->s[S_V_MOTOR] / m->tau;
     m->F_contact = contact_force(m, m->s[S_X_LEAF], m->s[S_V_LEAF]);
+    m->F_wind = m->F_external + m->gust;
+    m->F_drag = drag_zone_force(m, m->s[S_X_LEAF], m->s[S_V_LEAF]);
+}
+
+/* The next integration step's gust: a first-order Gauss-Markov (Ornstein-Uhlenbeck) process of
+ * rms gust_rms and corner frequency gust_bandwidth, discretised exactly at the step Ts/10 and
+ * held over it. */
+static void advance_gust(ModelData *m) {
+    if (m->gust_rms > 0) m->gust = m->gust_a * m->gust + m->gust_b * rng_normal(&m->gust_rng);
 }
 
 /* ------------------------------------------------------------------- sensors and controller */
@@ -418,6 +454,14 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->vib_gain = 1.0 / sqrt(variance); /* unit-variance resonator output */
     m->vib[0] = m->vib[1] = 0.0;
 
+    /* Gusts from their own stream, started in their stationary distribution. */
+    rng_seed(&m->gust_rng, GUST_STREAM | (uint64_t)(uint32_t)m->seed);
+    const double decay = exp(-TWO_PI * m->gust_bandwidth * m->Ts / SUBSTEPS_PER_SAMPLE);
+    m->gust_a = decay;
+    m->gust_b = m->gust_rms * sqrt(-expm1(-2.0 * TWO_PI * m->gust_bandwidth * m->Ts /
+                                          SUBSTEPS_PER_SAMPLE));
+    m->gust = m->gust_rms > 0 ? m->gust_rms * rng_normal(&m->gust_rng) : 0.0;
+
     /* Fault window in sample indices (the sensors are sampled at k Ts). */
     m->fault_k_start = (int64_t)ceil(m->fault_time / m->Ts - 1e-9);
     m->fault_k_end = m->fault_k_start + (int64_t)llround(m->fault_duration / m->Ts);
@@ -454,6 +498,7 @@ fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
     for (int64_t k = 0; k < n; k++) {
         rk4_step(m, dt);
         m->n_substeps++;
+        advance_gust(m);
         if (m->n_substeps % SUBSTEPS_PER_SAMPLE == 0) sample(m);
     }
     update_true_outputs(m);

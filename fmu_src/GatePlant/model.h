@@ -88,6 +88,12 @@ typedef struct {
     double speed_report_delay;  /* transport delay of the reported speed [s] */
     double accel_lag;           /* first-order anti-aliasing filter of the accelerometer [s] */
     double sensor_period;       /* sample-and-hold period of the reported sensors [s]; 0: Ts */
+    double F_external;          /* constant external force on the leaf, + closing [N] */
+    double gust_rms;            /* rms of the gusts on top of F_external [N]; 0: none */
+    double gust_bandwidth;      /* corner frequency of the gusts' first-order spectrum [Hz] */
+    double drag_force;          /* resisting force of the drag zone [N]; 0: none */
+    double drag_start;          /* the drag zone: drag_start <= x_leaf < drag_end [m] */
+    double drag_end;
 
     /* inputs */
     int stop;
@@ -107,6 +113,8 @@ typedef struct {
     double T_cmd;
     double m_leaf_actual;
     double friction_factor;
+    double F_wind;              /* F_external plus the gust of this instant [N] */
+    double F_drag;              /* the drag zone's force against the motion [N] */
     int closed;
     int stopped;
 
@@ -141,6 +149,9 @@ typedef struct {
     int64_t report_hold_samples; /* samples Ts per reported sample (sensor_period / Ts) */
     double reported[4];         /* the readings last reported: i, omega, a, x */
     Rng rng;
+    double gust;                /* the gust of the current integration step [N] */
+    double gust_a, gust_b;      /* its exact discretisation: g' = a g + b w, w ~ N(0, 1) */
+    Rng gust_rng;               /* the gusts' own stream, so that they change nothing else */
 } ModelData;
 
 #endif
