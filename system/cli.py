@@ -212,15 +212,36 @@ def preset_axes(sweep, preset: Scenario, designs: bool = False) -> dict:
 
 
 def cmd_reliability(args) -> int:
-    from system.reliability import ReliabilityConfig, run_reliability
+    from system.reliability import CONDITIONS, ReliabilityConfig, run_reliability
 
-    config = ReliabilityConfig(chains=args.chains, free=args.free, stiff=args.impacts,
-                               soft=args.impacts, seed=args.seed, workers=args.workers,
-                               scheduler=args.scheduler, engine=args.engine)
+    names = _names(args.conditions, [c.name for c in CONDITIONS], "condition", none=True)
+    methods = _names(args.methods, list(DETECTORS), "method") if args.methods else ()
+    chains = args.chains or (1 if names else 10)
+    try:
+        config = ReliabilityConfig(chains=chains, free=args.free, stiff=args.impacts,
+                                   soft=args.impacts, seed=args.seed, workers=args.workers,
+                                   scheduler=args.scheduler, engine=args.engine,
+                                   conditions=tuple(names), methods=tuple(methods))
+    except ValueError as error:
+        raise CliError(str(error)) from None
     fmus = ensure_fmus(args.dist)
     print(run_reliability(config, args.output, fmus["plant"], _detector(args, fmus),
                           progress=not args.quiet))
     return 0
+
+
+def _names(text: str, known: list[str], what: str, none: bool = False) -> list[str]:
+    """`all` (every known name), `none` (no name, if allowed) or a comma list of known names."""
+    if text == "all":
+        return known
+    if none and text == "none":
+        return []
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    for name in names:
+        if name not in known:
+            raise CliError(f"no {what} {name!r}; expected all{', none' if none else ''} or any of "
+                           f"{', '.join(known)}")
+    return names
 
 
 def _int_at_least(low: int):
@@ -373,12 +394,21 @@ def parser() -> argparse.ArgumentParser:
     k.set_defaults(run=cmd_calibrate)
 
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
-    r.add_argument("--chains", type=_positive_int, default=10, help="installations (default 10)")
+    r.add_argument("--chains", type=_positive_int,
+                   help="installations (default 10); with --conditions, replicates of every "
+                        "condition and method (default 1)")
     r.add_argument("--free", type=_positive_int, default=100,
                    help="impact-free closings per installation, signature updating (default 100)")
     r.add_argument("--impacts", type=_positive_int, default=20,
                    help="stiff and soft impacts per installation (default 20)")
     r.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
+    r.add_argument("--conditions", default="none", metavar="none|all|NAME,...",
+                   help="step changes of the world after learning on the default plant "
+                        "(system.reliability.CONDITIONS, docs/reliability.md); none (default): "
+                        "the drifting installations")
+    r.add_argument("--methods", metavar="all|NAME,...",
+                   help="with --conditions: the methods wired to the stop, one chain each "
+                        "(default all)")
     _executor_options(r, Path("results/reliability"), "native")
     r.set_defaults(run=cmd_reliability)
     return top

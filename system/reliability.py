@@ -13,6 +13,13 @@ A *chain* is one installation: a leaf mass drawn within ±10 % of 620 kg, a fric
 Chains are independent, so they run as tasks of the sweep executor (local pool or Dask), streamed,
 resumable and retried like sweep points; every random choice derives from
 ``numpy.random.SeedSequence(seed)``.
+
+With ``conditions`` (``feekf reliability --conditions all|NAME,...``) the campaign is the other
+one: **step changes of the world**. Each installation is the default plant; it learns there, then
+the plant changes at once by one entry of :data:`CONDITIONS` (friction, wind, gusts, speed, mass,
+a drag zone) and runs ``free`` closings in detect-and-update mode with the stop wired to one
+method, then ``stiff`` + ``soft`` impacts on the changed plant. One chain per condition, method and
+replicate; every condition and method sees the same closings' seeds (common random numbers).
 """
 
 from __future__ import annotations
@@ -26,9 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from feekf_fmu.params import Mode
+from system.atomic import atomic_path
 from system.campaign import closing_metrics, write_behind
-from system.plant import DEFAULTS
+from system.plant import DEFAULTS, closing_time
 from system.scenario import DETECTORS, Scenario
+from system.simulation import ARMED
 from system.executor import collect, fmus_digest, make_executor, run_tasks, ship_fmus, worker_system
 
 METHODS = DETECTORS
@@ -75,11 +84,77 @@ class ReliabilityConfig:
     workers: int | None = None
     scheduler: str | None = None
     engine: str = "fmpy"
+    conditions: tuple[str, ...] = ()
+    methods: tuple[str, ...] = ()
 
     def __post_init__(self):
         from system.batch import check_engine
 
         check_engine(self.engine)
+        for name in self.conditions:
+            condition(name)
+        for name in self.methods:
+            if name not in METHODS:
+                raise ValueError(f"no detection method {name!r}; the methods are {', '.join(METHODS)}")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A step change of the world, applied after the signature was learned on the default plant.
+
+    Attributes
+    ----------
+    name : str
+        Its name on the command line (``--conditions NAME,...``) and in the report.
+    description : str
+    plant : dict
+        The GatePlant parameters it changes, with their new values (SI units, docs/plant.md).
+    """
+
+    name: str
+    description: str
+    plant: dict
+
+
+def _friction(factor: float) -> dict:
+    """Every friction term of the plant (rolling, leaf and motor viscous) times `factor`."""
+    return {k: DEFAULTS[k] * factor for k in ("mu_roll", "b_leaf", "b_motor")}
+
+
+#: The step changes of ``feekf reliability --conditions``: the one place where a condition is
+#: defined (issue 11). Gusts of 50 N rms stay within +-100 N 95 % of the time.
+CONDITIONS: tuple[Condition, ...] = (
+    Condition("baseline", "no change: the plant the signature was learned on", {}),
+    Condition("friction_x0.8", "every friction term x0.8 (warm weather, fresh grease)", _friction(0.8)),
+    Condition("friction_x1.2", "every friction term x1.2", _friction(1.2)),
+    Condition("friction_x1.4", "every friction term x1.4 (cold grease, ice)", _friction(1.4)),
+    Condition("wind_+200N", "a constant 200 N pushing the leaf closed", {"F_external": 200.0}),
+    Condition("wind_-200N", "a constant 200 N headwind against the closing", {"F_external": -200.0}),
+    Condition("gusts_100N", "gusts of +-100 N (50 N rms, 0.5 Hz bandwidth), no mean wind",
+              {"gust_rms": 50.0, "gust_bandwidth": 0.5}),
+    Condition("speed_-30%", "cruise speed -30 % (0.14 m/s)", {"v_max": DEFAULTS["v_max"] * 0.7}),
+    Condition("speed_+30%", "cruise speed +30 % (0.26 m/s)", {"v_max": DEFAULTS["v_max"] * 1.3}),
+    Condition("mass_+10%", "leaf mass +10 % (682 kg)", {"m_leaf": DEFAULTS["m_leaf"] * 1.1}),
+    Condition("drag_zone", "100 N of extra drag over 1.0-1.5 m of travel (debris on the rail)",
+              {"drag_force": 100.0, "drag_start": 1.0, "drag_end": 1.5}),
+)
+
+
+def condition(name: str) -> Condition:
+    """The condition called `name` (ValueError naming the known ones otherwise)."""
+    for c in CONDITIONS:
+        if c.name == name:
+            return c
+    raise ValueError(f"no reliability condition {name!r}; the conditions are "
+                     f"{', '.join(c.name for c in CONDITIONS)}")
+
+
+def _closing_draws(rng: np.random.Generator, config: ReliabilityConfig) -> dict:
+    """The seeds of every closing of a chain and the positions of its obstacles."""
+    n = config.learn + config.free + config.stiff + config.soft
+    return {"seeds": [int(s) for s in rng.integers(0, 2**31, size=n)],
+            "x_obstacle": [round(float(x), 4) for x in rng.uniform(0.05, DEFAULTS["stroke"] - 0.01,
+                                                                      size=config.stiff + config.soft)]}
 
 
 def chain_plan(config: ReliabilityConfig) -> list[dict]:
@@ -87,18 +162,27 @@ def chain_plan(config: ReliabilityConfig) -> list[dict]:
     chains = []
     for c, ss in enumerate(np.random.SeedSequence(config.seed).spawn(config.chains)):
         rng = np.random.default_rng(ss)
-        n = config.learn + config.free + config.stiff + config.soft
         chains.append({
             "chain": c,
             "m_leaf": round(float(DEFAULTS["m_leaf"] * rng.uniform(1 - config.mass_spread, 1 + config.mass_spread)), 3),
             "friction_level": round(float(rng.uniform(1 - config.friction_spread, 1 + config.friction_spread)), 4),
             "drift_per_closing": round(float(rng.uniform(-config.drift, config.drift)), 6),
             "v_max": round(float(rng.uniform(*config.v_range)), 4),
-            "seeds": [int(s) for s in rng.integers(0, 2**31, size=n)],
-            "x_obstacle": [round(float(x), 4) for x in rng.uniform(0.05, DEFAULTS["stroke"] - 0.01,
-                                                                      size=config.stiff + config.soft)],
+            **_closing_draws(rng, config),
         })
     return chains
+
+
+def condition_plan(config: ReliabilityConfig) -> list[dict]:
+    """Every chain of the step-change campaign, from the seed alone: one per condition, method
+    (the one wired to the stop) and replicate; a replicate's closings have the same seeds in
+    every condition and method."""
+    draws = [_closing_draws(np.random.default_rng(ss), config)
+             for ss in np.random.SeedSequence(config.seed).spawn(config.chains)]
+    return [{"chain": f"{name}/{method}/{r}", "condition": name, "plant": condition(name).plant,
+             "stop_on": method, "replicate": r, **draws[r]}
+            for name in config.conditions for method in (config.methods or METHODS)
+            for r in range(config.chains)]
 
 
 def _plant(chain: dict, closing: int) -> dict:
@@ -137,9 +221,65 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
     return rows
 
 
+def cruise(result: np.ndarray) -> tuple[float, float]:
+    """Mean drive current [A] and leaf speed [m/s] at cruise: from 1.5 s (the ramp settled) while
+    the speed reference is within 5 % of its largest value, so before any stop, and before the
+    first contact; NaN without such samples (a stop or a contact within the ramp)."""
+    v_ref = result["v_ref"]
+    before_contact = np.cumsum(result["F_contact"] > 0) == 0
+    at = (result["time"] >= 1.5) & (v_ref >= 0.95 * v_ref.max()) & before_contact
+    if not at.any():
+        return float("nan"), float("nan")
+    return float(result["i_meas"][at].mean()), float(result["v_true"][at].mean())
+
+
+def run_condition_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) -> list[dict]:
+    """One installation of the step-change campaign in this worker; one row per closing.
+
+    It learns on ``learn`` closings of the default plant, then the plant takes the condition's
+    parameters: ``free`` closings in detect-and-update mode with the stop wired to the chain's
+    method (a false alarm is a false stop: the gate reverses), then the impacts in detect mode,
+    the stop not wired, with the signature as the updates left it."""
+    system = worker_system(fmus)
+    changed = chain["plant"]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="feekf-condition-") as workdir:
+        signature = str(Path(workdir) / "signature.json")
+        phases = (["learn"] * config.learn + ["free"] * config.free + ["stiff"] * config.stiff
+                  + ["soft"] * config.soft)
+        writers = write_behind([{}] * (config.learn + config.free))
+        for n, (phase, seed) in enumerate(zip(phases, chain["seeds"])):
+            plant = {} if phase == "learn" else changed
+            duration = closing_time(plant)
+            if phase == "learn":
+                scenario = Scenario(impact="none", seed=seed, duration=duration)
+            elif phase == "free":
+                scenario = Scenario(impact="none", seed=seed, duration=duration,
+                                    stop_on=chain["stop_on"], plant=plant)
+            else:
+                x = chain["x_obstacle"][n - config.learn - config.free]
+                scenario = Scenario(impact=phase, x_obstacle=x, seed=seed, duration=duration,
+                                    after_contact=config.after_contact, plant=plant)
+            mode = {"learn": Mode.LEARN, "free": Mode.DETECT_AND_UPDATE}.get(phase, Mode.DETECT)
+            # Commissioning learns with equal weights, so that `learn` closings arm the detector
+            # (with forgetting 0.95, 15 closings weigh as 12.8); the updates then forget.
+            values = {"mode": mode, "signature_file": signature,
+                      "forgetting": 1.0 if phase == "learn" else config.forgetting}
+            if n < len(writers):
+                values.update(writers[n])
+            result = system.run(scenario, values)
+            i_cruise, v_cruise = cruise(result)
+            rows.append({"condition": chain["condition"], "wired": chain["stop_on"],
+                         "replicate": chain["replicate"], "phase": phase, "closing": n,
+                         "i_cruise": i_cruise, "v_cruise": v_cruise,
+                         **{f"armed_{m}": bool(np.any(result[ARMED[m]] > 0.5)) for m in METHODS},
+                         **closing_metrics(scenario, result)})
+    return rows
+
+
 def _chain_id(config: ReliabilityConfig, chain: dict, fmus: str) -> str:
     settings = {k: v for k, v in asdict(config).items()
-                if k not in ("workers", "scheduler", "chains", "engine")}
+                if k not in ("workers", "scheduler", "chains", "engine", "conditions", "methods")}
     text = json.dumps({"config": settings, "chain": chain, "fmus": fmus}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -151,18 +291,20 @@ def run_reliability(config: ReliabilityConfig, output: Path, plant_fmu: Path, de
 
     check_fmus(config.engine, plant_fmu, detector_fmu)
     output = Path(output)
-    chains = chain_plan(config)
+    steps = bool(config.conditions)
+    chains = condition_plan(config) if steps else chain_plan(config)
     fmus = ship_fmus(plant_fmu, detector_fmu, config.engine)
     ids = [_chain_id(config, c, fmus_digest(fmus)) for c in chains]
     executor = make_executor(config.workers, config.scheduler)
     try:
-        failed = run_tasks(run_chain, [(config, c) for c in chains], ids, output / "chains", executor,
-                           fmus, progress, log, desc="chains")
+        failed = run_tasks(run_condition_chain if steps else run_chain, [(config, c) for c in chains],
+                           ids, output / "chains", executor, fmus, progress, log, desc="chains")
     finally:
         executor.close()
     rows = collect(ids, output / "chains", output / "runs.csv")
-    report = summarise(rows, config)
-    (output / "summary.md").write_text(report)
+    report = summarise_conditions(rows, config) if steps else summarise(rows, config)
+    with atomic_path(output / "summary.md", ".md") as tmp:
+        tmp.write_text(report)
     if failed:
         raise RuntimeError(f"{len(failed)} chain(s) failed twice: {', '.join(failed)}")
     return report
@@ -195,23 +337,103 @@ def summarise(rows: list[dict], config: ReliabilityConfig) -> str:
     for m in METHODS:
         x = sum(1 for r in free if f(r, f"t_detect_{m}") == f(r, f"t_detect_{m}"))
         lines.append(f"| {m} | {x} | {x / max(len(free), 1):.4f} | {upper_bound(x, len(free)):.4f} |")
-    lines += ["", "## Impacts at random positions along the travel", "",
-              "A contact where the leaf moves below the detector's v_min (0.05 m/s), near the ends of "
-              "the travel, is in the masked zone: reported apart, as blind by design.", "",
+    lines += ["", "## Impacts at random positions along the travel", "", MASKED_ZONE, "",
               "| impact | algorithm | contacts | masked zone | misses (outside the mask) | miss rate, 95 % upper bound | alarms before contact | latency median / p95 / max [ms] |",
               "|---|---|---|---|---|---|---|---|"]
     for kind in ("stiff", "soft"):
-        impacts = [r for r in rows if r["phase"] == kind and f(r, "t_contact") == f(r, "t_contact")]
-        masked = [r for r in impacts if f(r, "v_contact") < 0.05]
-        live = [r for r in impacts if f(r, "v_contact") >= 0.05]
         for m in METHODS:
-            early = sum(1 for r in live if r[f"alarm_before_contact_{m}"] == "True")
-            misses = sum(1 for r in live if f(r, f"activation_ms_{m}") != f(r, f"activation_ms_{m}")
-                         and r[f"alarm_before_contact_{m}"] != "True")
-            lat = np.array([f(r, f"activation_ms_{m}") for r in live
-                            if f(r, f"activation_ms_{m}") == f(r, f"activation_ms_{m}")])
-            dist = (f"{np.median(lat):.0f} / {np.percentile(lat, 95):.0f} / {lat.max():.0f}"
-                    if lat.size else "-")
-            lines.append(f"| {kind} | {m} | {len(impacts)} | {len(masked)} | {misses}/{len(live)} | "
-                         f"{upper_bound(misses, len(live)):.4f} | {early} | {dist} |")
+            st = impact_stats([r for r in rows if r["phase"] == kind], m)
+            dist = (f"{np.median(st.latency):.0f} / {np.percentile(st.latency, 95):.0f} / "
+                    f"{st.latency.max():.0f}" if st.latency.size else "-")
+            lines.append(f"| {kind} | {m} | {st.contacts} | {st.masked} | {st.misses}/{st.live} | "
+                         f"{upper_bound(st.misses, st.live):.4f} | {st.early} | {dist} |")
+    return "\n".join(lines) + "\n"
+
+
+MASKED_ZONE = ("A contact where the leaf moves below the detector's v_min (0.05 m/s), near the ends of "
+               "the travel, is in the masked zone: reported apart, as blind by design.")
+V_MASK = 0.05  # m/s: the detector's default v_min, below which a contact counts as masked
+
+
+@dataclass(frozen=True)
+class ImpactStats:
+    """One method's record on a set of impact closings (rows as read back from CSV)."""
+
+    contacts: int        # closings with a contact
+    masked: int          # of them, contacts below V_MASK
+    live: int            # contacts at or above V_MASK
+    misses: int          # live contacts neither detected after the contact nor alarmed before
+    early: int           # live contacts with an alarm before the contact
+    latency: np.ndarray  # activation delays of the detected live contacts [ms]
+
+
+def impact_stats(rows: list[dict], method: str) -> ImpactStats:
+    """Contacts, masked ones, misses, early alarms and latencies of `method` on impact `rows`."""
+    f = lambda r, k: float(r[k])  # noqa: E731
+    impacts = [r for r in rows if f(r, "t_contact") == f(r, "t_contact")]
+    live = [r for r in impacts if f(r, "v_contact") >= V_MASK]
+    early = sum(1 for r in live if r[f"alarm_before_contact_{method}"] == "True")
+    delays = [f(r, f"activation_ms_{method}") for r in live]
+    misses = sum(1 for r, d in zip(live, delays)
+                 if d != d and r[f"alarm_before_contact_{method}"] != "True")
+    return ImpactStats(len(impacts), len(impacts) - len(live), len(live), misses, early,
+                       np.array([d for d in delays if d == d]))
+
+
+def _change_text(plant: dict) -> str:
+    return ", ".join(f"{k} = {v:.6g}" for k, v in plant.items()) or "-"
+
+
+def summarise_conditions(rows: list[dict], config: ReliabilityConfig) -> str:
+    """Markdown of the step-change campaign: the conditions with their measured effect, then
+    false alarms (false stops) and misses per condition and method with 95 % upper bounds."""
+    f = lambda r, k: float(r[k])  # noqa: E731
+    methods = config.methods or METHODS
+    n_free = config.chains * config.free
+    lines = [f"# Reliability after step changes (seed {config.seed})", "",
+             f"Default plant; the signature learned on {config.learn} closings, then the plant "
+             f"changes at once and runs {config.free} closings in detect-and-update mode with the "
+             f"stop wired to the method of the row (forgetting {config.forgetting}), then "
+             f"{config.stiff} stiff and {config.soft} soft impacts at random positions (detect mode, "
+             f"stop not wired); {config.chains} replicate(s) per condition and method.", "",
+             "## Conditions", "",
+             "Cruise current and speed: means over the cruise (from 1.5 s, before any stop or "
+             "contact) of every closing after the change that reached one, impacts included, in "
+             "every method's chains: the change as the runs measured it.", "",
+             "| condition | change | plant parameters | cruise current [A] | cruise speed [m/s] |",
+             "|---|---|---|---|---|"]
+    for name in config.conditions:
+        after = [r for r in rows if r["condition"] == name and r["phase"] != "learn"]
+        i = [f(r, "i_cruise") for r in after if f(r, "i_cruise") == f(r, "i_cruise")]
+        v = [f(r, "v_cruise") for r in after if f(r, "v_cruise") == f(r, "v_cruise")]
+        mean = lambda x: f"{np.mean(x):.3f}" if x else "-"  # noqa: E731
+        c = condition(name)
+        lines.append(f"| {name} | {c.description} | {_change_text(c.plant)} | {mean(i)} | {mean(v)} |")
+    lines += ["", "## False stops and misses per condition and method", "",
+              f"False alarms: impact-free closings after the change with an alarm of the method "
+              f"wired to the stop (each a false stop: the gate reversed), of {n_free}; last: the "
+              f"number of the last such closing after the change (1 to {config.free}). "
+              "Misses: live contacts (leaf at >= 0.05 m/s) not detected; "
+              "upper bounds are one-sided 95 % Clopper-Pearson. Armed: impact-free closings after the "
+              "change in which the method's threshold was armed somewhere (a method never armed "
+              "neither alarms nor detects). " + MASKED_ZONE, "",
+              "| condition | method | armed | false alarms | 95 % upper bound | last | stiff misses | 95 % upper bound | soft misses | 95 % upper bound | alarms before contact stiff / soft | latency median stiff / soft [ms] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name in config.conditions:
+        for m in methods:
+            chain = [r for r in rows if r["condition"] == name and r["wired"] == m]
+            alarms = [int(r["closing"]) - config.learn + 1 for r in chain if r["phase"] == "free"
+                      and f(r, f"t_detect_{m}") == f(r, f"t_detect_{m}")]
+            stats = [impact_stats([r for r in chain if r["phase"] == kind], m)
+                     for kind in ("stiff", "soft")]
+            armed = sum(1 for r in chain if r["phase"] == "free" and r[f"armed_{m}"] == "True")
+            cells = [f"{armed}/{n_free}", f"{len(alarms)}/{n_free}",
+                     f"{upper_bound(len(alarms), n_free):.4f}",
+                     str(max(alarms)) if alarms else "-"]
+            for st in stats:
+                cells += [f"{st.misses}/{st.live}", f"{upper_bound(st.misses, st.live):.4f}"]
+            cells.append(" / ".join(str(st.early) for st in stats))
+            cells.append(" / ".join(f"{np.median(st.latency):.0f}" if st.latency.size else "-"
+                                    for st in stats))
+            lines.append(f"| {name} | {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -1,11 +1,15 @@
 """The scale campaign's machinery: its plan, its statistics and one short installation."""
 
+import csv
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from system.reliability import ReliabilityConfig, chain_plan, run_reliability, upper_bound
+from system import plant
+from system.reliability import (CONDITIONS, METHODS, ReliabilityConfig, chain_plan, condition_plan,
+                                run_reliability, upper_bound)
 
 
 def test_upper_bound_is_the_exact_binomial_bound():
@@ -38,3 +42,74 @@ def test_a_short_installation_learns_updates_and_detects(plant_fmu, detector_fmu
         if float(row["v_contact"]) >= 0.05:
             assert math.isfinite(float(row["activation_ms_feekf"]))
     assert Path(tmp_path / "summary.md").read_text() == report
+
+
+# ------------------------------------------------------------------- step changes of the world
+
+def test_the_condition_table_names_each_change_once_in_plant_parameters():
+    names = [c.name for c in CONDITIONS]
+    assert len(set(names)) == len(names) and names[0] == "baseline" and CONDITIONS[0].plant == {}
+    parameters = {v.name for v in plant.PARAMETERS}
+    for c in CONDITIONS[1:]:
+        assert c.plant and set(c.plant) <= parameters and c.description
+        assert any(c.plant[k] != plant.DEFAULTS[k] for k in c.plant)
+    with pytest.raises(ValueError, match="no reliability condition 'ice'; the conditions are baseline"):
+        ReliabilityConfig(conditions=("ice",))
+
+
+def test_every_condition_and_method_gets_the_same_closings():
+    config = ReliabilityConfig(chains=2, conditions=("baseline", "mass_+10%"), methods=("feekf", "force"))
+    plan = condition_plan(config)
+    assert plan == condition_plan(config)
+    assert [(c["condition"], c["stop_on"], c["replicate"]) for c in plan] == [
+        (n, m, r) for n in ("baseline", "mass_+10%") for m in ("feekf", "force") for r in (0, 1)]
+    assert all(c["seeds"] == plan[c["replicate"]]["seeds"] for c in plan)
+    assert plan[0]["seeds"] != plan[1]["seeds"]
+    assert ReliabilityConfig(conditions=("baseline",)).methods == ()  # all of METHODS
+
+
+@pytest.fixture(scope="module")
+def engine_library(fmu_dir):
+    from system.batch import build_batch_engine
+
+    return build_batch_engine(fmu_dir)
+
+
+def test_a_short_step_change_campaign_applies_each_change_and_reports_it(plant_fmu, native_fmu,
+                                                                          engine_library, tmp_path):
+    """Learn on the default plant, change it, update with the stop wired: the rows' measured
+    cruise shows each change (the headwind's current, the slower speed), the learning closings
+    are the same in every condition, and the report has a row per condition and method."""
+    conditions = ("baseline", "wind_-200N", "speed_-30%")
+    config = ReliabilityConfig(chains=1, free=2, stiff=1, soft=1, workers=1, engine="native",
+                               conditions=conditions, methods=("feekf",))
+    report = run_reliability(config, tmp_path, plant_fmu, native_fmu, progress=False)
+    with open(tmp_path / "runs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(conditions) * (15 + 2 + 1 + 1)
+    by = {c: [r for r in rows if r["condition"] == c] for c in conditions}
+    learned = {c: [r["i_cruise"] for r in by[c] if r["phase"] == "learn"] for c in conditions}
+    assert learned["baseline"] == learned["wind_-200N"] == learned["speed_-30%"]
+
+    def free_mean(c, key):  # over the closings after the change that reached a cruise
+        return np.nanmean([float(r[key]) for r in by[c] if r["phase"] != "learn"])
+
+    per_newton = plant.transmission_ratio() / (plant.DEFAULTS["efficiency"] * plant.DEFAULTS["K_t"])
+    assert free_mean("wind_-200N", "i_cruise") - free_mean("baseline", "i_cruise") == pytest.approx(
+        200 * per_newton, rel=0.15)
+    assert free_mean("speed_-30%", "v_cruise") == pytest.approx(0.14, rel=0.01)
+    assert free_mean("baseline", "v_cruise") == pytest.approx(0.20, rel=0.01)
+    free = [r for r in rows if r["phase"] == "free"]
+    assert all(r["stop_on"] == "feekf" and r["armed_feekf"] == "True" for r in free)
+    table = [line for line in report.splitlines() if line.startswith("| ") and " | feekf | " in line]
+    assert [line.split(" | ")[0][2:] for line in table] == list(conditions)
+    assert all(line.split(" | ")[3].endswith("/2") for line in table)  # false alarms of 2 closings
+    assert (tmp_path / "summary.md").read_text() == report
+
+
+def test_cli_refuses_an_unknown_condition_in_one_line(capsys):
+    from system.cli import main
+
+    assert main(["reliability", "--conditions", "baseline,ice", "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no condition 'ice'" in err[0] and "friction_x1.4" in err[0]
