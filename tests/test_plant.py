@@ -579,3 +579,14 @@ def test_the_drag_zone_raises_the_drive_current_only_inside_it(plant_fmu):
     assert shift == pytest.approx(150.0 * per_newton, rel=0.05)
     assert np.all(dragged["F_drag"][inside] == pytest.approx(150.0, rel=1e-6))
     assert np.all(dragged["F_drag"][(dragged["x_leaf"] < 1.0) | (dragged["x_leaf"] >= 1.5)] == 0)
+
+
+def test_a_scenario_file_sets_the_world_like_any_plant_parameter(plant_fmu):
+    from system.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).parent.parent / "examples" / "headwind.toml")
+    r = run(plant_fmu, 12.0, **scenario.plant_start_values())
+    assert np.mean(r["F_wind"]) == pytest.approx(-150.0, abs=40.0)  # mean wind, gusts of 50 N rms
+    assert np.std(r["F_wind"]) > 10.0
+    zone = (r["x_leaf"] >= 2.0) & (r["x_leaf"] < 2.3)
+    assert zone.any() and np.all(r["F_drag"][zone] > 0) and np.all(r["F_drag"][~zone] == 0)
