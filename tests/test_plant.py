@@ -246,12 +246,13 @@ def test_trajectory_is_independent_of_the_communication_step(plant_fmu):
         assert np.array_equal(fine[name][::10], coarse[name]), name
 
 
-def test_restore_and_replay_is_bit_identical(host):
-    host.start({"obstacle": 2, "x_obstacle": 1.0})
+@pytest.mark.parametrize("world", [{}, {"gust_rms": 80.0, "F_external": 50.0}], ids=["calm", "gusts"])
+def test_restore_and_replay_is_bit_identical(host, world):
+    host.start({"obstacle": 2, "x_obstacle": 1.0, **world})
     host.step(4.0)
     state = host.slave.getFMUstate()
     serialized = host.slave.serializeFMUstate(state)
-    names = ["i_meas", "a_meas", "omega_meas", "F_contact", "x_leaf"]
+    names = ["i_meas", "a_meas", "omega_meas", "F_contact", "x_leaf", "F_wind"]
 
     def replay():
         out = []
