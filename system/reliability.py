@@ -67,6 +67,11 @@ class ReliabilityConfig:
     engine : {"fmpy", "native"}
         Master loop of every closing (:mod:`system.batch`); the native one needs the native
         detector build. Same rows either way.
+    conditions : tuple of str
+        Names of :data:`CONDITIONS`: the step-change campaign on them (``chains`` replicates of
+        each condition and method); empty: the drifting installations.
+    methods : tuple of str
+        With ``conditions``: the methods wired to the stop, one chain each; empty: all.
     """
 
     chains: int = 10
