@@ -214,8 +214,8 @@ def preset_axes(sweep, preset: Scenario, designs: bool = False) -> dict:
 def cmd_reliability(args) -> int:
     from system.reliability import CONDITIONS, ReliabilityConfig, run_reliability
 
-    names = _names(args.conditions, [c.name for c in CONDITIONS], "condition", none=True)
-    methods = _names(args.methods, list(DETECTORS), "method") if args.methods else ()
+    names = _choice_list(args.conditions, [c.name for c in CONDITIONS], "condition", none=True)
+    methods = _choice_list(args.methods, list(DETECTORS), "method") if args.methods else ()
     chains = args.chains or (1 if names else 10)
     try:
         config = ReliabilityConfig(chains=chains, free=args.free, stiff=args.impacts,
@@ -230,14 +230,14 @@ def cmd_reliability(args) -> int:
     return 0
 
 
-def _names(text: str, known: list[str], what: str, none: bool = False) -> list[str]:
+def _choice_list(text: str, known: list[str], what: str, none: bool = False) -> list[str]:
     """`all` (every known name), `none` (no name, if allowed) or a comma list of known names."""
     if text == "all":
         return known
     if none and text == "none":
         return []
     names = [n.strip() for n in text.split(",") if n.strip()]
-    for name in names:
+    for name in names or [text]:
         if name not in known:
             raise CliError(f"no {what} {name!r}; expected all{', none' if none else ''} or any of "
                            f"{', '.join(known)}")
