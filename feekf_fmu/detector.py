@@ -40,21 +40,22 @@ C_MAX = 2.0e4
 
 
 def learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F=_p.Q_F,
-                 resolution=_p.SIGNATURE_RESOLUTION, start_samples=_p.START_SAMPLES,
-                 dwell_samples=_p.DWELL_SAMPLES, v_still=_p.V_STILL) -> dict:
+                 resolution=_p.SIGNATURE_RESOLUTION, start_duration=_p.START_DURATION,
+                 dwell_duration=_p.DWELL_DURATION, v_still=_p.V_STILL) -> dict:
     """The parameter record a signature is learned with (checked when loading): the model,
     the filters and the layout of the signature's index."""
     return {"K_t": float(K_t), "tau": float(tau), "J": float(J), "Ts": float(Ts),
             "Q": [float(q) for q in Q], "R": [float(r) for r in R],
             "use_accelerometer": bool(use_accelerometer), "Q_F": float(Q_F),
-            "signature_resolution": float(resolution), "start_samples": int(start_samples),
-            "dwell_samples": int(dwell_samples), "v_still": float(v_still)}
+            "signature_resolution": float(resolution), "start_duration": float(start_duration),
+            "dwell_duration": float(dwell_duration), "v_still": float(v_still)}
 
 
 def index_parts(learned: dict) -> tuple:
     """Where the parts of a signature's index begin: start, dwell, travel bins."""
-    start = int(learned["start_samples"])
-    return (0, start, start + int(learned["dwell_samples"]))
+    Ts = learned["Ts"]
+    start = _p.samples_of(learned["start_duration"], Ts)
+    return (0, start, start + _p.samples_of(learned["dwell_duration"], Ts))
 
 
 def threshold_curves(signature: SignatureSet, k_factors: dict, std_window: int,
@@ -112,11 +113,11 @@ class Detector:
         (a host running many closings on one signature computes them once).
     resolution : float
         Width of the signature's travel bins [m].
-    start_samples : int
-        Samples indexed by time at the start of motion, before the leaf has travelled one bin
-        [samples].
-    dwell_samples : int
-        Samples indexed by time in a standstill after motion (since it began) [samples].
+    start_duration : float
+        Time indexed by time at the start of a closing (and longer, until the leaf has travelled
+        one bin) [s].
+    dwell_duration : float
+        Longest time indexed by time in a standstill after motion (since it began) [s].
     v_still : float
         Below this measured speed a leaf that has not reached a new bin stands still [m/s].
     offset_window : int
@@ -143,8 +144,8 @@ class Detector:
                  signature: Optional[SignatureSet] = None, c_max: float = C_MAX,
                  std_window: int = _p.STD_WINDOW, thresholds: Optional[dict] = None,
                  resolution: float = _p.SIGNATURE_RESOLUTION,
-                 start_samples: int = _p.START_SAMPLES,
-                 dwell_samples: int = _p.DWELL_SAMPLES, v_still: float = _p.V_STILL,
+                 start_duration: float = _p.START_DURATION,
+                 dwell_duration: float = _p.DWELL_DURATION, v_still: float = _p.V_STILL,
                  offset_window: int = _p.OFFSET_WINDOW,
                  offset_time_constant: float = _p.OFFSET_TIME_CONSTANT,
                  offset_max: float = _p.OFFSET_MAX):
@@ -163,23 +164,23 @@ class Detector:
         self.F_drive_min = float(F_drive_min)
         if not (resolution > 0.0 and resolution < float("inf")):
             raise ValueError(f"signature_resolution={resolution!r} must be positive and finite")
-        if start_samples < 1:
-            raise ValueError(f"start_samples={start_samples!r} must be >= 1")
+        if not (0.0 < start_duration < float("inf") and 0.0 < dwell_duration < float("inf")):
+            raise ValueError(f"start_duration={start_duration!r} and dwell_duration="
+                             f"{dwell_duration!r} must be positive and finite")
         if offset_window < 0 or not offset_time_constant > 0.0:
             raise ValueError("offset_window must be >= 0 and offset_time_constant positive")
-        if dwell_samples < 1 or not v_still >= 0.0:
-            raise ValueError(f"dwell_samples={dwell_samples!r} must be >= 1 and "
-                             f"v_still={v_still!r} >= 0")
+        if not v_still >= 0.0:
+            raise ValueError(f"v_still={v_still!r} must be >= 0")
         self.resolution = float(resolution)
-        self.start_samples = int(start_samples)
-        self.dwell_samples = int(dwell_samples)
+        self.start_samples = _p.samples_of(start_duration, self.Ts)
+        self.dwell_samples = _p.samples_of(dwell_duration, self.Ts)
         self.v_still = float(v_still)
         self._travel_base = self.start_samples + self.dwell_samples
         self.offset_window = int(offset_window)
         self.offset_gain = min(1.0, self.Ts / float(offset_time_constant))
         self.offset_max = float(offset_max)
         self.learned_with = learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F,
-                                         resolution, start_samples, dwell_samples, v_still)
+                                         resolution, start_duration, dwell_duration, v_still)
         if signature is None:
             signature = SignatureSet(self.learned_with, forgetting)
         self.signature = signature

@@ -16,6 +16,7 @@ defaults from here.
 """
 from __future__ import annotations
 
+import math
 from enum import IntEnum
 
 # --- drive and plant (fixed interface with the plant FMU) ---------------------------
@@ -76,21 +77,30 @@ FORGETTING = 1.0           # forgetting factor of the running statistics (1: Wel
 # speed integrated, tau * omega_m * Ts per sample (the resolver angle, as the plant's x_meas), in
 # bins of SIGNATURE_RESOLUTION. Time is the index where position does not advance or where the
 # closing is a transient in time:
-# * the start: the first START_SAMPLES samples (and longer, while the leaf has not travelled one
+# * the start: the first START_DURATION of samples (and longer, while the leaf has not travelled one
 #   bin) are indexed by the sample count: the drive's start, a leaf pinned at the open position,
 #   and the speed ramp-up of t_ramp = 0.5 s, whose end excites the drivetrain at a time, not at a
 #   place: indexed by travel, a cruise 15-30 % slower or faster alarms there on every closing
 #   (bench/tune_signature.py);
 # * a standstill: once the leaf has moved, a sample slower than V_STILL that has not reached a
-#   new bin starts a dwell, indexed by the samples since it began, for at most DWELL_SAMPLES (the
+#   new bin starts a dwell, indexed by the samples since it began, for at most DWELL_DURATION (the
 #   stop at the closed position, where the limit switch cuts the drive at the 0.01 m/s creep
 #   speed); the dwell ends in the next bin.
-# The index space: [0, START_SAMPLES) start, [START_SAMPLES, START_SAMPLES + DWELL_SAMPLES)
-# dwell, then one index per bin; the variance pooling (STD_WINDOW) stays within each part.
+# The index space, in samples of Ts (samples_of): [0, S) start, [S, S + D) dwell, then one index per
+# bin; the variance pooling (STD_WINDOW) stays within each part.
 SIGNATURE_RESOLUTION = 0.5e-3  # width of a travel bin [m]; 1 mm doubles the FEEKF's spread at the start
-START_SAMPLES = 800        # time-indexed samples at the start of a closing [samples]
-DWELL_SAMPLES = 1000       # time-indexed samples of a standstill after motion [samples]
+START_DURATION = 0.8       # time-indexed start of a closing [s]
+DWELL_DURATION = 1.0       # time-indexed standstill after motion, at most [s]
 V_STILL = 0.005            # a slower leaf stands still [m/s]
+
+
+def samples_of(duration: float, Ts: float) -> int:
+    """The whole samples of period `Ts` [s] in `duration` [s], at least 1 (both builds)."""
+    return max(1, int(math.floor(duration / Ts + 0.5)))
+
+
+START_SAMPLES = samples_of(START_DURATION, TS)   # at the default Ts
+DWELL_SAMPLES = samples_of(DWELL_DURATION, TS)
 
 # --- the closing's own offset (docs/detector.md, "Offsets") -------------------------------------
 # A slowly varying extra resisting force of the closing (wind, temperature, wear, this closing's

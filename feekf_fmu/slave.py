@@ -279,8 +279,8 @@ class FeekfDetector(Fmi2Slave):
                   Q=(self.Q_c, self.Q_omega_dot, self.Q_omega),
                   R=(self.R_omega_dot, self.R_omega),
                   use_accelerometer=bool(self.use_accelerometer), Q_F=self.Q_F,
-                  resolution=self.signature_resolution, start_samples=self.start_samples,
-                  dwell_samples=self.dwell_samples, v_still=self.v_still)
+                  resolution=self.signature_resolution, start_duration=self.start_duration,
+                  dwell_duration=self.dwell_duration, v_still=self.v_still)
         try:
             probe = Detector(**kw)      # also validates Q and R
         except ValueError as e:

@@ -74,12 +74,12 @@ VARIABLES = [
     ("signature_resolution", "Real", PARAMETER, "m",
      "Width of the signature's travel bins: samples are compared with the signature where the "
      "leaf is (the measured speed integrated)", _p.SIGNATURE_RESOLUTION),
-    ("start_samples", "Integer", PARAMETER, None,
-     "Samples indexed by time at the start of motion, before the leaf has travelled one bin",
-     _p.START_SAMPLES),
-    ("dwell_samples", "Integer", PARAMETER, None,
-     "Samples indexed by time in a standstill after motion (the stop at the closed position), "
-     "since it began", _p.DWELL_SAMPLES),
+    ("start_duration", "Real", PARAMETER, "s",
+     "Start of a closing indexed by time, not travel (the drive's start and the speed ramp-up; "
+     "longer while the leaf has not travelled one bin)", _p.START_DURATION),
+    ("dwell_duration", "Real", PARAMETER, "s",
+     "Longest standstill after motion indexed by the time since it began (the stop at the closed "
+     "position)", _p.DWELL_DURATION),
     ("v_still", "Real", PARAMETER, "m/s",
      "Below this measured leaf speed a leaf that has not reached a new bin stands still",
      _p.V_STILL),

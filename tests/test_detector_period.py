@@ -8,6 +8,7 @@ import pytest
 
 from feekf_fmu import params
 from system.fmu_host import FmuError
+from system.plant import DEFAULTS
 from system.scenario import Scenario
 from system.simulation import GateSystem, detector_ratio
 
@@ -29,7 +30,10 @@ def learned(plant_fmu, native_fmu, tmp_path_factory):
 def test_the_signature_records_the_period_it_was_learned_at(learned):
     stored = json.loads(learned.read_text())
     assert stored["parameters"]["Ts"] == PERIOD and stored["n_closings"] == params.N_MIN
-    assert len(stored["signals"]["feekf"]["mean"]) == pytest.approx(17.3 / PERIOD, rel=0.01)
+    # the index: the start and the dwell in samples of the detector's own period, then travel
+    time_indexed = round((params.START_DURATION + params.DWELL_DURATION) / PERIOD)
+    bins = DEFAULTS["stroke"] / params.SIGNATURE_RESOLUTION
+    assert len(stored["signals"]["feekf"]["mean"]) == pytest.approx(time_indexed + bins, abs=3)
 
 
 @pytest.mark.parametrize("build", ["native_fmu", "detector_fmu"])

@@ -121,6 +121,12 @@ static void set_threshold_outputs(ModelData *m, const double thr[N_SIGNALS]) {
         return fmi2Error;                         \
     } while (0)
 
+/* feekf_fmu.params.samples_of: the whole samples of Ts in a duration, at least 1 */
+static int samples_of(double duration, double Ts) {
+    double n = floor(duration / Ts + 0.5);
+    return n < 1.0 ? 1 : (n > FEEKF_MAX_SAMPLES ? FEEKF_MAX_SAMPLES : (int)n);
+}
+
 static int absolute_path(const char *path, char *out, size_t size) {
     if (path[0] == '/'
 #ifdef _WIN32
@@ -147,8 +153,8 @@ static void learned_with(const ModelData *m, SignatureParameters *p) {
     p->use_accelerometer = m->use_accelerometer != 0;
     p->Q_F = m->Q_F;
     p->signature_resolution = m->signature_resolution;
-    p->start_samples = m->start_samples;
-    p->dwell_samples = m->dwell_samples;
+    p->start_duration = m->start_duration;
+    p->dwell_duration = m->dwell_duration;
     p->v_still = m->v_still;
 }
 
@@ -173,11 +179,13 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     if (!(isfinite(m->signature_resolution) && m->signature_resolution > 0.0))
         FAIL("invalid parameters: signature_resolution=%.17g must be positive and finite",
              m->signature_resolution);
-    if (m->start_samples < 1)
-        FAIL("invalid parameters: start_samples=%d must be >= 1", m->start_samples);
-    if (m->dwell_samples < 1 || !(m->v_still >= 0.0))
-        FAIL("invalid parameters: dwell_samples=%d must be >= 1 and v_still=%.17g >= 0",
-             m->dwell_samples, m->v_still);
+    if (!(isfinite(m->start_duration) && m->start_duration > 0.0 &&
+          isfinite(m->dwell_duration) && m->dwell_duration > 0.0))
+        FAIL("invalid parameters: start_duration=%.17g and dwell_duration=%.17g must be positive "
+             "and finite", m->start_duration, m->dwell_duration);
+    if (!(m->v_still >= 0.0)) FAIL("invalid parameters: v_still=%.17g must be >= 0", m->v_still);
+    m->start_samples = samples_of(m->start_duration, m->Ts);
+    m->dwell_samples = samples_of(m->dwell_duration, m->Ts);
     if (m->offset_window < 0 || !(m->offset_time_constant > 0.0))
         FAIL("invalid parameters: offset_window must be >= 0 and offset_time_constant positive");
     if (!m->signature_file[0]) FAIL("parameter signature_file is empty");

@@ -67,8 +67,8 @@ typedef struct {
     int n_min;
     double forgetting;
     double signature_resolution;
-    int start_samples;
-    int dwell_samples;
+    double start_duration;
+    double dwell_duration;
     double v_still;
     int offset_window;
     double offset_time_constant;
@@ -119,6 +119,8 @@ typedef struct {
     int overflow;                /* closing longer than FEEKF_MAX_SAMPLES indices */
     /* where the leaf is (feekf_fmu.detector): travel [m] is an output; left the first bin?
      * the bin reached (-1 before), the samples of the current dwell (-1: none) */
+    int start_samples;           /* start_duration and dwell_duration in samples (samples_of) */
+    int dwell_samples;
     int moved;
     int64_t bin;
     int64_t dwell;

@@ -254,8 +254,8 @@ typedef struct {
 } Param;
 
 typedef struct {
-    Param K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F, signature_resolution, start_samples,
-        dwell_samples, v_still;
+    Param K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F, signature_resolution, start_duration,
+        dwell_duration, v_still;
 } Params;
 
 static void param_at(Json *j, Param *p) {
@@ -279,8 +279,8 @@ static int param_member(Json *j, const char *key, void *ctx) {
              : !strcmp(key, "use_accelerometer") ? &ps->use_accelerometer
              : !strcmp(key, "Q_F") ? &ps->Q_F
              : !strcmp(key, "signature_resolution") ? &ps->signature_resolution
-             : !strcmp(key, "start_samples") ? &ps->start_samples
-             : !strcmp(key, "dwell_samples") ? &ps->dwell_samples
+             : !strcmp(key, "start_duration") ? &ps->start_duration
+             : !strcmp(key, "dwell_duration") ? &ps->dwell_duration
              : !strcmp(key, "v_still") ? &ps->v_still : NULL;
     if (p) param_at(j, p);
     return 1;
@@ -484,10 +484,8 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
     check_number("Q_F", &ps.Q_F, expected->Q_F, bad, sizeof bad);
     check_number("signature_resolution", &ps.signature_resolution,
                  expected->signature_resolution, bad, sizeof bad);
-    check_number("start_samples", &ps.start_samples, (double)expected->start_samples, bad,
-                 sizeof bad);
-    check_number("dwell_samples", &ps.dwell_samples, (double)expected->dwell_samples, bad,
-                 sizeof bad);
+    check_number("start_duration", &ps.start_duration, expected->start_duration, bad, sizeof bad);
+    check_number("dwell_duration", &ps.dwell_duration, expected->dwell_duration, bad, sizeof bad);
     check_number("v_still", &ps.v_still, expected->v_still, bad, sizeof bad);
     if (ps.use_accelerometer.kind != V_BOOL ||
         ps.use_accelerometer.boolean != (expected->use_accelerometer != 0)) {
@@ -677,8 +675,11 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     write_number(f, p->Q_F);
     fprintf(f, ",\"signature_resolution\":");
     write_number(f, p->signature_resolution);
-    fprintf(f, ",\"start_samples\":%d,\"dwell_samples\":%d,\"v_still\":", p->start_samples,
-            p->dwell_samples);
+    fprintf(f, ",\"start_duration\":");
+    write_number(f, p->start_duration);
+    fprintf(f, ",\"dwell_duration\":");
+    write_number(f, p->dwell_duration);
+    fprintf(f, ",\"v_still\":");
     write_number(f, p->v_still);
     fprintf(f, "},\"forgetting\":");
     write_number(f, m->forgetting);
@@ -748,7 +749,7 @@ static int same_parameters(const SignatureParameters *a, const SignatureParamete
            a->R[0] == b->R[0] && a->R[1] == b->R[1] &&
            (a->use_accelerometer != 0) == (b->use_accelerometer != 0) && a->Q_F == b->Q_F &&
            a->signature_resolution == b->signature_resolution &&
-           a->start_samples == b->start_samples && a->dwell_samples == b->dwell_samples &&
+           a->start_duration == b->start_duration && a->dwell_duration == b->dwell_duration &&
            a->v_still == b->v_still;
 }
 

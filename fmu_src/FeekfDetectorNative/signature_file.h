@@ -2,7 +2,7 @@
  *
  * JSON: {"format": "feekf-signature", "format_version": 3, "created_by": ...,
  *        "parameters": {"K_t", "tau", "J", "Ts", "Q": [3], "R": [2], "use_accelerometer", "Q_F",
- *                       "signature_resolution", "start_samples", "dwell_samples", "v_still"},
+ *                       "signature_resolution", "start_duration", "dwell_duration", "v_still"},
  *        "forgetting": ..., "n_closings": ...,
  *        "signals": {<each method of feekf_fmu/methods.py>: {"W": [], "V2": [], "mean": [], "S": []}}}
  * Numbers are written with the fewest digits that read back to the same double (like Python's
@@ -22,8 +22,7 @@ typedef struct {
     int use_accelerometer;
     double Q_F;
     double signature_resolution; /* [m] */
-    int start_samples;
-    int dwell_samples;
+    double start_duration, dwell_duration; /* [s] */
     double v_still; /* [m/s] */
 } SignatureParameters;
 
