@@ -104,3 +104,22 @@ def test_relearn_starts_a_new_signature_from_this_closing(system, signature):
     run(system, signature, mode=params.MODE_RELEARN, impact="stiff", x_obstacle=0.001, seed=811,
         stop_on="force", after_contact=0.5)
     assert json.loads(signature.read_text())["n_closings"] == 2
+
+
+def test_a_headwind_step_keeps_the_gate_closing_with_the_stop_on_force(system, signature):
+    """After learning on a calm day, a 200 N headwind (GatePlant F_external) from one closing to the
+    next: with the stop on force the gate still closes every time (no false stop), F_offset reads
+    the wind, and a stiff impact in the wind is still flagged and released."""
+    wind = {"F_external": -200.0}
+    for seed in (812, 813, 814):
+        result, row = run(system, signature, mode=params.MODE_DETECT_AND_UPDATE, impact="none",
+                          seed=seed, stop_on="force", plant=wind)
+        assert row["t_detect_force"] != row["t_detect_force"], row
+        assert result["x_leaf"][-1] > DEFAULTS["stroke"] - 1e-3  # it closed
+        cruise = (result["x_leaf"] > 1.0) & (result["x_leaf"] < 2.0)
+        # the drive's force as its current shows it: the wind through the gear's efficiency
+        seen = 200.0 / DEFAULTS["efficiency"]
+        assert np.median(result["F_offset"][cruise]) == pytest.approx(seen, rel=0.1)
+    _, hit = run(system, signature, impact="stiff", seed=815, x_obstacle=1.8, stop_on="force",
+                 after_contact=1.0, plant=wind)
+    assert 0 <= hit["activation_ms_force"] < 30, hit
