@@ -25,6 +25,7 @@ marked faulty (it never enters the signature).
 """
 from __future__ import annotations
 
+import math
 from typing import Optional, Sequence
 
 from . import methods as _methods
@@ -103,8 +104,9 @@ class Detector:
     F_max : float
         Absolute limit on F_r wherever the force signature has no threshold [N].
     F_drive_min : float
-        The force method watches only while the drive force ``|K_t*i_m/tau|`` is at least
-        this [N].
+        The drive is cut when its force ``|K_t*i_m/tau|`` falls below this [N].
+    cut_blanking : float
+        The force method does not watch for this long after the drive is cut [s].
     std_window : int
         Half-width of the window over which the per-sample variance is averaged
         for the threshold [samples] (see ``RunningStats.pooled_std``).
@@ -137,7 +139,7 @@ class Detector:
                  k_feekf: float = _p.K_FEEKF, k_motor: float = _p.K_MOTOR,
                  k_inertial: float = _p.K_INERTIAL, k_force: float = _p.K_FORCE,
                  Q_F: float = _p.Q_F, F_max: float = _p.F_MAX,
-                 F_drive_min: float = _p.F_DRIVE_MIN,
+                 F_drive_min: float = _p.F_DRIVE_MIN, cut_blanking: float = _p.CUT_BLANKING,
                  debounce: int = _p.DEBOUNCE,
                  v_min: float = _p.V_MIN, n_min: int = _p.N_MIN,
                  forgetting: float = _p.FORGETTING,
@@ -162,6 +164,11 @@ class Detector:
         self.c_max = float(c_max)
         self.F_max = float(F_max)
         self.F_drive_min = float(F_drive_min)
+        if not cut_blanking >= 0.0:
+            raise ValueError(f"cut_blanking={cut_blanking!r} must be >= 0")
+        self.cut_blanking = int(math.floor(cut_blanking / self.Ts + 0.5))  # [samples]
+        self._drive_on = False
+        self._blank = 0  # samples of blanking left
         if not (resolution > 0.0 and resolution < float("inf")):
             raise ValueError(f"signature_resolution={resolution!r} must be positive and finite")
         if not (0.0 < start_duration < float("inf") and 0.0 < dwell_duration < float("inf")):
@@ -317,6 +324,14 @@ class Detector:
                 idx = self._travel_base + self.bin
         self.index = idx
         moving = v >= self.v_min
+        # --- the drive's cut: the force method is blanked for cut_blanking after it ---
+        drive_on = u >= self.F_drive_min or u <= -self.F_drive_min
+        if self._drive_on and not drive_on:
+            self._blank = self.cut_blanking
+        self._drive_on = drive_on
+        blank = self._blank > 0
+        if blank:
+            self._blank -= 1
         # --- the closing's own offset: one resisting force, seen through each method ---
         # A slowly varying extra force dF (wind, cold grease, wear, this closing's friction) is
         # estimated from the force method's residual F_r - mean once the leaf has travelled one
@@ -375,8 +390,8 @@ class Detector:
             if deb.flag:
                 continue
             if j == 3:  # the force method: no speed mask; F_max wherever there is no threshold
-                if not (u >= self.F_drive_min or u <= -self.F_drive_min):
-                    over = False  # the drive is off: nothing to stop
+                if blank:
+                    over = False  # the drive was just cut: the filter's own transient
                 elif thr != thr:
                     over = F > self.F_max
                 elif self._moved or not window:
@@ -442,7 +457,7 @@ class Detector:
                                           ("threshold", "impact", "t_detect")
                                           for name in SIGNALS),
                 "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
-                "dwell", "index", "F_offset", "_offset_n")
+                "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank")
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}

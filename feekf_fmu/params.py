@@ -60,12 +60,14 @@ K_MOTOR = 2.5              # motor-side baseline (motor torque)
 K_INERTIAL = 5.5           # pure-inertial baseline (deceleration -a_l)
 K_FORCE = 4.0              # force method (resisting force F_r); see docs/detector.md
 F_MAX = 600.0              # absolute limit on F_r where the force signature has no threshold [N]
-# The force method watches only while the drive pushes, |K_t*i_m/tau| >= F_DRIVE_MIN: with the
-# drive off (before the start, after the limit switch at the closed position) a flag has nothing
-# to stop, and the force filter's estimate swings on the drive's own cut (a 300 N transient at
-# the closed position, larger when a headwind made the drive push harder). 25 N is 4 std of the
-# current noise (0.05 A) as a force; the drive holds about 90 N at the creep speed.
+# The drive's cut (the limit switch at the closed position, |K_t*i_m/tau| falling below
+# F_DRIVE_MIN) makes the force filter's estimate swing by some 300 N, more when a headwind made the
+# drive push harder: the force method does not watch for CUT_BLANKING after it. It watches again
+# after that, so a body trapped at the closing edge is still flagged (the stop reverses the leaf
+# and releases it). 25 N is 4 std of the current noise (0.05 A) as a force; the drive holds
+# about 90 N at the creep speed.
 F_DRIVE_MIN = 25.0         # [N]
+CUT_BLANKING = 0.1         # [s]
 DEBOUNCE = 5               # consecutive samples over the threshold to raise a flag
 V_MIN = 0.05               # detection masked below this leaf speed [m/s]
 N_MIN = 15                 # impact-free closings in the signature before arming

@@ -328,6 +328,7 @@ class FeekfDetector(Fmi2Slave):
                              debounce=self.debounce, v_min=self.v_min, n_min=self.n_min,
                              forgetting=self.forgetting, signature=sig,
                              c_max=self.c_max, F_max=self.F_max, F_drive_min=self.F_drive_min,
+                             cut_blanking=self.cut_blanking,
                              std_window=self.std_window,
                              thresholds=thresholds, offset_window=self.offset_window,
                              offset_time_constant=self.offset_time_constant,

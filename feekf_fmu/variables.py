@@ -64,8 +64,10 @@ VARIABLES = [
      "Absolute limit on the force filter's F_hat wherever the force signature has no threshold "
      "(before arming, past the samples it reaches)", _p.F_MAX),
     ("F_drive_min", "Real", PARAMETER, "N",
-     "The force method watches only while the drive force |K_t*i_m/tau| is at least this (with "
-     "the drive off a flag has nothing to stop)", _p.F_DRIVE_MIN),
+     "The drive is cut when its force |K_t*i_m/tau| falls below this", _p.F_DRIVE_MIN),
+    ("cut_blanking", "Real", PARAMETER, "s",
+     "The force method does not watch for this long after the drive is cut (the force filter's "
+     "transient on the cut)", _p.CUT_BLANKING),
     ("n_min", "Integer", PARAMETER, None,
      "Impact-free closings in the signature before detection is armed", _p.N_MIN),
     ("forgetting", "Real", PARAMETER, "1",

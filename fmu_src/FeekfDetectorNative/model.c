@@ -184,6 +184,8 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         FAIL("invalid parameters: start_duration=%.17g and dwell_duration=%.17g must be positive "
              "and finite", m->start_duration, m->dwell_duration);
     if (!(m->v_still >= 0.0)) FAIL("invalid parameters: v_still=%.17g must be >= 0", m->v_still);
+    if (!(m->cut_blanking >= 0.0))
+        FAIL("invalid parameters: cut_blanking=%.17g must be >= 0", m->cut_blanking);
     m->start_samples = samples_of(m->start_duration, m->Ts);
     m->dwell_samples = samples_of(m->dwell_duration, m->Ts);
     if (m->offset_window < 0 || !(m->offset_time_constant > 0.0))
@@ -229,6 +231,8 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->buf_len = 0;
     m->travel = 0.0;
     m->moved = 0;
+    m->drive_on = 0;
+    m->blank = 0;
     m->bin = -1;
     m->dwell = -1;
     m->index = -1;
@@ -508,6 +512,12 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     if (idx > INT32_MAX - 1) idx = INT32_MAX - 1;
     m->index = (int32_t)idx;
     const int moving = v >= m->v_min;
+    /* the drive's cut: the force method is blanked for cut_blanking after it */
+    const int drive_on = u >= m->F_drive_min || u <= -m->F_drive_min;
+    if (m->drive_on && !drive_on) m->blank = (int64_t)floor(m->cut_blanking / m->Ts + 0.5);
+    m->drive_on = drive_on;
+    const int blank = m->blank > 0;
+    if (blank) m->blank--;
     /* the closing's own offset: one resisting force dF, estimated from the force method's
      * residual once the leaf moves, removed from every method through the model */
     const int in_thr = idx < m->thr_len, in_sig = idx < m->sig_len;
@@ -547,8 +557,8 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         if (m->deb_flag[s]) continue;
         int over;
         if (s == SIG_FORCE) { /* no speed mask; F_max wherever there is no threshold */
-            if (!(u >= m->F_drive_min || u <= -m->F_drive_min)) {
-                over = 0; /* the drive is off: nothing to stop */
+            if (blank) {
+                over = 0; /* the drive was just cut: the filter's own transient */
             } else if (t_s != t_s) {
                 over = F > m->F_max;
             } else if (m->moved || !m->offset_window) {

@@ -64,6 +64,7 @@ typedef struct {
     double c_max;
     double F_max;
     double F_drive_min;
+    double cut_blanking;
     int n_min;
     double forgetting;
     double signature_resolution;
@@ -120,6 +121,8 @@ typedef struct {
     /* where the leaf is (feekf_fmu.detector): travel [m] is an output; left the first bin?
      * the bin reached (-1 before), the samples of the current dwell (-1: none) */
     int start_samples;           /* start_duration and dwell_duration in samples (samples_of) */
+    int drive_on;                /* the drive pushed at the last sample (|u| >= F_drive_min) */
+    int64_t blank;               /* samples of the force method's blanking left after a cut */
     int dwell_samples;
     int moved;
     int64_t bin;
