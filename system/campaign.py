@@ -319,8 +319,16 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     side-by-side table with the paper and the EN 12453 table), ``fig7_signature.png`` (c),
     ``fig7_force.png`` (F_r, the same impact), ``fig7_force_crush.png`` (F_r, a crush-zone contact),
     ``fig8_stiff.png``, ``fig9_soft.png``.
+
+    The two cores stay busy from start to end (docs/benchmarks.md, "Campaign"): the workers are
+    started and load the FMUs while this process learns the signature, matplotlib is imported
+    beside the learning, and the figures and example CSVs are drawn beside the parallel phase,
+    whose longest (closed-loop) closings go first.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from system.batch import check_fmus
+    from system.executor import make_executor, run_in_order, ship_fmus, warm_up
 
     check_fmus(config.engine, plant_fmu, detector_fmu)
     output = Path(output)
@@ -331,32 +339,48 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     started = time.perf_counter()
     rows: list[dict] = []
 
-    with GateSystem(plant_fmu, detector_fmu, engine=config.engine) as system:
-        rows += learn_signature(system, runs, signature, progress)
-        examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0]))
-                    for kind in ("stiff", "soft", "crush_stiff") if runs[kind]}
-
-    from system.executor import make_executor, run_in_order, ship_fmus
-
-    tasks = [(phase, task) for phase in DETECT_PHASES for task in runs[phase]]
-    chunks = [tasks[i:i + CHUNK] for i in range(0, len(tasks), CHUNK)]
-    fmus, signed = ship_fmus(plant_fmu, detector_fmu, config.engine), signature.read_bytes()
+    fmus = ship_fmus(plant_fmu, detector_fmu, config.engine)
     executor = make_executor(config.workers, config.scheduler)
     try:
-        results = run_in_order(executor, run_closings,
-                               [([task for _, task in chunk], fmus, signed) for chunk in chunks],
-                               progress=progress, desc="campaign")
+        # the workers start (a fork, before any thread of ours exists) and load the FMUs now
+        warming = [executor.submit(warm_up, fmus) for _ in range(getattr(executor, "workers", 1))]
+        with ThreadPoolExecutor(1) as beside, \
+                GateSystem(plant_fmu, detector_fmu, engine=config.engine) as system:
+            plots = beside.submit(__import__, "system.plots")
+            rows += learn_signature(system, runs, signature, progress)
+            for future in warming:
+                future.result()
+            plots.result()
+            # the example closings and their figures in a thread: the master loop and the
+            # figures' numpy and PNG code leave the interpreter free for the parallel phase
+            examples = beside.submit(write_examples, system, runs, output)
+            tasks = [(phase, task) for phase in DETECT_PHASES for task in runs[phase]]
+            chunks = [tasks[i:i + CHUNK] for i in range(0, len(tasks), CHUNK)]
+            order = sorted(range(len(chunks)), key=lambda i: chunks[i][0][0] != "en12453")
+            signed = signature.read_bytes()
+            results = run_in_order(executor, run_closings,
+                                   [([task for _, task in chunks[i]], fmus, signed) for i in order],
+                                   progress=progress, desc="campaign")
+            by_chunk = dict(zip(order, results))
+            rows += [{"phase": phase, **row} for i, chunk in enumerate(chunks)
+                     for (phase, _), row in zip(chunk, by_chunk[i])]
+            wall = time.perf_counter() - started
+            write_rows(output / "runs.csv", rows)
+            report = summarise(rows, config, wall)
+            (output / "summary.md").write_text(report)
+            examples.result()
     finally:
         executor.close()
-    rows += [{"phase": phase, **row} for chunk, chunk_rows in zip(chunks, results)
-             for (phase, _), row in zip(chunk, chunk_rows)]
-    wall = time.perf_counter() - started
+    return report
 
-    write_rows(output / "runs.csv", rows)
-    report = summarise(rows, config, wall)
-    (output / "summary.md").write_text(report)
+
+def write_examples(system: GateSystem, runs: dict, output: Path) -> None:
+    """Figs. 7-9 and ``example_stiff.csv``, ``example_soft.csv``: the first closing of the
+    stiff, soft and crush-zone stiff phases of `runs`, run again on `system` (detect mode)."""
     from system.plots import plot_signature, plot_triggers
 
+    examples = {kind: (runs[kind][0][0], system.run(*runs[kind][0]))
+                for kind in ("stiff", "soft", "crush_stiff") if runs[kind]}
     if "stiff" in examples:
         plot_signature(examples["stiff"][1], output / "fig7_signature.png")
         plot_signature(examples["stiff"][1], output / "fig7_force.png", method="force")
@@ -369,7 +393,6 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
         scenario, result = examples[kind]
         plot_triggers(result, output / figure, title=f"{kind} impact at x = {scenario.x_obstacle} m")
         write_csv(output / f"example_{kind}.csv", result)
-    return report
 
 
 # ------------------------------------------------------------------------------ report

@@ -91,6 +91,12 @@ def worker_system(fmus: dict[str, bytes]):
     return _LOCAL.system
 
 
+def warm_up(fmus: dict[str, bytes]) -> None:
+    """Loads this worker's GateSystem on the shipped FMUs (:func:`worker_system`) ahead of the
+    tasks that need it, e.g. while the campaign learns its signature."""
+    worker_system(fmus)
+
+
 def worker_traces():
     """This worker thread's plant recordings (system.simulation.TraceCache), kept from task to
     task: a sweep of detector parameters replays them instead of simulating the plant again."""
