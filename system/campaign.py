@@ -91,6 +91,9 @@ class CampaignConfig:
         gets ``impacts`` of each.
     zones : bool
         Whether to run the zones at all (a sweep of the speed loop runs the paper's phases only).
+    figures : bool
+        Whether :func:`run_campaign` draws Figs. 7-9 and writes the example CSVs they plot
+        (about 2 s of CPU: matplotlib, PNG, CSV); runs.csv and summary.md are the same either way.
     plant : dict
         GatePlant parameters for every run (e.g. controller gains Kp, Ki).
     detector : dict
@@ -118,6 +121,7 @@ class CampaignConfig:
     en12453_before_closed: tuple[float, ...] = (0.5, 0.3, 0.05, 0.02, 0.005)
     zone_impacts: int = 10
     zones: bool = True
+    figures: bool = True
     plant: dict = field(default_factory=dict)
     detector: dict = field(default_factory=dict)
     crossover: float | None = None
@@ -318,7 +322,8 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     Writes ``output/``: ``signature.json``, ``runs.csv`` (one row per run), ``summary.md`` (the
     side-by-side table with the paper and the EN 12453 table), ``fig7_signature.png`` (c),
     ``fig7_force.png`` (F_r, the same impact), ``fig7_force_crush.png`` (F_r, a crush-zone contact),
-    ``fig8_stiff.png``, ``fig9_soft.png``.
+    ``fig8_stiff.png``, ``fig9_soft.png`` and ``example_stiff.csv``, ``example_soft.csv`` (not
+    with ``config.figures`` false).
 
     The two cores stay busy from start to end (docs/benchmarks.md, "Campaign"): the workers are
     started and load the FMUs while this process learns the signature, matplotlib is imported
@@ -346,14 +351,13 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
         warming = [executor.submit(warm_up, fmus) for _ in range(getattr(executor, "workers", 1))]
         with ThreadPoolExecutor(1) as beside, \
                 GateSystem(plant_fmu, detector_fmu, engine=config.engine) as system:
-            plots = beside.submit(__import__, "system.plots")
+            plots = beside.submit(__import__, "system.plots") if config.figures else None
             rows += learn_signature(system, runs, signature, progress)
-            for future in warming:
+            for future in [*warming, *([plots] if plots else [])]:
                 future.result()
-            plots.result()
             # the example closings and their figures in a thread: the master loop and the
             # figures' numpy and PNG code leave the interpreter free for the parallel phase
-            examples = beside.submit(write_examples, system, runs, output)
+            examples = beside.submit(write_examples, system, runs, output) if plots else None
             tasks = [(phase, task) for phase in DETECT_PHASES for task in runs[phase]]
             chunks = [tasks[i:i + CHUNK] for i in range(0, len(tasks), CHUNK)]
             order = sorted(range(len(chunks)), key=lambda i: chunks[i][0][0] != "en12453")
@@ -368,7 +372,8 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
             write_rows(output / "runs.csv", rows)
             report = summarise(rows, config, wall)
             (output / "summary.md").write_text(report)
-            examples.result()
+            if examples:
+                examples.result()
     finally:
         executor.close()
     return report

@@ -94,6 +94,7 @@ def cmd_campaign(args) -> int:
     try:
         config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
                                 zone_impacts=args.zone_impacts, zones=args.zones, seed=args.seed,
+                                figures=args.figures,
                                 workers=args.workers, scheduler=args.scheduler, engine=args.engine,
                                 plant=plant, detector=dict(preset.detector), crossover=args.crossover,
                                 phase_margin=args.phase_margin if args.crossover is not None else None)
@@ -319,6 +320,8 @@ def parser() -> argparse.ArgumentParser:
                    help="impacts of each kind in the ramp and start zones (default 10)")
     c.add_argument("--no-zones", dest="zones", action="store_false",
                    help="leave out the crush, ramp and start zones (the paper's campaign only)")
+    c.add_argument("--no-figures", dest="figures", action="store_false",
+                   help="leave out Figs. 7-9 and the example CSVs (runs.csv and summary.md only)")
     c.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
     c.add_argument("--crossover", type=float, default=None,
                    help="redesign the speed controller for this crossover [rad/s] "

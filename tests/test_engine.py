@@ -71,6 +71,15 @@ def test_short_campaign_runs_csv_is_byte_identical(plant_fmu, native_fmu, engine
         out[engine] = tmp_path / engine
     for name in ("runs.csv", "signature.json", "example_stiff.csv", "example_soft.csv"):
         assert (out["fmpy"] / name).read_bytes() == (out["native"] / name).read_bytes(), name
+    # without the figures: the same rows and signature, no PNG or example CSV
+    config = CampaignConfig(learn=5, validate=2, impacts=2, workers=2, engine="native",
+                            figures=False, detector={"n_min": 5}, en12453_mid_travel=(),
+                            en12453_before_closed=(0.05,))
+    run_campaign(config, tmp_path / "bare", plant_fmu, native_fmu, progress=False)
+    for name in ("runs.csv", "signature.json"):
+        assert (out["fmpy"] / name).read_bytes() == (tmp_path / "bare" / name).read_bytes(), name
+    assert not list((tmp_path / "bare").glob("*.png")) and not list((tmp_path / "bare").glob("ex*"))
+    assert len(list(out["native"].glob("*.png"))) == 5
 
 
 def test_short_sweep_csv_is_byte_identical(plant_fmu, native_fmu, engine_library, tmp_path):
