@@ -10,11 +10,16 @@ In one run, on FMUs built here:
   engine (+ native detector), and the native engine's C loop alone;
 * the existing masters on the same two C FMUs (dist/GateSystem.ssp): libcosim (libcosimpy), Ecos
   (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 3);
-* the default campaign's wall time with each engine (run_campaign, figures included);
+* the default campaign's wall and CPU time with each engine (run_campaign, figures included),
+  and the CPU time of the native engine's C loops alone over the same closings, one after the
+  other: the least that the cores share;
 * ``feekf reliability`` on its defaults with the native engine (and with fmpy if asked: about
   9 minutes);
-* a detector-parameter sweep by replay (system.simulation.TraceCache): 1 and 10 k_feekf points
-  on the native engine, one worker (``--replay-only`` runs this part alone).
+* detector-parameter sweeps by replay (system.simulation.TraceCache): 1 and 10 k_feekf points
+  on the native engine, on one worker and on every core (``--replay-only`` runs this part alone).
+
+Every figure of wall time comes with the CPU time (user + sys, workers included) and the load
+average at its start: the machine is shared, and under load the CPU time is the steadier one.
 
 Prints the figures and writes docs/generated/engine.md and engine_replay.md (included in
 docs/benchmarks.md).
@@ -89,59 +94,107 @@ def alternatives(ssp: Path) -> dict[str, float]:
     return out
 
 
-def campaign_wall(plant: Path, detector: Path, engine: str) -> float:
+class Timed:
+    """Wall time, CPU time (user + sys of this process and of the children it waited for, e.g.
+    a process pool's workers) and the 1-minute load average at the start of a block."""
+
+    def __enter__(self):
+        self.load = os.getloadavg()[0]
+        self._times, self._t0 = os.times(), time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall = time.perf_counter() - self._t0
+        t = os.times()
+        self.cpu = sum(getattr(t, f) - getattr(self._times, f)
+                       for f in ("user", "system", "children_user", "children_system"))
+
+
+def campaign_wall(plant: Path, detector: Path, engine: str) -> Timed:
+    """The default campaign (figures included) with `engine`, timed."""
     from system.campaign import CampaignConfig, run_campaign
 
-    with tempfile.TemporaryDirectory(prefix=f"bench-engine-{engine}-") as out:
-        t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix=f"bench-engine-{engine}-") as out, Timed() as timed:
         run_campaign(CampaignConfig(engine=engine), Path(out), plant, detector, progress=False)
-        return time.perf_counter() - t0
+    return timed
 
 
-def reliability_wall(plant: Path, detector: Path, engine: str) -> float:
+def campaign_floor(plant: Path, detector: Path) -> tuple[int, float]:
+    """The default campaign's closings and the CPU time [s] of their C loops alone (native
+    engine, one after the other in this process): what two cores must share at the least."""
+    from system.campaign import DETECT_PHASES, CampaignConfig, plan
+
+    with tempfile.TemporaryDirectory(prefix="bench-floor-") as tmp, \
+            GateSystem(plant, detector, engine="native") as system:
+        runs = plan(CampaignConfig(engine="native"), Path(tmp) / "signature.json")
+        run, spent = system._batch.run, [0.0]
+
+        def timed(*args, **kwargs):
+            t0 = time.process_time()
+            rows = run(*args, **kwargs)
+            spent[0] += time.process_time() - t0
+            return rows
+
+        system._batch.run = timed
+        closings = [task for phase in ("learn", *DETECT_PHASES) for task in runs[phase]]
+        for scenario, values in closings:
+            system.run(scenario, values)
+    return len(closings), spent[0]
+
+
+def reliability_wall(plant: Path, detector: Path, engine: str) -> Timed:
     from system.reliability import ReliabilityConfig, run_reliability
 
-    with tempfile.TemporaryDirectory(prefix=f"bench-reliability-{engine}-") as out:
-        t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix=f"bench-reliability-{engine}-") as out, Timed() as t:
         run_reliability(ReliabilityConfig(engine=engine), Path(out), plant, detector,
                         progress=False, log=lambda line: None)
-        return time.perf_counter() - t0
+    return t
 
 
 def replay_sweeps(plant: Path, detector: Path, header: str) -> str:
-    """Wall of 1-point and 10-point k_feekf sweeps by replay (native engine, one worker), and
-    of the 10-point sweep without replay; the Markdown table."""
+    """1-point and 10-point k_feekf sweeps by replay (native engine) on one worker and on every
+    core, and the 10-point sweep without replay on one worker: wall, CPU, load; the Markdown
+    table."""
     from system import sweep as sweeps
     from system.simulation import TraceCache
 
-    def wall(points: int, replay: bool) -> float:
+    def timed(points: int, workers: int, replay: bool = True) -> Timed:
         config = sweeps.SweepConfig(
             detector={"k_feekf": tuple(4.0 + 0.5 * i for i in range(points))}, en12453=(),
-            workers=1, engine="native")
+            workers=workers, engine="native")
         original = TraceCache.simulate
         if not replay:  # every closing co-simulated, for the comparison
             TraceCache.simulate = lambda self, system, scenario, values=None: system.run(
                 scenario, values)
         try:
-            with tempfile.TemporaryDirectory(prefix="bench-replay-") as out:
-                t0 = time.perf_counter()
+            with tempfile.TemporaryDirectory(prefix="bench-replay-") as out, Timed() as t:
                 sweeps.run_sweep(config, Path(out), plant, detector, progress=False,
                                  log=lambda line: None)
-                return time.perf_counter() - t0
+            return t
         finally:
             TraceCache.simulate = original
 
-    one, ten, ten_cosim = wall(1, True), wall(10, True), wall(10, False)
-    print(f"detector sweep by replay: 1 point {one:.1f} s, 10 points {ten:.1f} s "
-          f"({ten / one:.1f}x); 10 points co-simulated {ten_cosim:.1f} s", flush=True)
-    return "\n".join([
+    cores = os.cpu_count() or 1
+    runs = {}
+    for workers in sorted({1, cores}):
+        runs[f"1 point, by replay, {workers} worker(s)"] = one = timed(1, workers)
+        runs[f"10 points, by replay, {workers} worker(s)"] = ten = timed(10, workers)
+        print(f"detector sweep by replay on {workers} worker(s): 1 point {one.wall:.1f} s, 10 "
+              f"points {ten.wall:.1f} s ({ten.wall / one.wall:.2f}x wall, "
+              f"{ten.cpu / one.cpu:.2f}x CPU)", flush=True)
+    runs["10 points, every closing co-simulated, 1 worker(s)"] = timed(10, 1, replay=False)
+    lines = [
         f"`python bench/bench_engine.py --replay-only` (k_feekf sweeps on the sweep defaults: 15 "
         f"learning, 20 validation, 10 + 10 impact closings per point, no closed-loop runs; native "
-        f"engine, one worker process, the same run). {header}", "",
-        "| detector sweep | wall [s] | ratio to 1 point |", "|---|---:|---:|",
-        f"| 1 point, by replay | {one:.1f} | 1.0 |",
-        f"| 10 points, by replay | {ten:.1f} | {ten / one:.1f} |",
-        f"| 10 points, every closing co-simulated | {ten_cosim:.1f} | {ten_cosim / one:.1f} |"]) + "\n"
+        f"engine; the same run; CPU = user + sys of the process and its workers; ratios to the "
+        f"1-point sweep on as many workers). {header}", "",
+        "| detector sweep | wall [s] | CPU [s] | load at start | wall / 1 point | CPU / 1 point |",
+        "|---|---:|---:|---:|---:|---:|"]
+    for name, t in runs.items():
+        base = runs[f"1 point, by replay, {name.rsplit(', ', 1)[1]}"]
+        lines.append(f"| {name} | {t.wall:.2f} | {t.cpu:.2f} | {t.load:.2f} | "
+                     f"{t.wall / base.wall:.2f} | {t.cpu / base.cpu:.2f} |")
+    return "\n".join(lines) + "\n"
 
 
 def main() -> int:
@@ -194,7 +247,11 @@ def main() -> int:
                                        ("fmpy + native detector", native, "fmpy"),
                                        ("native engine", native, "native")):
             campaigns[name] = campaign_wall(plant, detector, engine)
-            print(f"default campaign, {name}: {campaigns[name]:.1f} s", flush=True)
+            print(f"default campaign, {name}: {campaigns[name].wall:.1f} s wall, "
+                  f"{campaigns[name].cpu:.1f} s CPU", flush=True)
+        closings, floor = campaign_floor(plant, native)
+        print(f"default campaign, the C loops of its {closings} closings: {floor:.1f} s CPU",
+              flush=True)
         reliability = {}
         if not args.skip_reliability:
             engines = [("native engine", native, "native")]
@@ -202,7 +259,8 @@ def main() -> int:
                 engines.insert(0, ("fmpy + pythonfmu detector (before this engine)", python, "fmpy"))
             for name, detector, engine in engines:
                 reliability[name] = reliability_wall(plant, detector, engine)
-                print(f"feekf reliability defaults, {name}: {reliability[name]:.1f} s", flush=True)
+                print(f"feekf reliability defaults, {name}: {reliability[name].wall:.1f} s",
+                      flush=True)
         replay = replay_sweeps(plant, native, header)
 
     reference = steps["fmpy + pythonfmu detector"]
@@ -214,13 +272,18 @@ def main() -> int:
     lines += [f"| {name}, GateSystem.ssp (two C FMUs, no early end) | {t * us:.2f} | "
               f"{reference / t:.1f} |" for name, t in others.items()]
     base = campaigns["fmpy + pythonfmu detector (the README's default)"]
-    lines += ["", "| default campaign (199 closings, figures included), wall | s | speed-up over the "
-              "default |", "|---|---:|---:|"]
-    lines += [f"| {name} | {t:.1f} | {base / t:.1f} |" for name, t in campaigns.items()]
+    lines += ["", f"| default campaign ({closings} closings, figures included; {os.cpu_count()} "
+              "workers) | wall [s] | CPU [s] | load at start | wall speed-up over the default |",
+              "|---|---:|---:|---:|---:|"]
+    lines += [f"| {name} | {t.wall:.1f} | {t.cpu:.1f} | {t.load:.2f} | {base.wall / t.wall:.1f} |"
+              for name, t in campaigns.items()]
+    lines += [f"| native engine: the C loops alone, one after the other (the least CPU two cores "
+              f"share) | | {floor:.1f} | | |"]
     if reliability:
-        lines += ["", "| `feekf reliability` on defaults (10 chains, 1 550 closings), wall | s |",
-                  "|---|---:|"]
-        lines += [f"| {name} | {t:.1f} |" for name, t in reliability.items()]
+        lines += ["", "| `feekf reliability` on defaults (10 chains, 1 550 closings) | wall [s] | "
+                  "CPU [s] | load at start |", "|---|---:|---:|---:|"]
+        lines += [f"| {name} | {t.wall:.1f} | {t.cpu:.1f} | {t.load:.2f} |"
+                  for name, t in reliability.items()]
     text = "\n".join(lines) + "\n"
     write_generated("engine", text)
     write_generated("engine_replay", replay)
@@ -228,10 +291,11 @@ def main() -> int:
     fast = steps["native engine (+ native detector)"]
     print(f"target <= 3 us per step with the native engine: {'met' if fast * us <= 3 else 'NOT met'}")
     print(f"target <= 5 s default campaign, native engine: "
-          f"{'met' if campaigns['native engine'] <= 5 else 'NOT met'}")
+          f"{'met' if campaigns['native engine'].wall <= 5 else 'NOT met'} (the C loops alone: "
+          f"{floor:.1f} s CPU, {floor / (os.cpu_count() or 1):.1f} s on every core)")
     if reliability:
         print(f"target <= 60 s feekf reliability, native engine: "
-              f"{'met' if reliability['native engine'] <= 60 else 'NOT met'}")
+              f"{'met' if reliability['native engine'].wall <= 60 else 'NOT met'}")
     return 0
 
 
