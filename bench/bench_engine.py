@@ -11,8 +11,8 @@ In one run, on FMUs built here:
 * the existing masters on the same two C FMUs (dist/GateSystem.ssp): libcosim (libcosimpy), Ecos
   (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 3);
 * the default campaign's wall and CPU time with each engine (run_campaign, figures included),
-  and the CPU time of the native engine's C loops alone over the same closings, one after the
-  other: the least that the cores share;
+  and the CPU time of its parts on the native engine, one after the other (learning, the
+  detect-mode closings and their C loops alone, the figures): the least that the cores share;
 * ``feekf reliability`` on its defaults with the native engine (and with fmpy if asked: about
   9 minutes);
 * detector-parameter sweeps by replay (system.simulation.TraceCache): 1 and 10 k_feekf points
@@ -119,14 +119,21 @@ def campaign_wall(plant: Path, detector: Path, engine: str) -> Timed:
     return timed
 
 
-def campaign_floor(plant: Path, detector: Path) -> tuple[int, float]:
-    """The default campaign's closings and the CPU time [s] of their C loops alone (native
-    engine, one after the other in this process): what two cores must share at the least."""
-    from system.campaign import DETECT_PHASES, CampaignConfig, plan
+def campaign_budget(plant: Path, detector: Path) -> tuple[int, dict[str, float]]:
+    """The default campaign's closings and the CPU time [s] of its parts, run one after the other
+    in this process (native engine): the learning, the detect-mode closings (whole runs with their
+    metrics, and their C loops alone), the figures and example CSVs (matplotlib's import
+    included). Their sum over the cores is the least wall time of the campaign."""
+    from system.campaign import DETECT_PHASES, CampaignConfig, closing_metrics, learn_signature, plan
 
-    with tempfile.TemporaryDirectory(prefix="bench-floor-") as tmp, \
+    budget = {}
+    with tempfile.TemporaryDirectory(prefix="bench-budget-") as tmp, \
             GateSystem(plant, detector, engine="native") as system:
-        runs = plan(CampaignConfig(engine="native"), Path(tmp) / "signature.json")
+        signature = Path(tmp) / "signature.json"
+        runs = plan(CampaignConfig(engine="native"), signature)
+        t0 = time.process_time()
+        learn_signature(system, runs, signature)
+        budget["learning"] = time.process_time() - t0
         run, spent = system._batch.run, [0.0]
 
         def timed(*args, **kwargs):
@@ -136,10 +143,19 @@ def campaign_floor(plant: Path, detector: Path) -> tuple[int, float]:
             return rows
 
         system._batch.run = timed
-        closings = [task for phase in ("learn", *DETECT_PHASES) for task in runs[phase]]
+        closings = [task for phase in DETECT_PHASES for task in runs[phase]]
+        t0 = time.process_time()
         for scenario, values in closings:
-            system.run(scenario, values)
-    return len(closings), spent[0]
+            closing_metrics(scenario, system.run(scenario, values))
+        budget["detect-mode closings, whole runs with their metrics"] = time.process_time() - t0
+        budget["detect-mode closings: their C loops alone"] = spent[0]
+        system._batch.run = run
+        t0 = time.process_time()
+        from system.campaign import write_examples
+
+        write_examples(system, runs, Path(tmp))
+        budget["figures and example CSVs (matplotlib's import included)"] = time.process_time() - t0
+    return len(runs["learn"]) + len(closings), budget
 
 
 def reliability_wall(plant: Path, detector: Path, engine: str) -> Timed:
@@ -249,9 +265,10 @@ def main() -> int:
             campaigns[name] = campaign_wall(plant, detector, engine)
             print(f"default campaign, {name}: {campaigns[name].wall:.1f} s wall, "
                   f"{campaigns[name].cpu:.1f} s CPU", flush=True)
-        closings, floor = campaign_floor(plant, native)
-        print(f"default campaign, the C loops of its {closings} closings: {floor:.1f} s CPU",
-              flush=True)
+        closings, budget = campaign_budget(plant, native)
+        floor = sum(v for k, v in budget.items() if "alone" not in k)
+        for name, t in budget.items():
+            print(f"default campaign, CPU of {name}: {t:.2f} s", flush=True)
         reliability = {}
         if not args.skip_reliability:
             engines = [("native engine", native, "native")]
@@ -277,8 +294,12 @@ def main() -> int:
               "|---|---:|---:|---:|---:|"]
     lines += [f"| {name} | {t.wall:.1f} | {t.cpu:.1f} | {t.load:.2f} | {base.wall / t.wall:.1f} |"
               for name, t in campaigns.items()]
-    lines += [f"| native engine: the C loops alone, one after the other (the least CPU two cores "
-              f"share) | | {floor:.1f} | | |"]
+    cores = os.cpu_count() or 1
+    lines += ["", f"| the default campaign's CPU, native engine, its parts one after the other in "
+              f"one process | CPU [s] |", "|---|---:|"]
+    lines += [f"| {name} | {t:.2f} |" for name, t in budget.items()]
+    lines += [f"| sum (C loops counted once) | {floor:.2f} |",
+              f"| sum / {cores} cores: the least wall time | {floor / cores:.2f} |"]
     if reliability:
         lines += ["", "| `feekf reliability` on defaults (10 chains, 1 550 closings) | wall [s] | "
                   "CPU [s] | load at start |", "|---|---:|---:|---:|"]
@@ -291,8 +312,8 @@ def main() -> int:
     fast = steps["native engine (+ native detector)"]
     print(f"target <= 3 us per step with the native engine: {'met' if fast * us <= 3 else 'NOT met'}")
     print(f"target <= 5 s default campaign, native engine: "
-          f"{'met' if campaigns['native engine'].wall <= 5 else 'NOT met'} (the C loops alone: "
-          f"{floor:.1f} s CPU, {floor / (os.cpu_count() or 1):.1f} s on every core)")
+          f"{'met' if campaigns['native engine'].wall <= 5 else 'NOT met'} (its parts: "
+          f"{floor:.1f} s CPU, at least {floor / (os.cpu_count() or 1):.1f} s on every core)")
     if reliability:
         print(f"target <= 60 s feekf reliability, native engine: "
               f"{'met' if reliability['native engine'].wall <= 60 else 'NOT met'}")
