@@ -110,12 +110,13 @@ class Timed:
                        for f in ("user", "system", "children_user", "children_system"))
 
 
-def campaign_wall(plant: Path, detector: Path, engine: str) -> Timed:
-    """The default campaign (figures included) with `engine`, timed."""
+def campaign_wall(plant: Path, detector: Path, engine: str, figures: bool = True) -> Timed:
+    """The default campaign (figures included unless `figures` is false) with `engine`, timed."""
     from system.campaign import CampaignConfig, run_campaign
 
     with tempfile.TemporaryDirectory(prefix=f"bench-engine-{engine}-") as out, Timed() as timed:
-        run_campaign(CampaignConfig(engine=engine), Path(out), plant, detector, progress=False)
+        run_campaign(CampaignConfig(engine=engine, figures=figures), Path(out), plant, detector,
+                     progress=False)
     return timed
 
 
@@ -167,6 +168,52 @@ def reliability_wall(plant: Path, detector: Path, engine: str) -> Timed:
     return t
 
 
+def point_budget(plant: Path, detector: Path) -> tuple[int, dict[str, float]]:
+    """The CPU time [s] of one replayed point of the 10-point k_feekf sweep, part by part, in
+    this process: the second point, the first having recorded the plant traces."""
+    from system import sweep as sweeps
+    from system.batch import BatchEngine
+    from system.campaign import run_in_process
+    from system.fmu_host import FmuHost
+
+    parts = {"detector terminate (the learning's last closing writes the signature)": 0.0,
+             "start values, reset and initialisation": 0.0,
+             "the detector's C loop on the recordings": 0.0}
+    names = list(parts)
+
+    def timed(function, part):
+        def wrapper(*args, **kwargs):
+            t0 = time.process_time()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                parts[part] += time.process_time() - t0
+        return wrapper
+
+    config = sweeps.SweepConfig(detector={"k_feekf": (4.0, 4.5)}, en12453=(), engine="native")
+    originals = FmuHost.terminate, FmuHost.start, BatchEngine.replay
+    from system.simulation import TraceCache
+
+    traces = TraceCache()
+    with GateSystem(plant, detector, engine="native") as system:
+        try:
+            for n, point in enumerate(config.points()):
+                if n == 1:
+                    FmuHost.start = timed(originals[1], names[1])
+                    BatchEngine.replay = timed(originals[2], names[2])
+                    detector_terminate = timed(system.detector.terminate, names[0])
+                    system.detector.terminate = detector_terminate
+                with tempfile.TemporaryDirectory(prefix="bench-point-") as tmp:
+                    t0 = time.process_time()
+                    rows = run_in_process(config.campaign(point), system, Path(tmp), traces)
+                    total = time.process_time() - t0
+        finally:
+            FmuHost.terminate, FmuHost.start, BatchEngine.replay = originals
+    parts["the rest (Python: plan, metrics, records)"] = total - sum(parts.values())
+    parts["the point"] = total
+    return len(rows), parts
+
+
 def replay_sweeps(plant: Path, detector: Path, header: str) -> str:
     """1-point and 10-point k_feekf sweeps by replay (native engine) on one worker and on every
     core, and the 10-point sweep without replay on one worker: wall, CPU, load; the Markdown
@@ -199,6 +246,7 @@ def replay_sweeps(plant: Path, detector: Path, header: str) -> str:
               f"points {ten.wall:.1f} s ({ten.wall / one.wall:.2f}x wall, "
               f"{ten.cpu / one.cpu:.2f}x CPU)", flush=True)
     runs["10 points, every closing co-simulated, 1 worker(s)"] = timed(10, 1, replay=False)
+    closings, parts = point_budget(plant, detector)
     lines = [
         f"`python bench/bench_engine.py --replay-only` (k_feekf sweeps on the sweep defaults: 15 "
         f"learning, 20 validation, 10 + 10 impact closings per point, no closed-loop runs; native "
@@ -210,6 +258,14 @@ def replay_sweeps(plant: Path, detector: Path, header: str) -> str:
         base = runs[f"1 point, by replay, {name.rsplit(', ', 1)[1]}"]
         lines.append(f"| {name} | {t.wall:.2f} | {t.cpu:.2f} | {t.load:.2f} | "
                      f"{t.wall / base.wall:.2f} | {t.cpu / base.cpu:.2f} |")
+    lines += ["", f"| one replayed point ({closings} closings), in one process | CPU [ms] | "
+              "per closing [ms] |", "|---|---:|---:|"]
+    lines += [f"| {name} | {t * 1e3:.0f} | {t * 1e3 / closings:.2f} |" for name, t in parts.items()]
+    targets = {f"{w} worker(s)": runs[f"10 points, by replay, {w} worker(s)"].wall
+               / runs[f"1 point, by replay, {w} worker(s)"].wall for w in sorted({1, cores})}
+    lines += ["", "Target of issue 17, a 10-point sweep in at most 2 times a 1-point sweep's wall "
+              "time: " + "; ".join(f"{name} {ratio:.2f} ({'met' if ratio <= 2 else 'not met'})"
+                                   for name, ratio in targets.items()) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -261,8 +317,9 @@ def main() -> int:
         for name, detector, engine in (("fmpy + pythonfmu detector (the README's default)", python,
                                         "fmpy"),
                                        ("fmpy + native detector", native, "fmpy"),
-                                       ("native engine", native, "native")):
-            campaigns[name] = campaign_wall(plant, detector, engine)
+                                       ("native engine", native, "native"),
+                                       ("native engine, `--no-figures`", native, "native")):
+            campaigns[name] = campaign_wall(plant, detector, engine, "figures" not in name)
             print(f"default campaign, {name}: {campaigns[name].wall:.1f} s wall, "
                   f"{campaigns[name].cpu:.1f} s CPU", flush=True)
         closings, budget = campaign_budget(plant, native)
@@ -298,13 +355,26 @@ def main() -> int:
     lines += ["", f"| the default campaign's CPU, native engine, its parts one after the other in "
               f"one process | CPU [s] |", "|---|---:|"]
     lines += [f"| {name} | {t:.2f} |" for name, t in budget.items()]
+    bare = floor - budget["figures and example CSVs (matplotlib's import included)"]
     lines += [f"| sum (C loops counted once) | {floor:.2f} |",
-              f"| sum / {cores} cores: the least wall time | {floor / cores:.2f} |"]
+              f"| sum / {cores} cores: the least wall time | {floor / cores:.2f} |",
+              f"| the same without the figures (`--no-figures`) | {bare / cores:.2f} |"]
     if reliability:
         lines += ["", "| `feekf reliability` on defaults (10 chains, 1 550 closings) | wall [s] | "
                   "CPU [s] | load at start |", "|---|---:|---:|---:|"]
         lines += [f"| {name} | {t.wall:.1f} | {t.cpu:.1f} | {t.load:.2f} |"
                   for name, t in reliability.items()]
+    fast, campaign = steps["native engine (+ native detector)"], campaigns["native engine"]
+    verdicts = [f"a native-engine step in at most 3 µs: {fast * us:.2f} µs "
+                f"({'met' if fast * us <= 3 else 'not met'})",
+                f"the default campaign on the native engine in at most 5 s: {campaign.wall:.1f} s "
+                f"({'met' if campaign.wall <= 5 else 'not met'}; its parts need at least "
+                f"{floor / cores:.1f} s on {cores} cores)"]
+    if reliability:
+        verdicts.append(f"`feekf reliability` in at most 60 s: "
+                        f"{reliability['native engine'].wall:.1f} s "
+                        f"({'met' if reliability['native engine'].wall <= 60 else 'not met'})")
+    lines += ["", "Targets of issue 17 in this run: " + "; ".join(verdicts) + "."]
     text = "\n".join(lines) + "\n"
     write_generated("engine", text)
     write_generated("engine_replay", replay)
