@@ -353,8 +353,14 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
                 GateSystem(plant_fmu, detector_fmu, engine=config.engine) as system:
             plots = beside.submit(__import__, "system.plots") if config.figures else None
             rows += learn_signature(system, runs, signature, progress)
-            for future in [*warming, *([plots] if plots else [])]:
-                future.result()
+            for future in warming:
+                try:
+                    future.result()
+                except BaseException as error:  # a dead worker: the parallel phase retries
+                    if not executor.is_worker_death(error):
+                        raise
+            if plots:
+                plots.result()
             # the example closings and their figures in a thread: the master loop and the
             # figures' numpy and PNG code leave the interpreter free for the parallel phase
             examples = beside.submit(write_examples, system, runs, output) if plots else None
