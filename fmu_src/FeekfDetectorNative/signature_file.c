@@ -659,28 +659,23 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     write_json_string(f, FEEKF_FORMAT_NAME);
     fprintf(f, ",\"format_version\":%d,\"created_by\":", FEEKF_FORMAT_VERSION);
     write_json_string(f, FEEKF_CREATED_BY);
-    fprintf(f, ",\"parameters\":{\"K_t\":");
-    write_number(f, p->K_t);
-    fprintf(f, ",\"tau\":");
-    write_number(f, p->tau);
-    fprintf(f, ",\"J\":");
-    write_number(f, p->J);
-    fprintf(f, ",\"Ts\":");
-    write_number(f, p->Ts);
-    fprintf(f, ",\"Q\":");
-    write_array(f, p->Q, 3);
-    fprintf(f, ",\"R\":");
-    write_array(f, p->R, 2);
-    fprintf(f, ",\"use_accelerometer\":%s,\"Q_F\":", p->use_accelerometer ? "true" : "false");
-    write_number(f, p->Q_F);
-    fprintf(f, ",\"signature_resolution\":");
-    write_number(f, p->signature_resolution);
-    fprintf(f, ",\"start_duration\":");
-    write_number(f, p->start_duration);
-    fprintf(f, ",\"dwell_duration\":");
-    write_number(f, p->dwell_duration);
-    fprintf(f, ",\"v_still\":");
-    write_number(f, p->v_still);
+    /* the parameters in feekf_fmu.detector.learned_with's order */
+    const struct { const char *key; const double *values; int n; } numbers[] = {
+        {"K_t", &p->K_t, 1}, {"tau", &p->tau, 1}, {"J", &p->J, 1}, {"Ts", &p->Ts, 1},
+        {"Q", p->Q, -3}, {"R", p->R, -2}, {"use_accelerometer", NULL, 0}, {"Q_F", &p->Q_F, 1},
+        {"signature_resolution", &p->signature_resolution, 1},
+        {"start_duration", &p->start_duration, 1}, {"dwell_duration", &p->dwell_duration, 1},
+        {"v_still", &p->v_still, 1}};
+    fprintf(f, ",\"parameters\":{");
+    for (size_t i = 0; i < sizeof numbers / sizeof numbers[0]; i++) {
+        fprintf(f, "%s\"%s\":", i ? "," : "", numbers[i].key);
+        if (!numbers[i].values) /* the one Boolean */
+            fprintf(f, "%s", p->use_accelerometer ? "true" : "false");
+        else if (numbers[i].n < 0) /* a list */
+            write_array(f, numbers[i].values, -numbers[i].n);
+        else
+            write_number(f, *numbers[i].values);
+    }
     fprintf(f, "},\"forgetting\":");
     write_number(f, m->forgetting);
     fprintf(f, ",\"n_closings\":%d,\"signals\":{", m->sig_n_closings);
