@@ -55,7 +55,7 @@ F0 = 0.0                   # initial F_r [N]: the leaf at rest, the drive off
 P0_F = 1.0e6               # initial variance of F_r [N^2]
 
 # --- signature and detection (section 4.3) --------------------------------------------
-K_FEEKF = 4.0              # threshold = mean + k * std, FEEKF (c); see docs/detector.md
+K_FEEKF = 5.0              # threshold = mean + k * std, FEEKF (c); see docs/detector.md
 K_MOTOR = 2.5              # motor-side baseline (motor torque)
 K_INERTIAL = 5.5           # pure-inertial baseline (deceleration -a_l)
 K_FORCE = 4.0              # force method (resisting force F_r); see docs/detector.md

@@ -14,9 +14,11 @@ from feekf_fmu.synthetic import simulate_closings
 
 N_VALIDATION = 20
 # The synthetic stand-in plant (AR(1) vibration, 2 % friction spread) is harsher than
-# GatePlant: on it the zero-false-alarm factors are k = 4.5 for FEEKF and inertial.  The
-# defaults (params.K_*) were chosen on GatePlant traces (test_detector_plant.py).
-SYNTHETIC_K = dict(k_feekf=4.5, k_motor=params.K_MOTOR, k_inertial=4.5)
+# GatePlant: its speed loop's quantisation cycle is locked to the time since the start, so at a
+# given travel its c oscillates out of phase from closing to closing; the zero-false-alarm
+# factors on it are k = 6 for the FEEKF (4.5 with the time-indexed signature) and 4.5 for the
+# inertial. The defaults (params.K_*) were chosen on GatePlant traces (test_detector_plant.py).
+SYNTHETIC_K = dict(k_feekf=6.0, k_motor=params.K_MOTOR, k_inertial=4.5)
 
 
 def test_per_sample_mean_and_std_equal_numpy_over_closings():

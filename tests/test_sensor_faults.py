@@ -24,6 +24,7 @@ import pytest
 if __name__ == "__main__":  # run as a script from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from feekf_fmu import params
 from system.plant import FAULTS
 from system.scenario import Scenario
 from system.simulation import FLAGS, GateSystem
@@ -69,9 +70,24 @@ class Outcome:
     seed: int
     sensor_fault: bool
     impacts: dict           # method -> flag raised
-    margin: float           # min over armed samples of threshold_feekf - c_hat [N.s/m]
+    margin: float           # feekf_margin: how far the FEEKF stayed from a flag [N.s/m]
     closed: bool
     warnings: int
+
+
+def feekf_margin(r) -> float:
+    """How far the FEEKF stayed from a flag [N.s/m]: over every run of `debounce` armed samples
+    (leaf faster than v_min), the smallest excess of the threshold over the signal it is compared
+    with, c_hat net of the closing's offset F_offset/v; NaN if never armed. Positive: no flag."""
+    v = params.TAU * r["omega_meas"]
+    armed = (r["armed_feekf"] > 0.5) & (v >= params.V_MIN)
+    net = r["c_hat"] - np.where(v > 0, r["F_offset"] / np.where(v > 0, v, 1.0), 0.0)
+    gap = np.where(armed, r["threshold_feekf"] - net, np.inf)
+    n = params.DEBOUNCE
+    if not armed.any() or gap.size < n:
+        return math.nan
+    windows = np.lib.stride_tricks.sliding_window_view(gap, n)
+    return float(np.min(np.max(windows, axis=1)))
 
 
 def learn(system: GateSystem, signature: Path) -> None:
@@ -86,10 +102,8 @@ def run_fault(system: GateSystem, signature: Path, fault: str, seed: int) -> Out
     start = len(det.messages)
     r = system.run(Scenario(impact="none", seed=seed, plant=dict(plant_values)),
                    {"mode": DETECT, "signature_file": str(signature)})
-    armed = (r["armed_feekf"] > 0.5) & (r["v_true"] > 0.05)
     flagged = bool(det.get("sensor_fault"))
-    margin = float(np.min(r["threshold_feekf"][armed] - r["c_hat"][armed])) if armed.any() \
-        else math.nan
+    margin = feekf_margin(r)
     warnings = sum(1 for status, _, _ in det.messages[start:] if status == "Warning")
     return Outcome(fault, seed, flagged,
                    {m: bool(r[flag][-1] > 0.5) for m, flag in FLAGS.items()}, margin,
@@ -130,12 +144,9 @@ def outcomes(plant_fmu, detector_fmu, tmp_path_factory):
 KNOWN_FALSE_IMPACTS: dict[tuple[str, str], str] = {
     # FEEKF: none left: the current spike is held off the EKF by the detector's glitch gate, and
     # the resolver glitch by the drive's speed plausibility check (plant speed_slew_limit).
-    # Force: the 0.5 rad angle jump is kept, so the measured position is 0.5 mm off and the drive
-    # switches off at the closed position 3 ms away from where the learned closings did; F_hat's
-    # drive-off transient then crosses a time-indexed threshold (seed 502, t = 17.2 s, 0.3 mm
-    # before closed). A signature indexed by position (issue 11) aligns that instant.
-    ("force", "resolver_glitch"): "drive-off transient at the closed position, 3 ms off the "
-                                  "time-indexed signature",
+    # Force: none left since the signature is indexed by travel (issue 11): the 0.5 rad angle jump
+    # is kept, so the drive switches off at the closed position 3 ms away from where the learned
+    # closings did, which a time-indexed threshold did not follow.
 }
 
 
