@@ -35,7 +35,7 @@ VARIANTS = {
     "ramp-up indexed by travel (start_duration 0.05 s)": {"start_duration": 0.05},
     "no offset estimate": {"offset_window": 0},
     "offset time constant 0.1 s": {"offset_time_constant": 0.1},
-    "force method while the drive is off (F_drive_min 0)": {"F_drive_min": 0.0},
+    "no blanking after the drive's cut (cut_blanking 0)": {"cut_blanking": 0.0},
 }
 DURATION = 40.0  # s: a closing of the slowest condition fits
 

@@ -120,7 +120,7 @@ def fault_outcomes(plant_fmu, detector_fmu, folder: Path) -> list[Outcome]:
 
 def markdown_table(outcomes: list[Outcome]) -> str:
     rows = [f"| fault | injected | seed | sensor_fault | false impact {' / '.join(FLAGS)} "
-            "| min margin thr - c_hat [N.s/m] | closed |",
+            "| margin from a flag [N.s/m] | closed |",
             "|---|---|---|---|---|---|---|"]
     for o in outcomes:
         flags = " / ".join("yes" if o.impacts[m] else "no" for m in FLAGS)
@@ -193,7 +193,7 @@ SCANS = {
 def scan(plant_fmu, detector_fmu, folder: Path, seed: int = FAULT_SEEDS[0]) -> str:
     signature = folder / "signature.json"
     rows = [f"| fault | amplitude | sensor_fault | false impact {' / '.join(FLAGS)} | "
-            "min margin [N.s/m] |", "|---|---|---|---|---|"]
+            "margin from a flag [N.s/m] |", "|---|---|---|---|---|"]
     with GateSystem(plant_fmu, detector_fmu) as system:
         learn(system, signature)
         for fault, (name, amplitudes) in SCANS.items():
