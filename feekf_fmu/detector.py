@@ -9,10 +9,13 @@ signature, sample by sample (section 4.3 and 5):
 * ``inertial`` - leaf deceleration -a_l (pure-inertial baseline)      [m/s2]
 * ``force``    - the force filter's estimate F_r(k|k) of the resisting force  [N]
 
-(the table of methods is :mod:`feekf_fmu.methods`). Each signal is flagged after ``debounce``
-consecutive samples above ``mean + k * std`` of its signature, where the signature holds at
-least ``n_min`` closings at that sample, and, for every method but ``force``, only where the
-measured leaf speed is at least ``v_min``.  Before the FEEKF signature is armed, an absolute
+(the table of methods is :mod:`feekf_fmu.methods`). The signature is indexed by where the leaf
+is: its measured travel in bins of ``signature_resolution``, time only in the start (the ramp-up)
+and in a standstill (:meth:`Detector.step`, docs/detector.md). Each signal, net of the closing's
+own resisting-force offset ``F_offset``, is flagged after ``debounce`` consecutive samples above
+``mean + k * std`` of its signature, where the signature holds at least ``n_min`` closings at
+that index, and, for every method but ``force``, only where the measured leaf speed is at least
+``v_min``.  Before the FEEKF signature is armed, an absolute
 plausibility limit ``c_max`` on c stands in for it (so a learning closing that hits something
 is still recognised and kept out of the signature). The force method has no speed mask: it
 watches from the first sample to a leaf pinned at standstill, and wherever its signature has no

@@ -4,9 +4,11 @@
  *   plausibility of (i_m, omega_m, a_l), else a sensor fault (estimate held, counters reset);
  *   FEEKF update with z(k) = (a_l, tau*omega_m), then predict with u(k) = K_t*i_m/tau (eq. 5-8);
  *   the force filter on the same samples (x1 = F_r instead of c, linear);
- *   signals c(k|k), T_m = K_t*i_m, -a_l, F_r(k|k) buffered and compared with mean + k*std of
- *   their signature at sample k, masked below v_min (all but the force method), debounced,
- *   latched.
+ *   the sample's signature index from the integrated speed (start, dwell, travel bins);
+ *   the closing's resisting-force offset F_offset, removed from every signal through the model;
+ *   signals c(k|k), T_m = K_t*i_m, -a_l, F_r(k|k) net of it accumulated per index and compared
+ *   with mean + k*std of their signature at that index, masked below v_min (all but the force
+ *   method, which is blanked after the drive's cut instead), debounced, latched.
  * fmi2Terminate merges a clean closing into the signature (modes 0 and 2) and rewrites the
  * file atomically every signature_write_every merged closings (1: every one); the process's
  * signature cache (signature_file.h) holds the closings merged in between. The signature file
