@@ -69,10 +69,23 @@ def hosts(plant_fmu, native_fmu, detector_fmu, plant_fmu3, native_fmu3):
 
 
 def _signature_length(path) -> int:
+    """Indices of the signature: for a leaf at rest, within the time-indexed start, its samples."""
     signals = json.loads(path.read_text())["signals"]
     lengths = {len(s["W"]) for s in signals.values()}
     assert len(lengths) == 1
     return lengths.pop()
+
+
+def _dwell_samples(path) -> int:
+    """Samples the learned closing spent standing still at the closed position: the dwell part
+    of the signature's index is one index per sample (docs/detector.md), so one sample more or
+    less shows there."""
+    _signature_length(path)
+    W = json.loads(path.read_text())["signals"]["feekf"]["W"]
+    dwell = W[params.START_SAMPLES:params.START_SAMPLES + params.DWELL_SAMPLES]
+    visited = sum(1 for w in dwell if w > 0)
+    assert 0 < visited < params.DWELL_SAMPLES  # a dwell, not capped: every sample counts
+    return visited
 
 
 @pytest.mark.parametrize("plant, build", [("plant", "native"), ("plant", "pythonfmu"),
@@ -86,8 +99,8 @@ def test_float_accumulated_1ms_steps_are_accepted_and_learn_as_many_samples_as_i
                                       Scenario(impact="none", seed=5),
                                       {"mode": params.MODE_LEARN, "signature_file": str(path)},
                                       accumulate)
-        lengths[accumulate] = _signature_length(path)
-    assert lengths[True] == lengths[False] == round(T_STOP / H)  # no sample for 9.84e-13 s
+        lengths[accumulate] = _dwell_samples(path)
+    assert lengths[True] == lengths[False]  # no sample for 9.84e-13 s
     # the plant's trajectory does not see the host's rounding either
     assert results[True]["x_leaf"] == results[False]["x_leaf"]
     assert results[True]["c_hat"] == results[False]["c_hat"]
