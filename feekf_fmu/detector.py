@@ -38,6 +38,7 @@ from .signature import Debouncer, SignatureSet, SIGNALS
 
 _NAN = float("nan")
 _INF = float("inf")
+_METHOD_INDICES = tuple(range(len(SIGNALS)))
 
 #: Absolute limit on c before the FEEKF signature is armed [N*s/m].
 C_MAX = 2.0e4
@@ -378,18 +379,16 @@ class Detector:
                         self._buf_list[j][i] = net[j]
         n = cnt[idx] + 1
         cnt[idx] = n
-        thresholds = []
-        for j in range(4):
-            e = net[j]
-            mu = self._buf_list[j]
-            d = e - mu[idx]
-            m = mu[idx] + d / n
+        thresholds = [_NAN, _NAN, _NAN, _NAN]
+        for j, e, mu, M2, thr_j, deb in zip(_METHOD_INDICES, net, self._buf_list,
+                                            self._var_list, self._thr_list, self._deb_list):
+            mi = mu[idx]
+            d = e - mi
+            m = mi + d / n
             mu[idx] = m
-            self._var_list[j][idx] += d * (e - m)
-            thr_j = self._thr_list[j]
+            M2[idx] += d * (e - m)
             thr = thr_j[idx] if idx < len(thr_j) else _NAN
-            thresholds.append(thr)
-            deb = self._deb_list[j]
+            thresholds[j] = thr
             if deb.flag:
                 continue
             if j == 3:  # the force method: no speed mask; F_max wherever there is no threshold
@@ -408,10 +407,15 @@ class Detector:
                 over = moving and c > self.c_max
             else:
                 over = moving and e > thr
-            if deb.step(over):
-                name = SIGNALS[j]
-                setattr(self, f"impact_{name}", True)
-                setattr(self, f"t_detect_{name}", t)
+            if over:  # Debouncer.step, inline: this loop is the FMU's doStep
+                deb.count += 1
+                if deb.count >= deb.N:
+                    deb.flag = True
+                    name = SIGNALS[j]
+                    setattr(self, f"impact_{name}", True)
+                    setattr(self, f"t_detect_{name}", t)
+            else:
+                deb.count = 0
         (self.threshold_feekf, self.threshold_motor, self.threshold_inertial,
          self.threshold_force) = thresholds
         return None
