@@ -286,3 +286,25 @@ def test_an_unflagged_closing_is_merged_and_saved_atomically(host, tmp_path):
     assert old.read_bytes() == before, "the signature file was written in place, not replaced"
     assert path.stat().st_ino != old.stat().st_ino
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old.json", "signature.json"]
+
+
+def test_relearn_replaces_the_signature_with_this_closing_alone(host, tmp_path):
+    """Mode 3, the maintenance relearn, in both builds: the file's 15 closings are not read, the
+    closing is the first of a new signature, written at once; then learn mode adds to it; a
+    relearn closing with a flag leaves the file as it was."""
+    path = tmp_path / "signature.json"
+    level_signature(path, {name: HIGH for name in SIGNALS})
+    out = host.run_closing(*cruise(CRUISE_V), mode=params.MODE_RELEARN, signature_file=str(path))
+    assert not any(flags(out).values())
+    relearned = json.loads(path.read_text())
+    assert relearned["n_closings"] == 1
+    assert abs(relearned["signals"]["force"]["mean"][0]) < 1e6  # not the file's 1e9 level
+    host.run_closing(*cruise(CRUISE_V), mode=params.MODE_LEARN, signature_file=str(path))
+    assert json.loads(path.read_text())["n_closings"] == 2
+    before = path.read_bytes()
+    n = N_SAMPLES
+    pushing = [2.0 * params.F_MAX * params.TAU / params.K_T] * n  # over F_max: a pinned leaf
+    out = host.run_closing(pushing, [0.0] * n, [0.0] * n, mode=params.MODE_RELEARN,
+                           signature_file=str(path))
+    assert out["impact_force"]
+    assert path.read_bytes() == before
