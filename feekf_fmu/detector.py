@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 from typing import Optional, Sequence
 
-from . import methods as _methods
 from . import params as _p
 from .ekf import FeekfEKF, ForceKF
 from .signature import Debouncer, SignatureSet, SIGNALS
@@ -39,6 +38,7 @@ from .signature import Debouncer, SignatureSet, SIGNALS
 _NAN = float("nan")
 _INF = float("inf")
 _METHOD_INDICES = tuple(range(len(SIGNALS)))
+_FEEKF, _FORCE = SIGNALS.index("feekf"), SIGNALS.index("force")  # the methods with own rules
 
 #: Absolute limit on c before the FEEKF signature is armed [N*s/m].
 C_MAX = 2.0e4
@@ -199,10 +199,8 @@ class Detector:
         self.armed = signature.n_closings >= self.n_min
         if thresholds is None:
             thresholds = threshold_curves(signature, self.k_factors, std_window, self.n_min)
-        self._thr = thresholds
-        self._thr_list = tuple(self._thr[n] for n in SIGNALS)
-        self._mean_list = tuple(signature.stats[n].mean_curve() for n in SIGNALS)
-        self._masked = tuple(_methods.method(n).speed_masked for n in SIGNALS)
+        self._thr_list = tuple(thresholds[n] for n in SIGNALS)
+        self._mean_F = signature.stats["force"].mean_curve()  # what the offset is measured from
         self.deb = {name: Debouncer(debounce) for name in SIGNALS}
         self._deb_list = tuple(self.deb[n] for n in SIGNALS)
         # this closing per index, net of the offset: samples, their mean and M2 (Welford)
@@ -341,10 +339,9 @@ class Detector:
         # estimated from the force method's residual F_r - mean once the leaf has travelled one
         # bin, and removed from every method through the model: c by dF/v, T_m by dF*tau; the
         # deceleration of a speed-controlled leaf does not see it.
-        thr_F = self._thr_list[3]
+        thr_F = self._thr_list[_FORCE]
         thr_F = thr_F[idx] if idx < len(thr_F) else _NAN
-        mean_F = self._mean_list[3]
-        mean_F = mean_F[idx] if idx < len(mean_F) else _NAN
+        mean_F = self._mean_F[idx] if idx < len(self._mean_F) else _NAN
         dF = self.F_offset
         window = self.offset_window
         if window and self._moved and mean_F == mean_F:
@@ -367,16 +364,16 @@ class Detector:
         if idx >= len(cnt):
             grow = idx + 1 - len(cnt)
             cnt.extend([0] * grow)
-            for j in range(4):
-                self._buf_list[j].extend([0.0] * grow)
-                self._var_list[j].extend([0.0] * grow)
+            for mu, M2 in zip(self._buf_list, self._var_list):
+                mu.extend([0.0] * grow)
+                M2.extend([0.0] * grow)
         if fill_from >= 0:
             base = self._travel_base
             for i in range(base + fill_from, idx):
                 if not cnt[i]:
                     cnt[i] = 1
-                    for j in range(4):
-                        self._buf_list[j][i] = net[j]
+                    for mu, e in zip(self._buf_list, net):
+                        mu[i] = e
         n = cnt[idx] + 1
         cnt[idx] = n
         thresholds = [_NAN, _NAN, _NAN, _NAN]
@@ -391,7 +388,7 @@ class Detector:
             thresholds[j] = thr
             if deb.flag:
                 continue
-            if j == 3:  # the force method: no speed mask; F_max wherever there is no threshold
+            if j == _FORCE:  # the force method: no speed mask; F_max wherever there is no threshold
                 if blank:
                     over = False  # the drive was just cut: the filter's own transient
                 elif thr != thr:
@@ -403,7 +400,7 @@ class Detector:
                     raised = thr + self.offset_max
                     over = e > (thr if thr > self.F_max else
                                 (raised if raised < self.F_max else self.F_max))
-            elif j == 0 and not self.armed:  # before arming, the FEEKF watches c against c_max
+            elif j == _FEEKF and not self.armed:  # before arming, the FEEKF watches c against c_max
                 over = moving and c > self.c_max
             else:
                 over = moving and e > thr

@@ -129,9 +129,6 @@ def generate_detector_params_h() -> str:
         "/* the detection methods of feekf_fmu/methods.py, in its order */",
         "enum { " + ", ".join(f"SIG_{m.name.upper()}" for m in METHODS) + ", N_SIGNALS };",
         "#define FEEKF_SIGNAL_NAMES {" + ", ".join(c_string(m.name) for m in METHODS) + "}",
-        "/* per method: is detection masked below v_min */",
-        "static const int FEEKF_SIGNAL_SPEED_MASKED[N_SIGNALS] = {"
-        + ", ".join(str(int(m.speed_masked)) for m in METHODS) + "};",
         "#endif",
         "",
     ]
