@@ -123,6 +123,11 @@ static void set_threshold_outputs(ModelData *m, const double thr[N_SIGNALS]) {
         return fmi2Error;                         \
     } while (0)
 
+/* x limited to [-limit, limit] */
+static inline double clamp_abs(double x, double limit) {
+    return x > limit ? limit : (x < -limit ? -limit : x);
+}
+
 /* feekf_fmu.params.samples_of: the whole samples of Ts in a duration, at least 1 */
 static int samples_of(double duration, double Ts) {
     double n = floor(duration / Ts + 0.5);
@@ -190,8 +195,10 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         FAIL("invalid parameters: cut_blanking=%.17g must be >= 0", m->cut_blanking);
     m->start_samples = samples_of(m->start_duration, m->Ts);
     m->dwell_samples = samples_of(m->dwell_duration, m->Ts);
+    m->blank_samples = (int64_t)floor(m->cut_blanking / m->Ts + 0.5);
     if (m->offset_window < 0 || !(m->offset_time_constant > 0.0))
         FAIL("invalid parameters: offset_window must be >= 0 and offset_time_constant positive");
+    m->offset_gain = m->Ts / m->offset_time_constant < 1.0 ? m->Ts / m->offset_time_constant : 1.0;
     if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
     if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
         FAIL("signature file '%s': path too long or working directory unknown",
@@ -516,7 +523,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     const int moving = v >= m->v_min;
     /* the drive's cut: the force method is blanked for cut_blanking after it */
     const int drive_on = u >= m->F_drive_min || u <= -m->F_drive_min;
-    if (m->drive_on && !drive_on) m->blank = (int64_t)floor(m->cut_blanking / m->Ts + 0.5);
+    if (m->drive_on && !drive_on) m->blank = m->blank_samples;
     m->drive_on = drive_on;
     const int blank = m->blank > 0;
     if (blank) m->blank--;
@@ -533,15 +540,10 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         if (n <= m->offset_window) { /* the mean residual of the first samples */
             dF += d / (double)n;
         } else { /* then slowly, clipped to the threshold band: an impact barely moves it */
-            if (thr_F == thr_F) {
-                double band = thr_F - mean_F;
-                d = d > band ? band : (d < -band ? -band : d);
-            }
-            double gain = m->Ts / m->offset_time_constant;
-            if (gain > 1.0) gain = 1.0;
-            dF += gain * d;
+            if (thr_F == thr_F) d = clamp_abs(d, thr_F - mean_F);
+            dF += m->offset_gain * d;
         }
-        dF = dF > m->offset_max ? m->offset_max : (dF < -m->offset_max ? -m->offset_max : dF);
+        dF = clamp_abs(dF, m->offset_max);
         m->F_offset = dF;
     }
     double net[N_SIGNALS];

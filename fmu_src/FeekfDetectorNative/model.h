@@ -123,6 +123,8 @@ typedef struct {
     int start_samples;           /* start_duration and dwell_duration in samples (samples_of) */
     int drive_on;                /* the drive pushed at the last sample (|u| >= F_drive_min) */
     int64_t blank;               /* samples of the force method's blanking left after a cut */
+    int64_t blank_samples;       /* cut_blanking in samples */
+    double offset_gain;          /* Ts / offset_time_constant, at most 1: the low-pass's gain */
     int dwell_samples;
     int moved;
     int64_t bin;
