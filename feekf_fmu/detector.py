@@ -168,8 +168,8 @@ class Detector:
         self.c_max = float(c_max)
         self.F_max = float(F_max)
         self.F_drive_min = float(F_drive_min)
-        if not cut_blanking >= 0.0:
-            raise ValueError(f"cut_blanking={cut_blanking!r} must be >= 0")
+        if not 0.0 <= cut_blanking < float("inf"):
+            raise ValueError(f"cut_blanking={cut_blanking!r} must be >= 0 and finite")
         self.cut_blanking = int(math.floor(cut_blanking / self.Ts + 0.5))  # [samples]
         self._drive_on = False
         self._blank = 0  # samples of blanking left

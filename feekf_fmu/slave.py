@@ -324,15 +324,18 @@ class FeekfDetector(Fmi2Slave):
             self.log(f"signature file {path!r} holds {sig.n_closings} closings, fewer "
                      f"than n_min={self.n_min}: detection not armed (absolute limits "
                      f"c_max and F_max only)", Fmi2Status.warning)
-        self._det = Detector(**{f"k_{name}": k for name, k in k_factors.items()},
-                             debounce=self.debounce, v_min=self.v_min, n_min=self.n_min,
-                             forgetting=self.forgetting, signature=sig,
-                             c_max=self.c_max, F_max=self.F_max, F_drive_min=self.F_drive_min,
-                             cut_blanking=self.cut_blanking,
-                             std_window=self.std_window,
-                             thresholds=thresholds, offset_window=self.offset_window,
-                             offset_time_constant=self.offset_time_constant,
-                             offset_max=self.offset_max, **kw)
+        try:  # the detection parameters the probe above did not take
+            self._det = Detector(**{f"k_{name}": k for name, k in k_factors.items()},
+                                 debounce=self.debounce, v_min=self.v_min, n_min=self.n_min,
+                                 forgetting=self.forgetting, signature=sig,
+                                 c_max=self.c_max, F_max=self.F_max,
+                                 F_drive_min=self.F_drive_min, cut_blanking=self.cut_blanking,
+                                 std_window=self.std_window,
+                                 thresholds=thresholds, offset_window=self.offset_window,
+                                 offset_time_constant=self.offset_time_constant,
+                                 offset_max=self.offset_max, **kw)
+        except ValueError as e:
+            self._fail(f"invalid parameters: {e}")
         self._sig_path = path
         self._copy_outputs()
 

@@ -27,6 +27,7 @@ from feekf_fmu.detector import Detector, threshold_curves
 from feekf_fmu.methods import METHODS
 from feekf_fmu.signature import SIGNALS, SignatureSet
 from system.detector_host import DetectorHost
+from system.fmu_host import FmuError
 
 N_SAMPLES = 3600          # indices of the signature and samples of the closings fed [-]
 CRUISE_V = 0.2            # leaf speed of the closings fed [m/s]
@@ -308,3 +309,20 @@ def test_relearn_replaces_the_signature_with_this_closing_alone(host, tmp_path):
                            signature_file=str(path))
     assert out["impact_force"]
     assert path.read_bytes() == before
+
+
+@pytest.mark.parametrize("parameters, problem", [
+    ({"signature_resolution": 0.0}, "signature_resolution"),
+    ({"start_duration": float("inf")}, "start_duration"),
+    ({"dwell_duration": 0.0}, "dwell_duration"),
+    ({"v_still": -1.0}, "v_still"),
+    ({"offset_time_constant": 0.0}, "offset_time_constant"),
+    ({"offset_window": -1}, "offset_window"),
+    ({"cut_blanking": -0.1}, "cut_blanking"),
+    ({"cut_blanking": float("inf")}, "cut_blanking")])
+def test_an_invalid_index_offset_or_blanking_parameter_fails_initialisation_naming_it(
+        host, tmp_path, parameters, problem):
+    """Both builds refuse it with fmi2Error and a message naming the parameter (the native build
+    refuses a non-finite Real already at fmi2SetReal)."""
+    with pytest.raises(FmuError, match=problem):
+        host.start(mode=params.MODE_LEARN, signature_file=str(tmp_path / "s.json"), **parameters)

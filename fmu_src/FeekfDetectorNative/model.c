@@ -191,8 +191,8 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         FAIL("invalid parameters: start_duration=%.17g and dwell_duration=%.17g must be positive "
              "and finite", m->start_duration, m->dwell_duration);
     if (!(m->v_still >= 0.0)) FAIL("invalid parameters: v_still=%.17g must be >= 0", m->v_still);
-    if (!(m->cut_blanking >= 0.0))
-        FAIL("invalid parameters: cut_blanking=%.17g must be >= 0", m->cut_blanking);
+    if (!(isfinite(m->cut_blanking) && m->cut_blanking >= 0.0))
+        FAIL("invalid parameters: cut_blanking=%.17g must be >= 0 and finite", m->cut_blanking);
     m->start_samples = samples_of(m->start_duration, m->Ts);
     m->dwell_samples = samples_of(m->dwell_duration, m->Ts);
     m->blank_samples = (int64_t)floor(m->cut_blanking / m->Ts + 0.5);
