@@ -3,13 +3,14 @@
 For every index ``k`` of a closing the signature holds exponentially weighted running
 statistics of one signal over the impact-free closings seen so far (Welford/West update; with
 forgetting factor ``lam`` = 1 it is the exact Welford mean and sample variance).  The index is
-where the leaf is (:meth:`feekf_fmu.detector.Detector.step`): the sample count for the first
-``start_samples`` samples, while the leaf has not yet travelled one bin, then the measured travel
-in bins of ``resolution``.  A closing contributes to each index it visits the mean ``x`` of its
-samples there and their variance ``v`` (0 for one sample), and nothing to the indices it skips
-(NaN).  The variance of a sample at an index is the variance of the closings' means there plus
-the mean of their variances within it, so a bin of many samples (a slow leaf) has the threshold
-a single sample would have.  The threshold curve is ``mean + k * std``; an impact is declared after ``N`` consecutive samples over it
+where the leaf is (:meth:`feekf_fmu.detector.Detector.step`): the sample count in the start of
+a closing, the samples since a standstill began in a dwell, else the measured travel in bins of
+``signature_resolution`` (:func:`feekf_fmu.detector.index_parts`).  A closing contributes to
+each index it visits the mean ``x`` of its samples there and their variance ``v`` (0 for one
+sample), and nothing to the indices it skips (NaN).  The variance of a sample at an index is the
+variance of the closings' means there plus the mean of their variances within it, so a bin of
+many samples (a slow leaf) has the threshold a single sample would have.  The threshold curve is
+``mean + k * std``; an impact is declared after ``N`` consecutive samples over it
 (:class:`Debouncer`).
 
 Weighted running statistics, one closing at a time, with weight 1 for the newest closing
@@ -192,9 +193,9 @@ class RunningStats:
         n = len(cols[0])
         if any(len(col) != n for col in cols):
             raise ValueError(f"arrays {', '.join(cls.COLUMNS)} have different lengths")
-        rs.W, rs.V2, rs.mean, rs.S, rs.within = ([float(v) for v in col] for col in cols)
-        if any(not math.isfinite(v) for col in (rs.W, rs.V2, rs.mean, rs.S, rs.within)
-               for v in col):
+        for key, col in zip(cls.COLUMNS, cols):
+            setattr(rs, key, [float(v) for v in col])
+        if any(not math.isfinite(v) for key in cls.COLUMNS for v in getattr(rs, key)):
             raise ValueError("non-finite value in the statistics")
         if any(w < 0.0 for w in rs.W) or any(v < 0.0 for v in rs.V2) or \
                 any(u < 0.0 for u in rs.within):
