@@ -129,8 +129,9 @@ class Detector:
     offset_window : int
         Samples of the running-mean start of the closing's resisting-force offset estimate;
         0: no offset estimate [samples].
-    offset_time_constant : float
-        Time constant of the offset estimate's low-pass after the window [s].
+    offset_distance : float
+        Travel constant of the offset estimate's low-pass after the window: its gain per sample
+        is v*Ts/offset_distance, so it settles over this travel at any speed [m].
     offset_max : float
         Largest resisting-force offset accepted [N].
     """
@@ -153,7 +154,7 @@ class Detector:
                  start_duration: float = _p.START_DURATION,
                  dwell_duration: float = _p.DWELL_DURATION, v_still: float = _p.V_STILL,
                  offset_window: int = _p.OFFSET_WINDOW,
-                 offset_time_constant: float = _p.OFFSET_TIME_CONSTANT,
+                 offset_distance: float = _p.OFFSET_DISTANCE,
                  offset_max: float = _p.OFFSET_MAX):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
         self.force_kf = ForceKF(K_t, tau, J, Ts, (Q_F, Q[1], Q[2]), R, use_accelerometer)
@@ -178,8 +179,8 @@ class Detector:
         if not (0.0 < start_duration < float("inf") and 0.0 < dwell_duration < float("inf")):
             raise ValueError(f"start_duration={start_duration!r} and dwell_duration="
                              f"{dwell_duration!r} must be positive and finite")
-        if offset_window < 0 or not offset_time_constant > 0.0:
-            raise ValueError("offset_window must be >= 0 and offset_time_constant positive")
+        if offset_window < 0 or not 0.0 < offset_distance < float("inf"):
+            raise ValueError("offset_window must be >= 0 and offset_distance positive and finite")
         if not v_still >= 0.0:
             raise ValueError(f"v_still={v_still!r} must be >= 0")
         self.resolution = float(resolution)
@@ -188,7 +189,7 @@ class Detector:
         self.v_still = float(v_still)
         self._travel_base = self.start_samples + self.dwell_samples
         self.offset_window = int(offset_window)
-        self.offset_gain = min(1.0, self.Ts / float(offset_time_constant))
+        self.offset_gain = self.Ts / float(offset_distance)  # per m/s of the leaf's speed
         self.offset_max = float(offset_max)
         self.learned_with = learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F,
                                          resolution, start_duration, dwell_duration, v_still)
@@ -353,7 +354,8 @@ class Detector:
                 if thr_F == thr_F:  # moves it
                     band = thr_F - mean_F
                     d = band if d > band else (-band if d < -band else d)
-                dF += self.offset_gain * d
+                g = v * self.offset_gain if v > 0.0 else 0.0
+                dF += (g if g < 1.0 else 1.0) * d
             cap = self.offset_max
             dF = cap if dF > cap else (-cap if dF < -cap else dF)
             self.F_offset = dF

@@ -116,7 +116,7 @@ DWELL_SAMPLES = samples_of(DWELL_DURATION, TS)
 # leaf moves, the force method allows up to OFFSET_MAX over its threshold (at most up to F_MAX).
 # OFFSET_WINDOW = 0 switches the estimate off.
 OFFSET_WINDOW = 50         # samples of the running-mean start of the offset estimate [samples]
-OFFSET_TIME_CONSTANT = 1.0  # time constant of the offset's low-pass after the window [s]
+OFFSET_DISTANCE = 0.02      # travel over which the offset's low-pass settles after the window [m]
 OFFSET_MAX = 400.0         # largest offset accepted [N] (wind of 200 N and 40 % more friction)
 
 # --- sensor plausibility limits (beyond them a sample is a sensor fault) ---------------

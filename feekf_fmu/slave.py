@@ -332,7 +332,7 @@ class FeekfDetector(Fmi2Slave):
                                  F_drive_min=self.F_drive_min, cut_blanking=self.cut_blanking,
                                  std_window=self.std_window,
                                  thresholds=thresholds, offset_window=self.offset_window,
-                                 offset_time_constant=self.offset_time_constant,
+                                 offset_distance=self.offset_distance,
                                  offset_max=self.offset_max, **kw)
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")

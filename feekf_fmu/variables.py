@@ -88,8 +88,9 @@ VARIABLES = [
     ("offset_window", "Integer", PARAMETER, None,
      "Samples of the running-mean start of the estimate of the closing's own resisting-force "
      "offset from its signature, once the leaf moves (0: no offset estimate)", _p.OFFSET_WINDOW),
-    ("offset_time_constant", "Real", PARAMETER, "s",
-     "Time constant of the offset estimate's low-pass after its window", _p.OFFSET_TIME_CONSTANT),
+    ("offset_distance", "Real", PARAMETER, "m",
+     "Travel constant of the offset estimate's low-pass after its window: it settles over this "
+     "travel of the leaf, at any speed, and stands still with the leaf", _p.OFFSET_DISTANCE),
     ("offset_max", "Real", PARAMETER, "N", "Largest resisting-force offset the estimate accepts",
      _p.OFFSET_MAX),
     ("mode", "Integer", PARAMETER, None,

@@ -220,10 +220,11 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("gust_rms", "N", 0.0,
        "RMS of the gusts added to F_external: first-order Gauss-Markov noise from its own random "
        "stream derived from seed (noise_enabled does not switch it); 0: none"),
-    _p("gust_bandwidth", "Hz", 0.5,
+    _p("gust_bandwidth", "Hz", 0.1,
        "Corner frequency of the gusts' first-order spectrum, correlation time "
        "1/(2 pi gust_bandwidth); at most 1/(2 Ts)",
-       "wind gusts carry their energy below about 1 Hz"),
+       "U/(2 pi L) for a mean wind U and the turbulence length scale L of EN 1991-1-4 (about 30 m "
+       "near the ground): 0.05 Hz at 10 m/s; 0.1 Hz is twice as fast"),
     _p("drag_force", "N", 0.0,
        "Extra resisting force of the drag zone (debris on the rail), against the motion and "
        "smoothed near zero speed like the Coulomb friction (tanh(v/v_coulomb)); 0: none"),

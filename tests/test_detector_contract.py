@@ -316,7 +316,8 @@ def test_relearn_replaces_the_signature_with_this_closing_alone(host, tmp_path):
     ({"start_duration": float("inf")}, "start_duration"),
     ({"dwell_duration": 0.0}, "dwell_duration"),
     ({"v_still": -1.0}, "v_still"),
-    ({"offset_time_constant": 0.0}, "offset_time_constant"),
+    ({"offset_distance": 0.0}, "offset_distance"),
+    ({"offset_distance": float("inf")}, "offset_distance"),
     ({"offset_window": -1}, "offset_window"),
     ({"cut_blanking": -0.1}, "cut_blanking"),
     ({"cut_blanking": float("inf")}, "cut_blanking")])

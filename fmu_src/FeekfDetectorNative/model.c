@@ -196,9 +196,10 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->start_samples = samples_of(m->start_duration, m->Ts);
     m->dwell_samples = samples_of(m->dwell_duration, m->Ts);
     m->blank_samples = (int64_t)floor(m->cut_blanking / m->Ts + 0.5);
-    if (m->offset_window < 0 || !(m->offset_time_constant > 0.0))
-        FAIL("invalid parameters: offset_window must be >= 0 and offset_time_constant positive");
-    m->offset_gain = m->Ts / m->offset_time_constant < 1.0 ? m->Ts / m->offset_time_constant : 1.0;
+    if (m->offset_window < 0 || !(isfinite(m->offset_distance) && m->offset_distance > 0.0))
+        FAIL("invalid parameters: offset_window must be >= 0 and offset_distance positive and "
+             "finite");
+    m->offset_gain = m->Ts / m->offset_distance;
     if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
     if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
         FAIL("signature file '%s': path too long or working directory unknown",
@@ -541,7 +542,8 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
             dF += d / (double)n;
         } else { /* then slowly, clipped to the threshold band: an impact barely moves it */
             if (thr_F == thr_F) d = clamp_abs(d, thr_F - mean_F);
-            dF += m->offset_gain * d;
+            const double g = v > 0.0 ? v * m->offset_gain : 0.0;
+            dF += (g < 1.0 ? g : 1.0) * d;
         }
         dF = clamp_abs(dF, m->offset_max);
         m->F_offset = dF;

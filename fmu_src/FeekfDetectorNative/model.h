@@ -72,7 +72,7 @@ typedef struct {
     double dwell_duration;
     double v_still;
     int offset_window;
-    double offset_time_constant;
+    double offset_distance;
     double offset_max;
     int mode;
     char signature_file[FEEKF_PATH_MAX];
@@ -124,7 +124,7 @@ typedef struct {
     int drive_on;                /* the drive pushed at the last sample (|u| >= F_drive_min) */
     int64_t blank;               /* samples of the force method's blanking left after a cut */
     int64_t blank_samples;       /* cut_blanking in samples */
-    double offset_gain;          /* Ts / offset_time_constant, at most 1: the low-pass's gain */
+    double offset_gain;          /* Ts / offset_distance: the low-pass's gain per m/s of speed */
     int dwell_samples;
     int moved;
     int64_t bin;
