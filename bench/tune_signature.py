@@ -31,6 +31,9 @@ PREVIOUS_K = {"k_feekf": 6.0, "k_motor": 3.0}  # the defaults of the time-indexe
 VARIANTS = {
     "defaults": {},
     "no offset estimate": {"offset_window": 0},
+    "offset over 50 mm of travel": {"offset_distance": 0.05},
+    "offset in travel at every speed (offset_speed_floor 0)": {"offset_speed_floor": 0.0},
+    "offset floor at the cruise speed (offset_speed_floor 0.2)": {"offset_speed_floor": 0.2},
     "1 mm bins": {"signature_resolution": 1.0e-3},
     "0.25 mm bins": {"signature_resolution": 0.25e-3},
     "v_still 0.002 m/s": {"v_still": 0.002},

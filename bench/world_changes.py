@@ -34,7 +34,9 @@ VARIANTS = {
     "defaults": {},
     "ramp-up indexed by travel (start_duration 0.05 s)": {"start_duration": 0.05},
     "no offset estimate": {"offset_window": 0},
-    "offset time constant 0.1 s": {"offset_time_constant": 0.1},
+    "offset over 50 mm of travel (offset_distance 0.05)": {"offset_distance": 0.05},
+    "offset over 10 mm of travel (offset_distance 0.01)": {"offset_distance": 0.01},
+    "offset in travel at every speed (offset_speed_floor 0)": {"offset_speed_floor": 0.0},
     "no blanking after the drive's cut (cut_blanking 0)": {"cut_blanking": 0.0},
 }
 DURATION = 40.0  # s: a closing of the slowest condition fits

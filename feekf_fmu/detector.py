@@ -132,6 +132,9 @@ class Detector:
     offset_distance : float
         Travel constant of the offset estimate's low-pass after the window: its gain per sample
         is v*Ts/offset_distance, so it settles over this travel at any speed [m].
+    offset_speed_floor : float
+        Below this speed (above v_still) the low-pass's gain is that of this speed, so it
+        settles within offset_distance/offset_speed_floor in the slow approach [m/s].
     offset_max : float
         Largest resisting-force offset accepted [N].
     """
@@ -155,6 +158,7 @@ class Detector:
                  dwell_duration: float = _p.DWELL_DURATION, v_still: float = _p.V_STILL,
                  offset_window: int = _p.OFFSET_WINDOW,
                  offset_distance: float = _p.OFFSET_DISTANCE,
+                 offset_speed_floor: float = _p.OFFSET_SPEED_FLOOR,
                  offset_max: float = _p.OFFSET_MAX):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
         self.force_kf = ForceKF(K_t, tau, J, Ts, (Q_F, Q[1], Q[2]), R, use_accelerometer)
@@ -181,6 +185,9 @@ class Detector:
                              f"{dwell_duration!r} must be positive and finite")
         if offset_window < 0 or not 0.0 < offset_distance < float("inf"):
             raise ValueError("offset_window must be >= 0 and offset_distance positive and finite")
+        if not 0.0 <= offset_speed_floor < float("inf"):
+            raise ValueError(f"offset_speed_floor={offset_speed_floor!r} must be >= 0 and finite")
+        self.offset_speed_floor = float(offset_speed_floor)
         if not v_still >= 0.0:
             raise ValueError(f"v_still={v_still!r} must be >= 0")
         self.resolution = float(resolution)
@@ -354,8 +361,10 @@ class Detector:
                 if thr_F == thr_F:  # moves it
                     band = thr_F - mean_F
                     d = band if d > band else (-band if d < -band else d)
-                g = v * self.offset_gain if v > 0.0 else 0.0
-                dF += (g if g < 1.0 else 1.0) * d
+                if v > self.v_still:  # in travel, and in time below the floor; not standing
+                    floor = self.offset_speed_floor
+                    g = (v if v > floor else floor) * self.offset_gain
+                    dF += (g if g < 1.0 else 1.0) * d
             cap = self.offset_max
             dF = cap if dF > cap else (-cap if dF < -cap else dF)
             self.F_offset = dF

@@ -117,6 +117,7 @@ DWELL_SAMPLES = samples_of(DWELL_DURATION, TS)
 # OFFSET_WINDOW = 0 switches the estimate off.
 OFFSET_WINDOW = 50         # samples of the running-mean start of the offset estimate [samples]
 OFFSET_DISTANCE = 0.02      # travel over which the offset's low-pass settles after the window [m]
+OFFSET_SPEED_FLOOR = 0.1    # below it (and above V_STILL) the low-pass runs at this speed's gain [m/s]
 OFFSET_MAX = 400.0         # largest offset accepted [N] (wind of 200 N and 40 % more friction)
 
 # --- sensor plausibility limits (beyond them a sample is a sensor fault) ---------------

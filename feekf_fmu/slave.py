@@ -333,6 +333,7 @@ class FeekfDetector(Fmi2Slave):
                                  std_window=self.std_window,
                                  thresholds=thresholds, offset_window=self.offset_window,
                                  offset_distance=self.offset_distance,
+                                 offset_speed_floor=self.offset_speed_floor,
                                  offset_max=self.offset_max, **kw)
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")

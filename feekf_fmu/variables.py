@@ -91,6 +91,10 @@ VARIABLES = [
     ("offset_distance", "Real", PARAMETER, "m",
      "Travel constant of the offset estimate's low-pass after its window: it settles over this "
      "travel of the leaf, at any speed, and stands still with the leaf", _p.OFFSET_DISTANCE),
+    ("offset_speed_floor", "Real", PARAMETER, "m/s",
+     "Below this leaf speed (and above v_still) the offset estimate's low-pass runs at this "
+     "speed's gain: it settles within offset_distance/offset_speed_floor in the slow approach",
+     _p.OFFSET_SPEED_FLOOR),
     ("offset_max", "Real", PARAMETER, "N", "Largest resisting-force offset the estimate accepts",
      _p.OFFSET_MAX),
     ("mode", "Integer", PARAMETER, None,

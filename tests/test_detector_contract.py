@@ -318,6 +318,7 @@ def test_relearn_replaces_the_signature_with_this_closing_alone(host, tmp_path):
     ({"v_still": -1.0}, "v_still"),
     ({"offset_distance": 0.0}, "offset_distance"),
     ({"offset_distance": float("inf")}, "offset_distance"),
+    ({"offset_speed_floor": -0.1}, "offset_speed_floor"),
     ({"offset_window": -1}, "offset_window"),
     ({"cut_blanking": -0.1}, "cut_blanking"),
     ({"cut_blanking": float("inf")}, "cut_blanking")])

@@ -200,6 +200,9 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         FAIL("invalid parameters: offset_window must be >= 0 and offset_distance positive and "
              "finite");
     m->offset_gain = m->Ts / m->offset_distance;
+    if (!(isfinite(m->offset_speed_floor) && m->offset_speed_floor >= 0.0))
+        FAIL("invalid parameters: offset_speed_floor=%.17g must be >= 0 and finite",
+             m->offset_speed_floor);
     if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
     if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
         FAIL("signature file '%s': path too long or working directory unknown",
@@ -542,8 +545,11 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
             dF += d / (double)n;
         } else { /* then slowly, clipped to the threshold band: an impact barely moves it */
             if (thr_F == thr_F) d = clamp_abs(d, thr_F - mean_F);
-            const double g = v > 0.0 ? v * m->offset_gain : 0.0;
-            dF += (g < 1.0 ? g : 1.0) * d;
+            if (v > m->v_still) { /* in travel, and in time below the floor; not standing */
+                const double floor_v = m->offset_speed_floor;
+                const double g = (v > floor_v ? v : floor_v) * m->offset_gain;
+                dF += (g < 1.0 ? g : 1.0) * d;
+            }
         }
         dF = clamp_abs(dF, m->offset_max);
         m->F_offset = dF;

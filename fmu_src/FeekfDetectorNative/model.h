@@ -73,6 +73,7 @@ typedef struct {
     double v_still;
     int offset_window;
     double offset_distance;
+    double offset_speed_floor;
     double offset_max;
     int mode;
     char signature_file[FEEKF_PATH_MAX];
