@@ -1,6 +1,6 @@
 """Signatures that survive a changing world, through the real FMUs (native detector, fmpy master):
-a slower cruise compared where the leaf is, an offset of the whole closing removed, an obstacle
-that stays where it is never learned, and the relearn mode.
+a slower cruise compared where the leaf is, an offset of the whole closing removed, gusts followed,
+an obstacle that stays where it is never learned, and the relearn mode.
 
 The signature is the session's ``native_signature``: 15 impact-free closings of the default plant.
 """
@@ -18,6 +18,7 @@ from system.simulation import GateSystem
 
 SLOW = {"v_max": 0.7 * DEFAULTS["v_max"]}  # a cruise 30 % slower: 0.14 m/s
 COLD = {name: 1.4 * DEFAULTS[name] for name in ("mu_roll", "b_leaf", "b_motor")}  # +40 % friction
+GUSTS = {"gust_rms": 50.0, "gust_bandwidth": 0.1}  # +-100 N, reliability's gusts_100N
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +77,32 @@ def test_a_closing_offset_is_removed_and_an_impact_on_top_of_it_still_flags(syst
     _, hit = run(system, signature, impact="soft", seed=804, x_obstacle=1.5, after_contact=0.5,
                  plant=COLD)
     assert 0 <= hit["activation_ms_force"] < 60, hit
+
+
+def force_alarm_time(system, signature, seed, **detector):
+    sc = Scenario(duration=30.0, impact="none", seed=seed, plant=GUSTS)
+    row = closing_metrics(sc, system.run(sc, {"mode": params.MODE_DETECT,
+                                             "signature_file": str(signature), **detector}))
+    return row["t_detect_force"]
+
+
+def test_gusts_are_followed_in_travel_and_in_the_slow_approach(system, signature):
+    """Gusts of +-100 N at 0.1 Hz: the force method raises no alarm on these closings. Without the
+    offset estimate it alarms in the cruise; with the low-pass in travel only (no speed floor) it
+    alarms in the slow approach of the last 100 mm, where the leaf hardly moves but the wind
+    changes. A soft contact in the gusts is still flagged within 40 ms."""
+    for seed in (900, 901, 905, 907):
+        t = force_alarm_time(system, signature, seed)
+        assert t != t, (seed, t)
+    for seed in (900, 901):
+        t = force_alarm_time(system, signature, seed, offset_window=0)
+        assert 1.0 < t < 14.0, (seed, t)  # in the cruise
+    for seed in (905, 907):
+        t = force_alarm_time(system, signature, seed, offset_speed_floor=0.0)
+        assert t > 15.5, (seed, t)  # in the slow approach (it begins some 15 s into the closing)
+    _, hit = run(system, signature, impact="soft", seed=920, x_obstacle=1.5, after_contact=0.5,
+                 plant=GUSTS)
+    assert 0 <= hit["activation_ms_force"] < 40, hit
 
 
 def test_an_obstacle_that_stays_where_it_is_is_never_learned(system, signature):
