@@ -133,10 +133,16 @@ class Detector:
         Travel constant of the offset estimate's low-pass after the window: its gain per sample
         is v*Ts/offset_distance, so it settles over this travel at any speed [m].
     offset_speed_floor : float
-        Below this speed (above v_still) the low-pass's gain is that of this speed, so it
-        settles within offset_distance/offset_speed_floor in the slow approach [m/s].
+        In gusts, below this speed (above v_still) the low-pass's gain is that of this speed, so
+        it settles within offset_distance/offset_speed_floor in the slow approach; scaled by
+        (force_band_factor - 1)/GUST_WIDENING (at most 1), so none in calm weather [m/s].
     offset_max : float
         Largest resisting-force offset accepted [N].
+    spread_time_constant : float
+        Time constant of the low-pass of the closing's squared force residual in units of the
+        signature's std, while the leaf moves at v_min or more [s].
+    force_band_max : float
+        Largest factor on the force band (threshold - mean), the spread's square root [1].
     """
 
     def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
@@ -159,7 +165,9 @@ class Detector:
                  offset_window: int = _p.OFFSET_WINDOW,
                  offset_distance: float = _p.OFFSET_DISTANCE,
                  offset_speed_floor: float = _p.OFFSET_SPEED_FLOOR,
-                 offset_max: float = _p.OFFSET_MAX):
+                 offset_max: float = _p.OFFSET_MAX,
+                 spread_time_constant: float = _p.SPREAD_TIME_CONSTANT,
+                 force_band_max: float = _p.FORCE_BAND_MAX):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
         self.force_kf = ForceKF(K_t, tau, J, Ts, (Q_F, Q[1], Q[2]), R, use_accelerometer)
         self.K_t = float(K_t)
@@ -198,6 +206,13 @@ class Detector:
         self.offset_window = int(offset_window)
         self.offset_gain = self.Ts / float(offset_distance)  # per m/s of the leaf's speed
         self.offset_max = float(offset_max)
+        if not (0.0 < spread_time_constant < float("inf") and 1.0 <= force_band_max < float("inf")):
+            raise ValueError(f"spread_time_constant={spread_time_constant!r} must be positive and "
+                             f"finite and force_band_max={force_band_max!r} at least 1 and finite")
+        self.spread_gain = min(1.0, self.Ts / float(spread_time_constant))
+        self.force_band_max = float(force_band_max)
+        self._k_force = self.k_factors["force"]
+        self._z2_max = self._k_force * self._k_force
         self.learned_with = learned_with(K_t, tau, J, Ts, Q, R, use_accelerometer, Q_F,
                                          resolution, start_duration, dwell_duration, v_still)
         if signature is None:
@@ -227,6 +242,10 @@ class Detector:
         # the closing's resisting-force offset [N] and the samples its estimate has seen
         self.F_offset = 0.0
         self._offset_n = 0
+        # the closing's spread: its mean squared force residual in signature stds, and the
+        # factor it puts on the force band
+        self.spread = _p.SPREAD_CALM
+        self.force_band_factor = 1.0
         # outputs
         self.k = 0
         self.c_hat = self.ekf.x1
@@ -357,17 +376,38 @@ class Detector:
             d = F - mean_F - dF
             if n <= window:  # the closing's offset: the mean residual of its first samples
                 dF += d / n
-            else:  # then slowly, each update clipped to the threshold band: an impact barely
+            else:  # then slowly, each update clipped to part of the band: an impact barely
                 if thr_F == thr_F:  # moves it
-                    band = thr_F - mean_F
+                    band = _p.OFFSET_CLIP * (thr_F - mean_F)
                     d = band if d > band else (-band if d < -band else d)
                 if v > self.v_still:  # in travel, and in time below the floor; not standing
-                    floor = self.offset_speed_floor
+                    # the floor as far as the closing is gusty: none in calm weather, where a
+                    # contact in the crawl to the closed position must not be followed
+                    w = (self.force_band_factor - 1.0) / _p.GUST_WIDENING
+                    floor = self.offset_speed_floor * (w if w < 1.0 else 1.0)
                     g = (v if v > floor else floor) * self.offset_gain
                     dF += (g if g < 1.0 else 1.0) * d
             cap = self.offset_max
             dF = cap if dF > cap else (-cap if dF < -cap else dF)
             self.F_offset = dF
+        # --- the closing's spread: what the offset does not follow of a gust widens the band ---
+        factor = self.force_band_factor
+        if moving and not blank and self._moved and thr_F == thr_F and mean_F == mean_F:
+            band = thr_F - mean_F
+            if band > 0.0:
+                z = self._k_force * (F - dF - mean_F) / band
+                z2 = z * z
+                if z2 > self._z2_max:
+                    z2 = self._z2_max
+                spread = self.spread + self.spread_gain * (z2 - self.spread)
+                self.spread = spread
+                calm = _p.SPREAD_CALM
+                factor = math.sqrt(spread / calm) if spread > calm else 1.0
+                if factor > self.force_band_max:
+                    factor = self.force_band_max
+                self.force_band_factor = factor
+        if factor != 1.0 and thr_F == thr_F and mean_F == mean_F:
+            thr_F = mean_F + factor * (thr_F - mean_F)
         net = (c - dF / v if moving and v > 0.0 else c, T_m - dF * self.tau, dec, F - dF)
         # --- this closing's per-index statistics (Welford); bins skipped in travel take this
         # sample's value ---
@@ -395,7 +435,7 @@ class Detector:
             m = mi + d / n
             mu[idx] = m
             M2[idx] += d * (e - m)
-            thr = thr_j[idx] if idx < len(thr_j) else _NAN
+            thr = thr_F if j == _FORCE else (thr_j[idx] if idx < len(thr_j) else _NAN)
             thresholds[j] = thr
             if deb.flag:
                 continue
@@ -472,7 +512,8 @@ class Detector:
                                           ("threshold", "impact", "t_detect")
                                           for name in SIGNALS),
                 "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
-                "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank")
+                "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank", "spread",
+                "force_band_factor")
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}

@@ -109,9 +109,10 @@ DWELL_SAMPLES = samples_of(DWELL_DURATION, TS)
 # friction) is estimated online from the force method's residual F_r - mean and removed from
 # every method through the model (c by dF/v, T_m by dF*tau) before the comparison: the mean
 # residual of the first OFFSET_WINDOW samples after the leaf has travelled one bin (before the
-# speed-masked methods watch, at v_min), then a first-order low-pass of time constant
-# OFFSET_TIME_CONSTANT whose every update is clipped to the force threshold band (k_force * std),
-# so an impact moves it by at most k*std*Ts/OFFSET_TIME_CONSTANT per sample. It never exceeds
+# speed-masked methods watch, at v_min), then a first-order low-pass in travel (gain
+# v*Ts/OFFSET_DISTANCE, at OFFSET_SPEED_FLOOR's below it, none at standstill) whose every update
+# is clipped to OFFSET_CLIP times the force threshold band (k_force * std), so an impact moves it
+# by at most OFFSET_CLIP*k*std*dx/OFFSET_DISTANCE over a travel dx. It never exceeds
 # OFFSET_MAX and starts from 0 in every closing (an obstacle is never carried over); before the
 # leaf moves, the force method allows up to OFFSET_MAX over its threshold (at most up to F_MAX).
 # OFFSET_WINDOW = 0 switches the estimate off.
@@ -119,6 +120,22 @@ OFFSET_WINDOW = 50         # samples of the running-mean start of the offset est
 OFFSET_DISTANCE = 0.02      # travel over which the offset's low-pass settles after the window [m]
 OFFSET_SPEED_FLOOR = 0.1    # below it (and above V_STILL) the low-pass runs at this speed's gain [m/s]
 OFFSET_MAX = 400.0         # largest offset accepted [N] (wind of 200 N and 40 % more friction)
+OFFSET_CLIP = 0.5          # each update of the low-pass clipped to this part of the force band [1]
+
+# --- the closing's own spread (docs/detector.md, "Gusts") ----------------------------------------
+# What the offset estimate cannot follow of a gusty wind widens the force residual of the closing
+# against its signature. Its mean square in units of the signature's std, z^2 = (k (F - dF - mean)
+# / band)^2 clipped to k^2 (a contact counts at most as much as the band), is low-passed with
+# SPREAD_TIME_CONSTANT while the leaf moves at v_min or more (not in the crush zone's crawl, not
+# in the blanking) from SPREAD_CALM at the start of every closing; the force band (threshold -
+# mean) is multiplied by sqrt(spread / SPREAD_CALM) when above 1, at most by FORCE_BAND_MAX. In
+# the slow approach the offset's speed floor applies as far as the band is widened, in full from
+# GUST_WIDENING on: none in calm weather, where a contact in the crawl must not be followed.
+SPREAD_TIME_CONSTANT = 2.0  # time constant of the spread's low-pass [s]
+FORCE_BAND_MAX = 1.5        # largest factor on the force method's band [1]
+SPREAD_CALM = 1.1           # a calm closing's spread: impact-free closings of the default plant
+#                             read 1.03-1.11 (10th-90th percentile) at the slow approach [1]
+GUST_WIDENING = 0.1         # band widening from which a closing counts as gusty in full [1]
 
 # --- sensor plausibility limits (beyond them a sample is a sensor fault) ---------------
 I_ABS_MAX = 1.0e3          # motor current [A]

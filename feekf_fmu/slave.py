@@ -334,7 +334,9 @@ class FeekfDetector(Fmi2Slave):
                                  thresholds=thresholds, offset_window=self.offset_window,
                                  offset_distance=self.offset_distance,
                                  offset_speed_floor=self.offset_speed_floor,
-                                 offset_max=self.offset_max, **kw)
+                                 offset_max=self.offset_max,
+                                 spread_time_constant=self.spread_time_constant,
+                                 force_band_max=self.force_band_max, **kw)
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")
         self._sig_path = path

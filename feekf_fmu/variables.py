@@ -92,11 +92,18 @@ VARIABLES = [
      "Travel constant of the offset estimate's low-pass after its window: it settles over this "
      "travel of the leaf, at any speed, and stands still with the leaf", _p.OFFSET_DISTANCE),
     ("offset_speed_floor", "Real", PARAMETER, "m/s",
-     "Below this leaf speed (and above v_still) the offset estimate's low-pass runs at this "
-     "speed's gain: it settles within offset_distance/offset_speed_floor in the slow approach",
+     "In gusts, below this leaf speed (and above v_still) the offset estimate's low-pass runs at "
+     "this speed's gain, times (force_band_factor - 1)/(force_band_max - 1): none in calm weather",
      _p.OFFSET_SPEED_FLOOR),
     ("offset_max", "Real", PARAMETER, "N", "Largest resisting-force offset the estimate accepts",
      _p.OFFSET_MAX),
+    ("spread_time_constant", "Real", PARAMETER, "s",
+     "Time constant of the low-pass of the closing's squared force residual in units of its "
+     "signature's std (the spread, 1 at the start of the closing), while the leaf moves at v_min "
+     "or more", _p.SPREAD_TIME_CONSTANT),
+    ("force_band_max", "Real", PARAMETER, "1",
+     "Largest factor on the force method's band (threshold - mean): the square root of the "
+     "spread where above 1 (1: no widening)", _p.FORCE_BAND_MAX),
     ("mode", "Integer", PARAMETER, None,
      "0 learn, 1 detect, 2 detect and update the signature, 3 relearn (maintenance: this "
      "closing starts a new signature, then learn)", _p.MODE_LEARN),
@@ -116,6 +123,9 @@ VARIABLES = [
      "This closing's estimated extra resisting force (wind, cold, wear) against its signature, "
      "removed from every method before the comparison (c by F_offset/v, T_m by F_offset*tau)",
      0.0),
+    ("force_band_factor", "Real", OUTPUT, "1",
+     "Factor on the force method's band (threshold - mean) from this closing's measured spread: "
+     "1 in calm weather, up to force_band_max in gusts", 1.0),
     *[(f"threshold_{m.name}", "Real", OUTPUT, m.unit,
        f"Current {m.label} threshold mean + k*std on {m.signal}; 0 where armed_{m.name} is false",
        _p.THRESHOLD_UNARMED) for m in _METHODS],

@@ -72,6 +72,7 @@ def test_a_closing_offset_is_removed_and_an_impact_on_top_of_it_still_flags(syst
     assert np.median(result["F_offset"][cruise]) == pytest.approx(extra, rel=0.2)
     sc = Scenario(duration=30.0, impact="none", seed=803, plant=COLD)
     off = closing_metrics(sc, system.run(sc, {"mode": params.MODE_DETECT, "offset_window": 0,
+                                              "force_band_max": 1.0,  # nor the band's widening
                                               "signature_file": str(signature)}))
     assert off["t_detect_force"] == off["t_detect_force"], off  # the offset is what it takes
     _, hit = run(system, signature, impact="soft", seed=804, x_obstacle=1.5, after_contact=0.5,
@@ -87,19 +88,24 @@ def force_alarm_time(system, signature, seed, **detector):
 
 
 def test_gusts_are_followed_in_travel_and_in_the_slow_approach(system, signature):
-    """Gusts of +-100 N at 0.1 Hz: the force method raises no alarm on these closings. Without the
-    offset estimate it alarms in the cruise; with the low-pass in travel only (no speed floor) it
-    alarms in the slow approach of the last 100 mm, where the leaf hardly moves but the wind
-    changes. A soft contact in the gusts is still flagged within 40 ms."""
-    for seed in (900, 901, 905, 907):
+    """Gusts of +-100 N at 0.1 Hz: the force method raises no alarm on these closings. Each part
+    of the treatment is what it takes on some of them: without the offset estimate (and the
+    band's widening) they alarm in the cruise; without the widening by the closing's spread (and
+    so without the speed floor it scales) one alarms in the cruise and one in the slow approach of
+    the last 100 mm; with the widening but no speed floor, two alarm in the slow approach. A soft
+    contact in the gusts is still flagged within 40 ms."""
+    for seed in (900, 901, 905, 906, 907, 917):
         t = force_alarm_time(system, signature, seed)
         assert t != t, (seed, t)
+    plain = {"force_band_max": 1.0}  # no widening
+    slow_approach = 15.5  # s: it begins some 15 s into the closing
     for seed in (900, 901):
-        t = force_alarm_time(system, signature, seed, offset_window=0)
+        t = force_alarm_time(system, signature, seed, offset_window=0, **plain)
         assert 1.0 < t < 14.0, (seed, t)  # in the cruise
-    for seed in (905, 907):
-        t = force_alarm_time(system, signature, seed, offset_speed_floor=0.0)
-        assert t > 15.5, (seed, t)  # in the slow approach (it begins some 15 s into the closing)
+    assert 1.0 < force_alarm_time(system, signature, 906, **plain) < 14.0
+    assert force_alarm_time(system, signature, 905, **plain) > slow_approach
+    for seed in (907, 917):
+        assert force_alarm_time(system, signature, seed, offset_speed_floor=0.0) > slow_approach
     _, hit = run(system, signature, impact="soft", seed=920, x_obstacle=1.5, after_contact=0.5,
                  plant=GUSTS)
     assert 0 <= hit["activation_ms_force"] < 40, hit

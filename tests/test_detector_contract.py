@@ -98,6 +98,34 @@ def signature_indices(travel: list, resolution: float = params.SIGNATURE_RESOLUT
     return out
 
 
+def test_the_force_band_widens_by_the_closings_spread_and_no_further_than_its_limit(host, tmp_path):
+    """A closing whose force residual is far wider than its signature's std (here every sample
+    about 2 std off): force_band_factor climbs from 1 to force_band_max and threshold_force is
+    mean + factor * (curve - mean) at every sample; the other methods' thresholds are untouched."""
+    path = tmp_path / "signature.json"
+    # the force filter reads the cruise's 120 N: a mean 40 N (2 std) over or under it
+    means = {"feekf": [600.0] * N_SAMPLES, "motor": [0.3] * N_SAMPLES,
+             "inertial": [0.0] * N_SAMPLES,
+             "force": [120.0 + 40.0 * (1 if (k // 7) % 2 else -1) for k in range(N_SAMPLES)]}
+    stds = {"feekf": [20.0] * N_SAMPLES, "motor": [0.05] * N_SAMPLES,
+            "inertial": [0.01] * N_SAMPLES, "force": [20.0] * N_SAMPLES}
+    sig = write_signature(path, means, stds)
+    expected = threshold_curves(sig, {"feekf": 5.0, "motor": 2.5, "inertial": 5.5, "force": 4.0},
+                                1, params.N_MIN)
+    record = ["threshold_force", "threshold_motor", "force_band_factor", "travel"]
+    out = host.run_closing(*cruise(CRUISE_V, 4000), mode=params.MODE_DETECT, std_window=1,
+                           signature_file=str(path), record=record, offset_window=0,
+                           force_band_max=1.3)
+    factor = out["force_band_factor"]
+    assert factor[0] == 1.0 and max(factor) == 1.3 and min(factor) >= 1.0
+    index = signature_indices(out["travel"])
+    for k, i in enumerate(index):
+        mean, curve = means["force"][i], expected["force"][i]
+        assert out["threshold_force"][k] == pytest.approx(mean + factor[k] * (curve - mean),
+                                                          rel=1e-12), k
+        assert out["threshold_motor"][k] == pytest.approx(expected["motor"][i], rel=1e-12), k
+
+
 @pytest.mark.parametrize("v", [CRUISE_V, 0.13])
 def test_threshold_output_at_sample_k_is_the_signature_curve_at_its_index(host, tmp_path, v):
     """Curves that differ from index to index: an off-by-one index shows at every index, and at
@@ -118,6 +146,7 @@ def test_threshold_output_at_sample_k_is_the_signature_curve_at_its_index(host, 
     record = [f"threshold_{name}" for name in SIGNALS] + ["travel"]
     out = host.run_closing(*cruise(v, 4000), mode=params.MODE_DETECT,
                            signature_file=str(path), std_window=window, record=record,
+                           force_band_max=1.0,  # the band's widening: the next test
                            **{f"k_{name}": k for name, k in k_factors.items()})
     travel = out["travel"]
     assert travel[-1] == pytest.approx(4000 * v * params.TS, rel=1e-9)
@@ -319,6 +348,8 @@ def test_relearn_replaces_the_signature_with_this_closing_alone(host, tmp_path):
     ({"offset_distance": 0.0}, "offset_distance"),
     ({"offset_distance": float("inf")}, "offset_distance"),
     ({"offset_speed_floor": -0.1}, "offset_speed_floor"),
+    ({"spread_time_constant": 0.0}, "spread_time_constant"),
+    ({"force_band_max": 0.5}, "force_band_max"),
     ({"offset_window": -1}, "offset_window"),
     ({"cut_blanking": -0.1}, "cut_blanking"),
     ({"cut_blanking": float("inf")}, "cut_blanking")])

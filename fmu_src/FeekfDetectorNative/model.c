@@ -203,6 +203,12 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     if (!(isfinite(m->offset_speed_floor) && m->offset_speed_floor >= 0.0))
         FAIL("invalid parameters: offset_speed_floor=%.17g must be >= 0 and finite",
              m->offset_speed_floor);
+    if (!(isfinite(m->spread_time_constant) && m->spread_time_constant > 0.0 &&
+          isfinite(m->force_band_max) && m->force_band_max >= 1.0))
+        FAIL("invalid parameters: spread_time_constant=%.17g must be positive and finite and "
+             "force_band_max=%.17g at least 1 and finite", m->spread_time_constant,
+             m->force_band_max);
+    m->spread_gain = m->Ts / m->spread_time_constant < 1.0 ? m->Ts / m->spread_time_constant : 1.0;
     if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
     if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
         FAIL("signature file '%s': path too long or working directory unknown",
@@ -252,6 +258,8 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     for (int s = 0; s < N_SIGNALS; s++) m->deb_count[s] = m->deb_flag[s] = 0;
     m->F_offset = 0.0;
     m->offset_n = 0;
+    m->spread = FEEKF_SPREAD_CALM;
+    m->force_band_factor = 1.0;
     m->warned_step = 0;
     m->terminated = 0;
 
@@ -543,10 +551,12 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         double d = F - mean_F - dF;
         if (n <= m->offset_window) { /* the mean residual of the first samples */
             dF += d / (double)n;
-        } else { /* then slowly, clipped to the threshold band: an impact barely moves it */
-            if (thr_F == thr_F) d = clamp_abs(d, thr_F - mean_F);
+        } else { /* then slowly, clipped to part of the band: an impact barely moves it */
+            if (thr_F == thr_F) d = clamp_abs(d, FEEKF_OFFSET_CLIP * (thr_F - mean_F));
             if (v > m->v_still) { /* in travel, and in time below the floor; not standing */
-                const double floor_v = m->offset_speed_floor;
+                /* the floor as far as the closing is gusty: none in calm weather */
+                const double w = (m->force_band_factor - 1.0) / FEEKF_GUST_WIDENING;
+                const double floor_v = m->offset_speed_floor * (w < 1.0 ? w : 1.0);
                 const double g = (v > floor_v ? v : floor_v) * m->offset_gain;
                 dF += (g < 1.0 ? g : 1.0) * d;
             }
@@ -554,6 +564,22 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         dF = clamp_abs(dF, m->offset_max);
         m->F_offset = dF;
     }
+    /* the closing's spread: what the offset does not follow of a gust widens the force band */
+    double factor = m->force_band_factor;
+    if (moving && !blank && m->moved && thr_F == thr_F && mean_F == mean_F) {
+        const double band = thr_F - mean_F;
+        if (band > 0.0) {
+            const double z = m->k_force * (F - dF - mean_F) / band;
+            const double z2_max = m->k_force * m->k_force;
+            const double z2 = z * z > z2_max ? z2_max : z * z;
+            m->spread += m->spread_gain * (z2 - m->spread);
+            factor = m->spread > FEEKF_SPREAD_CALM ? sqrt(m->spread / FEEKF_SPREAD_CALM) : 1.0;
+            if (factor > m->force_band_max) factor = m->force_band_max;
+            m->force_band_factor = factor;
+        }
+    }
+    const double thr_F_band = factor != 1.0 && thr_F == thr_F && mean_F == mean_F
+                                  ? mean_F + factor * (thr_F - mean_F) : thr_F;
     double net[N_SIGNALS];
     net[SIG_FEEKF] = moving && v > 0.0 ? c - dF / v : c;
     net[SIG_MOTOR] = T_m - dF * m->tau;
@@ -563,7 +589,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     /* each method: comparison with mean + k*std at this index, debounce */
     double thr[N_SIGNALS];
     for (int s = 0; s < N_SIGNALS; s++) {
-        const double t_s = in_thr ? m->thr[s][idx] : NAN;
+        const double t_s = s == SIG_FORCE ? thr_F_band : (in_thr ? m->thr[s][idx] : NAN);
         const double e = net[s];
         thr[s] = t_s;
         if (m->deb_flag[s]) continue;

@@ -75,6 +75,8 @@ typedef struct {
     double offset_distance;
     double offset_speed_floor;
     double offset_max;
+    double spread_time_constant;
+    double force_band_max;
     int mode;
     char signature_file[FEEKF_PATH_MAX];
     int signature_write_every;  /* merged closings kept in memory before the file is written */
@@ -83,6 +85,7 @@ typedef struct {
     double F_hat;
     double travel;
     double F_offset;
+    double force_band_factor;
     double threshold_feekf;
     double threshold_motor;
     double threshold_inertial;
@@ -132,6 +135,8 @@ typedef struct {
     int64_t dwell;
     int32_t index;               /* index of the last sample in the signature, -1 before */
     int64_t offset_n;            /* samples the estimate of F_offset has seen */
+    double spread;               /* the closing's mean squared force residual in signature stds */
+    double spread_gain;          /* Ts / spread_time_constant, at most 1 */
     /* signature in use: per-sample weighted running statistics of each signal */
     int sig_n_closings;
     int32_t sig_len;
