@@ -87,19 +87,28 @@ def force_F(J: float, Ts: float):
 
 class _KinematicFilter:
     """What the FEEKF and the force filter share: the state (x1, omega_dot, omega), the
-    measurement z = (omega_dot, omega) with H of eq. 7, and the Joseph-form update.
+    measurement z = (omega_dot, omega) with H of eq. 7, the Joseph-form update, and the
+    defaults of the kinematic states' noise and initial values.
 
-    Subclasses give x1 its meaning and the propagation (:meth:`predict`).
+    Subclasses give x1 its meaning, its defaults (:attr:`X1_DEFAULTS`) and the propagation
+    (:meth:`predict`). The covariance is kept as its upper triangle, ``cov = [p11, p12, p13,
+    p22, p23, p33]``, unpacked in one statement where a step needs it.
     """
 
     __slots__ = ("K_t", "tau", "J", "Ts", "q1", "q2", "q3", "r1", "r2",
-                 "use_accelerometer", "x1", "omega_dot", "omega",
-                 "p11", "p12", "p13", "p22", "p23", "p33", "_u_gain")
+                 "use_accelerometer", "x1", "omega_dot", "omega", "cov", "_u_gain")
 
-    #: the defaults of Q, x0 and P0 (the subclass's state x1)
-    Q_DEFAULT: tuple = ()
-    X0_DEFAULT: tuple = ()
-    P0_DEFAULT: tuple = ()
+    #: x1's process noise variance, initial value and initial variance (the subclass's state)
+    X1_DEFAULTS: tuple = ()
+
+    @classmethod
+    def defaults(cls):
+        """The default diagonals of Q and P0 and the default x0, as ``(Q, x0, P0)``: x1's from
+        :attr:`X1_DEFAULTS`, the kinematic states' (omega_dot, omega) the same for every filter.
+        """
+        q1, x1, p1 = cls.X1_DEFAULTS
+        return ((q1, _p.Q_OMEGA_DOT, _p.Q_OMEGA), (x1, 0.0, 0.0),
+                (p1, _p.P0_OMEGA_DOT, _p.P0_OMEGA))
 
     def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
                  Ts: float = _p.TS, Q: Sequence[float] | None = None,
@@ -107,9 +116,10 @@ class _KinematicFilter:
                  use_accelerometer: bool = True,
                  x0: Sequence[float] | None = None,
                  P0: Sequence[float] | None = None):
-        Q = self.Q_DEFAULT if Q is None else Q
-        x0 = self.X0_DEFAULT if x0 is None else x0
-        P0 = self.P0_DEFAULT if P0 is None else P0
+        Q_default, x0_default, P0_default = self.defaults()
+        Q = Q_default if Q is None else Q
+        x0 = x0_default if x0 is None else x0
+        P0 = P0_default if P0 is None else P0
         if not (J > 0.0 and Ts > 0.0 and tau > 0.0):
             raise ValueError("J, Ts and tau must be positive")
         if len(Q) != 3 or len(R) != 2 or min(Q) < 0.0 or min(R) <= 0.0:
@@ -123,8 +133,8 @@ class _KinematicFilter:
         self.use_accelerometer = bool(use_accelerometer)
         self._u_gain = self.K_t / self.tau
         self.x1, self.omega_dot, self.omega = (float(v) for v in x0)
-        self.p11, self.p22, self.p33 = (float(v) for v in P0)
-        self.p12 = self.p13 = self.p23 = 0.0
+        p11, p22, p33 = (float(v) for v in P0)
+        self.cov = [p11, 0.0, 0.0, p22, 0.0, p33]
 
     # -- views in textbook notation ------------------------------------------------
     @property
@@ -133,9 +143,10 @@ class _KinematicFilter:
 
     @property
     def P(self):
-        return ((self.p11, self.p12, self.p13),
-                (self.p12, self.p22, self.p23),
-                (self.p13, self.p23, self.p33))
+        p11, p12, p13, p22, p23, p33 = self.cov
+        return ((p11, p12, p13),
+                (p12, p22, p23),
+                (p13, p23, p33))
 
     @property
     def Q(self):
@@ -156,12 +167,7 @@ class _KinematicFilter:
         """
         if not self.use_accelerometer:
             return self._update_speed_only(z_omega)
-        p11 = self.p11
-        p12 = self.p12
-        p13 = self.p13
-        p22 = self.p22
-        p23 = self.p23
-        p33 = self.p33
+        p11, p12, p13, p22, p23, p33 = self.cov
         r1 = self.r1
         r2 = self.r2
         s11 = p22 + r1
@@ -193,33 +199,17 @@ class _KinematicFilter:
         m23 = a22 * p23 - k22 * p33
         m32 = -k31 * p22 + a33 * p23
         m33 = -k31 * p23 + a33 * p33
-        n11 = m11 - k11 * m12 - k12 * m13 + r1 * k11 * k11 + r2 * k12 * k12
-        n12 = a22 * m12 - k22 * m13 + r1 * k11 * k21 + r2 * k12 * k22
-        n13 = -k31 * m12 + a33 * m13 + r1 * k11 * k31 + r2 * k12 * k32
-        n22 = a22 * m22 - k22 * m23 + r1 * k21 * k21 + r2 * k22 * k22
-        n23 = -k31 * m22 + a33 * m23 + r1 * k21 * k31 + r2 * k22 * k32
-        n33 = -k31 * m32 + a33 * m33 + r1 * k31 * k31 + r2 * k32 * k32
-        x1 = self.x1 + k11 * y1 + k12 * y2
-        if not math.isfinite(x1 + n11 + n22 + n33):
-            return False
-        self.x1 = x1
-        self.omega_dot += k21 * y1 + k22 * y2
-        self.omega += k31 * y1 + k32 * y2
-        self.p11 = n11
-        self.p12 = n12
-        self.p13 = n13
-        self.p22 = n22
-        self.p23 = n23
-        self.p33 = n33
-        return True
+        return self._correct(
+            self.x1 + k11 * y1 + k12 * y2, k21 * y1 + k22 * y2, k31 * y1 + k32 * y2,
+            (m11 - k11 * m12 - k12 * m13 + r1 * k11 * k11 + r2 * k12 * k12,
+             a22 * m12 - k22 * m13 + r1 * k11 * k21 + r2 * k12 * k22,
+             -k31 * m12 + a33 * m13 + r1 * k11 * k31 + r2 * k12 * k32,
+             a22 * m22 - k22 * m23 + r1 * k21 * k21 + r2 * k22 * k22,
+             -k31 * m22 + a33 * m23 + r1 * k21 * k31 + r2 * k22 * k32,
+             -k31 * m32 + a33 * m33 + r1 * k31 * k31 + r2 * k32 * k32))
 
     def _update_speed_only(self, z_omega: float) -> bool:
-        p11 = self.p11
-        p12 = self.p12
-        p13 = self.p13
-        p22 = self.p22
-        p23 = self.p23
-        p33 = self.p33
+        p11, p12, p13, p22, p23, p33 = self.cov
         r2 = self.r2
         s = p33 + r2
         if not s > 0.0:
@@ -236,24 +226,26 @@ class _KinematicFilter:
         m22 = p22 - k2 * p23
         m23 = p23 - k2 * p33
         m33 = a33 * p33
-        n11 = m11 - k1 * m13 + r2 * k1 * k1
-        n12 = m12 - k2 * m13 + r2 * k1 * k2
-        n13 = a33 * m13 + r2 * k1 * k3
-        n22 = m22 - k2 * m23 + r2 * k2 * k2
-        n23 = a33 * m23 + r2 * k2 * k3
-        n33 = a33 * m33 + r2 * k3 * k3
-        x1 = self.x1 + k1 * y
-        if not math.isfinite(x1 + n11 + n22 + n33):
+        return self._correct(
+            self.x1 + k1 * y, k2 * y, k3 * y,
+            (m11 - k1 * m13 + r2 * k1 * k1,
+             m12 - k2 * m13 + r2 * k1 * k2,
+             a33 * m13 + r2 * k1 * k3,
+             m22 - k2 * m23 + r2 * k2 * k2,
+             a33 * m23 + r2 * k2 * k3,
+             a33 * m33 + r2 * k3 * k3))
+
+    def _correct(self, x1: float, d_omega_dot: float, d_omega: float, cov: tuple) -> bool:
+        """Take the corrected x1 [x1's unit], the corrections of omega_dot [m/s2] and omega
+        [m/s] and the new covariance's upper triangle, unless they are not finite (then False
+        and nothing changes): one NaN would otherwise stay in the filter for good.
+        """
+        if not math.isfinite(x1 + cov[0] + cov[3] + cov[5]):
             return False
         self.x1 = x1
-        self.omega_dot += k2 * y
-        self.omega += k3 * y
-        self.p11 = n11
-        self.p12 = n12
-        self.p13 = n13
-        self.p22 = n22
-        self.p23 = n23
-        self.p33 = n33
+        self.omega_dot += d_omega_dot
+        self.omega += d_omega
+        self.cov[:] = cov
         return True
 
     def step(self, i_m: float, omega_m: float, a_l: float) -> float:
@@ -275,12 +267,16 @@ class _KinematicFilter:
 
     # -- state for FMU get/set ----------------------------------------------------
     def get_state(self) -> tuple:
-        return (self.x1, self.omega_dot, self.omega, self.p11, self.p12, self.p13,
-                self.p22, self.p23, self.p33)
+        """(x1, omega_dot, omega, p11, p12, p13, p22, p23, p33)."""
+        return (self.x1, self.omega_dot, self.omega, *self.cov)
 
     def set_state(self, s: Sequence[float]) -> None:
-        (self.x1, self.omega_dot, self.omega, self.p11, self.p12, self.p13,
-         self.p22, self.p23, self.p33) = (float(v) for v in s)
+        """Restore what :meth:`get_state` returned."""
+        v = [float(x) for x in s]
+        if len(v) != 9:
+            raise ValueError(f"a filter's state has 9 values, not {len(v)}")
+        self.x1, self.omega_dot, self.omega = v[:3]
+        self.cov = v[3:]
 
 
 class FeekfEKF(_KinematicFilter):
@@ -318,14 +314,7 @@ class FeekfEKF(_KinematicFilter):
     """
 
     __slots__ = ()
-    Q_DEFAULT = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA)
-    X0_DEFAULT = (_p.C0, 0.0, 0.0)
-    P0_DEFAULT = (_p.P0_C, _p.P0_OMEGA_DOT, _p.P0_OMEGA)
-
-    @property
-    def c(self) -> float:
-        """The global viscous coefficient c, the state x1 [N*s/m]."""
-        return self.x1
+    X1_DEFAULTS = (_p.Q_C, _p.C0, _p.P0_C)
 
     def predict(self, u: float) -> None:
         """Propagate x and P over one sample with drive force ``u`` [N] (eq. 5, 6)."""
@@ -336,28 +325,18 @@ class FeekfEKF(_KinematicFilter):
         J = self.J
         f21 = -w / J
         f23 = -c / J
-        p11 = self.p11
-        p12 = self.p12
-        p13 = self.p13
-        p22 = self.p22
-        p23 = self.p23
-        p33 = self.p33
+        p11, p12, p13, p22, p23, p33 = self.cov
         # N = F P (rows 2 and 3; row 1 is P's first row)
         n20 = f21 * p11 + f23 * p13
         n22 = f21 * p13 + f23 * p33
         n21 = f21 * p12 + f23 * p23
         n31 = Ts * p22 + p23
         n32 = Ts * p23 + p33
-        self.p12 = n20
-        self.p13 = Ts * p12 + p13
-        self.p22 = f21 * n20 + f23 * n22 + self.q2
-        self.p23 = Ts * n21 + n22
-        self.p33 = Ts * n31 + n32 + self.q3
-        self.p11 = p11 + self.q1
+        self.cov[:] = (p11 + self.q1, n20, Ts * p12 + p13,
+                       f21 * n20 + f23 * n22 + self.q2, Ts * n21 + n22, Ts * n31 + n32 + self.q3)
         # state (eq. 5)
         self.omega_dot = (u - c * w) / J
         self.omega = w + Ts * wd
-
 
 
 class ForceKF(_KinematicFilter):
@@ -386,55 +365,43 @@ class ForceKF(_KinematicFilter):
     """
 
     __slots__ = ()
-    Q_DEFAULT = (_p.Q_F, _p.Q_OMEGA_DOT, _p.Q_OMEGA)
-    X0_DEFAULT = (_p.F0, 0.0, 0.0)
-    P0_DEFAULT = (_p.P0_F, _p.P0_OMEGA_DOT, _p.P0_OMEGA)
-
-    @property
-    def F_r(self) -> float:
-        """The resisting force F_r, the state x1 [N]."""
-        return self.x1
+    X1_DEFAULTS = (_p.Q_F, _p.F0, _p.P0_F)
 
     def predict(self, u: float) -> None:
         """Propagate x and P over one sample with drive force ``u`` [N]: P = F P F^T + Q."""
         Ts = self.Ts
         f21 = -1.0 / self.J
-        p11 = self.p11
-        p12 = self.p12
-        p13 = self.p13
-        p22 = self.p22
-        p23 = self.p23
+        p11, p12, p13, p22, p23, p33 = self.cov
         # F P F^T with F = [[1, 0, 0], [f21, 0, 0], [0, Ts, 1]]
-        self.p22 = f21 * f21 * p11 + self.q2
-        self.p33 = Ts * Ts * p22 + 2.0 * Ts * p23 + self.p33 + self.q3
-        self.p23 = f21 * (Ts * p12 + p13)
-        self.p12 = f21 * p11
-        self.p13 = Ts * p12 + p13
-        self.p11 = p11 + self.q1
+        self.cov[:] = (p11 + self.q1, f21 * p11, Ts * p12 + p13, f21 * f21 * p11 + self.q2,
+                       f21 * (Ts * p12 + p13), Ts * Ts * p22 + 2.0 * Ts * p23 + p33 + self.q3)
         wd = self.omega_dot
         self.omega_dot = (u - self.x1) / self.J
         self.omega += Ts * wd
 
 
-def make_filterpy_ekf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
-                      Ts: float = _p.TS,
-                      Q: Sequence[float] = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
-                      R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
-                      use_accelerometer: bool = True,
-                      x0: Sequence[float] | None = None,
-                      P0: Sequence[float] | None = None):
+def make_filterpy_ekf(**params):
     """Reference FEEKF on ``filterpy.kalman.ExtendedKalmanFilter``.
 
-    Same parameters as :class:`FeekfEKF`.  The returned object is a filterpy EKF
-    (attributes ``x, P, F, Q, R, K, y, S``) with the nonlinear propagation of eq. 5
-    in ``predict_x`` and a ``step(i_m, omega_m, a_l)`` method that mirrors
-    :meth:`FeekfEKF.step`.
+    Parameters
+    ----------
+    **params
+        Those of :class:`FeekfEKF`, with its defaults (a closed-form twin is built from them
+        and the reference takes its J, Ts, Q, R, x0 and P0).
+
+    Returns
+    -------
+    filterpy EKF
+        Attributes ``x, P, F, Q, R, K, y, S``, with the nonlinear propagation of eq. 5 in
+        ``predict_x`` and a ``step(i_m, omega_m, a_l)`` method that mirrors
+        :meth:`FeekfEKF.step`.
     """
     import numpy as np
     from filterpy.kalman import ExtendedKalmanFilter
 
-    dim_z = 2 if use_accelerometer else 1
-    H = np.array(H_MATRIX if use_accelerometer else (H_MATRIX[1],))
+    twin = FeekfEKF(**params)
+    J, Ts = twin.J, twin.Ts
+    H = _measurement_matrix(twin)
 
     class _FilterpyFeekf(ExtendedKalmanFilter):
         def predict_x(self, u=0.0):
@@ -446,56 +413,69 @@ def make_filterpy_ekf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
             super().predict(u)
 
         def step(self, i_m, omega_m, a_l):
-            z = np.array([[a_l], [tau * omega_m]]) if use_accelerometer \
-                else np.array([[tau * omega_m]])
-            self.update(z, lambda x: H, lambda x: H @ x)
+            self.update(_measurement(twin, omega_m, a_l), lambda x: H, lambda x: H @ x)
             c = float(self.x[0, 0])
-            self.predict(K_t * i_m / tau)
+            self.predict(twin.K_t * i_m / twin.tau)
             return c
 
-    return _initialised(_FilterpyFeekf(dim_x=3, dim_z=dim_z), FeekfEKF, Q, R, use_accelerometer,
-                        x0, P0)
+    return _initialised(_FilterpyFeekf(dim_x=3, dim_z=len(H)), twin)
 
 
-def _initialised(kf, twin, Q, R, use_accelerometer, x0, P0):
-    """A filterpy filter given the state, covariance and noise of its closed-form `twin` class."""
-    import numpy as np
-
-    kf.x = np.array(twin.X0_DEFAULT if x0 is None else x0, dtype=float).reshape(3, 1)
-    kf.P = np.diag(np.asarray(twin.P0_DEFAULT if P0 is None else P0, dtype=float))
-    kf.Q = np.diag(np.asarray(Q, dtype=float))
-    kf.R = np.diag(np.asarray(R if use_accelerometer else R[1:], dtype=float))
-    return kf
-
-
-def make_filterpy_force_kf(K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
-                           Ts: float = _p.TS,
-                           Q: Sequence[float] = (_p.Q_F, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
-                           R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
-                           use_accelerometer: bool = True,
-                           x0: Sequence[float] | None = None,
-                           P0: Sequence[float] | None = None):
+def make_filterpy_force_kf(**params):
     """Reference force filter on ``filterpy.kalman.KalmanFilter`` (F, B, H, Q, R).
 
-    Same parameters as :class:`ForceKF`; ``step(i_m, omega_m, a_l)`` mirrors
-    :meth:`ForceKF.step` (update with z(k), then predict with u(k)).
+    Parameters
+    ----------
+    **params
+        Those of :class:`ForceKF`, with its defaults, as :func:`make_filterpy_ekf`.
+
+    Returns
+    -------
+    filterpy KalmanFilter
+        With a ``step(i_m, omega_m, a_l)`` method that mirrors :meth:`ForceKF.step`
+        (update with z(k), then predict with u(k)).
     """
     import numpy as np
     from filterpy.kalman import KalmanFilter
 
-    dim_z = 2 if use_accelerometer else 1
+    twin = ForceKF(**params)
 
     class _FilterpyForce(KalmanFilter):
         def step(self, i_m, omega_m, a_l):
-            z = np.array([[a_l], [tau * omega_m]]) if use_accelerometer \
-                else np.array([[tau * omega_m]])
-            self.update(z)
+            self.update(_measurement(twin, omega_m, a_l))
             F_r = float(self.x[0, 0])
-            self.predict(u=np.array([[K_t * i_m / tau]]))
+            self.predict(u=np.array([[twin.K_t * i_m / twin.tau]]))
             return F_r
 
-    kf = _FilterpyForce(dim_x=3, dim_z=dim_z, dim_u=1)
-    kf.F = np.array(force_F(J, Ts))
-    kf.B = np.array([[0.0], [1.0 / J], [0.0]])
-    kf.H = np.array(H_MATRIX if use_accelerometer else (H_MATRIX[1],))
-    return _initialised(kf, ForceKF, Q, R, use_accelerometer, x0, P0)
+    kf = _FilterpyForce(dim_x=3, dim_z=len(_measurement_matrix(twin)), dim_u=1)
+    kf.F = np.array(force_F(twin.J, twin.Ts))
+    kf.B = np.array([[0.0], [1.0 / twin.J], [0.0]])
+    kf.H = _measurement_matrix(twin)
+    return _initialised(kf, twin)
+
+
+def _measurement_matrix(twin):
+    """H of eq. 7, or its speed row alone when `twin` has no accelerometer (numpy array)."""
+    import numpy as np
+
+    return np.array(H_MATRIX if twin.use_accelerometer else (H_MATRIX[1],))
+
+
+def _measurement(twin, omega_m, a_l):
+    """The measurement z as a column (numpy array): (a_l, tau * omega_m), or the speed alone
+    when `twin` has no accelerometer; a_l [m/s2], omega_m [rad/s]."""
+    import numpy as np
+
+    v = twin.tau * omega_m
+    return np.array([[a_l], [v]]) if twin.use_accelerometer else np.array([[v]])
+
+
+def _initialised(kf, twin):
+    """A filterpy filter given the state, covariance and noise of its closed-form `twin`."""
+    import numpy as np
+
+    kf.x = np.array(twin.x, dtype=float).reshape(3, 1)
+    kf.P = np.array(twin.P, dtype=float)
+    kf.Q = np.diag(np.asarray(twin.Q, dtype=float))
+    kf.R = np.diag(np.asarray(twin.R if twin.use_accelerometer else twin.R[1:], dtype=float))
+    return kf
