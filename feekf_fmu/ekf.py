@@ -253,12 +253,9 @@ class _KinematicFilter:
 
         Parameters
         ----------
-        i_m : float
-            Motor current [A].
-        omega_m : float
-            Motor speed [rad/s].
-        a_l : float
-            Leaf acceleration [m/s2] (ignored without accelerometer).
+        i_m, omega_m, a_l : float
+            Motor current [A], motor speed [rad/s] and leaf acceleration [m/s2] (the last
+            ignored without accelerometer).
         """
         self.update(a_l, self.tau * omega_m)
         x1 = self.x1
