@@ -60,29 +60,55 @@ import tempfile
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2Byte, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2FMUstate)
 from fmpy.fmi3 import (FMU3Slave, fmi3Byte, fmi3FMUState, fmi3IntermediateUpdateCallback,
                        fmi3LogMessageCallback)
 
 
 class Driver:
+    """The ops on an FMI 2.0 co-simulation FMU. :class:`Driver3` runs them on FMI 3.0: the two
+    differ in the names of the functions, the FMU-state type and the callbacks, given here as
+    class attributes and a few hooks."""
+
+    SLAVE = FMU2Slave
+    STATE = fmi2FMUstate
+    BYTE = fmi2Byte
+    #: the op's type name -> fmpy's (the ops keep FMI 2's names), and how its values convert
+    TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
+    CONVERT = {"Real": float, "Integer": int, "Boolean": int, "String": str}
+    #: the slave's functions the ops call, by what they do (FMI 3 spells FMUState, Deserialize)
+    FUNCTIONS = {"get_state": "fmi2GetFMUstate", "set_state": "fmi2SetFMUstate",
+                 "free_state": "fmi2FreeFMUstate", "state_size": "fmi2SerializedFMUstateSize",
+                 "deserialize": "fmi2DeSerializeFMUstate", "serialize": "serializeFMUstate",
+                 "free_instance": "fmi2FreeInstance"}
+
     def __init__(self, fmu: str):
         md = read_model_description(fmu)
         self.unzipdir = extract(fmu)
         self.log: list = []
+        self._make_callbacks()
+        self.slave = self.SLAVE(guid=md.guid, unzipDirectory=self.unzipdir,
+                                modelIdentifier=md.coSimulation.modelIdentifier,
+                                instanceName="fuzz")
+        self.alive = False
+        self.continue_after_fatal = False
+
+    def _make_callbacks(self) -> None:
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
-                               modelIdentifier=md.coSimulation.modelIdentifier,
-                               instanceName="fuzz")
-        self.alive = False
-        self.continue_after_fatal = False
 
     def _logger(self, env, instance, status, category, message):
+        self._log(status, message)
+
+    def _log(self, status, message):
         self.log.append([int(status), (message or b"").decode(errors="replace")])
+
+    def _fmi(self, what: str):
+        """The slave's function that does `what` (a key of :attr:`FUNCTIONS`)."""
+        return getattr(self.slave, self.FUNCTIONS[what])
 
     # ------------------------------------------------------------------ one sequence
     def run(self, index: int, ops: list) -> None:
@@ -111,11 +137,11 @@ class Driver:
         for state in self.states.values():
             if state:
                 try:
-                    s.fmi2FreeFMUstate(s.component, ctypes.byref(state))
+                    self._fmi("free_state")(s.component, ctypes.byref(state))
                 except FMICallException:
                     pass
         self.states = {}
-        s.fmi2FreeInstance(s.component)
+        self._fmi("free_instance")(s.component)
         self.alive = False
 
     def call(self, name: str, args: list) -> int:
@@ -159,71 +185,69 @@ class Driver:
         self.start = self.now = 0.0
 
     def op_set(self, type_, vrs, values):
-        s = self.slave
-        if type_ == "Real":
-            s.setReal(vrs, [float(v) for v in values])
-        elif type_ == "Integer":
-            s.setInteger(vrs, [int(v) for v in values])
-        elif type_ == "Boolean":
-            s.setBoolean(vrs, [int(v) for v in values])
-        else:
-            s.setString(vrs, [str(v) for v in values])
+        convert = self.CONVERT[type_]
+        getattr(self.slave, "set" + self.TYPES[type_])(vrs, [convert(v) for v in values])
 
     def op_get(self, type_, vrs):
-        getattr(self.slave, "get" + type_)(vrs)
+        getattr(self.slave, "get" + self.TYPES[type_])(vrs)
 
     def op_step(self, offset, h):
         self.slave.doStep(self.now + float(offset), float(h))
         self.now = self.now + float(offset) + float(h)
 
     def op_get_state(self, slot):
-        s = self.slave
-        state = self.states.get(slot) or fmi2FMUstate()
-        s.fmi2GetFMUstate(s.component, ctypes.byref(state))
+        state = self.states.get(slot) or self.STATE()
+        self._fmi("get_state")(self.slave.component, ctypes.byref(state))
         self.states[slot] = state
         self.saved_time[slot] = self.now
 
     def op_set_state(self, slot):
-        s = self.slave
-        s.fmi2SetFMUstate(s.component, self.states.get(slot) or fmi2FMUstate())
+        self._fmi("set_state")(self.slave.component, self.states.get(slot) or self.STATE())
         self.now = self.saved_time.get(slot, self.now)
 
     def op_free_state(self, slot):
-        s = self.slave
-        state = self.states.get(slot) or fmi2FMUstate()
-        s.fmi2FreeFMUstate(s.component, ctypes.byref(state))
+        state = self.states.get(slot) or self.STATE()
+        self._fmi("free_state")(self.slave.component, ctypes.byref(state))
         self.states[slot] = state  # NULL after a successful free
 
     def op_serialize(self, slot, blob):
-        self.blobs[blob] = self.slave.serializeFMUstate(self.states.get(slot) or fmi2FMUstate())
+        self.blobs[blob] = self._fmi("serialize")(self.states.get(slot) or self.STATE())
         self.saved_time[("blob", blob)] = self.saved_time.get(slot, self.now)
 
     def op_deserialize(self, blob, slot):
-        s = self.slave
+        c = self.slave.component
         data = self.blobs.get(blob, b"")
         old = self.states.get(slot)
         if old:  # the FMU allocates a new state: free the old one first, as a host would
-            s.fmi2FreeFMUstate(s.component, ctypes.byref(old))
-        state = fmi2FMUstate()
+            self._fmi("free_state")(c, ctypes.byref(old))
+        state = self.STATE()
         buffer = ctypes.create_string_buffer(data, size=max(len(data), 1))
-        s.fmi2DeSerializeFMUstate(s.component, buffer, len(data), ctypes.byref(state))
+        self._fmi("deserialize")(c, ctypes.cast(buffer, ctypes.POINTER(self.BYTE)), len(data),
+                                 ctypes.byref(state))
         self.states[slot] = state
         self.saved_time[slot] = self.saved_time.get(("blob", blob), self.now)
 
     def op_null(self, function):
         """An FMI function called with NULL where it needs an array or an out-pointer."""
-        s, c = self.slave, self.slave.component
-        if function in ("GetReal", "SetReal", "GetInteger", "SetInteger", "GetBoolean",
-                        "SetBoolean", "GetString", "SetString"):
-            getattr(s, "fmi2" + function)(c, None, 1, None)
+        c = self.slave.component
+        verb, type_ = function[:3], function[3:]
+        if verb in ("Get", "Set") and type_ in self.TYPES:
+            self._null_accessor(verb + self.TYPES[type_])
         elif function == "GetFMUstate":
-            s.fmi2GetFMUstate(c, None)
+            self._fmi("get_state")(c, None)
         elif function == "SerializedFMUstateSize":
-            s.fmi2SerializedFMUstateSize(c, fmi2FMUstate(), None)
+            self._fmi("state_size")(c, self.STATE(), None)
         elif function == "DeSerializeFMUstate":
-            s.fmi2DeSerializeFMUstate(c, None, 16, None)
+            self._fmi("deserialize")(c, None, 16, None)
         else:
-            raise ValueError(function)
+            self._null_other(function)
+
+    def _null_accessor(self, accessor: str) -> None:
+        """fmi2<accessor> (GetReal, SetString, ...) of one value with NULL arrays."""
+        getattr(self.slave, "fmi2" + accessor)(self.slave.component, None, 1, None)
+
+    def _null_other(self, function: str) -> None:
+        raise ValueError(function)
 
     def op_garbage(self, nbytes, blob):
         self.blobs[blob] = b"\xa5" * int(nbytes)
@@ -233,35 +257,26 @@ class Driver:
 class Driver3(Driver):
     """The same ops on an FMI 3.0 co-simulation FMU."""
 
+    SLAVE = FMU3Slave
+    STATE = fmi3FMUState
+    BYTE = fmi3Byte
     TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+    CONVERT = {**Driver.CONVERT, "Boolean": bool}
+    FUNCTIONS = {"get_state": "fmi3GetFMUState", "set_state": "fmi3SetFMUState",
+                 "free_state": "fmi3FreeFMUState", "state_size": "fmi3SerializedFMUStateSize",
+                 "deserialize": "fmi3DeserializeFMUState", "serialize": "serializeFMUState",
+                 "free_instance": "fmi3FreeInstance"}
 
     def __init__(self, fmu: str):
-        md = read_model_description(fmu)
-        self.unzipdir = extract(fmu)
-        self.log: list = []
-        self._log_message = fmi3LogMessageCallback(self._logger3)
-        self._no_update = fmi3IntermediateUpdateCallback()
-        self.slave = FMU3Slave(guid=md.guid, unzipDirectory=self.unzipdir,
-                               modelIdentifier=md.coSimulation.modelIdentifier,
-                               instanceName="fuzz")
-        self.alive = False
-        self.continue_after_fatal = False
+        super().__init__(fmu)
         self.pending_start = 0.0
 
-    def _logger3(self, env, status, category, message):
-        self.log.append([int(status), (message or b"").decode(errors="replace")])
+    def _make_callbacks(self) -> None:
+        self._log_message = fmi3LogMessageCallback(self._logger3)
+        self._no_update = fmi3IntermediateUpdateCallback()
 
-    def _free(self) -> None:
-        s = self.slave
-        for state in self.states.values():
-            if state:
-                try:
-                    s.fmi3FreeFMUState(s.component, ctypes.byref(state))
-                except FMICallException:
-                    pass
-        self.states = {}
-        s.fmi3FreeInstance(s.component)
-        self.alive = False
+    def _logger3(self, env, status, category, message):
+        self._log(status, message)
 
     def op_instantiate(self):
         s = self.slave
@@ -288,65 +303,13 @@ class Driver3(Driver):
         self.slave.reset()
         self.start = self.now = self.pending_start = 0.0
 
-    def op_set(self, type_, vrs, values):
-        convert = {"Real": float, "Integer": int, "Boolean": bool, "String": str}[type_]
-        getattr(self.slave, "set" + self.TYPES[type_])(vrs, [convert(v) for v in values])
+    def _null_accessor(self, accessor: str) -> None:
+        getattr(self.slave, "fmi3" + accessor)(self.slave.component, None, 1, None, 1)
 
-    def op_get(self, type_, vrs):
-        getattr(self.slave, "get" + self.TYPES[type_])(vrs)
-
-    def op_get_state(self, slot):
-        s = self.slave
-        state = self.states.get(slot) or fmi3FMUState()
-        s.fmi3GetFMUState(s.component, ctypes.byref(state))
-        self.states[slot] = state
-        self.saved_time[slot] = self.now
-
-    def op_set_state(self, slot):
-        s = self.slave
-        s.fmi3SetFMUState(s.component, self.states.get(slot) or fmi3FMUState())
-        self.now = self.saved_time.get(slot, self.now)
-
-    def op_free_state(self, slot):
-        s = self.slave
-        state = self.states.get(slot) or fmi3FMUState()
-        s.fmi3FreeFMUState(s.component, ctypes.byref(state))
-        self.states[slot] = state
-
-    def op_serialize(self, slot, blob):
-        self.blobs[blob] = self.slave.serializeFMUState(self.states.get(slot) or fmi3FMUState())
-        self.saved_time[("blob", blob)] = self.saved_time.get(slot, self.now)
-
-    def op_deserialize(self, blob, slot):
-        s = self.slave
-        data = self.blobs.get(blob, b"")
-        old = self.states.get(slot)
-        if old:
-            s.fmi3FreeFMUState(s.component, ctypes.byref(old))
-        state = fmi3FMUState()
-        buffer = ctypes.create_string_buffer(data, size=max(len(data), 1))
-        s.fmi3DeserializeFMUState(s.component, ctypes.cast(buffer, ctypes.POINTER(fmi3Byte)),
-                                  len(data), ctypes.byref(state))
-        self.states[slot] = state
-        self.saved_time[slot] = self.saved_time.get(("blob", blob), self.now)
-
-    def op_null(self, function):
-        s, c = self.slave, self.slave.component
-        accessors = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean",
-                     "String": "String"}
-        verb, type_ = function[:3], function[3:]
-        if type_ in accessors and verb in ("Get", "Set"):
-            getattr(s, f"fmi3{verb}{accessors[type_]}")(c, None, 1, None, 1)
-        elif function == "GetFMUstate":
-            s.fmi3GetFMUState(c, None)
-        elif function == "SerializedFMUstateSize":
-            s.fmi3SerializedFMUStateSize(c, fmi3FMUState(), None)
-        elif function == "DeSerializeFMUstate":
-            s.fmi3DeserializeFMUState(c, None, 16, None)
-        elif function == "DoStep":
-            s.fmi3DoStep(c, self.now, 1e-3, True, None, None, None, None)
-        else:
+    def _null_other(self, function: str) -> None:
+        if function != "DoStep":
             raise ValueError(function)
+        self.slave.fmi3DoStep(self.slave.component, self.now, 1e-3, True, None, None, None, None)
 
 
 def main() -> int:
