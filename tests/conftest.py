@@ -4,50 +4,33 @@ from pathlib import Path
 
 import pytest
 
-from system.build import build_plant
-
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("dist")
 
 
-@pytest.fixture(scope="session")
-def plant_fmu(fmu_dir) -> Path:
-    """dist/GatePlant.fmu built from fmu_src/ into a temporary folder."""
-    return build_plant(fmu_dir)
+def _built(builder: str, doc: str):
+    """A session fixture: the artefact system.build.BUILDERS[builder] builds into fmu_dir."""
+
+    def fixture(fmu_dir) -> Path:
+        from system.build import BUILDERS
+
+        return BUILDERS[builder](fmu_dir)
+
+    fixture.__doc__ = doc
+    return pytest.fixture(scope="session")(fixture)
 
 
-@pytest.fixture(scope="session")
-def detector_fmu(fmu_dir) -> Path:
-    """dist/FeekfDetector.fmu built from feekf_fmu/ into a temporary folder."""
-    from system.build import build_detector
-
-    return build_detector(fmu_dir)
-
-
-@pytest.fixture(scope="session")
-def native_fmu(fmu_dir) -> Path:
-    """dist/FeekfDetectorNative.fmu built from fmu_src/FeekfDetectorNative into a temporary folder."""
-    from system.build import build_detector_native
-
-    return build_detector_native(fmu_dir)
-
-
-@pytest.fixture(scope="session")
-def plant_fmu3(fmu_dir) -> Path:
-    """dist/fmi3/GatePlant.fmu (FMI 3.0) built from the same sources into a temporary folder."""
-    from system.build import build_plant_fmi3
-
-    return build_plant_fmi3(fmu_dir)
-
-
-@pytest.fixture(scope="session")
-def native_fmu3(fmu_dir) -> Path:
-    """dist/fmi3/FeekfDetectorNative.fmu (FMI 3.0) built into a temporary folder."""
-    from system.build import build_detector_native_fmi3
-
-    return build_detector_native_fmi3(fmu_dir)
+plant_fmu = _built("plant", "dist/GatePlant.fmu built from fmu_src/ into a temporary folder.")
+detector_fmu = _built("detector",
+                      "dist/FeekfDetector.fmu built from feekf_fmu/ into a temporary folder.")
+native_fmu = _built("detector-native", "dist/FeekfDetectorNative.fmu built from "
+                    "fmu_src/FeekfDetectorNative into a temporary folder.")
+plant_fmu3 = _built("plant-fmi3", "dist/fmi3/GatePlant.fmu (FMI 3.0) built from the same sources "
+                    "into a temporary folder.")
+native_fmu3 = _built("detector-native-fmi3",
+                     "dist/fmi3/FeekfDetectorNative.fmu (FMI 3.0) built into a temporary folder.")
 
 
 @pytest.fixture(scope="session")
