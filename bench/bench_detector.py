@@ -85,23 +85,17 @@ def main(argv=None):
                 det.step(i[k], w[k], a[k], k * Ts)
             return (time.perf_counter() - t0) / n
 
-        def fast_ekf():
-            ekf = FeekfEKF()
-            t0 = time.perf_counter()
-            for k in range(n):
-                ekf.step(i[k], w[k], a[k])
-            return (time.perf_counter() - t0) / n
-
-        def filterpy_ekf():
-            ekf = make_filterpy_ekf()
+        def ekf_loop(make):
+            """Time per sample [s] of a filter made by `make` over the closing."""
+            ekf = make()
             t0 = time.perf_counter()
             for k in range(n):
                 ekf.step(i[k], w[k], a[k])
             return (time.perf_counter() - t0) / n
 
         t_core = best_of(core)
-        t_fast = best_of(fast_ekf)
-        t_fp = best_of(filterpy_ekf)
+        t_fast = best_of(lambda: ekf_loop(FeekfEKF))
+        t_fp = best_of(lambda: ekf_loop(make_filterpy_ekf))
 
     us = 1e6
     rows = [
