@@ -144,15 +144,16 @@ def test_native_detector_detects_in_the_c_host_like_in_fmpy(host_exe, native_fmu
     assert np.isfinite(rows[1:, [header.index(n) for n in reals]]).all()
 
 
-def test_a_bad_signature_file_stops_the_c_host_with_the_fmus_message(host_exe, native_fmu,
-                                                                     unzipped, traces, tmp_path):
+@pytest.mark.parametrize("fmu_fixture, fmi", [("native_fmu", "fmi2"), ("native_fmu3", "fmi3")])
+def test_a_bad_signature_file_stops_the_c_host_with_the_fmus_message(
+        host_exe, unzipped, traces, tmp_path, request, fmu_fixture, fmi):
     inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:10])
     missing = tmp_path / "missing.json"
-    res = run_host(host_exe, unzipped(native_fmu), inputs,
+    res = run_host(host_exe, unzipped(request.getfixturevalue(fmu_fixture)), inputs,
                    [("mode", 1), ("signature_file", missing)], env={})
     assert res.returncode == 1
     assert f"signature file '{missing}' does not exist" in res.stderr
-    assert "fmi2ExitInitializationMode failed" in res.stderr
+    assert f"{fmi}ExitInitializationMode failed" in res.stderr
 
 
 def test_plant_runs_in_the_c_host_like_in_fmpy(host_exe, plant_fmu, unzipped, tmp_path):
@@ -323,12 +324,3 @@ def test_plant_fmi3_runs_in_the_c_host_as_its_fmi2_twin(host_exe, plant_fmu, pla
     assert runs[1].stdout == runs[0].stdout
 
 
-def test_a_bad_signature_file_stops_the_c_host_with_the_fmi3_fmus_message(
-        host_exe, native_fmu3, unzipped, traces, tmp_path):
-    inputs = write_inputs(tmp_path / "in.csv", ["i_m", "omega_m", "a_l"], traces[0][:10])
-    missing = tmp_path / "missing.json"
-    res = run_host(host_exe, unzipped(native_fmu3), inputs,
-                   [("mode", 1), ("signature_file", missing)], env={})
-    assert res.returncode == 1
-    assert f"signature file '{missing}' does not exist" in res.stderr
-    assert "fmi3ExitInitializationMode failed" in res.stderr
