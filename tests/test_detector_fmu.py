@@ -16,13 +16,9 @@ from feekf_fmu.detector import Detector
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
 from feekf_fmu.synthetic import simulate_closings
+from short_closings import SYNTHETIC_K, host_fixture, learn, short_closings, short_hit
 
-DURATION = 4.0      # short synthetic closings keep the FMU tests fast [s]
-STROKE = 0.7        # [m]
-X_OBSTACLE = 0.4    # [m]
 REPO = Path(__file__).resolve().parents[1]
-# threshold factors for the synthetic stand-in plant (see test_detector_signature.py)
-SYNTHETIC_K = dict(k_feekf=4.5, k_inertial=4.5)
 
 
 @pytest.fixture(scope="module")
@@ -30,23 +26,17 @@ def fmu(tmp_path_factory):
     return build_detector_fmu(tmp_path_factory.mktemp("dist"))
 
 
-@pytest.fixture(scope="module")
-def host(fmu):
-    h = DetectorHost(fmu, "det_main")
-    yield h
-    h.close()
+host = host_fixture("fmu", "det_main")
 
 
 @pytest.fixture(scope="module")
 def learned(host, tmp_path_factory):
     """15 closings learned by the FMU, and the same learned by the Python core."""
-    path = tmp_path_factory.mktemp("sig") / "signature.json"
-    cl = simulate_closings(params.N_MIN, seed=40, duration=DURATION, stroke=STROKE)
+    path, cl, outs = learn(host, tmp_path_factory.mktemp("sig"))
+    assert [(out["n_closings"], out["impact_feekf"]) for out in outs] == \
+        [(j, False) for j in range(params.N_MIN)]
     sig = Detector().signature
     for j in range(params.N_MIN):
-        out = host.run_closing(*cl.closing(j), mode=params.MODE_LEARN,
-                               signature_file=str(path))
-        assert out["n_closings"] == j and not out["impact_feekf"]
         det = Detector(signature=sig)
         i, w, a = cl.closing(j)
         for k in range(len(i)):
@@ -80,7 +70,7 @@ def test_fmu_learns_the_same_signature_as_the_python_core(learned):
 def test_detect_mode_raises_no_false_alarm_and_leaves_the_file_alone(host, learned):
     path, _ = learned
     before = path.read_bytes()
-    cl = simulate_closings(3, seed=41, duration=DURATION, stroke=STROKE)
+    cl = short_closings(3, 41)
     for j in range(3):
         out = host.run_closing(*cl.closing(j), mode=params.MODE_DETECT,
                                signature_file=str(path), record=["threshold_feekf"],
@@ -94,8 +84,7 @@ def test_detect_mode_raises_no_false_alarm_and_leaves_the_file_alone(host, learn
 @pytest.mark.parametrize("obstacle", ["stiff", "soft"])
 def test_fmu_detects_an_impact_like_the_python_core(host, learned, obstacle):
     path, sig = learned
-    cl = simulate_closings(1, seed=42, obstacle=obstacle, x_obstacle=X_OBSTACLE,
-                           duration=DURATION, stroke=STROKE)
+    cl = short_hit(42, obstacle)
     out = host.run_closing(*cl.closing(0), mode=params.MODE_DETECT,
                            signature_file=str(path), record=["c_hat"])
     det = Detector(signature=sig)
@@ -114,9 +103,8 @@ def test_fmu_detects_an_impact_like_the_python_core(host, learned, obstacle):
 def test_detect_and_update_adds_clean_closings_but_not_impacts(host, learned, tmp_path):
     path = tmp_path / "sig.json"
     shutil.copy(learned[0], path)
-    clean = simulate_closings(1, seed=43, duration=DURATION, stroke=STROKE)
-    hit = simulate_closings(1, seed=44, obstacle="stiff", x_obstacle=X_OBSTACLE,
-                            duration=DURATION, stroke=STROKE)
+    clean = short_closings(1, 43)
+    hit = short_hit(44)
     host.run_closing(*clean.closing(0), mode=params.MODE_DETECT_AND_UPDATE,
                      signature_file=str(path))
     assert json.loads(path.read_text())["n_closings"] == params.N_MIN + 1
@@ -128,8 +116,7 @@ def test_detect_and_update_adds_clean_closings_but_not_impacts(host, learned, tm
 
 def test_learning_closing_with_an_impact_does_not_write_the_signature(host, tmp_path):
     path = tmp_path / "new.json"
-    hit = simulate_closings(1, seed=45, obstacle="stiff", x_obstacle=X_OBSTACLE,
-                            duration=DURATION, stroke=STROKE)
+    hit = short_hit(45)
     out = host.run_closing(*hit.closing(0), mode=params.MODE_LEARN,
                            signature_file=str(path))
     assert out["impact_feekf"] and not path.exists()
@@ -166,21 +153,17 @@ def test_bad_signature_file_in_detect_mode_fails_initialisation(fmu, learned, tm
         shutil.copy(learned[0], path)
     elif content is not None:
         path.write_text(content)
-    h = DetectorHost(fmu, "det_bad")
-    try:
+    with DetectorHost(fmu, "det_bad") as h:
         with pytest.raises(FmuError):
             h.start(mode=params.MODE_DETECT, signature_file=str(path),
                     K_t=0.2 if content == "mismatch" else params.K_T)
         text = " ".join(m for _, _, m in h.messages)
         assert str(path) in text and words in text
-    finally:
-        h.close()
 
 
 def test_state_restore_and_replay_gives_identical_outputs(host, learned):
     path, _ = learned
-    cl = simulate_closings(1, seed=47, obstacle="stiff", x_obstacle=X_OBSTACLE,
-                           duration=DURATION, stroke=STROKE)
+    cl = short_hit(47)
     i, w, a = cl.closing(0)
     host.start(mode=params.MODE_DETECT, signature_file=str(path))
     fmu = host.slave
@@ -282,8 +265,7 @@ def test_on_plant_traces_learn_15_then_detect_a_soft_impact_first_with_feekf(fmu
 
 def test_an_impact_after_a_sensor_fault_is_still_detected(host, learned):
     path, _ = learned
-    hit = simulate_closings(1, seed=48, obstacle="stiff", x_obstacle=X_OBSTACLE,
-                            duration=DURATION, stroke=STROKE)
+    hit = short_hit(48)
     i, w, a = (list(x) for x in hit.closing(0))
     i[600] = float("nan")  # long before the contact
     out = host.run_closing(i, w, a, mode=params.MODE_DETECT, signature_file=str(path),

@@ -28,13 +28,11 @@ import pytest
 from feekf_fmu import params
 from feekf_fmu.detector import Detector
 from feekf_fmu.signature import SIGNALS, RunningStats, SignatureError, SignatureSet
-from feekf_fmu.synthetic import simulate_closings
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
+from short_closings import SYNTHETIC_K, host_fixture, learn, short_closings, short_hit
 
 REPO = Path(__file__).resolve().parent.parent
-DURATION, STROKE, X_OBSTACLE = 4.0, 0.7, 0.4   # short synthetic closings [s, m, m]
-SYNTHETIC_K = dict(k_feekf=4.5, k_inertial=4.5)  # as tests/test_detector_fmu.py
 SAMPLES = 17000   # samples of a GatePlant closing: a signature file of about 4 MB
 KILLS = 12
 
@@ -56,7 +54,7 @@ def big_signature(n_closings: int, samples: int = SAMPLES) -> SignatureSet:
 
 WRITER = textwrap.dedent("""
     import sys
-    sys.path.insert(0, {repo!r})
+    sys.path[:0] = [{repo!r}, {repo!r} + "/tests"]  # the tests import their helpers from tests/
     from tests.test_signature_store import big_signature
     path = sys.argv[1]
     sig = big_signature(1)
@@ -169,21 +167,13 @@ def test_file_learned_with_other_parameters_is_refused_naming_the_parameter(tmp_
     assert "learned with other parameters" in message and f"{key}=" in message
 
 
-@pytest.fixture(scope="module")
-def host(detector_fmu):
-    h = DetectorHost(detector_fmu, "store")
-    yield h
-    h.close()
+host = host_fixture("detector_fmu", "store")
 
 
 @pytest.fixture(scope="module")
 def learned(host, tmp_path_factory):
     """A signature of 15 synthetic closings learned by the FMU."""
-    path = tmp_path_factory.mktemp("store") / "signature.json"
-    closings = simulate_closings(params.N_MIN, seed=40, duration=DURATION, stroke=STROKE)
-    for j in range(params.N_MIN):
-        host.run_closing(*closings.closing(j), mode=params.MODE_LEARN,
-                         signature_file=str(path), **SYNTHETIC_K)
+    path, _, _ = learn(host, tmp_path_factory.mktemp("store"), **SYNTHETIC_K)
     assert json.loads(path.read_text())["n_closings"] == params.N_MIN
     return path
 
@@ -216,8 +206,7 @@ def test_impacted_closing_never_updates_the_signature(host, learned, tmp_path, m
     path = tmp_path / "signature.json"
     shutil.copy(learned, path)
     before, mtime = path.read_bytes(), path.stat().st_mtime_ns
-    hit = simulate_closings(1, seed=44, obstacle=obstacle, x_obstacle=X_OBSTACLE,
-                            duration=DURATION, stroke=STROKE)
+    hit = short_hit(44, obstacle)
     out = host.run_closing(*hit.closing(0), mode=mode, signature_file=str(path), **SYNTHETIC_K)
     assert out["impact_feekf"] or out["impact_motor"] or out["impact_inertial"]
     assert path.read_bytes() == before and path.stat().st_mtime_ns == mtime
@@ -228,7 +217,7 @@ def test_a_clean_closing_does_update_it(host, learned, tmp_path):
     """The control of the test above: the same path is written when there is no impact."""
     path = tmp_path / "signature.json"
     shutil.copy(learned, path)
-    clean = simulate_closings(1, seed=43, duration=DURATION, stroke=STROKE)
+    clean = short_closings(1, 43)
     host.run_closing(*clean.closing(0), mode=params.MODE_DETECT_AND_UPDATE,
                      signature_file=str(path), **SYNTHETIC_K)
     assert json.loads(path.read_text())["n_closings"] == params.N_MIN + 1
@@ -244,7 +233,7 @@ def test_two_instances_on_one_file_last_writer_wins_and_one_closing_is_lost(
     shared, solo = tmp_path / "shared.json", tmp_path / "solo.json"
     shutil.copy(learned, shared)
     shutil.copy(learned, solo)
-    a_closing, b_closing = (simulate_closings(2, seed=47, duration=DURATION, stroke=STROKE)
+    a_closing, b_closing = (short_closings(2, 47)
                             .closing(j) for j in (0, 1))
     b = DetectorHost(detector_fmu, "writer_b")
     try:
@@ -269,7 +258,7 @@ def test_two_instances_on_one_file_last_writer_wins_and_one_closing_is_lost(
 
 CONCURRENT_WRITER = textwrap.dedent("""
     import sys
-    sys.path.insert(0, {repo!r})
+    sys.path[:0] = [{repo!r}, {repo!r} + "/tests"]  # the tests import their helpers from tests/
     from tests.test_signature_store import big_signature
     path, n, rounds = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     sig = big_signature(n, samples=2000)
