@@ -191,39 +191,29 @@ static Variable *variable(const char *name) {
 
 /* ------------------------------------------------------------------------- FMI calls */
 
+/* The FMI functions the host calls, per version: X(name) for each, the name of the function and
+ * of its field in Fmu (its type is name##TYPE in the standard headers). */
+#define FMI2_FUNCTIONS(X)                                                                          \
+    X(fmi2Instantiate) X(fmi2FreeInstance) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode)  \
+    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2SetReal) X(fmi2SetInteger)               \
+    X(fmi2SetBoolean) X(fmi2SetString) X(fmi2GetReal) X(fmi2GetInteger) X(fmi2GetBoolean)         \
+    X(fmi2DoStep)
+#define FMI3_FUNCTIONS(X)                                                                          \
+    X(fmi3InstantiateCoSimulation) X(fmi3FreeInstance) X(fmi3EnterInitializationMode)             \
+    X(fmi3ExitInitializationMode) X(fmi3Terminate) X(fmi3SetFloat64) X(fmi3SetInt32)              \
+    X(fmi3SetBoolean) X(fmi3SetString) X(fmi3GetFloat64) X(fmi3GetInt32) X(fmi3GetBoolean)        \
+    X(fmi3DoStep)
+
 /* One FMU instance of either version: the functions of its version are loaded, and each
  * operation of the host below calls the one of that version. */
 typedef struct {
     int version; /* 2 or 3 */
     const char *prefix; /* "fmi2" or "fmi3", to name a failed call */
     void *c;
-    fmi2InstantiateTYPE *instantiate2;
-    fmi2FreeInstanceTYPE *freeInstance2;
-    fmi2SetupExperimentTYPE *setupExperiment2;
-    fmi2EnterInitializationModeTYPE *enterInitializationMode2;
-    fmi2ExitInitializationModeTYPE *exitInitializationMode2;
-    fmi2TerminateTYPE *terminate2;
-    fmi2SetRealTYPE *setReal2;
-    fmi2SetIntegerTYPE *setInteger2;
-    fmi2SetBooleanTYPE *setBoolean2;
-    fmi2SetStringTYPE *setString2;
-    fmi2GetRealTYPE *getReal2;
-    fmi2GetIntegerTYPE *getInteger2;
-    fmi2GetBooleanTYPE *getBoolean2;
-    fmi2DoStepTYPE *doStep2;
-    fmi3InstantiateCoSimulationTYPE *instantiate3;
-    fmi3FreeInstanceTYPE *freeInstance3;
-    fmi3EnterInitializationModeTYPE *enterInitializationMode3;
-    fmi3ExitInitializationModeTYPE *exitInitializationMode3;
-    fmi3TerminateTYPE *terminate3;
-    fmi3SetFloat64TYPE *setFloat64;
-    fmi3SetInt32TYPE *setInt32;
-    fmi3SetBooleanTYPE *setBoolean3;
-    fmi3SetStringTYPE *setString3;
-    fmi3GetFloat64TYPE *getFloat64;
-    fmi3GetInt32TYPE *getInt32;
-    fmi3GetBooleanTYPE *getBoolean3;
-    fmi3DoStepTYPE *doStep3;
+#define FIELD(name) name##TYPE *name;
+    FMI2_FUNCTIONS(FIELD)
+    FMI3_FUNCTIONS(FIELD)
+#undef FIELD
 } Fmu;
 
 static void *symbol(void *lib, const char *name) {
@@ -234,26 +224,11 @@ static void *symbol(void *lib, const char *name) {
 
 /* The FMI functions of the FMU's version (object pointers to function pointers: POSIX dlsym). */
 static void load(Fmu *f, void *lib) {
-#define LOAD(field, name) *(void **)(&f->field) = symbol(lib, name)
+#define LOAD(name) *(void **)(&f->name) = symbol(lib, #name);
     if (f->version == 2) {
-        LOAD(instantiate2, "fmi2Instantiate"); LOAD(freeInstance2, "fmi2FreeInstance");
-        LOAD(setupExperiment2, "fmi2SetupExperiment");
-        LOAD(enterInitializationMode2, "fmi2EnterInitializationMode");
-        LOAD(exitInitializationMode2, "fmi2ExitInitializationMode");
-        LOAD(terminate2, "fmi2Terminate");
-        LOAD(setReal2, "fmi2SetReal"); LOAD(setInteger2, "fmi2SetInteger");
-        LOAD(setBoolean2, "fmi2SetBoolean"); LOAD(setString2, "fmi2SetString");
-        LOAD(getReal2, "fmi2GetReal"); LOAD(getInteger2, "fmi2GetInteger");
-        LOAD(getBoolean2, "fmi2GetBoolean"); LOAD(doStep2, "fmi2DoStep");
+        FMI2_FUNCTIONS(LOAD)
     } else {
-        LOAD(instantiate3, "fmi3InstantiateCoSimulation"); LOAD(freeInstance3, "fmi3FreeInstance");
-        LOAD(enterInitializationMode3, "fmi3EnterInitializationMode");
-        LOAD(exitInitializationMode3, "fmi3ExitInitializationMode");
-        LOAD(terminate3, "fmi3Terminate");
-        LOAD(setFloat64, "fmi3SetFloat64"); LOAD(setInt32, "fmi3SetInt32");
-        LOAD(setBoolean3, "fmi3SetBoolean"); LOAD(setString3, "fmi3SetString");
-        LOAD(getFloat64, "fmi3GetFloat64"); LOAD(getInt32, "fmi3GetInt32");
-        LOAD(getBoolean3, "fmi3GetBoolean"); LOAD(doStep3, "fmi3DoStep");
+        FMI3_FUNCTIONS(LOAD)
     }
 #undef LOAD
 }
@@ -264,8 +239,8 @@ static void check(int status, const char *prefix, const char *what) {
 }
 
 static int set_reals(Fmu *f, const unsigned vr[], size_t n, const double x[]) {
-    return f->version == 2 ? (int)f->setReal2(f->c, vr, n, x)
-                           : (int)f->setFloat64(f->c, vr, n, x, n);
+    return f->version == 2 ? (int)f->fmi2SetReal(f->c, vr, n, x)
+                           : (int)f->fmi3SetFloat64(f->c, vr, n, x, n);
 }
 
 static void set_value(Fmu *f, const Variable *v, const char *text) {
@@ -275,21 +250,21 @@ static void set_value(Fmu *f, const Variable *v, const char *text) {
         status = set_reals(f, &v->vr, 1, &x);
     } else if (!strcmp(v->type, "Integer")) {
         int x = (int)strtol(text, NULL, 10);
-        if (f->version == 2) status = f->setInteger2(f->c, &v->vr, 1, &x);
+        if (f->version == 2) status = f->fmi2SetInteger(f->c, &v->vr, 1, &x);
         else {
             fmi3Int32 y = x;
-            status = f->setInt32(f->c, &v->vr, 1, &y, 1);
+            status = f->fmi3SetInt32(f->c, &v->vr, 1, &y, 1);
         }
     } else if (!strcmp(v->type, "Boolean")) {
         int x = !strcmp(text, "true") || !strcmp(text, "1") || !strcmp(text, "True");
-        if (f->version == 2) status = f->setBoolean2(f->c, &v->vr, 1, &x);
+        if (f->version == 2) status = f->fmi2SetBoolean(f->c, &v->vr, 1, &x);
         else {
             fmi3Boolean y = x != 0;
-            status = f->setBoolean3(f->c, &v->vr, 1, &y, 1);
+            status = f->fmi3SetBoolean(f->c, &v->vr, 1, &y, 1);
         }
     } else {
-        status = f->version == 2 ? (int)f->setString2(f->c, &v->vr, 1, &text)
-                                 : (int)f->setString3(f->c, &v->vr, 1, &text, 1);
+        status = f->version == 2 ? (int)f->fmi2SetString(f->c, &v->vr, 1, &text)
+                                 : (int)f->fmi3SetString(f->c, &v->vr, 1, &text, 1);
     }
     check(status, "", v->name);
 }
@@ -300,24 +275,24 @@ static void print_row(Fmu *f, double t, Variable **out, int n_out) {
         const Variable *v = out[i];
         if (!strcmp(v->type, "Real")) {
             double x;
-            check(f->version == 2 ? (int)f->getReal2(f->c, &v->vr, 1, &x)
-                                  : (int)f->getFloat64(f->c, &v->vr, 1, &x, 1), "", v->name);
+            check(f->version == 2 ? (int)f->fmi2GetReal(f->c, &v->vr, 1, &x)
+                                  : (int)f->fmi3GetFloat64(f->c, &v->vr, 1, &x, 1), "", v->name);
             printf(",%.17g", x);
         } else if (!strcmp(v->type, "Integer")) {
             int x;
-            if (f->version == 2) check(f->getInteger2(f->c, &v->vr, 1, &x), "", v->name);
+            if (f->version == 2) check(f->fmi2GetInteger(f->c, &v->vr, 1, &x), "", v->name);
             else {
                 fmi3Int32 y;
-                check(f->getInt32(f->c, &v->vr, 1, &y, 1), "", v->name);
+                check(f->fmi3GetInt32(f->c, &v->vr, 1, &y, 1), "", v->name);
                 x = y;
             }
             printf(",%d", x);
         } else {
             int x;
-            if (f->version == 2) check(f->getBoolean2(f->c, &v->vr, 1, &x), "", v->name);
+            if (f->version == 2) check(f->fmi2GetBoolean(f->c, &v->vr, 1, &x), "", v->name);
             else {
                 fmi3Boolean y;
-                check(f->getBoolean3(f->c, &v->vr, 1, &y, 1), "", v->name);
+                check(f->fmi3GetBoolean(f->c, &v->vr, 1, &y, 1), "", v->name);
                 x = y;
             }
             printf(",%d", x ? 1 : 0);
@@ -327,10 +302,10 @@ static void print_row(Fmu *f, double t, Variable **out, int n_out) {
 }
 
 static int do_step(Fmu *f, double t, double h) {
-    if (f->version == 2) return f->doStep2(f->c, t, h, fmi2True);
+    if (f->version == 2) return f->fmi2DoStep(f->c, t, h, fmi2True);
     fmi3Boolean event, terminate, early;
     fmi3Float64 last;
-    return f->doStep3(f->c, t, h, fmi3True, &event, &terminate, &early, &last);
+    return f->fmi3DoStep(f->c, t, h, fmi3True, &event, &terminate, &early, &last);
 }
 
 static double now_ns(void) {
@@ -431,12 +406,12 @@ int main(int argc, char **argv) {
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     if (fmu.version == 2) {
         snprintf(resources, sizeof resources, "file://%s/resources", absolute);
-        fmu.c = fmu.instantiate2("host", fmi2CoSimulation, guid, resources, &callbacks, fmi2False,
+        fmu.c = fmu.fmi2Instantiate("host", fmi2CoSimulation, guid, resources, &callbacks, fmi2False,
                                  fmi2False);
     } else {
         /* FMI 3 takes a path, not a URI; no event mode, no early return. */
         snprintf(resources, sizeof resources, "%s/resources/", absolute);
-        fmu.c = fmu.instantiate3("host", guid, resources, fmi3False, fmi3False, fmi3False,
+        fmu.c = fmu.fmi3InstantiateCoSimulation("host", guid, resources, fmi3False, fmi3False, fmi3False,
                                  fmi3False, NULL, 0, NULL, logger3, NULL);
     }
     if (!fmu.c) die("%s failed", fmu.version == 2 ? "fmi2Instantiate" : "fmi3InstantiateCoSimulation");
@@ -449,14 +424,14 @@ int main(int argc, char **argv) {
         set_value(&fmu, variable(buf), eq + 1);
     }
     if (fmu.version == 2) {
-        check(fmu.setupExperiment2(fmu.c, fmi2False, 0.0, rows[0], fmi2False, 0.0), P,
+        check(fmu.fmi2SetupExperiment(fmu.c, fmi2False, 0.0, rows[0], fmi2False, 0.0), P,
               "SetupExperiment");
-        check(fmu.enterInitializationMode2(fmu.c), P, "EnterInitializationMode");
-        check(fmu.exitInitializationMode2(fmu.c), P, "ExitInitializationMode");
+        check(fmu.fmi2EnterInitializationMode(fmu.c), P, "EnterInitializationMode");
+        check(fmu.fmi2ExitInitializationMode(fmu.c), P, "ExitInitializationMode");
     } else {
-        check(fmu.enterInitializationMode3(fmu.c, fmi3False, 0.0, rows[0], fmi3False, 0.0), P,
+        check(fmu.fmi3EnterInitializationMode(fmu.c, fmi3False, 0.0, rows[0], fmi3False, 0.0), P,
               "EnterInitializationMode");
-        check(fmu.exitInitializationMode3(fmu.c), P, "ExitInitializationMode");
+        check(fmu.fmi3ExitInitializationMode(fmu.c), P, "ExitInitializationMode");
     }
 
     if (!quiet) {
@@ -494,10 +469,10 @@ int main(int argc, char **argv) {
         fprintf(stderr, "bench: steps=%zu dostep_ns_per_step=%.1f loop_ns_per_step=%.1f\n", n_rows,
                 t_step / n_rows, t_loop / n_rows);
     fflush(stdout);
-    check(fmu.version == 2 ? (int)fmu.terminate2(fmu.c) : (int)fmu.terminate3(fmu.c), P,
+    check(fmu.version == 2 ? (int)fmu.fmi2Terminate(fmu.c) : (int)fmu.fmi3Terminate(fmu.c), P,
           "Terminate");
-    if (fmu.version == 2) fmu.freeInstance2(fmu.c);
-    else fmu.freeInstance3(fmu.c);
+    if (fmu.version == 2) fmu.fmi2FreeInstance(fmu.c);
+    else fmu.fmi3FreeInstance(fmu.c);
     free(rows);
     dlclose(lib);
     return 0;
