@@ -720,61 +720,25 @@ fmi2Status fmi2Reset(fmi2Component c) {
     return status;
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       fmi2Real value[]) {
-    BEGIN("fmi2GetReal", CAN_GET);
-    if (!check_get(s, "fmi2GetReal", vr, nvr, value, 'R')) return fmi2Error;
-    return nvr ? finish(s, slave.getReal(s->inner, vr, nvr, value)) : fmi2OK;
-}
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[]) {
-    BEGIN("fmi2GetInteger", CAN_GET);
-    if (!check_get(s, "fmi2GetInteger", vr, nvr, value, 'I')) return fmi2Error;
-    return nvr ? finish(s, slave.getInteger(s->inner, vr, nvr, value)) : fmi2OK;
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    BEGIN("fmi2GetBoolean", CAN_GET);
-    if (!check_get(s, "fmi2GetBoolean", vr, nvr, value, 'B')) return fmi2Error;
-    return nvr ? finish(s, slave.getBoolean(s->inner, vr, nvr, value)) : fmi2OK;
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    BEGIN("fmi2GetString", CAN_GET);
-    if (!check_get(s, "fmi2GetString", vr, nvr, value, 'S')) return fmi2Error;
-    return nvr ? finish(s, slave.getString(s->inner, vr, nvr, value)) : fmi2OK;
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[]) {
-    BEGIN("fmi2SetReal", ANY_STATE);
-    if (!check_set(s, "fmi2SetReal", vr, nvr, value, 'R')) return fmi2Error;
-    return nvr ? finish(s, slave.setReal(s->inner, vr, nvr, value)) : fmi2OK;
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[]) {
-    BEGIN("fmi2SetInteger", ANY_STATE);
-    if (!check_set(s, "fmi2SetInteger", vr, nvr, value, 'I')) return fmi2Error;
-    return nvr ? finish(s, slave.setInteger(s->inner, vr, nvr, value)) : fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    BEGIN("fmi2SetBoolean", ANY_STATE);
-    if (!check_set(s, "fmi2SetBoolean", vr, nvr, value, 'B')) return fmi2Error;
-    return nvr ? finish(s, slave.setBoolean(s->inner, vr, nvr, value)) : fmi2OK;
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    BEGIN("fmi2SetString", ANY_STATE);
-    if (!check_set(s, "fmi2SetString", vr, nvr, value, 'S')) return fmi2Error;
-    return nvr ? finish(s, slave.setString(s->inner, vr, nvr, value)) : fmi2OK;
-}
+/* The getters and setters of each type, generated as in fmu_src/common/fmi2_cosim.c: each call
+ * checked here (state, arrays, value references, causality), then forwarded to pythonfmu's. */
+#define ACCESSORS(Type, kind)                                                                  \
+    fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,       \
+                             fmi2##Type value[]) {                                             \
+        BEGIN("fmi2Get" #Type, CAN_GET);                                                       \
+        if (!check_get(s, "fmi2Get" #Type, vr, nvr, value, kind)) return fmi2Error;            \
+        return nvr ? finish(s, slave.get##Type(s->inner, vr, nvr, value)) : fmi2OK;            \
+    }                                                                                          \
+    fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,       \
+                             const fmi2##Type value[]) {                                       \
+        BEGIN("fmi2Set" #Type, ANY_STATE);                                                     \
+        if (!check_set(s, "fmi2Set" #Type, vr, nvr, value, kind)) return fmi2Error;            \
+        return nvr ? finish(s, slave.set##Type(s->inner, vr, nvr, value)) : fmi2OK;            \
+    }
+ACCESSORS(Real, 'R')
+ACCESSORS(Integer, 'I')
+ACCESSORS(Boolean, 'B')
+ACCESSORS(String, 'S')
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
