@@ -932,23 +932,14 @@ static fmi2Status no_status(fmi2Component c, const char *function) {
     return fmi2Discard;
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) {
-    (void)k, (void)v;
-    return no_status(c, "fmi2GetStatus");
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
-    (void)k, (void)v;
-    return no_status(c, "fmi2GetRealStatus");
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) {
-    (void)k, (void)v;
-    return no_status(c, "fmi2GetIntegerStatus");
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
-    (void)k, (void)v;
-    return no_status(c, "fmi2GetBooleanStatus");
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) {
-    (void)k, (void)v;
-    return no_status(c, "fmi2GetStringStatus");
-}
+/* fmi2GetStatus and the per-type fmi2Get<Type>Status (Type empty for the first). */
+#define STATUS_GETTER(Type, CType)                                                             \
+    fmi2Status fmi2Get##Type##Status(fmi2Component c, const fmi2StatusKind k, CType *v) {      \
+        (void)k, (void)v;                                                                      \
+        return no_status(c, "fmi2Get" #Type "Status");                                         \
+    }
+STATUS_GETTER(, fmi2Status)
+STATUS_GETTER(Real, fmi2Real)
+STATUS_GETTER(Integer, fmi2Integer)
+STATUS_GETTER(Boolean, fmi2Boolean)
+STATUS_GETTER(String, fmi2String)
