@@ -102,6 +102,7 @@ def build_detector_fmu(dist_dir: Path) -> Path:
             sys.path[:] = saved_path
             sys.modules.pop(MODEL_NAME, None)
             sys.modules.update(saved_mods)
+        write_model_description(Path(built))
         # the binary becomes the shim that loads libpython itself (feekf_fmu/shim.py)
         install_shim(Path(built))
         fd, tmp_target = tempfile.mkstemp(prefix=f".{MODEL_NAME}_", suffix=".fmu",
@@ -110,6 +111,24 @@ def build_detector_fmu(dist_dir: Path) -> Path:
         shutil.copyfile(built, tmp_target)
         os.replace(tmp_target, target)
     return target
+
+
+def write_model_description(fmu: Path) -> None:
+    """Replaces pythonfmu's modelDescription.xml in `fmu` by the one the project's generator
+    writes for the C models (:func:`system.build.detector_python_model`, the native build's
+    table): units and UnitDefinitions, outputs without dependencies, NaN spelled as xs:double.
+
+    pythonfmu 0.7 writes none of these, and its runtime reads no part of the file: the slave
+    registers the table's variables in the table's order, so their value references are the
+    generated ones (tests/test_native_detector.py compares both builds' descriptions).
+    """
+    from feekf_fmu.shim import read_fmu, write_fmu
+    from system.build import detector_python_model
+    from system.codegen import generate_model_description
+
+    entries = read_fmu(fmu)
+    entries["modelDescription.xml"] = generate_model_description(detector_python_model(), [])
+    write_fmu(fmu, entries)
 
 
 if __name__ == "__main__":

@@ -97,6 +97,23 @@ def without_execution_tool(model_description: bytes) -> bytes:
     return edited.encode("utf-8")
 
 
+def read_fmu(fmu: Path) -> dict:
+    """The files of the FMU archive `fmu`: name -> bytes (folders left out)."""
+    with zipfile.ZipFile(fmu) as zf:
+        return {info.filename: zf.read(info) for info in zf.infolist() if not info.is_dir()}
+
+
+def write_fmu(fmu: Path, entries: dict) -> None:
+    """Rewrites the FMU archive `fmu` with `entries` (name -> bytes), sorted by name; the zip is
+    written beside in a temporary folder first, so a failed write leaves `fmu` as it was."""
+    with tempfile.TemporaryDirectory(prefix="fmu_zip_") as tmp:
+        out = Path(tmp) / fmu.name
+        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name in sorted(entries):
+                zf.writestr(name, entries[name])
+        shutil.copyfile(out, fmu)
+
+
 def install_shim(fmu: Path) -> Path:
     """Rewrites the pythonfmu-built ``fmu`` in place with the shim as its Linux binary.
 
@@ -104,8 +121,7 @@ def install_shim(fmu: Path) -> Path:
     """
     if not sys.platform.startswith("linux"):
         return fmu
-    with zipfile.ZipFile(fmu) as zf:
-        entries = {info.filename: zf.read(info) for info in zf.infolist() if not info.is_dir()}
+    entries = read_fmu(fmu)
     md = entries["modelDescription.xml"]
     identifier = ET.fromstring(md).find("CoSimulation").get("modelIdentifier")
     binary = f"binaries/linux64/{identifier}.so"
@@ -120,9 +136,5 @@ def install_shim(fmu: Path) -> Path:
         entries["modelDescription.xml"] = without_execution_tool(md)
         # the shim's source travels with the FMU, as the C FMUs' sources do
         entries[f"resources/{SLAVE_FOLDER}/pyshim.c"] = SHIM_SOURCE.read_bytes()
-        out = Path(tmp) / fmu.name
-        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-            for name in sorted(entries):
-                zf.writestr(name, entries[name])
-        shutil.copyfile(out, fmu)
+    write_fmu(fmu, entries)
     return fmu

@@ -15,7 +15,6 @@ import atexit
 import functools
 import math
 import os
-import xml.etree.ElementTree as ET
 
 from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
@@ -24,7 +23,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from feekf_fmu import params as _p
 from feekf_fmu.detector import Detector, threshold_curves
 from feekf_fmu.signature import SIGNALS, SignatureError, SignatureSet
-from feekf_fmu.variables import DETECTOR_OUTPUTS, THRESHOLD_OUTPUTS, UNITS, VARIABLES
+from feekf_fmu.variables import DETECTOR_OUTPUTS, THRESHOLD_OUTPUTS, VARIABLES
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
@@ -202,37 +201,6 @@ class FeekfDetector(Fmi2Slave):
                 v = var(name, causality=Fmi2Causality.output, description=desc,
                         variability=Fmi2Variability.discrete, initial=Fmi2Initial.exact)
             self.register_variable(v)
-
-    # -- model description: units, unit definitions, complete ModelStructure ---------
-    def to_xml(self, model_options=dict()):
-        root = super().to_xml(model_options)
-        units = {row[0]: row[3] for row in VARIABLES}
-        used = []
-        for sv in root.iter("ScalarVariable"):
-            real = sv.find("Real")
-            if real is not None:
-                u = units[sv.get("name")]
-                real.set("unit", u)
-                if u not in used:
-                    used.append(u)
-                if real.get("start", "").lower() == "nan":
-                    real.set("start", "NaN")
-        unit_defs = ET.Element("UnitDefinitions")
-        for u in used:
-            node = ET.SubElement(unit_defs, "Unit", name=u)
-            ET.SubElement(node, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
-        # UnitDefinitions come right after CoSimulation (FMI 2.0 schema order)
-        idx = list(root).index(root.find("CoSimulation")) + 1
-        root.insert(idx, unit_defs)
-        # pythonfmu writes Outputs only.  All outputs are initial="exact", so
-        # InitialUnknowns stays empty; outputs change only in doStep (no direct
-        # feedthrough), so they depend on no input at the same communication point.
-        structure = root.find("ModelStructure")
-        outputs = structure.find("Outputs")
-        if outputs is not None:
-            for unk in outputs:
-                unk.set("dependencies", "")
-        return root
 
     # -- life cycle ---------------------------------------------------------------
     def _fail(self, message: str):

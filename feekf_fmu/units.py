@@ -1,7 +1,7 @@
 """The units of every FMU variable of the project, with their SI base-unit exponents.
 
-One table for the plant and both detector builds: the C FMUs' model descriptions (system/build.py)
-and the pythonfmu slave's UnitDefinitions (feekf_fmu/slave.py) are written from it. Unit names
+One table for the plant and both detector builds: every model description's UnitDefinitions are
+written from it by system/codegen.py (the pythonfmu build's too, feekf_fmu/build.py). Unit names
 follow FMI: ``N.m`` for newton metre, ``m/s2`` for m/s^2, ``1`` for dimensionless.
 """
 from __future__ import annotations

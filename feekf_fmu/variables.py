@@ -2,8 +2,8 @@
 variables and the build writes units and descriptions into modelDescription.xml.
 
 Each row: (name, type, causality, unit, description, default).  ``unit`` is the FMI unit
-name (declared in ``UNITS`` with SI base-unit exponents) or None for Boolean, Integer
-counters and String.  Defaults come from :mod:`feekf_fmu.params`.
+name (declared in :data:`feekf_fmu.units.UNITS` with SI base-unit exponents) or None for
+Boolean, Integer counters and String.  Defaults come from :mod:`feekf_fmu.params`.
 """
 from __future__ import annotations
 
@@ -11,10 +11,6 @@ from . import detector as _d
 from . import params as _p
 from .methods import METHODS as _METHODS
 from .signature import SIGNALS as _SIGNALS
-from .units import UNITS as _UNITS
-
-#: unit name -> SI base-unit exponents (FMI BaseUnit attributes), the project's one table
-UNITS = _UNITS
 
 INPUT, OUTPUT, PARAMETER = "input", "output", "parameter"
 

@@ -9,7 +9,7 @@ and FMI 3.0 into ``dist/fmi3/``. The SSP registers its own builder in :data:`BUI
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from feekf_fmu import params as detector_params
@@ -148,6 +148,18 @@ def detector_native_model() -> CModel:
         outputs_initial_exact=True,
         generated_sources={"feekf_params.h": generate_detector_params_h()},
     )
+
+
+def detector_python_model() -> CModel:
+    """The model description of the pythonfmu build (FeekfDetector.fmu): the native build's,
+    for the Python slave's identifier and description, with needsExecutionTool="true" as
+    pythonfmu's own binary needs (feekf_fmu/shim.py sets it false where the shim replaces it)."""
+    from feekf_fmu.build import MODEL_NAME
+    from feekf_fmu.slave import FeekfDetector
+
+    return replace(detector_native_model(), identifier=MODEL_NAME,
+                   description=FeekfDetector.description, generated_sources={},
+                   needs_execution_tool=True)
 
 
 def build_detector_native(dist: Path = DIST) -> Path:

@@ -6,7 +6,8 @@ A C model is a folder of ``fmu_src/`` (``model.h``, ``model.c``) plus a :class:`
 variable table and start values. The same sources, table and plumbing core (``fmu_core.c``) give
 the FMI 2.0 build (front end ``fmi2_cosim.c``) and the FMI 3.0 one (``fmi3_cosim.c``), as
 Reference-FMUs selects its FMI plumbing at build time. The models themselves are specified in
-:mod:`system.build`.
+:mod:`system.build`. The pythonfmu detector's model description is written here too
+(:func:`generate_model_description` with no sources; ``feekf_fmu.build``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from feekf_fmu.units import UNITS
+from feekf_fmu.units import UNITS  # the SI base-unit exponents of every FMU's units
 from system.atomic import atomic_path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -31,10 +32,6 @@ FMU_SRC = REPO / "fmu_src"
 DIST = REPO / "dist"
 
 FMI3_SUBDIR = "fmi3"
-
-#: SI base-unit exponents of the units the FMUs use (FMI UnitDefinitions): one table, in
-#: feekf_fmu (the detector FMU carries that package).
-SI_UNITS = UNITS
 
 
 class BuildError(RuntimeError):
@@ -56,6 +53,9 @@ class CModel:
     outputs_initial_exact: bool = False
     #: Generated source files added to sources/ (name -> text), e.g. a header of constants.
     generated_sources: dict = field(default_factory=dict)
+    #: needsExecutionTool of the FMI 2.0 description: true for a binary that needs a Python
+    #: process (the pythonfmu build where it keeps pythonfmu's binary; the shim sets it false)
+    needs_execution_tool: bool = False
 
     @property
     def folder(self) -> Path:
@@ -65,8 +65,10 @@ class CModel:
         return self.start_overrides.get(v.name, v.start)
 
     def instantiation_token(self) -> str:
-        digest = hashlib.sha1(repr([(v.name, v.type, v.causality, v.unit, self.start(v))
-                                    for v in self.variables]).encode()).hexdigest()
+        # the identifier too: two FMUs of one table (the detector's builds) are distinct models
+        digest = hashlib.sha1(repr([self.identifier] + [
+            (v.name, v.type, v.causality, v.unit, self.start(v))
+            for v in self.variables]).encode()).hexdigest()
         return "{" + str(uuid.UUID(digest[:32])) + "}"
 
 
@@ -179,10 +181,10 @@ _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "Stri
 def _unit_definitions(parent, model: CModel) -> None:
     units = ET.SubElement(parent, "UnitDefinitions")
     for name in sorted({v.unit for v in model.variables if v.type == "Real"}):
-        if name not in SI_UNITS:
-            raise BuildError(f"{model.identifier}: unit {name!r} has no SI definition in system/build.py")
+        if name not in UNITS:
+            raise BuildError(f"{model.identifier}: unit {name!r} has no SI definition in feekf_fmu/units.py")
         unit = ET.SubElement(units, "Unit", {"name": name})
-        ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in SI_UNITS[name].items()})
+        ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
 
 
 _LOG_CATEGORIES = (("logStatusWarning", "Warnings"), ("logStatusDiscard", "Discarded calls"),
@@ -203,7 +205,7 @@ def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
     })
     cs = ET.SubElement(root, "CoSimulation", {
         "modelIdentifier": model.identifier,
-        "needsExecutionTool": "false",
+        "needsExecutionTool": str(model.needs_execution_tool).lower(),
         "canHandleVariableCommunicationStepSize": "true",
         "canInterpolateInputs": "false",
         "canRunAsynchronuously": "false",
@@ -213,9 +215,10 @@ def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
         "canSerializeFMUstate": "true",
         "providesDirectionalDerivative": "false",
     })
-    files = ET.SubElement(cs, "SourceFiles")
-    for name in source_files:
-        if name.endswith(".c"):
+    c_files = [name for name in source_files if name.endswith(".c")]
+    if c_files:  # the schema wants a File in SourceFiles: none for a binary-only FMU
+        files = ET.SubElement(cs, "SourceFiles")
+        for name in c_files:
             ET.SubElement(files, "File", {"name": name})
 
     _description_body(root, model)

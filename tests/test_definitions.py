@@ -79,4 +79,3 @@ def test_every_unit_of_every_fmu_variable_is_in_the_one_unit_table():
     used = {v.unit for v in (*plant.PARAMETERS, *plant.INPUTS, *plant.OUTPUTS) if v.unit}
     used |= {row[3] for row in variables.VARIABLES if row[3]}
     assert used <= set(UNITS), sorted(used - set(UNITS))
-    assert variables.UNITS is UNITS
