@@ -138,6 +138,28 @@ def _check_type(fail, key, type_, value):
 _SCENARIO_KEYS = {f.name for f in dataclasses.fields(Scenario)} - {"plant", "detector"}
 
 
+def read_toml(path: Path, kind: str, tables: tuple[str, ...], error: type[Exception]) -> dict:
+    """The tables of the TOML file `path`, a `kind` file ("scenario", "sweep") that may hold the
+    tables `tables`.
+
+    Raises
+    ------
+    error
+        With one line naming the file and the problem: missing, not TOML, or another table.
+    """
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: no such {kind} file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+    unknown = [name for name in data if name not in tables]
+    if unknown:
+        raise error(f"{path}: unknown table [{unknown[0]}]; expected "
+                    + ", ".join(f"[{name}]" for name in tables))
+    return data
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Reads a scenario TOML file.
 
@@ -147,16 +169,7 @@ def load_scenario(path: str | Path) -> Scenario:
         With one line naming the file, the key and the problem.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(f"{path}: not valid TOML: {error}") from None
-    unknown_tables = sorted(set(data) - {"scenario", "plant", "detector"})
-    if unknown_tables:
-        raise ScenarioError(f"{path}: unknown table [{unknown_tables[0]}]; "
-                            "expected [scenario], [plant], [detector]")
+    data = read_toml(path, "scenario", ("scenario", "plant", "detector"), ScenarioError)
     table = data.get("scenario", {})
     unknown = sorted(set(table) - _SCENARIO_KEYS)
     if unknown:

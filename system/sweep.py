@@ -35,7 +35,6 @@ import itertools
 import json
 import math
 import tempfile
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -43,6 +42,7 @@ from feekf_fmu.methods import LABELS
 from system.campaign import TABLE_ORDER, CampaignConfig, run_in_process
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
                              run_tasks, ship_fmus, worker_system, worker_traces)
+from system.scenario import read_toml
 
 
 class SweepError(ValueError):
@@ -140,16 +140,7 @@ def _numbers(where: str, value) -> tuple[float, ...]:
 def load_sweep(path: str | Path) -> SweepConfig:
     """Reads a sweep TOML file; SweepError with one line naming the key on a bad file."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"{path}: no such sweep file") from None
-    except tomllib.TOMLDecodeError as error:
-        raise SweepError(f"{path}: not valid TOML: {error}") from None
-    for table in data:
-        if table not in ("sweep", "controller", "detector", "plant"):
-            raise SweepError(f"{path}: unknown table [{table}]; expected [sweep], [controller], "
-                             "[detector], [plant]")
+    data = read_toml(path, "sweep", ("sweep", "controller", "detector", "plant"), SweepError)
     kwargs: dict = {}
     for key, value in data.get("sweep", {}).items():
         if key not in _SWEEP_KEYS:
