@@ -244,6 +244,13 @@ static int top_member(Json *j, const char *key, void *ctx) {
     return 1;
 }
 
+/* Points `j` at a top-level member's value `at` (NULL: the file has none) and says whether it is
+ * there and of `kind`. */
+static int top_is(Json *j, const char *at, Kind kind) {
+    j->p = at;
+    return at && kind_at(j) == kind;
+}
+
 /* A parameter value of the file: a number, a Boolean, or a list of numbers. */
 typedef struct {
     Kind kind;
@@ -445,19 +452,13 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
     int is_object = kind_at(&j) == V_OBJECT;
     if (is_object) members(&j, top_member, &top);
     char format[64] = "";
-    if (top.format) {
-        j.p = top.format;
-        if (kind_at(&j) == V_STRING) string(&j, format, sizeof format);
-    }
+    if (top_is(&j, top.format, V_STRING)) string(&j, format, sizeof format);
     if (!is_object || strcmp(format, FEEKF_FORMAT_NAME)) {
         set_error(error, error_size, "signature file '%s' is not a %s file", path, FEEKF_FORMAT_NAME);
         goto fail;
     }
     double version = NAN;
-    if (top.format_version) {
-        j.p = top.format_version;
-        if (kind_at(&j) == V_NUMBER) version = number_at(&j);
-    }
+    if (top_is(&j, top.format_version, V_NUMBER)) version = number_at(&j);
     if (!(version == FEEKF_FORMAT_VERSION)) {
         char have[32] = "None";
         if (version == version) snprintf(have, sizeof have, "%.17g", version);
@@ -466,8 +467,7 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
                   path, have, FEEKF_FORMAT_VERSION);
         goto fail;
     }
-    j.p = top.parameters;
-    if (!top.parameters || kind_at(&j) != V_OBJECT) {
+    if (!top_is(&j, top.parameters, V_OBJECT)) {
         set_error(error, error_size, "signature file '%s' has no parameters record", path);
         goto fail;
     }
@@ -499,8 +499,7 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
                   path, bad);
         goto fail;
     }
-    j.p = top.n_closings;
-    if (!top.n_closings || kind_at(&j) != V_NUMBER) {
+    if (!top_is(&j, top.n_closings, V_NUMBER)) {
         set_error(error, error_size, "signature file '%s' is corrupt: n_closings missing or not a number", path);
         goto fail;
     }
@@ -509,8 +508,7 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
         set_error(error, error_size, "signature file '%s' is corrupt: n_closings is not an integer", path);
         goto fail;
     }
-    j.p = top.signals;
-    if (!top.signals || kind_at(&j) != V_OBJECT) {
+    if (!top_is(&j, top.signals, V_OBJECT)) {
         set_error(error, error_size, "signature file '%s' is corrupt: no signals object", path);
         goto fail;
     }
