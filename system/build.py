@@ -154,12 +154,16 @@ def detector_python_model() -> CModel:
     """The model description of the pythonfmu build (FeekfDetector.fmu): the native build's,
     for the Python slave's identifier and description, with needsExecutionTool="true" as
     pythonfmu's own binary needs (feekf_fmu/shim.py sets it false where the shim replaces it)."""
+    from pythonfmu import __version__ as pythonfmu_version
+
     from feekf_fmu.build import MODEL_NAME
     from feekf_fmu.slave import FeekfDetector
 
     return replace(detector_native_model(), identifier=MODEL_NAME,
                    description=FeekfDetector.description, generated_sources={},
-                   needs_execution_tool=True)
+                   needs_execution_tool=True,
+                   generation_tool=f"PythonFMU {pythonfmu_version} (modelDescription.xml by "
+                                   "feekf-gate build_fmu.py)")
 
 
 def build_detector_native(dist: Path = DIST) -> Path:

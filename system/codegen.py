@@ -56,6 +56,8 @@ class CModel:
     #: needsExecutionTool of the FMI 2.0 description: true for a binary that needs a Python
     #: process (the pythonfmu build where it keeps pythonfmu's binary; the shim sets it false)
     needs_execution_tool: bool = False
+    #: generationTool: who made the FMU (hosts tell the pythonfmu build by "PythonFMU ...")
+    generation_tool: str = "feekf-gate build_fmu.py"
 
     @property
     def folder(self) -> Path:
@@ -199,7 +201,7 @@ def generate_model_description(model: CModel, source_files: list[str]) -> bytes:
         "modelName": model.identifier,
         "guid": model.instantiation_token(),
         "description": model.description,
-        "generationTool": "feekf-gate build_fmu.py",
+        "generationTool": model.generation_tool,
         "variableNamingConvention": "flat",
         "numberOfEventIndicators": "0",
     })
@@ -263,7 +265,7 @@ def generate_model_description_fmi3(model: CModel) -> bytes:
         "modelName": model.identifier,
         "instantiationToken": model.instantiation_token(),
         "description": model.description,
-        "generationTool": "feekf-gate build_fmu.py",
+        "generationTool": model.generation_tool,
         "variableNamingConvention": "flat",
     })
     ET.SubElement(root, "CoSimulation", {
