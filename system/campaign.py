@@ -295,19 +295,21 @@ def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: b
 
 
 def run_in_process(config: CampaignConfig, system: GateSystem, workdir: Path,
-                   traces=None) -> list[dict]:
+                   traces=None, learned=None) -> list[dict]:
     """The whole campaign of `config` in this process, one closing after the other.
 
     The unit of work of a sweep: a sweep point is a campaign, and its worker keeps `system`
     (one instance of each FMU) from point to point. The signature lives in `workdir`. With
     `traces` (a system.simulation.TraceCache) and the native engine, each open-loop closing's
     plant is recorded once and the detector replayed on it (the same rows); the closed-loop
-    EN 12453 runs are co-simulated.
+    EN 12453 runs are co-simulated. With `learned` (a system.sweep.LearnedSignatures), a learning
+    phase run before on the same learning inputs is not run again: its rows and signature are.
     """
     signature = (Path(workdir) / "signature.json").resolve()
     signature.unlink(missing_ok=True)
     runs = plan(config, signature)
-    rows = learn_signature(system, runs, signature, traces=traces)
+    learn = learn_signature if learned is None else learned.learn
+    rows = learn(system, runs, signature, traces=traces)
     for phase in DETECT_PHASES:
         rows += [{"phase": phase, **closing_metrics(scenario, simulate(system, scenario, values,
                                                                       traces))}

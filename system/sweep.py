@@ -35,6 +35,7 @@ import itertools
 import json
 import math
 import tempfile
+import threading
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -67,6 +68,8 @@ class SweepConfig:
     workers: int | None = None
     scheduler: str | None = None
     engine: str = "fmpy"  # master loop of every closing (system.batch); same rows either way
+    #: points on the same learning inputs learn once per worker (LearnedSignatures); same rows
+    learn_once: bool = True
 
     def __post_init__(self):
         from system.batch import EngineError, check_engine
@@ -116,7 +119,7 @@ class SweepConfig:
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
     """A name for a point that changes whenever anything that affects its results changes:
     the sweep's settings, the point's, and the FMUs (`fmus`: their :func:`fmus_digest`)."""
-    settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler", "engine")}
+    settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler", "engine", "learn_once")}
     for axis in ("crossover", "phase_margin", "Kp", "Ki", "detector", "plant"):
         settings.pop(axis)
     text = json.dumps({"sweep": settings, "point": point, "fmus": fmus}, sort_keys=True, default=str)
@@ -208,6 +211,91 @@ def plant_axes(table: dict) -> dict[str, tuple]:
 
 # --------------------------------------------------------------------------- worker side
 
+#: Detector parameters that only the thresholds read: mean + k * std, the std pooled over
+#: std_window, computed from the signature when a closing starts, and only once the signature
+#: holds n_min closings (feekf_fmu.detector.threshold_curves, compute_thresholds in the native
+#: build). A learning phase of at most n_min closings from an empty signature never reads them.
+DETECTION_ONLY = ("k_feekf", "k_motor", "k_inertial", "k_force", "std_window")
+
+
+class LearnedSignatures:
+    """The learning phases of sweep points, kept by their learning inputs in a worker: the
+    points of a sweep of detection-only parameters (:data:`DETECTION_ONLY`) learn once.
+
+    A learning phase is reused when its key is the same: the FMUs, every learning closing's
+    scenario (plant parameters, seed, duration) and detector start values but the signature
+    file's path and the detection-only parameters. It is reusable only when no learning closing
+    can read the detection-only parameters: every closing in learn mode, and at most n_min of
+    them, so each starts on a signature of fewer than n_min closings, not armed (its flags come
+    from the absolute limits c_max and F_max alone). The rows are those of a learning run again,
+    bit for bit (tests/test_engine.py).
+
+    Parameters
+    ----------
+    max_bytes : int
+        Signature files held at most [bytes]; the least recently used go first.
+    """
+
+    def __init__(self, max_bytes: int = 64 * 2**20):
+        from collections import OrderedDict
+
+        self.max_bytes = max_bytes
+        self._phases: OrderedDict = OrderedDict()
+        self.learned = 0  # learning phases run, for tests and benchmarks
+
+    @staticmethod
+    def key(system, learn_runs: list) -> str | None:
+        """The learning inputs of `learn_runs` [(scenario, detector values)] on `system`, as
+        text; None if a detection-only parameter may reach the learning."""
+        from feekf_fmu.params import N_MIN, Mode
+
+        closings = []
+        for scenario, values in learn_runs:
+            merged = {**scenario.detector, **values}  # as GateSystem.run merges them
+            if int(merged.get("mode", Mode.LEARN)) != Mode.LEARN or \
+                    len(learn_runs) > int(merged.get("n_min", N_MIN)):
+                return None
+            inputs = {k: v for k, v in merged.items()
+                      if k not in DETECTION_ONLY and k != "signature_file"}
+            closings.append({**asdict(scenario), "detector": inputs})
+        fmus = [(str(h.path), h.path.stat().st_mtime_ns, h.path.stat().st_size)
+                for h in (system.plant, system.detector)]
+        return json.dumps({"fmus": fmus, "closings": closings}, sort_keys=True, default=str)
+
+    def learn(self, system, runs: dict, signature: Path, traces=None) -> list[dict]:
+        """:func:`system.campaign.learn_signature`, or the rows and the signature file of the
+        same learning phase run before (the file written to `signature`)."""
+        from system.atomic import atomic_path
+        from system.campaign import learn_signature
+
+        key = self.key(system, runs["learn"])
+        kept = self._phases.pop(key, None) if key else None
+        if kept is None:
+            rows = learn_signature(system, runs, signature, traces=traces)
+            self.learned += 1
+            if key is None:
+                return rows
+            kept = ([dict(row) for row in rows], signature.read_bytes())
+        else:
+            with atomic_path(signature, signature.suffix) as tmp:
+                tmp.write_bytes(kept[1])
+        self._phases[key] = kept
+        while (sum(len(blob) for _, blob in self._phases.values()) > self.max_bytes
+               and len(self._phases) > 1):
+            self._phases.popitem(last=False)
+        return [dict(row) for row in kept[0]]
+
+
+_LOCAL = threading.local()  # one LearnedSignatures per worker thread, beside its GateSystem
+
+
+def worker_signatures() -> LearnedSignatures:
+    """This worker thread's :class:`LearnedSignatures`, kept from point to point."""
+    if getattr(_LOCAL, "signatures", None) is None:
+        _LOCAL.signatures = LearnedSignatures()
+    return _LOCAL.signatures
+
+
 def run_point(sweep: SweepConfig, point: dict, fmus: dict[str, bytes]) -> list[dict]:
     """Runs one sweep point in this worker; returns its rows (one per closing)."""
     pid = point_id(sweep, point, fmus_digest(fmus))
@@ -215,7 +303,8 @@ def run_point(sweep: SweepConfig, point: dict, fmus: dict[str, bytes]) -> list[d
     system = worker_system(fmus)
     campaign = sweep.campaign(point)
     with tempfile.TemporaryDirectory(prefix=f"feekf-point-{pid}-") as workdir:
-        rows = run_in_process(campaign, system, Path(workdir), worker_traces())
+        rows = run_in_process(campaign, system, Path(workdir), worker_traces(),
+                              worker_signatures() if sweep.learn_once else None)
     plant = campaign.plant_values
     settings = {"point": pid, **point, "Kp": plant.get("Kp", float("nan")),
                 "Ki": plant.get("Ki", float("nan"))}

@@ -188,3 +188,40 @@ def test_the_native_engine_refuses_a_detector_period_other_than_its_step(plant_f
     with GateSystem(plant_fmu, native_fmu, engine="native") as system, \
             pytest.raises(ValueError, match="needs the fmpy engine"):
         system.run(Scenario(impact="none", seed=3, detector={"Ts": 0.01}), {"mode": 0})
+
+
+def test_a_sweep_of_detection_only_parameters_learns_once_with_the_same_sweep_csv(
+        plant_fmu, native_fmu, engine_library, tmp_path):
+    """Points that differ only in k (system.sweep.LearnedSignatures) reuse one learning phase:
+    sweep.csv is byte for byte that of learning at every point; v_min, which the learning reads,
+    learns again, and changes the rows."""
+    from system import sweep as sweeps
+    from system.executor import ship_fmus
+
+    base = dict(learn=5, validate=2, impacts=2, en12453=(), workers=1, engine="native",
+                detector={"n_min": (5,), "k_feekf": (2.0, 6.0), "v_min": (0.05, 0.08)})
+    data = {learn_once: run_sweep(SweepConfig(**base, learn_once=learn_once),
+                                  tmp_path / str(learn_once), plant_fmu, native_fmu,
+                                  progress=False).read_bytes()
+            for learn_once in (True, False)}
+    assert data[True] == data[False]
+    sweeps._LOCAL.signatures = None
+    sweep = SweepConfig(**base)
+    fmus = ship_fmus(plant_fmu, native_fmu, "native")
+    rows = {(p["detector.k_feekf"], p["detector.v_min"]): sweeps.run_point(sweep, p, fmus)
+            for p in sweep.points()}
+    assert sweeps.worker_signatures().learned == 2
+    metrics = [{k: v for k, v in row.items() if k not in ("point", "detector.v_min",
+                                                          "detector.k_feekf")}
+               for row in rows[(2.0, 0.05)]]
+    other = [{k: v for k, v in row.items() if k not in ("point", "detector.v_min",
+                                                        "detector.k_feekf")}
+             for row in rows[(2.0, 0.08)]]
+    assert metrics != other
+    # a learning phase longer than n_min reads k once armed, a detect-mode one at once: neither
+    # is reused
+    closings = [Scenario(impact="none", seed=seed) for seed in range(6)]
+    assert sweeps.LearnedSignatures.key(None, [(s, {"mode": Mode.LEARN, "n_min": 5})
+                                               for s in closings]) is None
+    assert sweeps.LearnedSignatures.key(None, [(s, {"mode": Mode.DETECT_AND_UPDATE})
+                                               for s in closings[:2]]) is None
