@@ -15,7 +15,8 @@ In one run, on FMUs built here:
   detect-mode closings and their C loops alone, the figures): the least that the cores share;
 * ``feekf reliability`` on its defaults with the native engine (and with fmpy if asked: about
   9 minutes);
-* detector-parameter sweeps by replay (system.simulation.TraceCache): 1 and 10 k_feekf points
+* detector-parameter sweeps by replay (system.simulation.TraceCache), learning once
+  (system.sweep.LearnedSignatures): 1 and 10 k_feekf points
   on the native engine, on one worker and on every core (``--replay-only`` runs this part alone).
 
 Every figure of wall time comes with the CPU time (user + sys, workers included) and the load
@@ -176,10 +177,12 @@ def point_budget(plant: Path, detector: Path) -> tuple[int, dict[str, float]]:
     from system.campaign import run_in_process
     from system.fmu_host import FmuHost
 
-    parts = {"detector terminate (the learning's last closing writes the signature)": 0.0,
+    parts = {"the learning phase, reused from the first point (its rows, the signature file "
+             "copied)": 0.0,
+             "detector terminate": 0.0,
              "start values, reset and initialisation": 0.0,
              "the detector's C loop on the recordings": 0.0}
-    names = list(parts)
+    names = list(parts)[1:]
 
     def timed(function, part):
         def wrapper(*args, **kwargs):
@@ -194,21 +197,25 @@ def point_budget(plant: Path, detector: Path) -> tuple[int, dict[str, float]]:
     originals = FmuHost.terminate, FmuHost.start, BatchEngine.replay
     from system.simulation import TraceCache
 
-    traces = TraceCache()
+    traces, learned = TraceCache(), sweeps.LearnedSignatures()
+    learn = sweeps.LearnedSignatures.learn
     with GateSystem(plant, detector, engine="native") as system:
         try:
             for n, point in enumerate(config.points()):
                 if n == 1:
+                    sweeps.LearnedSignatures.learn = timed(learn, list(parts)[0])
                     FmuHost.start = timed(originals[1], names[1])
                     BatchEngine.replay = timed(originals[2], names[2])
                     detector_terminate = timed(system.detector.terminate, names[0])
                     system.detector.terminate = detector_terminate
                 with tempfile.TemporaryDirectory(prefix="bench-point-") as tmp:
                     t0 = time.process_time()
-                    rows = run_in_process(config.campaign(point), system, Path(tmp), traces)
+                    rows = run_in_process(config.campaign(point), system, Path(tmp), traces,
+                                          learned)
                     total = time.process_time() - t0
         finally:
             FmuHost.terminate, FmuHost.start, BatchEngine.replay = originals
+            sweeps.LearnedSignatures.learn = learn
     parts["the rest (Python: plan, metrics, records)"] = total - sum(parts.values())
     parts["the point"] = total
     return len(rows), parts
