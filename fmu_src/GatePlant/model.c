@@ -170,28 +170,49 @@ static double world_force(const ModelData *m, double x, double v) {
     return (m->F_external + m->gust) - drag_zone_force(m, x, v);
 }
 
-/* Time derivative ds of the continuous state s; returns the leaf acceleration via a_leaf. */
+/* tanh(v / v_coulomb), the rolling friction's smoothing near zero speed, bit for bit, without
+ * the division and the call where it is +-1 to the last bit: for |x| >= 22, 1 - tanh(x) is below
+ * 2e-19, under half an ulp of 1, and libm's tanh (fdlibm's, as glibc's and musl's) returns +-1
+ * there too; a leaf faster than v_saturated (22.5 v_coulomb, rounded: the quotient is then at
+ * least 22) is there, which takes the division off the integration's critical path for most of
+ * a closing. */
+static double friction_smoothing(const ModelData *m, double v) {
+    if (v > m->v_saturated) return 1.0;
+    if (v < -m->v_saturated) return -1.0;
+    const double x = v / m->v_coulomb;
+    if (x >= 22.0) return 1.0;
+    if (x <= -22.0) return -1.0;
+    return tanh(x);
+}
+
+/* The rail ripple's phase 2 pi x / ripple_wavelength [rad]; a division by a power of two is the
+ * multiplication by its reciprocal, both exact roundings of the same number (0.5 m on defaults). */
+static double ripple_phase(const ModelData *m, double x) {
+    const double t = TWO_PI * x;
+    return m->ripple_inverse != 0 ? t * m->ripple_inverse : t / m->ripple_wavelength;
+}
+
+/* Time derivative ds of the continuous state s; returns the leaf acceleration via a_leaf.
+ * The products of parameters are model_initialize's (F_roll_gain ...), the same terms. */
 static void derivatives(const ModelData *m, const double *s, double *ds, double *a_leaf) {
-    const double f = m->friction_factor;
-    const double F_motor = m->efficiency * m->K_t * s[S_CURRENT] / m->tau;
+    const double F_motor = m->F_motor_gain * s[S_CURRENT] / m->tau;
     const double x_l = s[S_X_LEAF], v_l = s[S_V_LEAF];
-    const double F_roll = m->mu_roll * m->m_leaf_actual * GRAVITY * f *
-                          (1.0 + m->ripple_amplitude * sin(TWO_PI * x_l / m->ripple_wavelength)) *
-                          tanh(v_l / m->v_coulomb);
+    const double F_roll = m->F_roll_gain *
+                          (1.0 + m->ripple_amplitude * sin(ripple_phase(m, x_l))) *
+                          friction_smoothing(m, v_l);
     const double F_leaf =
-        F_roll + m->b_leaf * f * v_l + contact_force(m, x_l, v_l) - world_force(m, x_l, v_l);
+        F_roll + m->b_leaf_f * v_l + contact_force(m, x_l, v_l) - world_force(m, x_l, v_l);
 
     ds[S_CURRENT] = (m->i_applied - s[S_CURRENT]) / m->T_current;
     if (m->rigid_drivetrain) {
-        const double a =
-            (F_motor - m->b_motor * f * v_l - F_leaf) / (m->m_motor + m->m_leaf_actual);
+        const double a = (F_motor - m->b_motor_f * v_l - F_leaf) / m->m_rigid;
         ds[S_X_MOTOR] = ds[S_X_LEAF] = v_l;
         ds[S_V_MOTOR] = ds[S_V_LEAF] = a;
     } else {
         const double v_m = s[S_V_MOTOR];
         const double F_shaft = m->k_drive * (s[S_X_MOTOR] - x_l) + m->d_drive * (v_m - v_l);
         ds[S_X_MOTOR] = v_m;
-        ds[S_V_MOTOR] = (F_motor - m->b_motor * f * v_m - F_shaft) / m->m_motor;
+        ds[S_V_MOTOR] = (F_motor - m->b_motor_f * v_m - F_shaft) / m->m_motor;
         ds[S_X_LEAF] = v_l;
         ds[S_V_LEAF] = (F_shaft - F_leaf) / m->m_leaf_actual;
     }
@@ -200,7 +221,12 @@ static void derivatives(const ModelData *m, const double *s, double *ds, double 
 
 static void rk4_step(ModelData *m, double h) {
     double k1[N_STATES], k2[N_STATES], k3[N_STATES], k4[N_STATES], tmp[N_STATES], a;
-    derivatives(m, m->s, k1, &a);
+    if (m->ds_substep == m->n_substeps) { /* update_true_outputs had them on this state */
+        for (int j = 0; j < N_STATES; j++) k1[j] = m->ds[j];
+        k1[S_CURRENT] = (m->i_applied - m->s[S_CURRENT]) / m->T_current; /* a new command */
+    } else {
+        derivatives(m, m->s, k1, &a);
+    }
     for (int j = 0; j < N_STATES; j++) tmp[j] = m->s[j] + 0.5 * h * k1[j];
     derivatives(m, tmp, k2, &a);
     for (int j = 0; j < N_STATES; j++) tmp[j] = m->s[j] + 0.5 * h * k2[j];
@@ -213,8 +239,8 @@ static void rk4_step(ModelData *m, double h) {
 
 /* Continuous outputs at the current state. */
 static void update_true_outputs(ModelData *m) {
-    double ds[N_STATES];
-    derivatives(m, m->s, ds, &m->a_true);
+    derivatives(m, m->s, m->ds, &m->a_true);
+    m->ds_substep = m->n_substeps;
     m->x_leaf = m->s[S_X_LEAF];
     m->v_true = m->s[S_V_LEAF];
     m->omega_true = m->s[S_V_MOTOR] / m->tau;
@@ -444,6 +470,16 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     const double mass_draw = rng_normal(&m->rng), friction_draw = rng_normal(&m->rng);
     m->m_leaf_actual = m->m_leaf * fmax(0.5, 1.0 + m->mass_variation * mass_draw);
     m->friction_factor = fmax(0.2, 1.0 + m->friction_variation * friction_draw);
+    const double f = m->friction_factor;
+    m->F_roll_gain = m->mu_roll * m->m_leaf_actual * GRAVITY * f;
+    m->F_motor_gain = m->efficiency * m->K_t;
+    m->b_leaf_f = m->b_leaf * f;
+    m->b_motor_f = m->b_motor * f;
+    m->m_rigid = m->m_motor + m->m_leaf_actual;
+    m->v_saturated = 22.5 * m->v_coulomb;
+    int exponent;
+    m->ripple_inverse = frexp(m->ripple_wavelength, &exponent) == 0.5
+                            ? ldexp(1.0, 1 - exponent) : 0.0; /* 0: not a power of two */
 
     const double w0 = TWO_PI * m->vibration_frequency, z = m->vibration_damping;
     const double r = exp(-z * w0 * m->Ts);
@@ -478,6 +514,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
 
     for (int j = 0; j < N_STATES; j++) m->s[j] = 0.0;
     m->n_substeps = 0;
+    m->ds_substep = -1; /* none yet: sample() below takes them */
     m->integrator = m->i_applied = m->i_cmd = 0.0;
     m->omega_control = m->omega_previous = m->omega_previous2 = 0.0;
     m->drive_on = 1;
@@ -501,7 +538,9 @@ fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
         advance_gust(m);
         if (m->n_substeps % SUBSTEPS_PER_SAMPLE == 0) sample(m);
     }
-    update_true_outputs(m);
+    /* A step that ends on a sample has its true outputs from sample_sensors, on this state and
+     * gust (the controller's new command does not enter them) */
+    if (n == 0 || m->n_substeps % SUBSTEPS_PER_SAMPLE != 0) update_true_outputs(m);
     for (int j = 0; j < N_STATES; j++) {
         if (!isfinite(m->s[j])) {
             fmu_log(inst, fmi2Error, "the state diverged at t = %g s", model_time(m));

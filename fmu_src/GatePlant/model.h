@@ -123,6 +123,19 @@ typedef struct {
     int64_t n_substeps;         /* integration steps done since initialization */
     double tau;                 /* transmission ratio [m/rad] */
     double m_motor;             /* reflected motor mass J_motor / tau^2 [kg] */
+    /* Products of parameters that every evaluation of the derivatives forms, formed once at
+     * initialisation as the equations group them (left to right), so the terms are bit for bit
+     * those of the equations as written in docs/plant.md */
+    double F_roll_gain;         /* mu_roll m_leaf_actual g f [N] */
+    double F_motor_gain;        /* efficiency K_t [N m/A] */
+    double b_leaf_f, b_motor_f; /* b_leaf f, b_motor f [N s/m] */
+    double m_rigid;             /* m_motor + m_leaf_actual, the rigid drivetrain's mass [kg] */
+    double v_saturated;         /* tanh(v / v_coulomb) is +-1 to the last bit beyond it [m/s] */
+    double ripple_inverse;      /* 1 / ripple_wavelength if a power of two (exact), else 0 [1/m] */
+    /* The derivatives update_true_outputs took at the state of integration step ds_substep: the
+     * next RK4 step's first stage, but for the current's, which the controller's command changes */
+    double ds[N_STATES];
+    int64_t ds_substep;
     double i_applied;           /* current command held by the current loop this sample [A] */
     double integrator;          /* PI integral state [A] */
     double omega_control;       /* speed feedback the controller used last [rad/s] */
