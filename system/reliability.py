@@ -34,7 +34,7 @@ import numpy as np
 
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
-from system.campaign import closing_metrics, write_behind
+from system.campaign import closing_metrics
 from system.plant import DEFAULTS, closing_time
 from system.scenario import DETECTORS, Scenario
 from system.simulation import ARMED
@@ -190,6 +190,17 @@ def condition_plan(config: ReliabilityConfig) -> list[dict]:
             for r in range(config.chains)]
 
 
+def chain_writes(n: int) -> list[dict]:
+    """Detector start values of a chain's `n` learning and updating closings: the signature file
+    is written at the last of them only.
+
+    A chain's signature file lives in its task's temporary folder, and a chain that fails is run
+    again from its first closing, so a file written before the end would never be read: the
+    closings merged in between stay in the detector's memory (both builds; a closing that merges
+    nothing still writes them), and the rows are those of a write after every closing."""
+    return [{"signature_write_every": 1 if i == n - 1 else n} for i in range(n)]
+
+
 def _plant(chain: dict, closing: int) -> dict:
     f = chain["friction_level"] * (1 + chain["drift_per_closing"] * closing)
     return {"m_leaf": chain["m_leaf"], "v_max": chain["v_max"], "mu_roll": DEFAULTS["mu_roll"] * f,
@@ -204,7 +215,7 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
         signature = str(Path(workdir) / "signature.json")
         phases = (["learn"] * config.learn + ["free"] * config.free + ["stiff"] * config.stiff
                   + ["soft"] * config.soft)
-        writers = write_behind([{}] * (config.learn + config.free))
+        writers = chain_writes(config.learn + config.free)
         for n, (phase, seed) in enumerate(zip(phases, chain["seeds"])):
             drift_index = min(n, config.learn + config.free - 1)  # impacts at the drifted friction
             if phase in ("learn", "free"):
@@ -252,7 +263,7 @@ def run_condition_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, 
         signature = str(Path(workdir) / "signature.json")
         phases = (["learn"] * config.learn + ["free"] * config.free + ["stiff"] * config.stiff
                   + ["soft"] * config.soft)
-        writers = write_behind([{}] * (config.learn + config.free))
+        writers = chain_writes(config.learn + config.free)
         for n, (phase, seed) in enumerate(zip(phases, chain["seeds"])):
             plant = {} if phase == "learn" else changed
             duration = closing_time(plant)
