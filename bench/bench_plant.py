@@ -3,7 +3,8 @@
     python bench/bench_plant.py [--repeat 5]
 
 Prints the wall time of the closing and the cost per 1 ms communication step, including reading
-the sensor outputs, next to the cost of the bare fmpy ctypes calls measured in the same run.
+the sensor outputs, next to the cost of the bare fmpy ctypes calls measured in the same run, and
+the plant's step alone in the native engine's C loop (no Python per step).
 """
 
 from __future__ import annotations
@@ -46,6 +47,25 @@ def ctypes_floor(host: FmuHost) -> float:
     return time.perf_counter() - t0
 
 
+def native_closing(fmu: Path, repeat: int) -> tuple[float, int]:
+    """Best wall time [s] of one impact-free closing of the plant alone in the native engine's C
+    loop (system.batch: doStep and getReal of the recorded outputs, no Python per step), and its
+    communication steps."""
+    from system.batch import LIBRARY, build_batch_engine
+    from system.scenario import Scenario
+    from system.simulation import GateSystem
+
+    if not (fmu.parent / LIBRARY).exists():
+        build_batch_engine(fmu.parent)
+    best, steps = float("inf"), 0
+    with GateSystem(fmu, engine="native") as system:
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            steps = len(system.run(Scenario(impact="none", seed=1))) - 1
+            best = min(best, time.perf_counter() - t0)
+    return best, steps
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
@@ -57,12 +77,15 @@ def main() -> None:
         closings = sorted(closing_loop(host) for _ in range(args.repeat))
         floors = sorted(ctypes_floor(host) for _ in range(args.repeat))
     best, floor = closings[0], floors[0]
+    native, native_steps = native_closing(fmu, 4 * args.repeat)
     print(f"closing of {STEPS} steps at 1 ms: best {best:.3f} s, median {closings[len(closings)//2]:.3f} s "
           f"of {args.repeat}")
     print(f"per step (doStep + getReal of {len(SENSORS)} outputs): {best / STEPS * 1e6:.2f} us")
     print(f"getReal alone (fmpy ctypes floor):          {floor / STEPS * 1e6:.2f} us")
     print(f"model share of a step: {(best - floor) / STEPS * 1e6:.2f} us; "
           f"step / floor ratio {best / floor:.2f}")
+    print(f"the plant alone in the native engine's C loop: {native / native_steps * 1e6:.2f} us "
+          "per step")
     us = 1e6 / STEPS
     text = "\n".join([
         f"`python bench/bench_plant.py` (best of {args.repeat}; {STEPS} steps at 1 ms, doStep plus "
@@ -72,7 +95,10 @@ def main() -> None:
         f"| per communication step (doStep + getReal of {len(SENSORS)} outputs) | {best * us:.2f} µs |",
         f"| getReal alone, fmpy's ctypes floor, same run | {floor * us:.2f} µs |",
         f"| model share of a step (RK4 at Ts/10, 10 substeps) | {(best - floor) * us:.2f} µs |",
-        f"| step / floor ratio | {best / floor:.2f} |"]) + "\n"
+        f"| step / floor ratio | {best / floor:.2f} |",
+        f"| per step of the plant alone in the native engine's C loop (system.batch; doStep and "
+        f"getReal, best of {4 * args.repeat} closings of {native_steps} steps) | "
+        f"{native / native_steps * 1e6:.2f} µs |"]) + "\n"
     write_generated("bench_plant", text)
 
 
