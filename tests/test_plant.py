@@ -591,3 +591,15 @@ def test_a_scenario_file_sets_the_world_like_any_plant_parameter(plant_fmu):
     assert np.std(r["F_wind"]) > 10.0
     zone = (r["x_leaf"] >= 2.0) & (r["x_leaf"] < 2.3)
     assert zone.any() and np.all(r["F_drag"][zone] > 0) and np.all(r["F_drag"][~zone] == 0)
+
+
+def test_libm_tanh_is_one_where_the_plant_skips_it():
+    """GatePlant's rolling friction takes tanh(v / v_coulomb) as +-1 without calling tanh where
+    the quotient is at least 22, and without dividing where v exceeds 22.5 v_coulomb (rounded):
+    the same bits only if libm's tanh is +-1 there, and if such a v gives a quotient of 22 at
+    least."""
+    xs = np.concatenate([np.linspace(22.0, 1e3, 20001), np.geomspace(1e3, 1e308, 2000)])
+    assert all(math.tanh(x) == 1.0 and math.tanh(-x) == -1.0 for x in xs)
+    v_coulomb = np.geomspace(1e-300, 1e300, 20001)
+    slowest_skipped = np.nextafter(22.5 * v_coulomb, np.inf)  # the slowest v not divided
+    assert np.all(slowest_skipped / v_coulomb >= 22.0)
