@@ -9,7 +9,8 @@ In one run, on FMUs built here:
   closings on an armed signature: fmpy + pythonfmu detector, fmpy + native detector, native
   engine (+ native detector), and the native engine's C loop alone;
 * the existing masters on the same two C FMUs (dist/GateSystem.ssp): libcosim (libcosimpy), Ecos
-  (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 3);
+  (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 5, the
+  two in turn);
 * the default campaign's wall and CPU time with each engine (run_campaign, figures included),
   and the CPU time of its parts on the native engine, one after the other (learning, the
   detect-mode closings and their C loops alone, the figures): the least that the cores share;
@@ -45,6 +46,7 @@ from system.scenario import Scenario  # noqa: E402
 from system.simulation import GateSystem  # noqa: E402
 
 REPEATS = 3
+ALTERNATIVE_REPEATS = 5
 CLOSINGS = [Scenario(impact="none", seed=900), Scenario(impact="none", seed=901),
             Scenario(impact="stiff", seed=902, x_obstacle=1.5, after_contact=1.0)]
 
@@ -83,14 +85,14 @@ def alternatives(ssp: Path) -> dict[str, float]:
     out = {}
     for name, run in (("libcosim (libcosimpy 0.0.6)", run_libcosim), ("Ecos (ecospy)", run_ecos),
                       ("fmpy simulate_ssp", run_fmpy)):
-        wall = {}
-        for stop in (1.0, 17.0):
-            best = float("inf")
-            for _ in range(REPEATS):
+        # the two lengths in turn, so that a burst of load on a shared machine hits both, and
+        # more repeats than elsewhere: the per-step figure is a difference of two wall times
+        wall = {1.0: float("inf"), 17.0: float("inf")}
+        for _ in range(ALTERNATIVE_REPEATS):
+            for stop in wall:
                 t0 = time.perf_counter()
                 run(ssp, stop)
-                best = min(best, time.perf_counter() - t0)
-            wall[stop] = best
+                wall[stop] = min(wall[stop], time.perf_counter() - t0)
         out[name] = (wall[17.0] - wall[1.0]) / 16000
     return out
 
