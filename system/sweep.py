@@ -119,7 +119,8 @@ class SweepConfig:
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
     """A name for a point that changes whenever anything that affects its results changes:
     the sweep's settings, the point's, and the FMUs (`fmus`: their :func:`fmus_digest`)."""
-    settings = {k: v for k, v in asdict(sweep).items() if k not in ("workers", "scheduler", "engine", "learn_once")}
+    settings = {k: v for k, v in asdict(sweep).items()
+                if k not in ("workers", "scheduler", "engine", "learn_once")}
     for axis in ("crossover", "phase_margin", "Kp", "Ki", "detector", "plant"):
         settings.pop(axis)
     text = json.dumps({"sweep": settings, "point": point, "fmus": fmus}, sort_keys=True, default=str)
@@ -252,7 +253,7 @@ class LearnedSignatures:
         closings = []
         for scenario, values in learn_runs:
             merged = {**scenario.detector, **values}  # as GateSystem.run merges them
-            if int(merged.get("mode", Mode.LEARN)) != Mode.LEARN or \
+            if merged.get("mode") != Mode.LEARN or \
                     len(learn_runs) > int(merged.get("n_min", N_MIN)):
                 return None
             inputs = {k: v for k, v in merged.items()
@@ -264,11 +265,12 @@ class LearnedSignatures:
 
     def learn(self, system, runs: dict, signature: Path, traces=None) -> list[dict]:
         """:func:`system.campaign.learn_signature`, or the rows and the signature file of the
-        same learning phase run before (the file written to `signature`)."""
+        same learning phase run before (the file written to `signature`). A learning phase
+        that starts on an existing file merges into it: it is run, never kept."""
         from system.atomic import atomic_path
         from system.campaign import learn_signature
 
-        key = self.key(system, runs["learn"])
+        key = None if signature.exists() else self.key(system, runs["learn"])
         kept = self._phases.pop(key, None) if key else None
         if kept is None:
             rows = learn_signature(system, runs, signature, traces=traces)
