@@ -9,13 +9,15 @@ In one run, on FMUs built here:
   closings on an armed signature: fmpy + pythonfmu detector, fmpy + native detector, native
   engine (+ native detector), and the native engine's C loop alone;
 * the existing masters on the same two C FMUs (dist/GateSystem.ssp): libcosim (libcosimpy), Ecos
-  (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 3);
+  (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 5, the
+  two in turn);
 * the default campaign's wall and CPU time with each engine (run_campaign, figures included),
   and the CPU time of its parts on the native engine, one after the other (learning, the
   detect-mode closings and their C loops alone, the figures): the least that the cores share;
 * ``feekf reliability`` on its defaults with the native engine (and with fmpy if asked: about
   9 minutes);
-* detector-parameter sweeps by replay (system.simulation.TraceCache): 1 and 10 k_feekf points
+* detector-parameter sweeps by replay (system.simulation.TraceCache), learning once
+  (system.sweep.LearnedSignatures): 1 and 10 k_feekf points
   on the native engine, on one worker and on every core (``--replay-only`` runs this part alone).
 
 Every figure of wall time comes with the CPU time (user + sys, workers included) and the load
@@ -44,6 +46,7 @@ from system.scenario import Scenario  # noqa: E402
 from system.simulation import GateSystem  # noqa: E402
 
 REPEATS = 3
+ALTERNATIVE_REPEATS = 5
 CLOSINGS = [Scenario(impact="none", seed=900), Scenario(impact="none", seed=901),
             Scenario(impact="stiff", seed=902, x_obstacle=1.5, after_contact=1.0)]
 
@@ -82,14 +85,14 @@ def alternatives(ssp: Path) -> dict[str, float]:
     out = {}
     for name, run in (("libcosim (libcosimpy 0.0.6)", run_libcosim), ("Ecos (ecospy)", run_ecos),
                       ("fmpy simulate_ssp", run_fmpy)):
-        wall = {}
-        for stop in (1.0, 17.0):
-            best = float("inf")
-            for _ in range(REPEATS):
+        # the two lengths in turn, so that a burst of load on a shared machine hits both, and
+        # more repeats than elsewhere: the per-step figure is a difference of two wall times
+        wall = {1.0: float("inf"), 17.0: float("inf")}
+        for _ in range(ALTERNATIVE_REPEATS):
+            for stop in wall:
                 t0 = time.perf_counter()
                 run(ssp, stop)
-                best = min(best, time.perf_counter() - t0)
-            wall[stop] = best
+                wall[stop] = min(wall[stop], time.perf_counter() - t0)
         out[name] = (wall[17.0] - wall[1.0]) / 16000
     return out
 
@@ -176,10 +179,12 @@ def point_budget(plant: Path, detector: Path) -> tuple[int, dict[str, float]]:
     from system.campaign import run_in_process
     from system.fmu_host import FmuHost
 
-    parts = {"detector terminate (the learning's last closing writes the signature)": 0.0,
+    parts = {"the learning phase, reused from the first point (its rows, the signature file "
+             "copied)": 0.0,
+             "detector terminate": 0.0,
              "start values, reset and initialisation": 0.0,
              "the detector's C loop on the recordings": 0.0}
-    names = list(parts)
+    names = list(parts)[1:]
 
     def timed(function, part):
         def wrapper(*args, **kwargs):
@@ -194,21 +199,25 @@ def point_budget(plant: Path, detector: Path) -> tuple[int, dict[str, float]]:
     originals = FmuHost.terminate, FmuHost.start, BatchEngine.replay
     from system.simulation import TraceCache
 
-    traces = TraceCache()
+    traces, learned = TraceCache(), sweeps.LearnedSignatures()
+    learn = sweeps.LearnedSignatures.learn
     with GateSystem(plant, detector, engine="native") as system:
         try:
             for n, point in enumerate(config.points()):
                 if n == 1:
+                    sweeps.LearnedSignatures.learn = timed(learn, list(parts)[0])
                     FmuHost.start = timed(originals[1], names[1])
                     BatchEngine.replay = timed(originals[2], names[2])
                     detector_terminate = timed(system.detector.terminate, names[0])
                     system.detector.terminate = detector_terminate
                 with tempfile.TemporaryDirectory(prefix="bench-point-") as tmp:
                     t0 = time.process_time()
-                    rows = run_in_process(config.campaign(point), system, Path(tmp), traces)
+                    rows = run_in_process(config.campaign(point), system, Path(tmp), traces,
+                                          learned)
                     total = time.process_time() - t0
         finally:
             FmuHost.terminate, FmuHost.start, BatchEngine.replay = originals
+            sweeps.LearnedSignatures.learn = learn
     parts["the rest (Python: plan, metrics, records)"] = total - sum(parts.values())
     parts["the point"] = total
     return len(rows), parts
