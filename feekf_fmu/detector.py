@@ -29,6 +29,7 @@ marked faulty (it never enters the signature).
 from __future__ import annotations
 
 import math
+from math import sqrt as _sqrt
 from typing import Optional, Sequence
 
 from . import params as _p
@@ -39,6 +40,7 @@ _NAN = float("nan")
 _INF = float("inf")
 _METHOD_INDICES = tuple(range(len(SIGNALS)))
 _FEEKF, _FORCE = SIGNALS.index("feekf"), SIGNALS.index("force")  # the methods with own rules
+_OFFSET_CLIP, _SPREAD_CALM, _GUST_WIDENING = _p.OFFSET_CLIP, _p.SPREAD_CALM, _p.GUST_WIDENING
 
 #: Absolute limit on c before the FEEKF signature is armed [N*s/m].
 C_MAX = 2.0e4
@@ -378,12 +380,12 @@ class Detector:
                 dF += d / n
             else:  # then slowly, each update clipped to part of the band: an impact barely
                 if thr_F == thr_F:  # moves it
-                    band = _p.OFFSET_CLIP * (thr_F - mean_F)
+                    band = _OFFSET_CLIP * (thr_F - mean_F)
                     d = band if d > band else (-band if d < -band else d)
                 if v > self.v_still:  # in travel, and in time below the floor; not standing
                     # the floor as far as the closing is gusty: none in calm weather, where a
                     # contact in the crawl to the closed position must not be followed
-                    w = (self.force_band_factor - 1.0) / _p.GUST_WIDENING
+                    w = (self.force_band_factor - 1.0) / _GUST_WIDENING
                     floor = self.offset_speed_floor * (w if w < 1.0 else 1.0)
                     g = (v if v > floor else floor) * self.offset_gain
                     dF += (g if g < 1.0 else 1.0) * d
@@ -401,8 +403,7 @@ class Detector:
                     z2 = self._z2_max
                 spread = self.spread + self.spread_gain * (z2 - self.spread)
                 self.spread = spread
-                calm = _p.SPREAD_CALM
-                factor = math.sqrt(spread / calm) if spread > calm else 1.0
+                factor = _sqrt(spread / _SPREAD_CALM) if spread > _SPREAD_CALM else 1.0
                 if factor > self.force_band_max:
                     factor = self.force_band_max
                 self.force_band_factor = factor
