@@ -430,6 +430,9 @@ static char *read_file(const char *path, size_t *size, char *error, size_t error
     return text;
 }
 
+/* refuse the file: the message for the host, then the common exit that frees the text */
+#define REFUSE(...) do { set_error(error, error_size, __VA_ARGS__); goto fail; } while (0)
+
 int signature_load(const char *path, const SignatureParameters *expected, ModelData *m,
                    char *error, size_t error_size) {
     size_t size = 0;
@@ -453,24 +456,19 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
     if (is_object) members(&j, top_member, &top);
     char format[64] = "";
     if (top_is(&j, top.format, V_STRING)) string(&j, format, sizeof format);
-    if (!is_object || strcmp(format, FEEKF_FORMAT_NAME)) {
-        set_error(error, error_size, "signature file '%s' is not a %s file", path, FEEKF_FORMAT_NAME);
-        goto fail;
-    }
+    if (!is_object || strcmp(format, FEEKF_FORMAT_NAME))
+        REFUSE("signature file '%s' is not a %s file", path, FEEKF_FORMAT_NAME);
     double version = NAN;
     if (top_is(&j, top.format_version, V_NUMBER)) version = number_at(&j);
     if (!(version == FEEKF_FORMAT_VERSION)) {
         char have[32] = "None";
         if (version == version) snprintf(have, sizeof have, "%.17g", version);
         else if (top.format_version) snprintf(have, sizeof have, "(not a number)");
-        set_error(error, error_size, "signature file '%s' has format_version %s, expected %d",
-                  path, have, FEEKF_FORMAT_VERSION);
-        goto fail;
+        REFUSE("signature file '%s' has format_version %s, expected %d",
+               path, have, FEEKF_FORMAT_VERSION);
     }
-    if (!top_is(&j, top.parameters, V_OBJECT)) {
-        set_error(error, error_size, "signature file '%s' has no parameters record", path);
-        goto fail;
-    }
+    if (!top_is(&j, top.parameters, V_OBJECT))
+        REFUSE("signature file '%s' has no parameters record", path);
     Params ps;
     memset(&ps, 0, sizeof ps);
     members(&j, param_member, &ps);
@@ -494,69 +492,46 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
                  len ? "; " : "", ps.use_accelerometer.kind == V_NONE ? "missing" : "differs",
                  expected->use_accelerometer ? "True" : "False");
     }
-    if (bad[0]) {
-        set_error(error, error_size, "signature file '%s' was learned with other parameters: %s",
-                  path, bad);
-        goto fail;
-    }
-    if (!top_is(&j, top.n_closings, V_NUMBER)) {
-        set_error(error, error_size, "signature file '%s' is corrupt: n_closings missing or not a number", path);
-        goto fail;
-    }
+    if (bad[0])
+        REFUSE("signature file '%s' was learned with other parameters: %s",
+               path, bad);
+    if (!top_is(&j, top.n_closings, V_NUMBER))
+        REFUSE("signature file '%s' is corrupt: n_closings missing or not a number", path);
     double n_closings = number_at(&j);
-    if (!isfinite(n_closings) || n_closings > 2e9) {
-        set_error(error, error_size, "signature file '%s' is corrupt: n_closings is not an integer", path);
-        goto fail;
-    }
-    if (!top_is(&j, top.signals, V_OBJECT)) {
-        set_error(error, error_size, "signature file '%s' is corrupt: no signals object", path);
-        goto fail;
-    }
+    if (!isfinite(n_closings) || n_closings > 2e9)
+        REFUSE("signature file '%s' is corrupt: n_closings is not an integer", path);
+    if (!top_is(&j, top.signals, V_OBJECT))
+        REFUSE("signature file '%s' is corrupt: no signals object", path);
     SignalsCtx sc;
     memset(&sc, 0, sizeof sc);
     sc.m = m, sc.path = path, sc.error = error, sc.error_size = error_size, sc.ok = 1;
     members(&j, signal_member, &sc);
     if (!sc.ok) goto fail;
     for (int s = 0; s < N_SIGNALS; s++)
-        if (!sc.found[s]) {
-            set_error(error, error_size, "signature file '%s' is corrupt: no signal %s", path, SIGNALS[s]);
-            goto fail;
-        }
+        if (!sc.found[s])
+            REFUSE("signature file '%s' is corrupt: no signal %s", path, SIGNALS[s]);
     for (int s = 0; s < N_SIGNALS; s++) {
         long n = sc.length[s][0];
         for (int c = 1; c < N_COLUMNS; c++)
-            if (sc.length[s][c] != n) {
-                set_error(error, error_size,
-                          "signature file '%s' is corrupt: arrays W, V2, mean, S, within of %s have different lengths",
-                          path, SIGNALS[s]);
-                goto fail;
-            }
+            if (sc.length[s][c] != n)
+                REFUSE("signature file '%s' is corrupt: arrays W, V2, mean, S, within of %s have different lengths",
+                       path, SIGNALS[s]);
         for (long k = 0; k < n; k++) {
             if (!isfinite(m->sig_W[s][k]) || !isfinite(m->sig_V2[s][k]) ||
                 !isfinite(m->sig_mean[s][k]) || !isfinite(m->sig_S[s][k]) ||
-                !isfinite(m->sig_within[s][k])) {
-                set_error(error, error_size,
-                          "signature file '%s' is corrupt: non-finite value in the statistics of %s",
-                          path, SIGNALS[s]);
-                goto fail;
-            }
-            if (m->sig_W[s][k] < 0.0 || m->sig_V2[s][k] < 0.0 || m->sig_within[s][k] < 0.0) {
-                set_error(error, error_size,
-                          "signature file '%s' is corrupt: negative weight or variance in the statistics of %s",
-                          path, SIGNALS[s]);
-                goto fail;
-            }
+                !isfinite(m->sig_within[s][k]))
+                REFUSE("signature file '%s' is corrupt: non-finite value in the statistics of %s",
+                       path, SIGNALS[s]);
+            if (m->sig_W[s][k] < 0.0 || m->sig_V2[s][k] < 0.0 || m->sig_within[s][k] < 0.0)
+                REFUSE("signature file '%s' is corrupt: negative weight or variance in the statistics of %s",
+                       path, SIGNALS[s]);
         }
     }
     int n_closings_int = (int)n_closings; /* Python's int(): truncation */
-    if (n_closings_int < 0) {
-        set_error(error, error_size, "signature file '%s' is corrupt: n_closings < 0", path);
-        goto fail;
-    }
-    if (sc.length[1][0] != sc.length[0][0] || sc.length[2][0] != sc.length[0][0]) {
-        set_error(error, error_size, "signature file '%s' is corrupt: signals of different lengths", path);
-        goto fail;
-    }
+    if (n_closings_int < 0)
+        REFUSE("signature file '%s' is corrupt: n_closings < 0", path);
+    if (sc.length[1][0] != sc.length[0][0] || sc.length[2][0] != sc.length[0][0])
+        REFUSE("signature file '%s' is corrupt: signals of different lengths", path);
     m->sig_n_closings = n_closings_int;
     m->sig_len = (int32_t)sc.length[0][0];
     free(text);
@@ -567,6 +542,7 @@ fail:
     free(text);
     return 0;
 }
+#undef REFUSE
 
 /* ------------------------------------------------------------------------------- writer */
 
