@@ -18,6 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from feekf_fmu.methods import LABELS  # noqa: E402
 from system.build import DIST, build_all  # noqa: E402
 from system.docs import write_generated  # noqa: E402
 from system.scenario import DETECTORS  # noqa: E402
@@ -30,8 +31,9 @@ STOPS = DETECTORS  # every method of feekf_fmu/methods.py
 def peak_force_table(csv_path: Path) -> str:
     """F_d of the closed-loop EN 12453 runs, one row per crossover and impact kind."""
     rows = [r for r in csv.DictReader(open(csv_path)) if r["phase"] == "en12453"]
-    lines = ["| crossover [rad/s] | impact | stop on FEEKF [N] | stop on motor-side [N] | stop on inertial [N] |",
-             "|---|---|---|---|---|"]
+    lines = ["| crossover [rad/s] | impact | "
+             + " | ".join(f"stop on {LABELS[s]} [N]" for s in STOPS) + " |",
+             "|---|---|" + "---|" * len(STOPS)]
     for crossover in dict.fromkeys(r["crossover"] for r in rows):
         for kind in ("stiff", "soft"):
             peak = {r["stop_on"]: float(r["F_peak"]) for r in rows
