@@ -39,7 +39,6 @@ import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from feekf_fmu.methods import LABELS
 from system.campaign import TABLE_ORDER, CampaignConfig, run_in_process
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
                              run_tasks, ship_fmus, worker_system, worker_traces)
@@ -356,8 +355,8 @@ def summarise_sweep(csv_path: Path) -> str:
         by_point.setdefault(row["point"], []).append(row)
     header = ["Kp [A.s/rad]", *[a for a in axes if a not in ("Kp", "Ki")]]
     cols = [f"{kind} {m} [ms]" for kind in ("stiff", "soft") for m in TABLE_ORDER]
-    initials = "/".join(LABELS[m][0] for m in TABLE_ORDER)
-    lines = ["| " + " | ".join(header + cols + [f"false alarms {initials}"]) + " |",
+    # the methods by name, as in the columns: initials are ambiguous (FEEKF and Force)
+    lines = ["| " + " | ".join(header + cols + [f"false alarms {'/'.join(TABLE_ORDER)}"]) + " |",
              "|" + "---|" * (len(header) + len(cols) + 1)]
     for group in by_point.values():
         first = group[0]
