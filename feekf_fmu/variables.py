@@ -89,17 +89,17 @@ VARIABLES = [
      "travel of the leaf, at any speed, and stands still with the leaf", _p.OFFSET_DISTANCE),
     ("offset_speed_floor", "Real", PARAMETER, "m/s",
      "In gusts, below this leaf speed (and above v_still) the offset estimate's low-pass runs at "
-     "this speed's gain, times (force_band_factor - 1)/(force_band_max - 1): none in calm weather",
-     _p.OFFSET_SPEED_FLOOR),
+     f"this speed's gain, times (force_band_factor - 1)/{_p.GUST_WIDENING:g} (at most 1): none "
+     "in calm weather", _p.OFFSET_SPEED_FLOOR),
     ("offset_max", "Real", PARAMETER, "N", "Largest resisting-force offset the estimate accepts",
      _p.OFFSET_MAX),
     ("spread_time_constant", "Real", PARAMETER, "s",
      "Time constant of the low-pass of the closing's squared force residual in units of its "
-     "signature's std (the spread, 1 at the start of the closing), while the leaf moves at v_min "
-     "or more", _p.SPREAD_TIME_CONSTANT),
+     f"signature's std (the spread, {_p.SPREAD_CALM:g} at the start of the closing), while the "
+     "leaf moves at v_min or more", _p.SPREAD_TIME_CONSTANT),
     ("force_band_max", "Real", PARAMETER, "1",
-     "Largest factor on the force method's band (threshold - mean): the square root of the "
-     "spread where above 1 (1: no widening)", _p.FORCE_BAND_MAX),
+     "Largest factor on the force method's band (threshold - mean), "
+     f"sqrt(spread/{_p.SPREAD_CALM:g}) where above 1 (1: no widening)", _p.FORCE_BAND_MAX),
     ("mode", "Integer", PARAMETER, None,
      "0 learn, 1 detect, 2 detect and update the signature, 3 relearn (maintenance: this "
      "closing starts a new signature, then learn)", _p.MODE_LEARN),
