@@ -205,10 +205,10 @@ def run_closings(tasks: list[tuple[Scenario, dict]], fmus: dict[str, bytes], sig
 SIGNATURE_WRITE_EVERY = 25
 
 
-def write_behind(values: list[dict]) -> list[dict]:
+def write_behind(values: list[dict], every: int = SIGNATURE_WRITE_EVERY) -> list[dict]:
     """Detector start values of a chain of closings on one signature file, in order: each
-    writes the file every SIGNATURE_WRITE_EVERY closings, the last one writes it."""
-    return [{**v, "signature_write_every": 1 if n == len(values) - 1 else SIGNATURE_WRITE_EVERY}
+    writes the file every `every` closings, the last one writes it."""
+    return [{**v, "signature_write_every": 1 if n == len(values) - 1 else every}
             for n, v in enumerate(values)]
 
 

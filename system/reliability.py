@@ -34,7 +34,7 @@ import numpy as np
 
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
-from system.campaign import closing_metrics
+from system.campaign import closing_metrics, write_behind
 from system.plant import DEFAULTS, closing_time
 from system.scenario import DETECTORS, Scenario
 from system.simulation import ARMED
@@ -201,7 +201,7 @@ def chain_writes(n: int) -> list[dict]:
     again from its first closing, so a file written before the end would never be read: the
     closings merged in between stay in the detector's memory (both builds; a closing that merges
     nothing still writes them), and the rows are those of a write after every closing."""
-    return [{"signature_write_every": 1 if i == n - 1 else n} for i in range(n)]
+    return write_behind([{}] * n, every=n)
 
 
 def _plant(chain: dict, closing: int) -> dict:

@@ -13,12 +13,13 @@ import pytest
 from feekf_fmu import params
 from system.campaign import closing_metrics
 from system.plant import DEFAULTS
+from system.reliability import condition
 from system.scenario import Scenario
 from system.simulation import GateSystem
 
 SLOW = {"v_max": 0.7 * DEFAULTS["v_max"]}  # a cruise 30 % slower: 0.14 m/s
 COLD = {name: 1.4 * DEFAULTS[name] for name in ("mu_roll", "b_leaf", "b_motor")}  # +40 % friction
-GUSTS = {"gust_rms": 50.0, "gust_bandwidth": 0.1}  # +-100 N, reliability's gusts_100N
+GUSTS = condition("gusts_100N").plant  # +-100 N at 0.1 Hz, as feekf reliability runs them
 
 
 @pytest.fixture(scope="module")
