@@ -40,7 +40,7 @@ _NAN = float("nan")
 _INF = float("inf")
 _METHOD_INDICES = tuple(range(len(SIGNALS)))
 _FEEKF, _FORCE = SIGNALS.index("feekf"), SIGNALS.index("force")  # the methods with own rules
-_OFFSET_CLIP, _SPREAD_CALM, _GUST_WIDENING = _p.OFFSET_CLIP, _p.SPREAD_CALM, _p.GUST_WIDENING
+_OFFSET_CLIP, _SPREAD_CALM, _GUST_LEVEL_FULL = _p.OFFSET_CLIP, _p.SPREAD_CALM, _p.GUST_LEVEL_FULL
 
 #: Absolute limit on c before the FEEKF signature is armed [N*s/m].
 C_MAX = 2.0e4
@@ -137,7 +137,7 @@ class Detector:
     offset_speed_floor : float
         In gusts, below this speed (above v_still) the low-pass's gain is that of this speed, so
         it settles within offset_distance/offset_speed_floor in the slow approach; scaled by
-        (force_band_factor - 1)/GUST_WIDENING (at most 1), so none in calm weather [m/s].
+        gust_level/GUST_LEVEL_FULL (at most 1), so none in calm weather [m/s].
     offset_max : float
         Largest resisting-force offset accepted [N].
     spread_time_constant : float
@@ -248,6 +248,9 @@ class Detector:
         # factor it puts on the force band
         self.spread = _p.SPREAD_CALM
         self.force_band_factor = 1.0
+        # how gusty the closing is: the offset's wander about its own low-pass _F_slow
+        self._F_slow = _NAN
+        self.gust_level = 0.0
         # outputs
         self.k = 0
         self.c_hat = self.ekf.x1
@@ -385,7 +388,7 @@ class Detector:
                 if v > self.v_still:  # in travel, and in time below the floor; not standing
                     # the floor as far as the closing is gusty: none in calm weather, where a
                     # contact in the crawl to the closed position must not be followed
-                    w = (self.force_band_factor - 1.0) / _GUST_WIDENING
+                    w = self.gust_level / _GUST_LEVEL_FULL
                     floor = self.offset_speed_floor * (w if w < 1.0 else 1.0)
                     g = (v if v > floor else floor) * self.offset_gain
                     dF += (g if g < 1.0 else 1.0) * d
@@ -407,6 +410,15 @@ class Detector:
                 if factor > self.force_band_max:
                     factor = self.force_band_max
                 self.force_band_factor = factor
+                if self._offset_n > window:  # the gust level: the offset's own wander
+                    slow = self._F_slow
+                    slow = dF if slow != slow else slow + self.spread_gain * (dF - slow)
+                    self._F_slow = slow
+                    z = self._k_force * (dF - slow) / band
+                    z2 = z * z
+                    if z2 > self._z2_max:
+                        z2 = self._z2_max
+                    self.gust_level += self.spread_gain * (z2 - self.gust_level)
         if factor != 1.0 and thr_F == thr_F and mean_F == mean_F:
             thr_F = mean_F + factor * (thr_F - mean_F)
         net = (c - dF / v if moving and v > 0.0 else c, T_m - dF * self.tau, dec, F - dF)
@@ -514,7 +526,7 @@ class Detector:
                                           for name in SIGNALS),
                 "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
                 "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank", "spread",
-                "force_band_factor")
+                "force_band_factor", "_F_slow", "gust_level")
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}

@@ -128,14 +128,20 @@ OFFSET_CLIP = 0.5          # each update of the low-pass clipped to this part of
 # / band)^2 clipped to k^2 (a contact counts at most as much as the band), is low-passed with
 # SPREAD_TIME_CONSTANT while the leaf moves at v_min or more (not in the crush zone's crawl, not
 # in the blanking) from SPREAD_CALM at the start of every closing; the force band (threshold -
-# mean) is multiplied by sqrt(spread / SPREAD_CALM) when above 1, at most by FORCE_BAND_MAX. In
-# the slow approach the offset's speed floor applies as far as the band is widened, in full from
-# GUST_WIDENING on: none in calm weather, where a contact in the crawl must not be followed.
+# mean) is multiplied by sqrt(spread / SPREAD_CALM) when above 1, at most by FORCE_BAND_MAX.
+# How gusty the closing is, its gust level, is how far the offset estimate itself wanders: the
+# mean square of dF less its own low-pass (both over SPREAD_TIME_CONSTANT, with the spread's gating),
+# in units of the signature's std and clipped as z^2 is. A calm closing's offset stands still (the
+# closing's friction), a gust moves it, even where the offset follows the gust so well that the
+# spread does not grow. In the slow approach the offset's speed floor applies as far as the closing
+# is gusty, in full from GUST_LEVEL_FULL on: none in calm weather, where a contact in the crawl must
+# not be followed.
 SPREAD_TIME_CONSTANT = 2.0  # time constant of the spread's low-pass [s]
 FORCE_BAND_MAX = 1.5        # largest factor on the force method's band [1]
 SPREAD_CALM = 1.1           # a calm closing's spread: impact-free closings of the default plant
 #                             read 1.03-1.11 (10th-90th percentile) at the slow approach [1]
-GUST_WIDENING = 0.1         # band widening from which a closing counts as gusty in full [1]
+GUST_LEVEL_FULL = 1.0       # gust level from which a closing counts as gusty in full: the offset
+#                             wanders by one signature std rms [1]
 
 # --- sensor plausibility limits (beyond them a sample is a sensor fault) ---------------
 I_ABS_MAX = 1.0e3          # motor current [A]

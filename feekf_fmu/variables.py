@@ -89,8 +89,8 @@ VARIABLES = [
      "travel of the leaf, at any speed, and stands still with the leaf", _p.OFFSET_DISTANCE),
     ("offset_speed_floor", "Real", PARAMETER, "m/s",
      "In gusts, below this leaf speed (and above v_still) the offset estimate's low-pass runs at "
-     f"this speed's gain, times (force_band_factor - 1)/{_p.GUST_WIDENING:g} (at most 1): none "
-     "in calm weather", _p.OFFSET_SPEED_FLOOR),
+     f"this speed's gain, times gust_level/{_p.GUST_LEVEL_FULL:g} (at most 1): none in calm "
+     "weather", _p.OFFSET_SPEED_FLOOR),
     ("offset_max", "Real", PARAMETER, "N", "Largest resisting-force offset the estimate accepts",
      _p.OFFSET_MAX),
     ("spread_time_constant", "Real", PARAMETER, "s",
@@ -122,6 +122,10 @@ VARIABLES = [
     ("force_band_factor", "Real", OUTPUT, "1",
      "Factor on the force method's band (threshold - mean) from this closing's measured spread: "
      "1 in calm weather, up to force_band_max in gusts", 1.0),
+    ("gust_level", "Real", OUTPUT, "1",
+     "How gusty this closing is: the mean square of the offset estimate's wander about its own "
+     "low-pass (time constant spread_time_constant), in units of the signature's std, while the "
+     "leaf moves at v_min or more; 0 at the start of the closing, near 0 in calm weather", 0.0),
     *[(f"threshold_{m.name}", "Real", OUTPUT, m.unit,
        f"Current {m.label} threshold mean + k*std on {m.signal}; 0 where armed_{m.name} is false",
        _p.THRESHOLD_UNARMED) for m in _METHODS],

@@ -118,7 +118,7 @@ def generate_detector_params_h() -> str:
         f"#define FEEKF_THRESHOLD_UNARMED {real(p.THRESHOLD_UNARMED)} /* threshold output where not armed */",
         f"#define FEEKF_OFFSET_CLIP {real(p.OFFSET_CLIP)} /* offset updates clipped to this part of the band */",
         f"#define FEEKF_SPREAD_CALM {real(p.SPREAD_CALM)} /* a calm closing's spread */",
-        f"#define FEEKF_GUST_WIDENING {real(p.GUST_WIDENING)} /* band widening of a gusty closing */",
+        f"#define FEEKF_GUST_LEVEL_FULL {real(p.GUST_LEVEL_FULL)} /* gust level of a gusty closing */",
         f"#define FEEKF_MODE_LEARN {int(p.MODE_LEARN)}",
         f"#define FEEKF_MODE_DETECT {int(p.MODE_DETECT)}",
         f"#define FEEKF_MODE_DETECT_AND_UPDATE {int(p.MODE_DETECT_AND_UPDATE)}",

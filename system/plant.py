@@ -225,6 +225,12 @@ PARAMETERS: tuple[Variable, ...] = (
        "1/(2 pi gust_bandwidth); at most 1/(2 Ts)",
        "U/(2 pi L) for a mean wind U and the turbulence length scale L of EN 1991-1-4 (about 30 m "
        "near the ground): 0.05 Hz at 10 m/s; 0.1 Hz is twice as fast"),
+    _p("gust_admittance", "Hz", 1.0,
+       "Corner frequency of the leaf's aerodynamic admittance: the force of a gust smaller than "
+       "the leaf averages out over its area, a first-order low-pass on the gusts; gust_rms is the "
+       "rms after it; 0: none (the free-stream gusts act whole); at most 1/(2 Ts)",
+       "Davenport's admittance of a plate of area A in a mean wind U halves a gust's power at "
+       "about 0.26 U/sqrt(A): 1.0 Hz for a 6 m2 leaf at 10 m/s, 0.5 Hz at 5 m/s"),
     _p("drag_force", "N", 0.0,
        "Extra resisting force of the drag zone (debris on the rail), against the motion and "
        "smoothed near zero speed like the Coulomb friction (tanh(v/v_coulomb)); 0: none"),

@@ -128,7 +128,8 @@ def _friction(factor: float) -> dict:
 
 #: The step changes of ``feekf reliability --conditions``: the one place where a condition is
 #: defined (issue 11). Gusts of 50 N rms stay within +-100 N 95 % of the time; their bandwidth of
-#: 0.1 Hz is twice EN 1991-1-4's near the ground (docs/plant.md), 0.5 Hz a 3 m turbulence scale.
+#: 0.1 Hz is twice EN 1991-1-4's near the ground, and the leaf's aerodynamic admittance of 1 Hz
+#: that of a 6 m2 leaf at 10 m/s (docs/plant.md); 0.5 Hz is a 3 m turbulence scale.
 CONDITIONS: tuple[Condition, ...] = (
     Condition("baseline", "no change: the plant the signature was learned on", {}),
     Condition("friction_x0.8", "every friction term x0.8 (warm weather, fresh grease)", _friction(0.8)),
@@ -136,10 +137,15 @@ CONDITIONS: tuple[Condition, ...] = (
     Condition("friction_x1.4", "every friction term x1.4 (cold grease, ice)", _friction(1.4)),
     Condition("wind_+200N", "a constant 200 N pushing the leaf closed", {"F_external": 200.0}),
     Condition("wind_-200N", "a constant 200 N headwind against the closing", {"F_external": -200.0}),
-    Condition("gusts_100N", "gusts of +-100 N (50 N rms, 0.1 Hz bandwidth), no mean wind",
-              {"gust_rms": 50.0, "gust_bandwidth": 0.1}),
-    Condition("gusts_100N_0.5Hz", "the same gusts five times faster (0.5 Hz): a 3 m turbulence "
-              "scale, beyond EN 1991-1-4's", {"gust_rms": 50.0, "gust_bandwidth": 0.5}),
+    Condition("gusts_100N", "gusts of +-100 N on the leaf (50 N rms, 0.1 Hz bandwidth, the leaf's "
+              "1 Hz admittance), no mean wind",
+              {"gust_rms": 50.0, "gust_bandwidth": 0.1, "gust_admittance": 1.0}),
+    Condition("gusts_100N_free", "the same gusts without the admittance: the free stream's fast "
+              "changes load the whole leaf at once",
+              {"gust_rms": 50.0, "gust_bandwidth": 0.1, "gust_admittance": 0.0}),
+    Condition("gusts_100N_0.5Hz", "the gusts five times faster (0.5 Hz): a 3 m turbulence "
+              "scale, beyond EN 1991-1-4's", {"gust_rms": 50.0, "gust_bandwidth": 0.5,
+                                              "gust_admittance": 1.0}),
     Condition("speed_-30%", "cruise speed -30 % (0.14 m/s)", {"v_max": DEFAULTS["v_max"] * 0.7}),
     Condition("speed_+30%", "cruise speed +30 % (0.26 m/s)", {"v_max": DEFAULTS["v_max"] * 1.3}),
     Condition("mass_+10%", "leaf mass +10 % (682 kg)", {"m_leaf": DEFAULTS["m_leaf"] * 1.1}),

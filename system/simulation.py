@@ -28,8 +28,9 @@ from system.scenario import DETECTORS, STOP_AT_CONTACT, Scenario
 PLANT_TO_DETECTOR = {"i_meas": "i_m", "omega_meas": "omega_m", "a_meas": "a_l"}
 PLANT_RECORDED = ("i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "a_true", "F_contact",
                   "v_ref", "i_cmd")
-#: the estimates, then each method's threshold (feekf_fmu.methods)
-DETECTOR_RECORDED = ("c_hat", "F_hat", "F_offset", *(f"threshold_{method}" for method in DETECTORS))
+#: the estimates and the gust treatment's state, then each method's threshold (feekf_fmu.methods)
+DETECTOR_RECORDED = ("c_hat", "F_hat", "F_offset", "force_band_factor", "gust_level",
+                     *(f"threshold_{method}" for method in DETECTORS))
 FLAGS = {method: f"impact_{method}" for method in DETECTORS}  # the detector's flag outputs
 #: whether each threshold_<method> column is the signature's threshold (else it reads 0)
 ARMED = {method: f"armed_{method}" for method in DETECTORS}

@@ -89,13 +89,13 @@ def force_alarm_time(system, signature, seed, **detector):
 
 
 def test_gusts_are_followed_in_travel_and_in_the_slow_approach(system, signature):
-    """Gusts of +-100 N at 0.1 Hz: the force method raises no alarm on these closings. Each part
-    of the treatment is what it takes on some of them: without the offset estimate (and the
-    band's widening) they alarm in the cruise; without the widening by the closing's spread (and
-    so without the speed floor it scales) one alarms in the cruise and one in the slow approach of
-    the last 100 mm; with the widening but no speed floor, two alarm in the slow approach. A soft
-    contact in the gusts is still flagged within 40 ms."""
-    for seed in (900, 901, 905, 906, 907, 917):
+    """Gusts of +-100 N at 0.1 Hz on the leaf (its aerodynamic admittance included): the force
+    method raises no alarm on these closings. Each part of the treatment is what it takes on some
+    of them: without the offset estimate (and the band's widening) they alarm in the cruise;
+    without the widening by the closing's spread one alarms in the slow approach of the last
+    100 mm; without the speed floor that the gust level scales, three do. The gust level reads the
+    gusts, and near 0 on a calm closing. A soft contact in the gusts is still flagged within 40 ms."""
+    for seed in (900, 901, 913, 917, 946, 961):
         t = force_alarm_time(system, signature, seed)
         assert t != t, (seed, t)
     plain = {"force_band_max": 1.0}  # no widening
@@ -103,10 +103,14 @@ def test_gusts_are_followed_in_travel_and_in_the_slow_approach(system, signature
     for seed in (900, 901):
         t = force_alarm_time(system, signature, seed, offset_window=0, **plain)
         assert 1.0 < t < 14.0, (seed, t)  # in the cruise
-    assert 1.0 < force_alarm_time(system, signature, 906, **plain) < 14.0
-    assert force_alarm_time(system, signature, 905, **plain) > slow_approach
-    for seed in (907, 917):
+    assert force_alarm_time(system, signature, 917, **plain) > slow_approach
+    for seed in (913, 946, 961):
         assert force_alarm_time(system, signature, seed, offset_speed_floor=0.0) > slow_approach
+    gusty, _ = run(system, signature, impact="none", seed=913, plant=GUSTS)
+    calm, _ = run(system, signature, impact="none", seed=913)
+    slow = {name: r["x_leaf"] > 2.9 for name, r in (("gusty", gusty), ("calm", calm))}
+    assert np.min(gusty["gust_level"][slow["gusty"]]) > 0.3  # the floor at a third or more
+    assert np.max(calm["gust_level"]) < 0.1  # at most a tenth: below v_creep
     _, hit = run(system, signature, impact="soft", seed=920, x_obstacle=1.5, after_contact=0.5,
                  plant=GUSTS)
     assert 0 <= hit["activation_ms_force"] < 40, hit

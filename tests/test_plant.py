@@ -540,9 +540,12 @@ def test_a_constant_external_force_shifts_the_cruise_current_by_its_drive_equiva
 
 
 def test_gusts_have_the_documented_rms_and_bandwidth_and_their_own_stream(plant_fmu):
-    """F_wind's rms is gust_rms, its autocorrelation exp(-2 pi f_b lag); a seed gives the same
-    gusts bit for bit, another seed others; the main stream (sensor noise) is untouched."""
-    gusts = {"gust_rms": 100.0, "gust_bandwidth": 5.0}
+    """Without the admittance, F_wind's rms is gust_rms, its autocorrelation exp(-2 pi f_b lag);
+    a seed gives the same gusts bit for bit, another seed others; the main stream (sensor noise)
+    is untouched. With the admittance (corner f_a) the rms is still gust_rms, the autocorrelation
+    that of the free stream through the first-order low-pass, (b e^(-a lag) - a e^(-b lag))/(b - a)
+    with a = 2 pi f_b and b = 2 pi f_a, and the force changes far less from sample to sample."""
+    gusts = {"gust_rms": 100.0, "gust_bandwidth": 5.0, "gust_admittance": 0.0}
     quiet_sensors = {"vibration_rms": 0.0, "mass_variation": 0.0, "friction_variation": 0.0}
     a = run(plant_fmu, 20.0, seed=4, **gusts, **quiet_sensors)
     again = run(plant_fmu, 20.0, seed=4, **gusts, **quiet_sensors)
@@ -563,6 +566,13 @@ def test_gusts_have_the_documented_rms_and_bandwidth_and_their_own_stream(plant_
     rho = np.corrcoef(g[:-lag], g[lag:])[0, 1]
     assert rho == pytest.approx(math.exp(-2 * math.pi * 5.0 * lag * 1e-3), abs=0.12)
     assert not np.array_equal(a["x_leaf"], calm["x_leaf"])  # the gusts push the leaf
+    y = run(plant_fmu, 20.0, seed=4, **{**gusts, "gust_admittance": 2.0}, **quiet_sensors)["F_wind"]
+    assert np.sqrt(np.mean(y**2)) == pytest.approx(100.0, rel=0.15)
+    fa, fb = 2 * math.pi * 5.0, 2 * math.pi * 2.0
+    tau = lag * 1e-3
+    expected = (fb * math.exp(-fa * tau) - fa * math.exp(-fb * tau)) / (fb - fa)
+    assert np.corrcoef(y[:-lag], y[lag:])[0, 1] == pytest.approx(expected, abs=0.12)
+    assert np.std(np.diff(y)) < 0.3 * np.std(np.diff(g))
 
 
 def test_the_drag_zone_raises_the_drive_current_only_inside_it(plant_fmu):

@@ -260,6 +260,8 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->offset_n = 0;
     m->spread = FEEKF_SPREAD_CALM;
     m->force_band_factor = 1.0;
+    m->F_slow = NAN;
+    m->gust_level = 0.0;
     m->warned_step = 0;
     m->terminated = 0;
 
@@ -555,7 +557,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
             if (thr_F == thr_F) d = clamp_abs(d, FEEKF_OFFSET_CLIP * (thr_F - mean_F));
             if (v > m->v_still) { /* in travel, and in time below the floor; not standing */
                 /* the floor as far as the closing is gusty: none in calm weather */
-                const double w = (m->force_band_factor - 1.0) / FEEKF_GUST_WIDENING;
+                const double w = m->gust_level / FEEKF_GUST_LEVEL_FULL;
                 const double floor_v = m->offset_speed_floor * (w < 1.0 ? w : 1.0);
                 const double g = (v > floor_v ? v : floor_v) * m->offset_gain;
                 dF += (g < 1.0 ? g : 1.0) * d;
@@ -576,6 +578,12 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
             factor = m->spread > FEEKF_SPREAD_CALM ? sqrt(m->spread / FEEKF_SPREAD_CALM) : 1.0;
             if (factor > m->force_band_max) factor = m->force_band_max;
             m->force_band_factor = factor;
+            if (m->offset_n > m->offset_window) { /* the gust level: the offset's own wander */
+                m->F_slow = m->F_slow != m->F_slow ? dF : m->F_slow + m->spread_gain * (dF - m->F_slow);
+                const double zw = m->k_force * (dF - m->F_slow) / band;
+                const double zw2 = zw * zw > z2_max ? z2_max : zw * zw;
+                m->gust_level += m->spread_gain * (zw2 - m->gust_level);
+            }
         }
     }
     const double thr_F_band = factor != 1.0 && thr_F == thr_F && mean_F == mean_F

@@ -86,6 +86,7 @@ typedef struct {
     double travel;
     double F_offset;
     double force_band_factor;
+    double gust_level;
     double threshold_feekf;
     double threshold_motor;
     double threshold_inertial;
@@ -137,6 +138,7 @@ typedef struct {
     int64_t offset_n;            /* samples the estimate of F_offset has seen */
     double spread;               /* the closing's mean squared force residual in signature stds */
     double spread_gain;          /* Ts / spread_time_constant, at most 1 */
+    double F_slow;               /* the offset's own low-pass, NAN before it starts */
     /* signature in use: per-sample weighted running statistics of each signal */
     int sig_n_closings;
     int32_t sig_len;

@@ -133,6 +133,9 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     REQUIRE(isfinite(m->gust_bandwidth) && m->gust_bandwidth > 0 &&
                 m->gust_bandwidth <= 0.5 / m->Ts,
             gust_bandwidth, "must be in (0, 1/(2 Ts)]");
+    REQUIRE(isfinite(m->gust_admittance) && m->gust_admittance >= 0 &&
+                m->gust_admittance <= 0.5 / m->Ts,
+            gust_admittance, "must be 0 (none) or in (0, 1/(2 Ts)]");
     NON_NEGATIVE(drag_force);
     NON_NEGATIVE(drag_start);
     REQUIRE(isfinite(m->drag_end) && m->drag_end >= m->drag_start, drag_end,
@@ -249,11 +252,15 @@ static void update_true_outputs(ModelData *m) {
     m->F_drag = drag_zone_force(m, m->s[S_X_LEAF], m->s[S_V_LEAF]);
 }
 
-/* The next integration step's gust: a first-order Gauss-Markov (Ornstein-Uhlenbeck) process of
- * rms gust_rms and corner frequency gust_bandwidth, discretised exactly at the step Ts/10 and
- * held over it. */
+/* The next integration step's gust: the free-stream gust is a first-order Gauss-Markov
+ * (Ornstein-Uhlenbeck) process of corner frequency gust_bandwidth, discretised exactly at the
+ * step Ts/10; the leaf averages it over its area (the aerodynamic admittance), a first-order
+ * low-pass at gust_admittance, so that the force on the leaf has rms gust_rms. Held over the step. */
 static void advance_gust(ModelData *m) {
-    if (m->gust_rms > 0) m->gust = m->gust_a * m->gust + m->gust_b * rng_normal(&m->gust_rng);
+    if (m->gust_rms > 0) {
+        m->gust_free = m->gust_a * m->gust_free + m->gust_b * rng_normal(&m->gust_rng);
+        m->gust = m->gust_c < 1.0 ? m->gust + m->gust_c * (m->gust_free - m->gust) : m->gust_free;
+    }
 }
 
 /* ------------------------------------------------------------------- sensors and controller */
@@ -490,13 +497,24 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->vib_gain = 1.0 / sqrt(variance); /* unit-variance resonator output */
     m->vib[0] = m->vib[1] = 0.0;
 
-    /* Gusts from their own stream, started in their stationary distribution. */
+    /* Gusts from their own stream, started in their stationary distribution. With the
+     * admittance (corner b = 2 pi gust_admittance) on the free stream (corner a), the leaf's gust
+     * y has variance s^2 b/(a + b) for a free stream of variance s^2, and Cov(free, y) = Var(y):
+     * s is chosen so that y has rms gust_rms, and y is drawn first, then free = y + the rest. */
     rng_seed(&m->gust_rng, GUST_STREAM | (uint64_t)(uint32_t)m->seed);
-    const double decay = exp(-TWO_PI * m->gust_bandwidth * m->Ts / SUBSTEPS_PER_SAMPLE);
-    m->gust_a = decay;
-    m->gust_b = m->gust_rms * sqrt(-expm1(-2.0 * TWO_PI * m->gust_bandwidth * m->Ts /
-                                          SUBSTEPS_PER_SAMPLE));
-    m->gust = m->gust_rms > 0 ? m->gust_rms * rng_normal(&m->gust_rng) : 0.0;
+    const double a = TWO_PI * m->gust_bandwidth, b = TWO_PI * m->gust_admittance;
+    const double share = b > 0 ? b / (a + b) : 1.0; /* Var(y) / Var(free) */
+    const double s_free = b > 0 ? m->gust_rms / sqrt(share) : m->gust_rms;
+    m->gust_a = exp(-TWO_PI * m->gust_bandwidth * m->Ts / SUBSTEPS_PER_SAMPLE);
+    m->gust_b = s_free * sqrt(-expm1(-2.0 * TWO_PI * m->gust_bandwidth * m->Ts /
+                                     SUBSTEPS_PER_SAMPLE));
+    m->gust_c = b > 0 ? -expm1(-b * m->Ts / SUBSTEPS_PER_SAMPLE) : 1.0;
+    m->gust = m->gust_free = 0.0;
+    if (m->gust_rms > 0) {
+        m->gust = m->gust_rms * rng_normal(&m->gust_rng);
+        m->gust_free = b > 0 ? m->gust + s_free * sqrt(1.0 - share) * rng_normal(&m->gust_rng)
+                             : m->gust;
+    }
 
     /* Fault window in sample indices (the sensors are sampled at k Ts). */
     m->fault_k_start = (int64_t)ceil(m->fault_time / m->Ts - 1e-9);

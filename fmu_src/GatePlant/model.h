@@ -91,6 +91,7 @@ typedef struct {
     double F_external;          /* constant external force on the leaf, + closing [N] */
     double gust_rms;            /* rms of the gusts on top of F_external [N]; 0: none */
     double gust_bandwidth;      /* corner frequency of the gusts' first-order spectrum [Hz] */
+    double gust_admittance;     /* corner of the leaf's aerodynamic admittance [Hz]; 0: none */
     double drag_force;          /* resisting force of the drag zone [N]; 0: none */
     double drag_start;          /* the drag zone: drag_start <= x_leaf < drag_end [m] */
     double drag_end;
@@ -162,8 +163,10 @@ typedef struct {
     int64_t report_hold_samples; /* samples Ts per reported sample (sensor_period / Ts) */
     double reported[4];         /* the readings last reported: i, omega, a, x */
     Rng rng;
-    double gust;                /* the gust of the current integration step [N] */
+    double gust;                /* the gust on the leaf of the current integration step [N] */
+    double gust_free;           /* the free-stream gust before the leaf's admittance [N] */
     double gust_a, gust_b;      /* its exact discretisation: g' = a g + b w, w ~ N(0, 1) */
+    double gust_c;              /* the admittance's first-order filter gain per step; 1: none */
     Rng gust_rng;               /* the gusts' own stream, so that they change nothing else */
 } ModelData;
 
