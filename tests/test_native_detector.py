@@ -22,6 +22,7 @@ from feekf_fmu.variables import OUTPUT, VARIABLES
 from system.build import detector_native_model
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
+from system.reliability import condition
 from system.scenario import Scenario
 from system.simulation import GateSystem
 
@@ -53,7 +54,9 @@ def closings(plant_fmu):
     learn = [Scenario(impact="none", seed=s) for s in LEARN_SEEDS]
     detect = [Scenario(impact="none", seed=600), Scenario(impact="none", seed=601),
               Scenario(impact="stiff", seed=602, x_obstacle=1.5, after_contact=0.3),
-              Scenario(impact="soft", seed=603, x_obstacle=1.2, after_contact=0.3)]
+              Scenario(impact="soft", seed=603, x_obstacle=1.2, after_contact=0.3),
+              # gusts: the offset's speed floor at work in the slow approach
+              Scenario(impact="none", seed=604, plant=condition("gusts_100N").plant)]
     traces = record_closings(plant_fmu, learn + detect)
     return {"learn": traces[:len(learn)], "detect": traces[len(learn):]}
 
@@ -148,7 +151,8 @@ def run_detect(fmu, closing, signature_file, name):
                                 signature_file=str(signature_file))
 
 
-@pytest.mark.parametrize("index", [0, 1, 2, 3], ids=["clean600", "clean601", "stiff", "soft"])
+@pytest.mark.parametrize("index", [0, 1, 2, 3, 4], ids=["clean600", "clean601", "stiff", "soft",
+                                                  "gusts"])
 def test_detect_outputs_equal_sample_for_sample(native_fmu, detector_fmu, closings, learned, index):
     closing = closings["detect"][index]
     py = run_detect(detector_fmu, closing, learned["files"]["python"], "py")
@@ -158,6 +162,8 @@ def test_detect_outputs_equal_sample_for_sample(native_fmu, detector_fmu, closin
     assert {k: nat[k] for k in FINAL} == {k: py[k] for k in FINAL}
     if index < 2:
         assert not (nat["impact_feekf"] or nat["impact_motor"] or nat["impact_inertial"])
+    elif index == 4:  # gusty enough for the floor in full, and the force method silent
+        assert np.max(nat["gust_level"]) > params.GUST_LEVEL_FULL and not nat["impact_force"]
     else:  # an impact: the FEEKF flags it, shortly after the contact
         assert nat["impact_feekf"] and 0 < nat["t_detect_feekf"] - closing[3] < 0.1
     if index == 3:  # the soft impact: the FEEKF first (the Python build's end-to-end test)
