@@ -2,7 +2,8 @@
 
 Measured in the same run, on the same synthetic closing (detect mode, armed signature):
 
-* FMU loop step: setReal of the 3 inputs + doStep + getReal of the 7 Real outputs
+* FMU loop step: setReal of the 3 inputs + doStep + getReal of the Real outputs of
+  bench/common.TIMED_OUTPUTS
   (fmpy FMU2Slave, in-process, pythonfmu 0.7 runtime);
 * doStep alone;
 * the detector core in Python (``Detector.step``) and the closed-form EKF step;
@@ -28,9 +29,9 @@ from feekf_fmu.ekf import FeekfEKF, make_filterpy_ekf        # noqa: E402
 from system.detector_host import DetectorHost                  # noqa: E402
 from feekf_fmu.synthetic import simulate_closings           # noqa: E402
 from system.docs import measured_on, write_generated        # noqa: E402
+from common import TIMED_OUTPUTS                             # noqa: E402
 
-REAL_OUTPUTS = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
-                "t_detect_feekf", "t_detect_motor", "t_detect_inertial"]
+REAL_OUTPUTS = TIMED_OUTPUTS
 
 
 def best_of(fn, repeats=5):
@@ -99,7 +100,7 @@ def main(argv=None):
 
     us = 1e6
     rows = [
-        ("FMU loop step (setReal 3 + doStep + getReal 7), fmpy", t_fmu),
+        (f"FMU loop step (setReal 3 + doStep + getReal {len(REAL_OUTPUTS)}), fmpy", t_fmu),
         ("FMU doStep alone, fmpy", t_dostep),
         ("Detector.step in Python (FEEKF, force filter, 2 baselines)", t_core),
         ("FeekfEKF.step, closed form, pure Python", t_fast),

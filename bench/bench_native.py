@@ -6,8 +6,8 @@ closings (armed), best of 5:
 
 * C host (tools/fmi_host.c, compiled here): time inside fmi2DoStep, and the whole loop per step
   (setReal of the 3 inputs + doStep), outputs not printed;
-* fmpy, each build: doStep alone, and the loop step (setReal 3 + doStep + getReal 7) through the
-  FMI functions called on reused buffers (system.fmu_host.FmuHost's fast accessors).
+* fmpy, each build: doStep alone, and the loop step (setReal 3 + doStep + getReal of
+  bench/common.TIMED_OUTPUTS) through the FMI functions called on reused buffers (system.fmu_host.FmuHost's fast accessors).
 
 ``python bench/bench_native.py`` prints the figures and a Markdown table.
 """
@@ -30,10 +30,10 @@ from system.detector_host import DetectorHost  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from system.scenario import Scenario  # noqa: E402
 from system.simulation import GateSystem  # noqa: E402
+from common import TIMED_OUTPUTS  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-REAL_OUTPUTS = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
-                "t_detect_feekf", "t_detect_motor", "t_detect_inertial"]
+REAL_OUTPUTS = TIMED_OUTPUTS
 REPEATS = 5
 
 
@@ -96,7 +96,7 @@ def main() -> int:
         c_step, c_loop = [], []
         for _ in range(REPEATS):
             res = subprocess.run(["env", "-i", str(exe), folder, str(csv), "--quiet", "--bench",
-                                  "--set", "mode=1", "--set", f"signature_file={sig}"],
+                                  "--set", f"mode={int(params.MODE_DETECT)}", "--set", f"signature_file={sig}"],
                                  capture_output=True, text=True, check=True)
             m = re.search(r"dostep_ns_per_step=([\d.]+) loop_ns_per_step=([\d.]+)", res.stderr)
             c_step.append(float(m.group(1)) * 1e-9)
@@ -113,10 +113,10 @@ def main() -> int:
         ("FeekfDetectorNative, C host: fmi2DoStep", min(c_step)),
         ("FeekfDetectorNative, C host: loop step (setReal 3 + doStep)", min(c_loop)),
         ("FeekfDetectorNative, fmpy: doStep alone", figures["native"][0]),
-        ("FeekfDetectorNative, fmpy: loop step (setReal 3 + doStep + getReal 7)",
+        (f"FeekfDetectorNative, fmpy: loop step (setReal 3 + doStep + getReal {len(REAL_OUTPUTS)})",
          figures["native"][1]),
         ("FeekfDetector (pythonfmu), fmpy: doStep alone", figures["python"][0]),
-        ("FeekfDetector (pythonfmu), fmpy: loop step (setReal 3 + doStep + getReal 7)",
+        (f"FeekfDetector (pythonfmu), fmpy: loop step (setReal 3 + doStep + getReal {len(REAL_OUTPUTS)})",
          figures["python"][1]),
     ]
     lines = [f"`python bench/bench_native.py` (one closing of {n} samples, detect mode with an "

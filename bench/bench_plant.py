@@ -19,10 +19,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from system.build import DIST, build_plant  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from system.fmu_host import FmuHost  # noqa: E402
+from system.plant import DEFAULTS  # noqa: E402
 
 SENSORS = ["i_meas", "omega_meas", "a_meas", "F_contact"]
-STEPS = 18_000  # 18 s: a whole closing on defaults
-H = 1e-3
+H = DEFAULTS["Ts"]  # s, one sample per communication step
+STEPS = round(18.0 / H)  # 18 s: a whole closing on defaults
 
 
 def closing_loop(host: FmuHost) -> float:

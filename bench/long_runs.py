@@ -89,9 +89,7 @@ def long_run(path, kind: str = "reset", cycles: int = 2000, steps: int = 10,
     if kind not in ("reset", "instance"):
         raise ValueError(f"kind must be 'reset' or 'instance', got {kind!r}")
     md = read_model_description(str(path))
-    h = md.defaultExperiment.stepSize if md.defaultExperiment and \
-        md.defaultExperiment.stepSize else 1e-3
-    h = float(h)
+    h = float(md.defaultExperiment.stepSize)  # every FMU of build_fmu.py declares its Ts
     unzipdir = extract(str(path))
     workdir = tempfile.mkdtemp(prefix="long-run-")
     old_cwd = os.getcwd()

@@ -46,7 +46,7 @@ def measure(plant_fmu: Path, detector_fmu: Path, workdir: Path) -> list[dict]:
     rows = []
     with GateSystem(plant_fmu, detector_fmu) as system:
         for crossover in CROSSOVERS:
-            design = design_speed_controller(crossover=crossover, phase_margin=60.0)
+            design = design_speed_controller(crossover=crossover)  # the design phase margin
             plant = {"Kp": design.Kp, "Ki": design.Ki, "speed_slew_limit": 0.0}
             signature = workdir / f"signature_{crossover:g}.json"
             learn = {"mode": detector_params.Mode.LEARN, "signature_file": str(signature)}

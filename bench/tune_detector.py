@@ -21,12 +21,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from feekf_fmu import params  # noqa: E402
 from feekf_fmu.detector import Detector  # noqa: E402
-from feekf_fmu.signature import SIGNALS  # noqa: E402
+from feekf_fmu.methods import LABELS  # noqa: E402
 from system.build import DIST, build_plant  # noqa: E402
-from system.campaign import CampaignConfig, plan  # noqa: E402
+from system.campaign import TABLE_ORDER, CampaignConfig, plan  # noqa: E402
+from system.plant import IMPACT_KINDS  # noqa: E402
 from system.simulation import GateSystem, first_contact_time  # noqa: E402
 
-METHODS = SIGNALS
+METHODS = TABLE_ORDER  # every method of feekf_fmu.methods, the paper's first
 
 
 def record(runs, system):
@@ -62,11 +63,12 @@ def main() -> None:
     if not plant_fmu.exists():
         build_plant()
     with GateSystem(plant_fmu) as system:
-        traces = {phase: record(runs[phase], system) for phase in ("learn", "validate", "stiff", "soft")}
+        traces = {phase: record(runs[phase], system) for phase in ("learn", "validate", *IMPACT_KINDS)}
 
-    print("| R_acc | v_min | N | k | FEEKF alarms | motor alarms | inertial alarms | "
-          "stiff FEEKF/inertial/motor [ms] | soft FEEKF/inertial/motor [ms] |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    names = "/".join(LABELS[m] for m in METHODS)
+    print("| R_acc | v_min | N | k | " + " | ".join(f"{LABELS[m]} alarms" for m in METHODS) + " | "
+          + " | ".join(f"{kind} {names} [ms]" for kind in IMPACT_KINDS) + " |")
+    print("|" + "---|" * (4 + len(METHODS) + len(IMPACT_KINDS)))
     for R_acc in args.R_acc:
         R = (R_acc, params.R_OMEGA)
         learner = Detector(R=R)
@@ -74,15 +76,15 @@ def main() -> None:
             det = replay(trace, R=R, signature=learner.signature)
             det.merge_into_signature()
         for v_min, N, k in itertools.product(args.v_min, args.debounce, args.k):
-            settings = dict(R=R, v_min=v_min, debounce=N, k_feekf=k, k_motor=k, k_inertial=k,
-                            signature=learner.signature)
+            settings = dict(R=R, v_min=v_min, debounce=N, signature=learner.signature,
+                            **{f"k_{m}": k for m in METHODS})
             alarms = dict.fromkeys(METHODS, 0)
             for trace in traces["validate"]:
                 det = replay(trace, **settings)
                 for m in METHODS:
                     alarms[m] += getattr(det, f"impact_{m}")
             latency = {}
-            for kind in ("stiff", "soft"):
+            for kind in IMPACT_KINDS:
                 values = {m: [] for m in METHODS}
                 for trace in traces[kind]:
                     det = replay(trace, **settings)
@@ -90,9 +92,10 @@ def main() -> None:
                         t = getattr(det, f"t_detect_{m}")
                         values[m].append((t - trace[4]) * 1e3 if t >= trace[4] else np.nan)
                 latency[kind] = "/".join(f"{np.nanmean(values[m]):.0f}" if np.isfinite(values[m]).any()
-                                         else "-" for m in ("feekf", "inertial", "motor"))
-            print(f"| {R_acc:g} | {v_min:g} | {N} | {k:g} | {alarms['feekf']} | {alarms['motor']} | "
-                  f"{alarms['inertial']} | {latency['stiff']} | {latency['soft']} |", flush=True)
+                                         else "-" for m in METHODS)
+            print(f"| {R_acc:g} | {v_min:g} | {N} | {k:g} | "
+                  + " | ".join(str(alarms[m]) for m in METHODS) + " | "
+                  + " | ".join(latency[kind] for kind in IMPACT_KINDS) + " |", flush=True)
 
 
 if __name__ == "__main__":

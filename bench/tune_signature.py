@@ -25,14 +25,14 @@ from feekf_fmu.methods import LABELS, NAMES  # noqa: E402
 from system.build import DIST, build_all  # noqa: E402
 from system.campaign import CampaignConfig, run_campaign  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
+from common import OFFSET_VARIANTS  # noqa: E402
 
 PREVIOUS_K = {"k_feekf": 6.0, "k_motor": 3.0}  # the defaults of the time-indexed release
 
 VARIANTS = {
     "defaults": {},
-    "no offset estimate": {"offset_window": 0},
+    **OFFSET_VARIANTS,
     "offset over 50 mm of travel": {"offset_distance": 0.05},
-    "offset in travel at every speed (offset_speed_floor 0)": {"offset_speed_floor": 0.0},
     "offset floor at the cruise speed (offset_speed_floor 0.2)": {"offset_speed_floor": 0.2},
     "1 mm bins": {"signature_resolution": 1.0e-3},
     "0.25 mm bins": {"signature_resolution": 0.25e-3},

@@ -26,6 +26,7 @@ from feekf_fmu.params import N_MIN, Mode  # noqa: E402
 from feekf_fmu.methods import LABELS, NAMES  # noqa: E402
 from system.build import DIST, build_all  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
+from common import OFFSET_VARIANTS  # noqa: E402
 from system.reliability import CONDITIONS  # noqa: E402
 from system.scenario import Scenario  # noqa: E402
 from system.simulation import GateSystem  # noqa: E402
@@ -33,10 +34,9 @@ from system.simulation import GateSystem  # noqa: E402
 VARIANTS = {
     "defaults": {},
     "ramp-up indexed by travel (start_duration 0.05 s)": {"start_duration": 0.05},
-    "no offset estimate": {"offset_window": 0},
+    **OFFSET_VARIANTS,
     "offset over 50 mm of travel (offset_distance 0.05)": {"offset_distance": 0.05},
     "offset over 10 mm of travel (offset_distance 0.01)": {"offset_distance": 0.01},
-    "offset in travel at every speed (offset_speed_floor 0)": {"offset_speed_floor": 0.0},
     "no blanking after the drive's cut (cut_blanking 0)": {"cut_blanking": 0.0},
 }
 DURATION = 40.0  # s: a closing of the slowest condition fits

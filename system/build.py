@@ -21,7 +21,7 @@ from system.codegen import DIST, BuildError, CModel, build_c_fmu, c_string
 
 def gate_plant_model() -> CModel:
     """The GatePlant C model, with the PI gains designed by python-control for the design point
-    (system.controller.DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN) as start values."""
+    (system.plant.DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN) as start values."""
     from system.controller import design_speed_controller
 
     design = design_speed_controller()

@@ -30,7 +30,7 @@ import numpy as np
 
 from feekf_fmu.params import Mode
 from system.atomic import write_rows
-from system.plant import DEFAULTS, closing_time
+from system.plant import DEFAULTS, IMPACT_KINDS, closing_time
 from feekf_fmu.methods import LABELS
 from system.scenario import DETECTORS, Scenario
 from system.simulation import FLAGS, GateSystem, first_contact_time, simulate, write_csv
@@ -220,11 +220,15 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     """Every run of the campaign, as (scenario, detector start values), from the seed alone."""
     plant = config.plant_values
     root = np.random.SeedSequence(config.seed)
-    learn_ss, validate_ss, stiff_ss, soft_ss, position_ss, en_ss, zone_ss = root.spawn(7)
+    # the cruise kinds' seeds: stiff and soft where they always were, a further kind's after the
+    # others (spawned children depend on their index only, so theirs stay the same)
+    learn_ss, validate_ss, stiff_ss, soft_ss, position_ss, en_ss, zone_ss, *kinds_ss = \
+        root.spawn(5 + len(IMPACT_KINDS))
     det = dict(config.detector)
     learn_values = {**det, "mode": Mode.LEARN, "signature_file": str(signature)}
     detect_values = {**det, "mode": Mode.DETECT, "signature_file": str(signature)}
-    positions = np.random.default_rng(position_ss).uniform(*config.x_range, size=(2, config.impacts))
+    positions = np.random.default_rng(position_ss).uniform(*config.x_range,
+                                                           size=(len(IMPACT_KINDS), config.impacts))
     # long enough for a whole closing of a slower profile (20 s, the Scenario default, on defaults)
     duration = max(Scenario.duration, closing_time(plant))
     runs = {
@@ -235,7 +239,7 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
                       detect_values)
                      for s in _seeds(validate_ss, config.validate)],
     }
-    for kind, ss, xs in (("stiff", stiff_ss, positions[0]), ("soft", soft_ss, positions[1])):
+    for kind, ss, xs in zip(IMPACT_KINDS, (stiff_ss, soft_ss, *kinds_ss), positions):
         runs[kind] = [(Scenario(impact=kind, x_obstacle=round(float(x), 4), seed=s, duration=duration,
                                 after_contact=config.after_contact, plant=plant),
                        detect_values)
@@ -244,7 +248,7 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     for zone, ss in zip(ZONES, zone_ss.spawn(len(ZONES))):
         n = 0 if not config.zones else config.impacts if zone == "crush" else config.zone_impacts
         low, high = zone_range(zone, plant)
-        for kind, kind_ss in zip(("stiff", "soft"), ss.spawn(2)):
+        for kind, kind_ss in zip(IMPACT_KINDS, ss.spawn(len(IMPACT_KINDS))):
             seed_ss, x_ss = kind_ss.spawn(2)
             xs = np.random.default_rng(x_ss).uniform(low, high, size=n)
             runs[f"{zone}_{kind}"] = [
@@ -252,7 +256,7 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
                           after_contact=config.after_contact, plant=plant), detect_values)
                 for seed, x in zip(_seeds(seed_ss, n), xs)]
     positions = [*config.en12453_mid_travel, *(stroke - d for d in config.en12453_before_closed)]
-    cases = [(k, x, m) for k in ("stiff", "soft") for x in positions for m in DETECTORS]
+    cases = [(k, x, m) for k in IMPACT_KINDS for x in positions for m in DETECTORS]
     runs["en12453"] = [
         (Scenario(impact=kind, x_obstacle=round(x, 4), seed=seed, stop_on=method,
                   duration=duration + T_END, after_contact=T_END + 0.05, plant=plant),
@@ -275,7 +279,7 @@ def zone_range(zone: str, plant: dict | None = None) -> tuple[float, float]:
     raise ValueError(f"no zone {zone!r}; the zones are {', '.join(ZONES)}")
 
 
-IMPACT_PHASES = ("stiff", "soft", *(f"{zone}_{kind}" for zone in ZONES for kind in ("stiff", "soft")))
+IMPACT_PHASES = (*IMPACT_KINDS, *(f"{zone}_{kind}" for zone in ZONES for kind in IMPACT_KINDS))
 DETECT_PHASES = ("validate", *IMPACT_PHASES, "en12453")
 CHUNK = 8  # closings per task of the parallel phase
 
@@ -453,7 +457,7 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
                "(examples/paper_rig.toml, docs/calibration.md).", "",
                f"| impact | algorithm | this model [ms] | paper [ms] | deviation | within {tolerance} |",
                "|---|---|---|---|---|---|"]
-    for kind in ("stiff", "soft"):
+    for kind in IMPACT_KINDS:
         impacts = [r for r in rows if r["phase"] == kind]
         for method in TABLE_ORDER:
             lines.append(_activation_rows(impacts, kind, method, PAPER[kind].get(method, ())))
@@ -471,7 +475,7 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
     lines += ["", "| zone | impact | algorithm | mean ± std | worst | misses | alarms before contact |",
               "|---|---|---|---|---|---|---|"]
     for zone in ZONES:
-        for kind in ("stiff", "soft"):
+        for kind in IMPACT_KINDS:
             impacts = [r for r in rows if r["phase"] == f"{zone}_{kind}"]
             if not impacts:
                 continue

@@ -19,7 +19,7 @@ from system import ssp  # noqa: F401 - registers the SSP's builder
 from system.batch import ENGINES
 from system.build import DIST, BuildError, build_all
 from system.calibrate import CalibrationError
-from system.controller import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
+from system.plant import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
 from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
 from system.sweep import SweepError

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from system.plant import DEFAULTS, equivalent_mass, transmission_ratio
+from system.plant import (DEFAULTS, DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN, equivalent_mass,
+                          transmission_ratio)
 
 
 @dataclass(frozen=True)
@@ -87,11 +88,6 @@ def pi_controller(Kp: float, Ki: float, Ts: float) -> ct.TransferFunction:
     """C(z) = Kp + Ki Ts z/(z-1) [A per rad/s], the PI law of the plant FMU."""
     z = ct.tf([1, 0], [1], Ts)
     return Kp + Ki * Ts * z / (z - 1)
-
-
-#: The speed loop the plant FMU is built with: gain crossover [rad/s] and phase margin [deg].
-DESIGN_CROSSOVER = 30.0
-DESIGN_PHASE_MARGIN = 60.0
 
 
 def design_speed_controller(params: dict | None = None, crossover: float = DESIGN_CROSSOVER,

@@ -42,7 +42,7 @@ from feekf_fmu.params import Mode
 from system.atomic import atomic_path, write_rows
 from system.campaign import (F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE,
                              closing_metrics)
-from system.plant import DEFAULTS
+from system.plant import DEFAULTS, IMPACT_KINDS
 from system.scenario import DETECTORS, Scenario
 from system.executor import make_executor, run_in_order, ship_fmus, worker_system
 from system.simulation import GateSystem
@@ -50,7 +50,7 @@ from system.simulation import GateSystem
 #: The ideal stop: the plant's stop input raised at the first sample with a contact force.
 IDEAL = "contact"
 STOPS = (*DETECTORS, IDEAL)
-OBSTACLES = ("stiff", "soft")
+OBSTACLES = IMPACT_KINDS
 CRUISE = "cruise"
 SIGNATURE_AFTER_CONTACT = 3.0  # s of signature learned past the obstacle's position
 

@@ -58,6 +58,9 @@ def _out(name, unit, description, type_: VarType = "Real"):
 # gateplant_params.h).
 OBSTACLES = {"none": 0, "stiff": 1, "soft": 2}
 OBSTACLE_NONE, OBSTACLE_STIFF, OBSTACLE_SOFT = (OBSTACLES[k] for k in ("none", "stiff", "soft"))
+#: The obstacle kinds that are impacts, in the table's order: every campaign, sweep, envelope and
+#: reliability run times each of them, so a new kind is a row of OBSTACLES and its force law.
+IMPACT_KINDS = tuple(kind for kind, value in OBSTACLES.items() if value != OBSTACLE_NONE)
 
 # Injected sensor faults, the values of the `fault_kind` parameter (FAULT_* in the generated
 # gateplant_params.h). None of them draws a random number, so the noise stream is the same with
@@ -76,8 +79,14 @@ def plant_params_h() -> str:
         lines += ["enum {", *items, f"    {prefix}_KINDS = {len(table)}", "};", ""]
     return "\n".join(lines + ["#endif", ""])
 
+#: The speed loop the plant FMU is built with: gain crossover [rad/s] and phase margin [deg]
+#: (here, not in system.controller, so that reading them does not import python-control).
+DESIGN_CROSSOVER = 30.0
+DESIGN_PHASE_MARGIN = 60.0
+
 #: Plant parameters. The controller gains Kp, Ki have no default here: build_fmu.py writes the
-#: python-control design (system.controller.design_speed_controller) into the FMU as their start.
+#: python-control design (system.controller.design_speed_controller) for DESIGN_CROSSOVER and
+#: DESIGN_PHASE_MARGIN into the FMU as their start.
 PARAMETERS: tuple[Variable, ...] = (
     # --- mechanics -------------------------------------------------------------------------
     _p("m_leaf", "kg", 620.0, "Mass of the gate leaf", "paper, section 5"),

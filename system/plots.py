@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from feekf_fmu.methods import METHODS  # noqa: E402
 from system.atomic import atomic_path  # noqa: E402
+from system.plant import IMPACT_KINDS  # noqa: E402
 
 
 def save_figure(fig, path: str | Path) -> Path:
@@ -148,9 +149,11 @@ def plot_sweep(rows: list[dict], output: str | Path) -> list[Path]:
     label = "speed-loop crossover [rad/s]" if axis == "crossover" else "Kp [A·s/rad]"
     points = sorted({float(r[axis]) for r in rows if r.get(axis) not in (None, "", "nan")})
     if points:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
-        for ax, kind in zip(axes, ("stiff", "soft")):
-            for method, style in zip(TABLE_ORDER, ("r-o", "g-s", "b-^", "m-v")):
+        fig, axes = plt.subplots(1, len(IMPACT_KINDS), figsize=(5 * len(IMPACT_KINDS), 4), sharey=False)
+        for ax, kind in zip(axes, IMPACT_KINDS):
+            for i, method in enumerate(TABLE_ORDER):
+                # the paper's styles, then the colour cycle: a new method gets a line too
+                style = ("r-o", "g-s", "b-^", "m-v")[i] if i < 4 else f"C{i}-D"
                 means, stds = [], []
                 for x in points:
                     v = [float(r[f"activation_ms_{method}"]) for r in rows

@@ -39,9 +39,11 @@ import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from feekf_fmu.methods import NAMES
 from system.campaign import TABLE_ORDER, CampaignConfig, run_in_process
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
                              run_tasks, ship_fmus, worker_system, worker_traces)
+from system.plant import DESIGN_PHASE_MARGIN, IMPACT_KINDS
 from system.scenario import read_toml
 
 
@@ -59,7 +61,7 @@ class SweepConfig:
     impacts: int = 10
     en12453: tuple[float, ...] = (1.5,)
     crossover: tuple[float, ...] = ()
-    phase_margin: tuple[float, ...] = (60.0,)
+    phase_margin: tuple[float, ...] = (DESIGN_PHASE_MARGIN,)
     Kp: tuple[float, ...] = ()
     Ki: tuple[float, ...] = ()
     detector: dict = field(default_factory=dict)  # name -> tuple of values
@@ -206,7 +208,7 @@ def plant_axes(table: dict) -> dict[str, tuple]:
 #: std_window, computed from the signature when a closing starts, and only once the signature
 #: holds n_min closings (feekf_fmu.detector.threshold_curves, compute_thresholds in the native
 #: build). A learning phase of at most n_min closings from an empty signature never reads them.
-DETECTION_ONLY = ("k_feekf", "k_motor", "k_inertial", "k_force", "std_window")
+DETECTION_ONLY = (*(f"k_{m}" for m in NAMES), "std_window")  # k_<method>: feekf_fmu.methods
 
 
 class LearnedSignatures:
@@ -354,14 +356,14 @@ def summarise_sweep(csv_path: Path) -> str:
     for row in rows:
         by_point.setdefault(row["point"], []).append(row)
     header = ["Kp [A.s/rad]", *[a for a in axes if a not in ("Kp", "Ki")]]
-    cols = [f"{kind} {m} [ms]" for kind in ("stiff", "soft") for m in TABLE_ORDER]
+    cols = [f"{kind} {m} [ms]" for kind in IMPACT_KINDS for m in TABLE_ORDER]
     # the methods by name, as in the columns: initials are ambiguous (FEEKF and Force)
     lines = ["| " + " | ".join(header + cols + [f"false alarms {'/'.join(TABLE_ORDER)}"]) + " |",
              "|" + "---|" * (len(header) + len(cols) + 1)]
     for group in by_point.values():
         first = group[0]
         cells = [f"{float(first['Kp']):.4g}", *[first[a] for a in axes if a not in ("Kp", "Ki")]]
-        for kind in ("stiff", "soft"):
+        for kind in IMPACT_KINDS:
             for m in TABLE_ORDER:
                 values = [float(r[f"activation_ms_{m}"]) for r in group if r["phase"] == kind]
                 values = [v for v in values if v == v]

@@ -79,3 +79,26 @@ def test_every_unit_of_every_fmu_variable_is_in_the_one_unit_table():
     used = {v.unit for v in (*plant.PARAMETERS, *plant.INPUTS, *plant.OUTPUTS) if v.unit}
     used |= {row[3] for row in variables.VARIABLES if row[3]}
     assert used <= set(UNITS), sorted(used - set(UNITS))
+
+
+def test_the_impact_kinds_are_the_plants_obstacle_kinds_everywhere():
+    """A new obstacle kind is a row of plant.OBSTACLES (and its force law in model.c): the
+    campaign's phases, the sweep's and the envelope's obstacles follow from IMPACT_KINDS."""
+    from system import campaign, envelope
+
+    assert plant.IMPACT_KINDS == tuple(k for k in plant.OBSTACLES if k != "none")
+    assert campaign.IMPACT_PHASES[:len(plant.IMPACT_KINDS)] == plant.IMPACT_KINDS
+    assert envelope.OBSTACLES == plant.IMPACT_KINDS
+    # reliability.py keeps per-kind counts (ReliabilityConfig.stiff, .soft): its own table
+    for name in ("campaign", "sweep", "envelope", "plots"):
+        source = (NATIVE.parent.parent / "system" / f"{name}.py").read_text()
+        assert not re.search(r'\(\s*"stiff",\s*"soft"\s*\)', source), name
+
+
+def test_no_hand_list_of_the_methods_parameters():
+    """k_<method> and the per-method outputs come from feekf_fmu.methods, not a list by hand."""
+    from system import sweep
+
+    assert sweep.DETECTION_ONLY[:len(SIGNALS)] == tuple(f"k_{m}" for m in SIGNALS)
+    for source in (NATIVE.parent.parent / "system").glob("*.py"):
+        assert not re.search(r'"k_feekf",\s*"k_motor"', source.read_text()), source.name

@@ -1,0 +1,26 @@
+"""What several benchmark scripts share, so that each is defined once (imported as ``common``:
+a script run as ``python bench/NAME.py`` has bench/ on its path).
+
+TIMED_OUTPUTS
+    The detector's Real outputs a host reads at every step in the timing benchmarks
+    (bench_detector.py, bench_native.py): the FEEKF's estimate, every method's threshold and
+    detection time (feekf_fmu.methods).
+OFFSET_VARIANTS
+    The variants of the offset estimate that both tune_signature.py (on the campaign) and
+    world_changes.py (after the world changes) measure, by their label in both tables.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from feekf_fmu.methods import NAMES  # noqa: E402
+
+TIMED_OUTPUTS = ["c_hat", *(f"threshold_{m}" for m in NAMES), *(f"t_detect_{m}" for m in NAMES)]
+
+OFFSET_VARIANTS = {
+    "no offset estimate": {"offset_window": 0},
+    "offset in travel at every speed (offset_speed_floor 0)": {"offset_speed_floor": 0.0},
+}
