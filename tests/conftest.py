@@ -31,6 +31,8 @@ plant_fmu3 = _built("plant-fmi3", "dist/fmi3/GatePlant.fmu (FMI 3.0) built from 
                     "into a temporary folder.")
 native_fmu3 = _built("detector-native-fmi3",
                      "dist/fmi3/FeekfDetectorNative.fmu (FMI 3.0) built into a temporary folder.")
+engine_library = _built("engine", "libfmi_batch.so, the native engine's loop (system.batch), beside "
+                        "the test FMUs, where the engine looks for it.")
 
 
 @pytest.fixture(scope="session")

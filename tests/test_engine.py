@@ -10,18 +10,12 @@ import numpy as np
 import pytest
 
 from feekf_fmu.params import Mode
-from system.batch import EngineError, build_batch_engine, check_fmus
+from system.batch import EngineError, check_fmus
 from system.campaign import CampaignConfig, run_campaign
 from system.reliability import ReliabilityConfig, run_reliability
 from system.scenario import Scenario
 from system.simulation import GateSystem
 from system.sweep import SweepConfig, run_sweep
-
-
-@pytest.fixture(scope="module")
-def engine_library(fmu_dir):
-    """libfmi_batch.so beside the test FMUs, where the engine looks for it."""
-    return build_batch_engine(fmu_dir)
 
 
 def both(plant_fmu, detector_fmu, runs, before=lambda: None):

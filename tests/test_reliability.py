@@ -68,13 +68,6 @@ def test_every_condition_and_method_gets_the_same_closings():
     assert ReliabilityConfig(conditions=("baseline",)).methods == ()  # all of METHODS
 
 
-@pytest.fixture(scope="module")
-def engine_library(fmu_dir):
-    from system.batch import build_batch_engine
-
-    return build_batch_engine(fmu_dir)
-
-
 def test_a_short_step_change_campaign_applies_each_change_and_reports_it(plant_fmu, native_fmu,
                                                                           engine_library, tmp_path):
     """Learn on the default plant, change it, update with the stop wired: the rows' measured

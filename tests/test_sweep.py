@@ -1,5 +1,10 @@
 """Sweeps: the same results from a serial run, a local pool and a real Dask cluster; resume;
-a dying worker is retried; bad sweep files."""
+a dying worker is retried; bad sweep files.
+
+The sweeps run the native detector on the native engine (the same rows as the fmpy engine bit for
+bit, tests/test_engine.py), so that the executor's paths, not the master loop, take the time; the
+local pool runs the fmpy engine and must still give the serial rows bit for bit. The pythonfmu
+detector in a pool of workers is the campaign's test (tests/test_system.py)."""
 
 import os
 from pathlib import Path
@@ -10,15 +15,21 @@ from system.executor import CRASH_ONCE_ENV
 from system.sweep import SweepConfig, SweepError, load_sweep, run_sweep, summarise_sweep
 
 # A small sweep: two controller designs at a phase margin other than the default 60 deg,
-# signatures armed after 5 closings.
+# signatures armed after 5 closings, on the native engine.
 SMALL = SweepConfig(learn=5, validate=2, impacts=1, en12453=(), crossover=(10.0, 40.0),
-                    phase_margin=(50.0,), detector={"n_min": (5,)})
+                    phase_margin=(50.0,), detector={"n_min": (5,)}, engine="native")
+
+
+@pytest.fixture
+def detector_fmu(native_fmu, engine_library):
+    """The detector every sweep here runs: the native build, with the engine beside it."""
+    return native_fmu
 
 
 @pytest.fixture(scope="module")
-def serial(plant_fmu, detector_fmu, tmp_path_factory):
+def serial(plant_fmu, native_fmu, engine_library, tmp_path_factory):
     out = tmp_path_factory.mktemp("serial")
-    target = run_sweep(SweepConfig(**{**SMALL.__dict__, "workers": 1}), out, plant_fmu, detector_fmu,
+    target = run_sweep(SweepConfig(**{**SMALL.__dict__, "workers": 1}), out, plant_fmu, native_fmu,
                        progress=False)
     return out, target.read_bytes()
 
@@ -63,8 +74,9 @@ def test_motor_side_slows_with_a_slower_speed_loop_while_feekf_does_not(serial):
 
 
 def test_local_pool_gives_the_serial_results_bit_for_bit(plant_fmu, detector_fmu, serial, tmp_path):
-    target = run_sweep(SweepConfig(**{**SMALL.__dict__, "workers": 2}), tmp_path, plant_fmu,
-                       detector_fmu, progress=False)
+    """On the fmpy engine too: a worker's master loop is the reference one."""
+    target = run_sweep(SweepConfig(**{**SMALL.__dict__, "workers": 2, "engine": "fmpy"}), tmp_path,
+                       plant_fmu, detector_fmu, progress=False)
     assert target.read_bytes() == serial[1]
 
 
@@ -151,7 +163,7 @@ def test_a_swept_plant_parameter_reaches_the_plant_and_its_signature(plant_fmu, 
     import csv
 
     sweep = SweepConfig(learn=5, validate=1, impacts=1, en12453=(), plant={"v_max": (0.1, 0.2)},
-                        detector={"n_min": (5,)}, workers=1)
+                        detector={"n_min": (5,)}, workers=1, engine="native")
     target = run_sweep(sweep, tmp_path, plant_fmu, detector_fmu, progress=False)
     rows = list(csv.DictReader(open(target)))
     assert {r["plant.v_max"] for r in rows} == {"0.1", "0.2"}
