@@ -36,14 +36,15 @@ engine_library = _built("engine", "libfmi_batch.so, the native engine's loop (sy
 
 
 @pytest.fixture(scope="session")
-def native_signature(plant_fmu, native_fmu, tmp_path_factory) -> Path:
-    """A signature learned by the native detector on n_min impact-free GatePlant closings."""
+def native_signature(plant_fmu, native_fmu, engine_library, tmp_path_factory) -> Path:
+    """A signature learned by the native detector on n_min impact-free GatePlant closings, on the
+    native engine (the fmpy engine's closings bit for bit: tests/test_engine.py)."""
     from feekf_fmu import params
     from system.scenario import Scenario
     from system.simulation import GateSystem
 
     path = tmp_path_factory.mktemp("native_signature") / "signature.json"
-    with GateSystem(plant_fmu, native_fmu) as system:
+    with GateSystem(plant_fmu, native_fmu, engine="native") as system:
         for seed in range(300, 300 + params.N_MIN):
             system.run(Scenario(impact="none", seed=seed),
                        {"mode": params.MODE_LEARN, "signature_file": str(path)})

@@ -128,10 +128,14 @@ def test_bad_signature_file_names_the_file_and_the_problem(tmp_path, damage, wor
 
 
 # --- detector on synthetic closings ------------------------------------------------
-def run_closing(det, closings, j):
+def run_closing(det, closings, j, until_flag: bool = False):
+    """Steps `det` through closing j; with `until_flag`, only until its FEEKF flag rises (it stays
+    raised to the end of the closing)."""
     i, w, a = closings.closing(j)
     for k in range(len(i)):
         det.step(i[k], w[k], a[k], k * params.TS)
+        if until_flag and det.impact_feekf:
+            break
     return det
 
 
@@ -157,8 +161,8 @@ def test_synthetic_factors_raise_no_false_alarm_on_validation_closings(learned):
 
 def test_papers_k_equal_one_alarms_on_nearly_every_closing(learned):
     val = simulate_closings(5, seed=12)
-    alarms = sum(run_closing(Detector(signature=learned, k_feekf=1.0), val, j).impact_feekf
-                 for j in range(5))
+    alarms = sum(run_closing(Detector(signature=learned, k_feekf=1.0), val, j, until_flag=True)
+                 .impact_feekf for j in range(5))
     assert alarms >= 4
 
 

@@ -30,9 +30,12 @@ def test_installations_are_drawn_within_their_spreads_from_the_seed():
     assert len({c["m_leaf"] for c in plan}) == 50
 
 
-def test_a_short_installation_learns_updates_and_detects(plant_fmu, detector_fmu, tmp_path):
-    config = ReliabilityConfig(chains=1, free=2, stiff=1, soft=1, workers=1)
-    report = run_reliability(config, tmp_path, plant_fmu, detector_fmu, progress=False)
+def test_a_short_installation_learns_updates_and_detects(plant_fmu, native_fmu, engine_library,
+                                                         tmp_path):
+    """On the native engine, the CLI's default (the fmpy engine gives the same chain byte for
+    byte: tests/test_engine.py)."""
+    config = ReliabilityConfig(chains=1, free=2, stiff=1, soft=1, workers=1, engine="native")
+    report = run_reliability(config, tmp_path, plant_fmu, native_fmu, progress=False)
     assert "False alarms on 2 impact-free closings" in report
     rows = (tmp_path / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 15 + 2 + 1 + 1

@@ -110,10 +110,16 @@ def run_fault(system: GateSystem, signature: Path, fault: str, seed: int) -> Out
                    bool(system.plant.get("closed")), warnings)
 
 
-def fault_outcomes(plant_fmu, detector_fmu, folder: Path) -> list[Outcome]:
+def fault_outcomes(plant_fmu, detector_fmu, folder: Path, learner=None) -> list[Outcome]:
+    """Every case on every seed, detected by `detector_fmu`; the signature is learned by it too,
+    or by `learner` (a GateSystem factory) when given."""
     signature = folder / "signature.json"
+    if learner is not None:
+        with learner() as system:
+            learn(system, signature)
     with GateSystem(plant_fmu, detector_fmu) as system:
-        learn(system, signature)
+        if learner is None:
+            learn(system, signature)
         return [run_fault(system, signature, fault, seed)
                 for fault in CASES for seed in FAULT_SEEDS]
 
@@ -133,9 +139,16 @@ def markdown_table(outcomes: list[Outcome]) -> str:
 # ----------------------------------------------------------------------------- tests
 
 @pytest.fixture(scope="module")
-def outcomes(plant_fmu, detector_fmu, tmp_path_factory):
+def outcomes(plant_fmu, detector_fmu, native_fmu, engine_library, tmp_path_factory):
+    """The faults are detected by the pythonfmu build; the clean learning closings, which no
+    fault touches, run on the native build and engine (the same signature to 1e-9, and each build
+    reads the other's file: tests/test_native_detector.py)."""
+    def learner():
+        return GateSystem(plant_fmu, native_fmu, engine="native")
+
     return {(o.fault, o.seed): o
-            for o in fault_outcomes(plant_fmu, detector_fmu, tmp_path_factory.mktemp("faults"))}
+            for o in fault_outcomes(plant_fmu, detector_fmu, tmp_path_factory.mktemp("faults"),
+                                    learner)}
 
 
 #: Faults that do raise a false impact with the current detector (feekf_fmu/, not changed here),
