@@ -36,6 +36,16 @@ engine_library = _built("engine", "libfmi_batch.so, the native engine's loop (sy
 
 
 @pytest.fixture(scope="session")
+def plant_alone(plant_fmu, engine_library):
+    """The plant alone in a GateSystem on the native engine, to record sensor traces: the fmpy
+    engine's rows bit for bit (tests/test_engine.py), without Python at every step."""
+    from system.simulation import GateSystem
+
+    with GateSystem(plant_fmu, engine="native") as system:
+        yield system
+
+
+@pytest.fixture(scope="session")
 def native_signature(plant_fmu, native_fmu, engine_library, tmp_path_factory) -> Path:
     """A signature learned by the native detector on n_min impact-free GatePlant closings, on the
     native engine (the fmpy engine's closings bit for bit: tests/test_engine.py)."""

@@ -17,7 +17,6 @@ from system.codegen import REPO, find_compiler
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuHost
 from system.scenario import Scenario
-from system.simulation import GateSystem
 
 HOST_SOURCE = REPO / "tools" / "fmi_host.c"
 DETECTOR_OUTPUTS = ["c_hat", "threshold_feekf", "threshold_motor", "threshold_inertial",
@@ -55,14 +54,13 @@ def unzipped(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def traces(plant_fmu):
+def traces(plant_alone):
     """Sensor traces of 3 impact-free closings and one soft impact."""
     out = []
-    with GateSystem(plant_fmu) as system:
-        for scenario in [Scenario(impact="none", seed=s) for s in (41, 42, 43)] + [
-                Scenario(impact="soft", seed=44, x_obstacle=1.2, after_contact=0.3)]:
-            r = system.run(scenario)
-            out.append(np.column_stack([r["i_meas"], r["omega_meas"], r["a_meas"]]))
+    for scenario in [Scenario(impact="none", seed=s) for s in (41, 42, 43)] + [
+            Scenario(impact="soft", seed=44, x_obstacle=1.2, after_contact=0.3)]:
+        r = plant_alone.run(scenario)
+        out.append(np.column_stack([r["i_meas"], r["omega_meas"], r["a_meas"]]))
     return out
 
 

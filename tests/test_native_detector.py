@@ -23,7 +23,6 @@ from system.build import detector_native_model
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
 from system.scenario import Scenario
-from system.simulation import GateSystem
 
 REL_TOL = 1e-9
 # every Real output recorded sample for sample, every other output compared at the end: the
@@ -36,25 +35,24 @@ LEARN_SEEDS = range(500, 500 + params.N_MIN)
 
 
 
-def record_closings(plant_fmu, scenarios):
+def record_closings(system, scenarios):
     """Sensor traces (i_meas, omega_meas, a_meas) of GatePlant closings, one per scenario."""
-    with GateSystem(plant_fmu) as system:
-        out = []
-        for scenario in scenarios:
-            r = system.run(scenario)
-            out.append((r["i_meas"].tolist(), r["omega_meas"].tolist(), r["a_meas"].tolist(),
-                        float(r["time"][np.argmax(r["F_contact"] > 0)]) if (r["F_contact"] > 0).any()
-                        else math.nan))
-        return out
+    out = []
+    for scenario in scenarios:
+        r = system.run(scenario)
+        out.append((r["i_meas"].tolist(), r["omega_meas"].tolist(), r["a_meas"].tolist(),
+                    float(r["time"][np.argmax(r["F_contact"] > 0)]) if (r["F_contact"] > 0).any()
+                    else math.nan))
+    return out
 
 
 @pytest.fixture(scope="module")
-def closings(plant_fmu):
+def closings(plant_alone):
     learn = [Scenario(impact="none", seed=s) for s in LEARN_SEEDS]
     detect = [Scenario(impact="none", seed=600), Scenario(impact="none", seed=601),
               Scenario(impact="stiff", seed=602, x_obstacle=1.5, after_contact=0.3),
               Scenario(impact="soft", seed=603, x_obstacle=1.2, after_contact=0.3)]
-    traces = record_closings(plant_fmu, learn + detect)
+    traces = record_closings(plant_alone, learn + detect)
     return {"learn": traces[:len(learn)], "detect": traces[len(learn):]}
 
 

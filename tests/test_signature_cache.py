@@ -11,19 +11,17 @@ import pytest
 from feekf_fmu import params
 from system.detector_host import DetectorHost
 from system.scenario import Scenario
-from system.simulation import GateSystem
 
 UPDATE, DETECT = params.MODE_DETECT_AND_UPDATE, params.MODE_DETECT
 
 
 @pytest.fixture(scope="module")
-def traces(plant_fmu):
+def traces(plant_alone):
     """Sensor traces of four impact-free closings of the plant."""
     out = []
-    with GateSystem(plant_fmu) as system:
-        for seed in range(700, 704):
-            r = system.run(Scenario(impact="none", seed=seed))
-            out.append((r["i_meas"].tolist(), r["omega_meas"].tolist(), r["a_meas"].tolist()))
+    for seed in range(700, 704):
+        r = plant_alone.run(Scenario(impact="none", seed=seed))
+        out.append((r["i_meas"].tolist(), r["omega_meas"].tolist(), r["a_meas"].tolist()))
     return out
 
 
