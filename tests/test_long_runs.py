@@ -80,7 +80,10 @@ def test_python_build_neither_reads_nor_writes_freed_memory(detector_fmu, host, 
     finalizePythonInterpreter at exit, on the freed control block of its PyState shared_ptr."""
     report = tmp_path / "memcheck.xml"
     # Python's own allocator confuses memcheck (reads it cannot tell from misuse): off here.
-    memcheck = [VALGRIND, "--tool=memcheck", "--xml=yes", f"--xml-file={report}"]
+    # Without tracking which bytes are defined (the reports left out) memcheck runs about twice as
+    # fast and still sees every access to freed or unallocated memory.
+    memcheck = [VALGRIND, "--tool=memcheck", "--undef-value-errors=no", "--xml=yes",
+                f"--xml-file={report}"]
     if host == "fmpy":
         command = [*memcheck, sys.executable, str(SCRIPT), "--json", "--cycles", "5", "--kind",
                    "reset", "--kind", "instance", str(detector_fmu)]
