@@ -46,6 +46,54 @@ def plant_alone(plant_fmu, engine_library):
 
 
 @pytest.fixture(scope="session")
+def plant_closings(plant_alone) -> dict:
+    """Sensor traces (i_meas, omega_meas, a_meas, time of contact or NaN) of GatePlant closings:
+    "learn", 15 impact-free ones (seeds 500-514); "detect", seeds 600 and 601 impact-free, 602 a
+    stiff and 603 a soft impact."""
+    import math
+
+    import numpy as np
+
+    from feekf_fmu import params
+    from system.scenario import Scenario
+
+    learn = [Scenario(impact="none", seed=s) for s in range(500, 500 + params.N_MIN)]
+    detect = [Scenario(impact="none", seed=600), Scenario(impact="none", seed=601),
+              Scenario(impact="stiff", seed=602, x_obstacle=1.5, after_contact=0.3),
+              Scenario(impact="soft", seed=603, x_obstacle=1.2, after_contact=0.3)]
+    traces = []
+    for scenario in learn + detect:
+        r = plant_alone.run(scenario)
+        contact = r["F_contact"] > 0
+        traces.append((r["i_meas"].tolist(), r["omega_meas"].tolist(), r["a_meas"].tolist(),
+                       float(r["time"][np.argmax(contact)]) if contact.any() else math.nan))
+    return {"learn": traces[:len(learn)], "detect": traces[len(learn):]}
+
+
+@pytest.fixture(scope="session")
+def learned_by_both(native_fmu, detector_fmu, plant_closings, tmp_path_factory) -> dict:
+    """Both detector builds learn the 15 learning closings of plant_closings, each into its own
+    file ("files": build -> path), with no FEEKF flag on any; "c_hat_first": c_hat of the
+    first."""
+    from feekf_fmu import params
+    from system.detector_host import DetectorHost
+
+    folder = tmp_path_factory.mktemp("learned_by_both")
+    files = {"python": folder / "python.json", "native": folder / "native.json"}
+    c_hat = {}
+    for build, fmu in (("python", detector_fmu), ("native", native_fmu)):
+        with DetectorHost(fmu, build) as host:
+            for n, (i_m, omega_m, a_l, _) in enumerate(plant_closings["learn"]):
+                out = host.run_closing(i_m, omega_m, a_l, record=["c_hat"] if n == 0 else (),
+                                       mode=params.MODE_LEARN, signature_file=str(files[build]))
+                assert host.get("n_closings") == n + 1, build
+                assert not out["impact_feekf"], (build, n)  # c_max watches before arming
+                if n == 0:
+                    c_hat[build] = out["c_hat"]
+    return {"files": files, "c_hat_first": c_hat}
+
+
+@pytest.fixture(scope="session")
 def native_signature(plant_fmu, native_fmu, engine_library, tmp_path_factory) -> Path:
     """A signature learned by the native detector on n_min impact-free GatePlant closings, on the
     native engine (the fmpy engine's closings bit for bit: tests/test_engine.py)."""

@@ -226,41 +226,21 @@ def test_two_instances_in_one_process_are_independent(fmu, learned):
         hb.close()
 
 
-def test_on_plant_traces_learn_15_then_detect_a_soft_impact_first_with_feekf(fmu, plant_fmu, tmp_path):
-    from fmpy import simulate_fmu
-
-    def trace(seed, obstacle=0):
-        return simulate_fmu(str(plant_fmu), stop_time=18.0, output_interval=params.TS,
-                            step_size=params.TS,
-                            start_values={"seed": seed, "obstacle": obstacle,
-                                          "x_obstacle": 1.5},
-                            output=["i_meas", "omega_meas", "a_meas", "F_contact"])
-
-    path = tmp_path / "plant_sig.json"
-    h = DetectorHost(fmu, "det_plant")
-    try:
-        for seed in range(500, 500 + params.N_MIN):
-            r = trace(seed)
-            out = h.run_closing(r["i_meas"].tolist(), r["omega_meas"].tolist(),
-                                r["a_meas"].tolist(), mode=params.MODE_LEARN,
-                                signature_file=str(path))
-            assert not out["impact_feekf"]
-        r = trace(600)
-        clean = h.run_closing(r["i_meas"].tolist(), r["omega_meas"].tolist(),
-                              r["a_meas"].tolist(), mode=params.MODE_DETECT,
-                              signature_file=str(path))
-        assert not (clean["impact_feekf"] or clean["impact_motor"]
-                    or clean["impact_inertial"])
-        r = trace(601, obstacle=2)
-        t_contact = r["time"][np.argmax(r["F_contact"] > 0)]
-        out = h.run_closing(r["i_meas"].tolist(), r["omega_meas"].tolist(),
-                            r["a_meas"].tolist(), mode=params.MODE_DETECT,
-                            signature_file=str(path))
-        assert out["impact_feekf"] and 0 < out["t_detect_feekf"] - t_contact < 0.1
-        for other in ("t_detect_motor", "t_detect_inertial"):
-            assert out[other] < 0 or out["t_detect_feekf"] <= out[other]
-    finally:
-        h.close()
+def test_on_plant_traces_learn_15_then_detect_a_soft_impact_first_with_feekf(
+        fmu, plant_closings, learned_by_both):
+    """The signature the pythonfmu build learned on 15 GatePlant closings, no FEEKF flag on any
+    (conftest's learned_by_both): a clean closing raises no flag, a soft impact the FEEKF's
+    first, within 100 ms of the contact."""
+    path = learned_by_both["files"]["python"]
+    with DetectorHost(fmu, "det_plant") as h:
+        i_m, omega_m, a_l, _ = plant_closings["detect"][0]
+        clean = h.run_closing(i_m, omega_m, a_l, mode=params.MODE_DETECT, signature_file=str(path))
+        assert not (clean["impact_feekf"] or clean["impact_motor"] or clean["impact_inertial"])
+        i_m, omega_m, a_l, t_contact = plant_closings["detect"][3]
+        out = h.run_closing(i_m, omega_m, a_l, mode=params.MODE_DETECT, signature_file=str(path))
+    assert out["impact_feekf"] and 0 < out["t_detect_feekf"] - t_contact < 0.1
+    for other in ("t_detect_motor", "t_detect_inertial"):
+        assert out[other] < 0 or out["t_detect_feekf"] <= out[other]
 
 
 def test_an_impact_after_a_sensor_fault_is_still_detected(host, learned):

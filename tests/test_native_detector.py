@@ -22,7 +22,6 @@ from feekf_fmu.variables import OUTPUT, VARIABLES
 from system.build import detector_native_model
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
-from system.scenario import Scenario
 
 REL_TOL = 1e-9
 # every Real output recorded sample for sample, every other output compared at the end: the
@@ -30,30 +29,14 @@ REL_TOL = 1e-9
 RECORD = [row[0] for row in VARIABLES if row[2] == OUTPUT and row[1] == "Real"
           and not row[0].startswith("t_detect_")]
 FINAL = [row[0] for row in VARIABLES if row[2] == OUTPUT and row[0] not in RECORD]
-LEARN_SEEDS = range(500, 500 + params.N_MIN)
 
 
 
 
-def record_closings(system, scenarios):
-    """Sensor traces (i_meas, omega_meas, a_meas) of GatePlant closings, one per scenario."""
-    out = []
-    for scenario in scenarios:
-        r = system.run(scenario)
-        out.append((r["i_meas"].tolist(), r["omega_meas"].tolist(), r["a_meas"].tolist(),
-                    float(r["time"][np.argmax(r["F_contact"] > 0)]) if (r["F_contact"] > 0).any()
-                    else math.nan))
-    return out
-
-
-@pytest.fixture(scope="module")
-def closings(plant_alone):
-    learn = [Scenario(impact="none", seed=s) for s in LEARN_SEEDS]
-    detect = [Scenario(impact="none", seed=600), Scenario(impact="none", seed=601),
-              Scenario(impact="stiff", seed=602, x_obstacle=1.5, after_contact=0.3),
-              Scenario(impact="soft", seed=603, x_obstacle=1.2, after_contact=0.3)]
-    traces = record_closings(plant_alone, learn + detect)
-    return {"learn": traces[:len(learn)], "detect": traces[len(learn):]}
+@pytest.fixture
+def closings(plant_closings):
+    """The session's GatePlant traces (conftest): 15 to learn; 600, 601 clean, 602 stiff, 603 soft."""
+    return plant_closings
 
 
 def assert_close(a, b, what):
@@ -67,21 +50,10 @@ def assert_close(a, b, what):
     return worst
 
 
-@pytest.fixture(scope="module")
-def learned(native_fmu, detector_fmu, closings, tmp_path_factory):
-    """Both builds learn the same 15 closings, each into its own file; c_hat recorded."""
-    folder = tmp_path_factory.mktemp("native_learn")
-    files = {"python": folder / "python.json", "native": folder / "native.json"}
-    c_hat = {}
-    for build, fmu in (("python", detector_fmu), ("native", native_fmu)):
-        with DetectorHost(fmu, build) as host:
-            for n, (i_m, omega_m, a_l, _) in enumerate(closings["learn"]):
-                out = host.run_closing(i_m, omega_m, a_l, record=["c_hat"] if n == 0 else (),
-                                       mode=params.MODE_LEARN, signature_file=str(files[build]))
-                assert host.get("n_closings") == n + 1, build
-                if n == 0:
-                    c_hat[build] = out["c_hat"]
-    return {"files": files, "c_hat_first": c_hat}
+@pytest.fixture
+def learned(learned_by_both):
+    """Both builds' signatures of those 15 closings, and c_hat of the first (conftest)."""
+    return learned_by_both
 
 
 # ------------------------------------------------------------------------- the FMU itself
