@@ -77,7 +77,7 @@ def test_ideal_stop_on_a_stiff_body_crosses_1400_N_where_the_kinetic_energy_says
 
 
 def test_suggested_profile_run_by_the_campaign_meets_the_limits_it_claims(plant_fmu, native_fmu,
-                                                                          tmp_path):
+                                                                          engine_library, tmp_path):
     config = EnvelopeConfig(stops=("feekf",), obstacles=("soft",), points=(CRUISE, 0.3),
                             speeds=(0.1, 0.2), refine=0, seeds=1, workers=1)
     run_envelope(config, tmp_path / "envelope", plant_fmu, native_fmu, progress=False)
@@ -87,8 +87,9 @@ def test_suggested_profile_run_by_the_campaign_meets_the_limits_it_claims(plant_
     campaign = CampaignConfig(learn=15, validate=1, impacts=1, plant=plant,
                               en12453_mid_travel=(1.5,), en12453_before_closed=(0.3,), zones=False)
     # the native build (equal to the pythonfmu one sample for sample, tests/test_native_detector.py)
-    # keeps the slow profile's learning closings cheap
-    with GateSystem(plant_fmu, native_fmu) as system:
+    # on the native engine (the fmpy engine's rows bit for bit, tests/test_engine.py) keeps the
+    # slow profile's learning closings cheap
+    with GateSystem(plant_fmu, native_fmu, engine="native") as system:
         rows = run_in_process(campaign, system, tmp_path)
     checked = [r for r in rows if r["phase"] == "en12453" and r["impact"] == "soft" and r["stop_on"] == "feekf"]
     assert len(checked) == 2
