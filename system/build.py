@@ -21,7 +21,7 @@ from system.codegen import DIST, BuildError, CModel, build_c_fmu, c_string
 
 def gate_plant_model() -> CModel:
     """The GatePlant C model, with the PI gains designed by python-control for the design point
-    (system.controller.DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN) as start values."""
+    (system.plant.DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN) as start values."""
     from system.controller import design_speed_controller
 
     design = design_speed_controller()
@@ -119,10 +119,7 @@ def generate_detector_params_h() -> str:
         f"#define FEEKF_OFFSET_CLIP {real(p.OFFSET_CLIP)} /* offset updates clipped to this part of the band */",
         f"#define FEEKF_SPREAD_CALM {real(p.SPREAD_CALM)} /* a calm closing's spread */",
         f"#define FEEKF_GUST_LEVEL_FULL {real(p.GUST_LEVEL_FULL)} /* gust level of a gusty closing */",
-        f"#define FEEKF_MODE_LEARN {int(p.MODE_LEARN)}",
-        f"#define FEEKF_MODE_DETECT {int(p.MODE_DETECT)}",
-        f"#define FEEKF_MODE_DETECT_AND_UPDATE {int(p.MODE_DETECT_AND_UPDATE)}",
-        f"#define FEEKF_MODE_RELEARN {int(p.MODE_RELEARN)}",
+        *(f"#define FEEKF_MODE_{mode.name} {int(mode)}" for mode in p.Mode),
         f"#define FEEKF_FORMAT_NAME {c_string(signature.FORMAT_NAME)}",
         f"#define FEEKF_FORMAT_VERSION {int(signature.FORMAT_VERSION)}",
         f"#define FEEKF_CREATED_BY {c_string(f'feekf_fmu {feekf_fmu.__version__} (native C build)')}",
