@@ -34,6 +34,7 @@ from typing import Optional, Sequence
 
 from . import params as _p
 from .ekf import FeekfEKF, ForceKF
+from .methods import METHODS as _METHODS
 from .signature import Debouncer, SignatureSet, SIGNALS
 
 _NAN = float("nan")
@@ -95,8 +96,10 @@ class Detector:
     Q_F : float
         Variance of the random walk of the force filter's F_r [N^2 per step]
         (:class:`feekf_fmu.ekf.ForceKF`; it shares Q[1:] and R with the FEEKF).
-    k_feekf, k_motor, k_inertial, k_force : float
-        Threshold factors k of ``mean + k * std`` per method [-].
+    **k_factors : float
+        ``k_<name>``: the threshold factor k of ``mean + k * std`` of each method of
+        :data:`feekf_fmu.methods.METHODS` (``k_feekf``, ``k_motor``, ...), its table's k where
+        not given [-].
     debounce : int
         Consecutive samples over the threshold before a flag is raised [-].
     v_min : float
@@ -152,8 +155,6 @@ class Detector:
                  Q: Sequence[float] = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
                  R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
                  use_accelerometer: bool = True,
-                 k_feekf: float = _p.K_FEEKF, k_motor: float = _p.K_MOTOR,
-                 k_inertial: float = _p.K_INERTIAL, k_force: float = _p.K_FORCE,
                  Q_F: float = _p.Q_F, F_max: float = _p.F_MAX,
                  F_drive_min: float = _p.F_DRIVE_MIN, cut_blanking: float = _p.CUT_BLANKING,
                  debounce: int = _p.DEBOUNCE,
@@ -169,15 +170,17 @@ class Detector:
                  offset_speed_floor: float = _p.OFFSET_SPEED_FLOOR,
                  offset_max: float = _p.OFFSET_MAX,
                  spread_time_constant: float = _p.SPREAD_TIME_CONSTANT,
-                 force_band_max: float = _p.FORCE_BAND_MAX):
+                 force_band_max: float = _p.FORCE_BAND_MAX, **k_factors: float):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
         self.force_kf = ForceKF(K_t, tau, J, Ts, (Q_F, Q[1], Q[2]), R, use_accelerometer)
         self.K_t = float(K_t)
         self.tau = float(tau)
         self.Ts = float(Ts)
         self.use_accelerometer = bool(use_accelerometer)
-        self.k_factors = {"feekf": float(k_feekf), "motor": float(k_motor),
-                          "inertial": float(k_inertial), "force": float(k_force)}
+        unknown = sorted(set(k_factors) - {f"k_{m.name}" for m in _METHODS})
+        if unknown:
+            raise TypeError(f"Detector() got an unexpected keyword argument {unknown[0]!r}")
+        self.k_factors = {m.name: float(k_factors.get(f"k_{m.name}", m.k)) for m in _METHODS}
         self.v_min = float(v_min)
         self.n_min = int(n_min)
         self.c_max = float(c_max)

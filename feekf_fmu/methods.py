@@ -32,6 +32,8 @@ class Method:
     speed_masked : bool
         Whether detection is masked below v_min (the methods whose signal is singular or
         meaningless at standstill).
+    unarmed : str
+        What the method does where its signature has no threshold (``armed_<name>`` false).
     """
 
     name: str
@@ -40,15 +42,18 @@ class Method:
     unit: str
     k: float
     speed_masked: bool = True
+    unarmed: str = "it does not detect there"
 
 
 METHODS: tuple[Method, ...] = (
     Method("feekf", "FEEKF", "the FEEKF's estimate c(k|k) of the global viscous coefficient",
-           "N.s/m", _p.K_FEEKF),
+           "N.s/m", _p.K_FEEKF,
+           unarmed="with fewer than n_min closings learned it watches c against c_max, past them "
+                   "it does not detect"),
     Method("motor", "Motor-side", "the motor torque T_m = K_t*i_m", "N.m", _p.K_MOTOR),
     Method("inertial", "Pure inertial", "the leaf deceleration -a_l", "m/s2", _p.K_INERTIAL),
     Method("force", "Force", "the force filter's estimate F_hat of the resisting force F_r", "N",
-           _p.K_FORCE, speed_masked=False),
+           _p.K_FORCE, speed_masked=False, unarmed="it watches F_hat against F_max there"),
 )
 
 NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)

@@ -188,3 +188,10 @@ class Mode(IntEnum):
 
 
 MODE_LEARN, MODE_DETECT, MODE_DETECT_AND_UPDATE, MODE_RELEARN = Mode  # the names the C header and the FMU use
+
+
+def mode_choices() -> str:
+    """The modes as both builds' error message lists them: "0 (learn), 1 (detect), ... or 3
+    (relearn)"."""
+    items = [f"{int(m)} ({m.name.lower().replace('_', ' ')})" for m in Mode]
+    return ", ".join(items[:-1]) + " or " + items[-1]

@@ -233,8 +233,7 @@ class FeekfDetector(Fmi2Slave):
     @_guarded(_none)
     def exit_initialization_mode(self):
         if self.mode not in tuple(_p.Mode):
-            self._fail(f"parameter mode={self.mode} is not 0 (learn), 1 (detect), "
-                       f"2 (detect and update) or 3 (relearn)")
+            self._fail(f"parameter mode={self.mode} is not {_p.mode_choices()}")
         for name in ("K_t", "tau", "J", "Ts", "R_omega_dot", "R_omega"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):

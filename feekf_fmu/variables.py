@@ -139,10 +139,7 @@ VARIABLES = [
      "Impact-free closings in the signature in use", 0),
     *[(f"armed_{m.name}", "Boolean", OUTPUT, None,
        f"threshold_{m.name} is the signature's threshold at this sample (false: none here; "
-       + {"feekf": "with fewer than n_min closings learned the FEEKF watches c against c_max, past "
-                   "them it does not detect)",
-          "force": "the force method watches F_hat against F_max there)"}.get(
-           m.name, f"the {m.label} method does not detect there)"), False) for m in _METHODS],
+       f"the {m.label} method: {m.unarmed})", False) for m in _METHODS],
     ("signature_write_every", "Integer", PARAMETER, None,
      "Learn and detect-and-update modes: the signature file is written when this many merged "
      "closings are pending (1: after every one); the closings in between stay in this "

@@ -120,6 +120,8 @@ def generate_detector_params_h() -> str:
         f"#define FEEKF_SPREAD_CALM {real(p.SPREAD_CALM)} /* a calm closing's spread */",
         f"#define FEEKF_GUST_LEVEL_FULL {real(p.GUST_LEVEL_FULL)} /* gust level of a gusty closing */",
         *(f"#define FEEKF_MODE_{mode.name} {int(mode)}" for mode in p.Mode),
+        f"#define FEEKF_MODE_COUNT {len(p.Mode)} /* the modes are 0 to FEEKF_MODE_COUNT - 1 */",
+        f"#define FEEKF_MODE_CHOICES {c_string(p.mode_choices())}",
         f"#define FEEKF_FORMAT_NAME {c_string(signature.FORMAT_NAME)}",
         f"#define FEEKF_FORMAT_VERSION {int(signature.FORMAT_VERSION)}",
         f"#define FEEKF_CREATED_BY {c_string(f'feekf_fmu {feekf_fmu.__version__} (native C build)')}",

@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 
 from feekf_fmu import params, variables
+from feekf_fmu.detector import Detector
 from feekf_fmu.signature import SIGNALS
 from system import plant, reliability, scenario, simulation, ssp
+from system.build import generate_detector_params_h
 from system.scenario import Scenario, ScenarioError
 
 NATIVE = Path(__file__).resolve().parent.parent / "fmu_src" / "FeekfDetectorNative"
@@ -41,6 +43,9 @@ def test_modes_are_one_enumeration():
             params.MODE_RELEARN) == tuple(params.Mode)
     mode = next(v for v in variables.VARIABLES if v[0] == "mode")
     assert mode[-1] == params.Mode.LEARN
+    # both builds name the modes from the enumeration in their error message
+    assert params.mode_choices() == "0 (learn), 1 (detect), 2 (detect and update) or 3 (relearn)"
+    assert f'#define FEEKF_MODE_COUNT {len(params.Mode)} ' in generate_detector_params_h()
 
 
 def test_the_detector_defaults_are_the_plants_drive():
@@ -100,5 +105,10 @@ def test_no_hand_list_of_the_methods_parameters():
     from system import sweep
 
     assert sweep.DETECTION_ONLY[:len(SIGNALS)] == tuple(f"k_{m}" for m in SIGNALS)
+    # the Python detector takes one k_<name> per method of the table, and no other
+    ks = {m: 1.0 + i for i, m in enumerate(SIGNALS)}
+    assert Detector(**{f"k_{m}": k for m, k in ks.items()}).k_factors == ks
+    with pytest.raises(TypeError, match="k_bogus"):
+        Detector(k_bogus=1.0)
     for source in (NATIVE.parent.parent / "system").glob("*.py"):
         assert not re.search(r'"k_feekf",\s*"k_motor"', source.read_text()), source.name

@@ -167,10 +167,8 @@ static void learned_with(const ModelData *m, SignatureParameters *p) {
 
 fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     /* the checks of feekf_fmu.slave.FeekfDetector.exit_initialization_mode, in its order */
-    if (m->mode != FEEKF_MODE_LEARN && m->mode != FEEKF_MODE_DETECT &&
-        m->mode != FEEKF_MODE_DETECT_AND_UPDATE && m->mode != FEEKF_MODE_RELEARN)
-        FAIL("parameter mode=%d is not 0 (learn), 1 (detect), 2 (detect and update) or 3 "
-             "(relearn)", m->mode);
+    if (m->mode < 0 || m->mode >= FEEKF_MODE_COUNT)
+        FAIL("parameter mode=%d is not " FEEKF_MODE_CHOICES, m->mode);
     const struct { const char *name; double value; } positive[] = {
         {"K_t", m->K_t}, {"tau", m->tau}, {"J", m->J}, {"Ts", m->Ts},
         {"R_omega_dot", m->R_omega_dot}, {"R_omega", m->R_omega}};
