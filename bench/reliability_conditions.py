@@ -35,8 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--output", type=pathlib.Path, default=REPO / "results" / "reliability_conditions")
     a.add_argument("--no-docs", action="store_true", help="print only, leave docs/generated alone")
     args = a.parse_args(argv)
-    config = ReliabilityConfig(chains=args.chains, free=args.free, stiff=args.impacts,
-                               soft=args.impacts, seed=args.seed, workers=args.workers,
+    config = ReliabilityConfig(chains=args.chains, free=args.free, impacts=args.impacts,
+                               seed=args.seed, workers=args.workers,
                                engine="native", conditions=tuple(c.name for c in CONDITIONS))
     fmus = ensure_fmus(REPO / "dist")
     header = measured_on()

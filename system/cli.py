@@ -220,8 +220,8 @@ def cmd_reliability(args) -> int:
     methods = _choice_list(args.methods, list(DETECTORS), "method") if args.methods else ()
     chains = args.chains or (1 if names else 10)
     try:
-        config = ReliabilityConfig(chains=chains, free=args.free, stiff=args.impacts,
-                                   soft=args.impacts, seed=args.seed, workers=args.workers,
+        config = ReliabilityConfig(chains=chains, free=args.free, impacts=args.impacts,
+                                   seed=args.seed, workers=args.workers,
                                    scheduler=args.scheduler, engine=args.engine,
                                    conditions=tuple(names), methods=tuple(methods))
     except ValueError as error:

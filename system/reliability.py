@@ -7,8 +7,9 @@ A *chain* is one installation: a leaf mass drawn within ±10 % of 620 kg, a fric
 1. learns its signature on ``learn`` closings (learn mode, forgetting factor ``forgetting``);
 2. runs ``free`` impact-free closings in detect-and-update mode: the signature follows the drift;
    every closing with an alarm is a false alarm;
-3. runs ``stiff`` + ``soft`` impacts (detect mode, stop not wired) at random positions along the
-   travel, at the drifted friction of the end of step 2.
+3. runs ``impacts`` impacts of each obstacle kind of :data:`system.plant.IMPACT_KINDS` (stiff,
+   soft; detect mode, stop not wired) at random positions along the travel, at the drifted
+   friction of the end of step 2.
 
 Chains are independent, so they run as tasks of the sweep executor (local pool or Dask), streamed,
 resumable and retried like sweep points; every random choice derives from
@@ -18,7 +19,7 @@ With ``conditions`` (``feekf reliability --conditions all|NAME,...``) the campai
 one: **step changes of the world**. Each installation is the default plant; it learns there, then
 the plant changes at once by one entry of :data:`CONDITIONS` (friction, wind, gusts, speed, mass,
 a drag zone) and runs ``free`` closings in detect-and-update mode with the stop wired to one
-method, then ``stiff`` + ``soft`` impacts on the changed plant. One chain per condition, method and
+method, then ``impacts`` impacts of each kind on the changed plant. One chain per condition, method and
 replicate; every condition and method sees the same closings' seeds (common random numbers).
 """
 
@@ -35,7 +36,7 @@ import numpy as np
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
 from system.campaign import closing_metrics, write_behind
-from system.plant import DEFAULTS, closing_time
+from system.plant import DEFAULTS, IMPACT_KINDS, closing_time
 from system.scenario import DETECTORS, Scenario
 from system.simulation import ARMED
 from system.executor import collect, fmus_digest, make_executor, run_tasks, ship_fmus, worker_system
@@ -52,8 +53,10 @@ class ReliabilityConfig:
     ----------
     chains : int
         Installations (independent tasks).
-    learn, free, stiff, soft : int
-        Closings per chain: learning, impact-free with updating, stiff and soft impacts.
+    learn, free : int
+        Closings per chain: learning, impact-free with updating.
+    impacts : int
+        Impact closings per chain of each obstacle kind of :data:`system.plant.IMPACT_KINDS`.
     mass_spread, friction_spread : float
         Relative half-widths of the uniform draws of leaf mass and friction level per chain [-].
     drift : float
@@ -77,8 +80,7 @@ class ReliabilityConfig:
     chains: int = 10
     learn: int = 15
     free: int = 100
-    stiff: int = 20
-    soft: int = 20
+    impacts: int = 20
     seed: int = 7
     mass_spread: float = 0.10
     friction_spread: float = 0.30
@@ -165,10 +167,18 @@ def condition(name: str) -> Condition:
 
 def _closing_draws(rng: np.random.Generator, config: ReliabilityConfig) -> dict:
     """The seeds of every closing of a chain and the positions of its obstacles."""
-    n = config.learn + config.free + config.stiff + config.soft
+    n_impacts = config.impacts * len(IMPACT_KINDS)
+    n = config.learn + config.free + n_impacts
     return {"seeds": [int(s) for s in rng.integers(0, 2**31, size=n)],
             "x_obstacle": [round(float(x), 4) for x in rng.uniform(0.05, DEFAULTS["stroke"] - 0.01,
-                                                                      size=config.stiff + config.soft)]}
+                                                                      size=n_impacts)]}
+
+
+def chain_phases(config: ReliabilityConfig) -> list[str]:
+    """The phase of each closing of a chain: learning, impact-free, then the impacts, kind by
+    kind in the order of IMPACT_KINDS (a phase of an impact is its obstacle kind)."""
+    return (["learn"] * config.learn + ["free"] * config.free
+            + [kind for kind in IMPACT_KINDS for _ in range(config.impacts)])
 
 
 def chain_plan(config: ReliabilityConfig) -> list[dict]:
@@ -222,8 +232,7 @@ def run_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, bytes]) ->
     rows = []
     with tempfile.TemporaryDirectory(prefix=f"feekf-chain-{chain['chain']}-") as workdir:
         signature = str(Path(workdir) / "signature.json")
-        phases = (["learn"] * config.learn + ["free"] * config.free + ["stiff"] * config.stiff
-                  + ["soft"] * config.soft)
+        phases = chain_phases(config)
         writers = chain_writes(config.learn + config.free)
         for n, (phase, seed) in enumerate(zip(phases, chain["seeds"])):
             drift_index = min(n, config.learn + config.free - 1)  # impacts at the drifted friction
@@ -270,8 +279,7 @@ def run_condition_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, 
     rows = []
     with tempfile.TemporaryDirectory(prefix="feekf-condition-") as workdir:
         signature = str(Path(workdir) / "signature.json")
-        phases = (["learn"] * config.learn + ["free"] * config.free + ["stiff"] * config.stiff
-                  + ["soft"] * config.soft)
+        phases = chain_phases(config)
         writers = chain_writes(config.learn + config.free)
         for n, (phase, seed) in enumerate(zip(phases, chain["seeds"])):
             plant = {} if phase == "learn" else changed
@@ -365,7 +373,7 @@ def summarise(rows: list[dict], config: ReliabilityConfig) -> str:
     lines += ["", "## Impacts at random positions along the travel", "", MASKED_ZONE, "",
               "| impact | algorithm | contacts | masked zone | misses (outside the mask) | miss rate, 95 % upper bound | alarms before contact | latency median / p95 / max [ms] |",
               "|---|---|---|---|---|---|---|---|"]
-    for kind in ("stiff", "soft"):
+    for kind in IMPACT_KINDS:
         for m in METHODS:
             st = impact_stats([r for r in rows if r["phase"] == kind], m)
             dist = (f"{np.median(st.latency):.0f} / {np.percentile(st.latency, 95):.0f} / "
@@ -419,7 +427,7 @@ def summarise_conditions(rows: list[dict], config: ReliabilityConfig) -> str:
              f"Default plant; the signature learned on {config.learn} closings, then the plant "
              f"changes at once and runs {config.free} closings in detect-and-update mode with the "
              f"stop wired to the method of the row (forgetting {config.forgetting}), then "
-             f"{config.stiff} stiff and {config.soft} soft impacts at random positions (detect mode, "
+             f"{' and '.join(f'{config.impacts} {kind}' for kind in IMPACT_KINDS)} impacts at random positions (detect mode, "
              f"stop not wired); {config.chains} replicate(s) per condition and method.", "",
              "## Conditions", "",
              "Cruise current and speed: means over the cruise (from 1.5 s, before any stop or "
@@ -442,15 +450,18 @@ def summarise_conditions(rows: list[dict], config: ReliabilityConfig) -> str:
               "upper bounds are one-sided 95 % Clopper-Pearson. Armed: impact-free closings after the "
               "change in which the method's threshold was armed somewhere (a method never armed "
               "neither alarms nor detects). " + MASKED_ZONE, "",
-              "| condition | method | armed | false alarms | 95 % upper bound | last | stiff misses | 95 % upper bound | soft misses | 95 % upper bound | alarms before contact stiff / soft | latency median stiff / soft [ms] |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| condition | method | armed | false alarms | 95 % upper bound | last | "
+              + "".join(f"{kind} misses | 95 % upper bound | " for kind in IMPACT_KINDS)
+              + f"alarms before contact {' / '.join(IMPACT_KINDS)} | latency median "
+              f"{' / '.join(IMPACT_KINDS)} [ms] |",
+              "|---|---|---|---|---|---|" + "---|---|" * len(IMPACT_KINDS) + "---|---|"]
     for name in config.conditions:
         for m in methods:
             chain = [r for r in rows if r["condition"] == name and r["wired"] == m]
             alarms = [int(r["closing"]) - config.learn + 1 for r in chain if r["phase"] == "free"
                       and f(r, f"t_detect_{m}") == f(r, f"t_detect_{m}")]
             stats = [impact_stats([r for r in chain if r["phase"] == kind], m)
-                     for kind in ("stiff", "soft")]
+                     for kind in IMPACT_KINDS]
             armed = sum(1 for r in chain if r["phase"] == "free" and r[f"armed_{m}"] == "True")
             cells = [f"{armed}/{n_free}", f"{len(alarms)}/{n_free}",
                      f"{upper_bound(len(alarms), n_free):.4f}",

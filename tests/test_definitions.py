@@ -94,8 +94,9 @@ def test_the_impact_kinds_are_the_plants_obstacle_kinds_everywhere():
     assert plant.IMPACT_KINDS == tuple(k for k in plant.OBSTACLES if k != "none")
     assert campaign.IMPACT_PHASES[:len(plant.IMPACT_KINDS)] == plant.IMPACT_KINDS
     assert envelope.OBSTACLES == plant.IMPACT_KINDS
-    # reliability.py keeps per-kind counts (ReliabilityConfig.stiff, .soft): its own table
-    for name in ("campaign", "sweep", "envelope", "plots"):
+    assert reliability.chain_phases(reliability.ReliabilityConfig(learn=1, free=1, impacts=2)) == [
+        "learn", "free", *(kind for kind in plant.IMPACT_KINDS for _ in range(2))]
+    for name in ("campaign", "sweep", "envelope", "plots", "reliability"):
         source = (NATIVE.parent.parent / "system" / f"{name}.py").read_text()
         assert not re.search(r'\(\s*"stiff",\s*"soft"\s*\)', source), name
 

@@ -90,7 +90,7 @@ def test_short_sweep_csv_is_byte_identical(plant_fmu, native_fmu, engine_library
 def test_reliability_chain_is_byte_identical(plant_fmu, native_fmu, engine_library, tmp_path):
     data = {}
     for engine in ("fmpy", "native"):
-        config = ReliabilityConfig(chains=1, learn=5, free=3, stiff=1, soft=1, workers=1,
+        config = ReliabilityConfig(chains=1, learn=5, free=3, impacts=1, workers=1,
                                    engine=engine)
         run_reliability(config, tmp_path / engine, plant_fmu, native_fmu, progress=False)
         data[engine] = (tmp_path / engine / "runs.csv").read_bytes()

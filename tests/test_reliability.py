@@ -34,7 +34,7 @@ def test_a_short_installation_learns_updates_and_detects(plant_fmu, native_fmu, 
                                                          tmp_path):
     """On the native engine, the CLI's default (the fmpy engine gives the same chain byte for
     byte: tests/test_engine.py)."""
-    config = ReliabilityConfig(chains=1, free=2, stiff=1, soft=1, workers=1, engine="native")
+    config = ReliabilityConfig(chains=1, free=2, impacts=1, workers=1, engine="native")
     report = run_reliability(config, tmp_path, plant_fmu, native_fmu, progress=False)
     assert "False alarms on 2 impact-free closings" in report
     rows = (tmp_path / "runs.csv").read_text().splitlines()
@@ -77,7 +77,7 @@ def test_a_short_step_change_campaign_applies_each_change_and_reports_it(plant_f
     cruise shows each change (the headwind's current, the slower speed), the learning closings
     are the same in every condition, and the report has a row per condition and method."""
     conditions = ("baseline", "wind_-200N", "speed_-30%")
-    config = ReliabilityConfig(chains=1, free=2, stiff=1, soft=1, workers=1, engine="native",
+    config = ReliabilityConfig(chains=1, free=2, impacts=1, workers=1, engine="native",
                                conditions=conditions, methods=("feekf",))
     report = run_reliability(config, tmp_path, plant_fmu, native_fmu, progress=False)
     with open(tmp_path / "runs.csv", newline="") as f:
