@@ -20,7 +20,6 @@ import math
 import warnings
 from dataclasses import dataclass
 
-import control as ct
 import numpy as np
 
 from system.plant import DEFAULTS, equivalent_mass, transmission_ratio
@@ -68,6 +67,8 @@ def speed_loop_plant(params: dict | None = None) -> ct.TransferFunction:
         P(z) with sample time ``Ts``, including the current-loop lag, the rigid-body mechanics,
         the resolver's position difference and one sample of computation delay.
     """
+    import control as ct  # here, not at the top: its import (scipy.signal) costs every verb ~2 s
+
     p = {**DEFAULTS, **(params or {})}
     tau = transmission_ratio(p)
     J = equivalent_mass(p)
@@ -85,6 +86,8 @@ def speed_loop_plant(params: dict | None = None) -> ct.TransferFunction:
 
 def pi_controller(Kp: float, Ki: float, Ts: float) -> ct.TransferFunction:
     """C(z) = Kp + Ki Ts z/(z-1) [A per rad/s], the PI law of the plant FMU."""
+    import control as ct
+
     z = ct.tf([1, 0], [1], Ts)
     return Kp + Ki * Ts * z / (z - 1)
 
@@ -141,6 +144,8 @@ def design_speed_controller(params: dict | None = None, crossover: float = DESIG
         raise ValueError(
             f"crossover = {crossover} rad/s with phase_margin = {phase_margin} deg needs "
             f"Kp = {Kp:.3g}, Ki = {Ki:.3g}: not reachable by a PI controller on this plant")
+    import control as ct
+
     loop = pi_controller(Kp, Ki, Ts) * plant
     with warnings.catch_warnings():
         # python-control falls back from its polynomial to its frequency-response method on
