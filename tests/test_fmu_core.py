@@ -15,9 +15,9 @@ C_BUILDS = ["plant_fmu", "native_fmu", "plant_fmu3", "native_fmu3"]
 INPUTS = ("i_m", "omega_m", "a_l")  # the detector's sensor inputs (the plant has none of them)
 
 
-def _run(host, n):
+def _run(host, n, start_values=None):
     """`n` steps of 1 ms from the start, with the same inputs in every run."""
-    host.start()
+    host.start(start_values)
     inputs = [name for name in INPUTS if name in host.vr]
     for k in range(n):
         if inputs:
@@ -49,6 +49,27 @@ def test_the_same_state_serialises_to_the_same_bytes_in_two_instances(request, f
             _run(host, 50)
             blobs.extend(_serialised(host))
     assert len(set(blobs)) == 1, "the serialised state holds bytes that are not the state"
+
+
+@pytest.mark.parametrize("fixture", ["native_fmu", "native_fmu3"])
+def test_a_reset_detector_serialises_as_a_new_one(request, fixture, native_signature, tmp_path):
+    """The reset clears the detector's arrays only below their fill counters (fmu.h,
+    FMU_HAS_BUFFERS): after a closing on an armed signature (its statistics, curves and buffers
+    filled) and a reset, a closing on none leaves the bytes a new instance's leaves."""
+    from feekf_fmu.params import Mode
+
+    fmu = request.getfixturevalue(fixture)
+    armed = {"mode": Mode.DETECT, "signature_file": str(native_signature)}
+    bare = {"mode": Mode.LEARN, "signature_file": str(tmp_path / "none.json")}
+    blobs = []
+    for before in (armed, None):
+        with FmuHost(fmu) as host:
+            if before:
+                _run(host, 400, before)
+                assert host.get("armed_force")
+            _run(host, 50, bare)
+            blobs.extend(_serialised(host))
+    assert len(set(blobs)) == 1, "a reset left bytes of the closing before"
 
 
 def _refusals(host):

@@ -20,6 +20,7 @@
 #include <stdint.h>
 
 #define FMU_HAS_TERMINATE 1     /* model_terminate merges the closing and writes the file */
+#define FMU_HAS_BUFFERS 1       /* model_buffers (buffers.c): a reset clears what closings used */
 #define FMU_NONFINITE_INPUTS 1  /* NaN / inf inputs reach the detector: a sensor fault */
 
 #define FEEKF_MAX_SAMPLES 30000 /* samples per closing and per signature */

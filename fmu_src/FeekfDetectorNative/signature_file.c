@@ -212,6 +212,20 @@ static double number_at(Json *j) {
 
 /* An array of numbers into out[max]; returns the count, -1 if an element is not a number,
  * -2 if there are more than max. */
+/* Zeroes indices [from, to) of every signal's statistics: entries at or past sig_len stay zero,
+ * for the plumbing's reset clears these arrays only below it (buffers.c). */
+static void clear_statistics(ModelData *m, long from, long to) {
+    if (to <= from) return;
+    const size_t bytes = sizeof(double) * (size_t)(to - from);
+    for (int s = 0; s < N_SIGNALS; s++) {
+        memset(m->sig_W[s] + from, 0, bytes);
+        memset(m->sig_V2[s] + from, 0, bytes);
+        memset(m->sig_mean[s] + from, 0, bytes);
+        memset(m->sig_S[s] + from, 0, bytes);
+        memset(m->sig_within[s] + from, 0, bytes);
+    }
+}
+
 static long number_array(Json *j, double *out, long max) {
     long n = 0;
     j->p++; /* '[' */
@@ -534,11 +548,17 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
         REFUSE("signature file '%s' is corrupt: signals of different lengths", path);
     m->sig_n_closings = n_closings_int;
     m->sig_len = (int32_t)sc.length[0][0];
+    long longest = 0;
+    for (int s = 0; s < N_SIGNALS; s++)
+        for (int c = 0; c < N_COLUMNS; c++)
+            longest = sc.length[s][c] > longest ? sc.length[s][c] : longest;
+    clear_statistics(m, m->sig_len, longest);
     free(text);
     return 1;
 fail:
     m->sig_n_closings = 0;
     m->sig_len = 0;
+    clear_statistics(m, 0, FEEKF_MAX_SAMPLES); /* how far a refused file was read is unknown */
     free(text);
     return 0;
 }

@@ -86,10 +86,26 @@ int64_t fmu_grid_periods(FmuInstance *inst, double grid, int64_t count, double h
 
 /* Optional, opted into by defining these macros in model.h (models without them are unchanged):
  *   FMU_HAS_TERMINATE       the model provides model_terminate, called by fmi2/fmi3Terminate;
+ *   FMU_HAS_BUFFERS         the model provides model_buffers: ModelData holds large arrays that
+ *                           the model writes only below fill counters it keeps, every entry at
+ *                           or past its counter being zero; fmi2/fmi3Reset then clears each
+ *                           array below its counter only (and everything else whole), not the
+ *                           megabytes a closing never touched, and leaves the same bytes;
  *   FMU_NONFINITE_INPUTS    fmi2SetReal and fmi3SetFloat64 accept NaN and inf on inputs (a
  *                           detector that must see bad sensor values); parameters stay finite. */
 #ifdef FMU_HAS_TERMINATE
 fmi2Status model_terminate(FmuInstance *inst, ModelData *m);
+#endif
+#ifdef FMU_HAS_BUFFERS
+/* An array of ModelData: `rows` rows of `row_size` bytes from byte `offset`, of which only the
+ * first `used` bytes of each row may be non-zero. */
+typedef struct {
+    size_t offset, row_size, rows, used;
+} FmuBuffer;
+#define FMU_MAX_BUFFERS 16
+/* Writes the model's arrays into `out` (at most FMU_MAX_BUFFERS, in increasing offset, not
+ * overlapping) as they are now; returns their number. */
+size_t model_buffers(const ModelData *m, FmuBuffer *out);
 #endif
 #ifndef FMU_NONFINITE_INPUTS
 #define FMU_NONFINITE_INPUTS 0

@@ -244,9 +244,38 @@ fmi2Status fmu_terminate(FmuInstance *inst, const char *function) {
 #endif
 }
 
+/* ModelData back to the zeroed bytes of a new instance (calloc). With FMU_HAS_BUFFERS, each of
+ * the model's arrays is cleared only where it may hold data, everything between them (fields,
+ * padding) whole: the native detector's 7.7 MB, most of which no closing touches, cost about
+ * 0.65 ms a reset cleared whole. A list that is not in order, or overlaps, clears everything. */
+static void clear_model(ModelData *m) {
+#ifdef FMU_HAS_BUFFERS
+    FmuBuffer b[FMU_MAX_BUFFERS];
+    const size_t n = model_buffers(m, b);
+    char *const base = (char *)m;
+    size_t from = 0, i;
+    for (i = 0; i < n && i < FMU_MAX_BUFFERS; i++) {
+        const size_t end = b[i].offset + b[i].rows * b[i].row_size;
+        if (b[i].offset < from || end > sizeof *m || b[i].used > b[i].row_size) break;
+        from = end;
+    }
+    if (n <= FMU_MAX_BUFFERS && i == n) {
+        for (from = 0, i = 0; i < n; i++) {
+            memset(base + from, 0, b[i].offset - from);
+            for (size_t r = 0; r < b[i].rows; r++)
+                memset(base + b[i].offset + r * b[i].row_size, 0, b[i].used);
+            from = b[i].offset + b[i].rows * b[i].row_size;
+        }
+        memset(base + from, 0, sizeof *m - from);
+        return;
+    }
+#endif
+    memset(m, 0, sizeof *m);
+}
+
 fmi2Status fmu_reset(FmuInstance *inst, const char *function) {
     if (!fmu_allowed(inst, function, FMU_ANY_STATE)) return fmi2Error;
-    memset(&inst->model, 0, sizeof inst->model);
+    clear_model(&inst->model);
     fmu_set_start_values(&inst->model);
     inst->start_time = 0.0;
     inst->state = FMU_STATE_INSTANTIATED;
