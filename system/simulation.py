@@ -298,11 +298,23 @@ def simulate(system: GateSystem, scenario: Scenario, values: dict | None = None,
 # ------------------------------------------------------------------------------- results
 
 def write_csv(path: str | Path, result: np.ndarray) -> Path:
-    """Writes a result in fmpy's CSV format (header of column names), atomically."""
+    """Writes a result in fmpy's CSV format (header of column names), atomically.
+
+    The bytes of ``fmpy.util.write_csv`` (tests/test_system.py): a result of float64 columns,
+    as every run's is, is written row by row from Python floats, whose repr is numpy's str of
+    a float64, about 20 times faster than fmpy's loop over numpy scalars (3 s for a closing)."""
     from fmpy.util import write_csv as fmpy_write_csv
 
+    names = result.dtype.names
     with atomic_path(path, ".csv") as tmp:
-        fmpy_write_csv(str(tmp), result)
+        if all(result.dtype[name] == np.float64 for name in names):
+            table = np.stack([result[name] for name in names], axis=1).tolist() if len(result) \
+                else []
+            with open(tmp, "w") as f:
+                f.write(",".join(f'"{n}"' for n in names) + "\n")
+                f.writelines(",".join(map(repr, row)) + "\n" for row in table)
+        else:
+            fmpy_write_csv(str(tmp), result)
     return Path(path)
 
 

@@ -219,3 +219,22 @@ def test_master_loop_equals_the_same_run_through_fmpy_api(plant_fmu, detector_fm
     assert first_detection_time(fast, "feekf") > first_contact_time(fast)  # the stop was wired
     for j, name in enumerate(fast.dtype.names):
         np.testing.assert_array_equal(fast[name], reference[:, j], err_msg=name)
+
+
+def test_write_csv_writes_fmpy_s_bytes_faster(plant_fmu, tmp_path):
+    """system.simulation.write_csv writes float64 results itself: the bytes of fmpy's
+    write_csv on a real closing and on the values whose text differs most between formatters."""
+    from fmpy.util import write_csv as fmpy_write_csv
+
+    from system.simulation import write_csv
+
+    with GateSystem(plant_fmu) as system:
+        result = system.run(Scenario(impact="soft", x_obstacle=0.05, seed=3, duration=0.5))
+    odd = result[:12].copy()
+    odd["F_contact"][:12] = [np.nan, np.inf, -np.inf, -0.0, 1e16, 1e-5, 1.234e-4, 5e-324,
+                             123456789012345680.0, 0.1 + 0.2, 1e22, 9999999999999998.0]
+    for name, rows in (("closing", result), ("odd", odd), ("empty", result[:0])):
+        fmpy_write_csv(str(tmp_path / f"{name}_fmpy.csv"), rows)
+        write_csv(tmp_path / f"{name}.csv", rows)
+        assert (tmp_path / f"{name}.csv").read_bytes() == \
+            (tmp_path / f"{name}_fmpy.csv").read_bytes(), name
