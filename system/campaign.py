@@ -182,6 +182,16 @@ def closing_metrics(scenario: Scenario, result: np.ndarray) -> dict:
     return row
 
 
+def record_closings(scenarios: list[Scenario], fmus: dict[str, bytes]) -> list[np.ndarray]:
+    """The plants of open-loop closings, recorded in this worker (``GateSystem.record``, native
+    engine): the learning closings' plants run on every core, their detector then in order in
+    the campaign's process (system.simulation.TraceCache), with the same rows."""
+    from system.executor import worker_system
+
+    system = worker_system(fmus)
+    return [system.record(scenario) for scenario in scenarios]
+
+
 def run_closings(tasks: list[tuple[Scenario, dict]], fmus: dict[str, bytes], signature: bytes) -> list[dict]:
     """The metrics of detect-mode closings, in this worker (system.executor): the FMUs and the
     signature travel with the task, so a Dask worker needs no shared disk."""
@@ -327,15 +337,18 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     ``fig8_stiff.png``, ``fig9_soft.png`` and ``example_stiff.csv``, ``example_soft.csv`` (not
     with ``config.figures`` false).
 
-    The two cores stay busy from start to end (docs/benchmarks.md, "Campaign"): the workers are
-    started and load the FMUs while this process learns the signature, matplotlib is imported
-    beside the learning, and the figures and example CSVs are drawn beside the parallel phase,
-    whose longest (closed-loop) closings go first.
+    The two cores stay busy from start to end (docs/benchmarks.md, "Campaign"): on the native
+    engine the workers record the learning closings' plants (:func:`record_closings`) and this
+    process replays the detector on them in order, on the fmpy engine the workers load the FMUs
+    while this process learns; matplotlib is imported beside the learning, and the figures and
+    example CSVs are drawn beside the parallel phase, whose longest (closed-loop) closings go
+    first.
     """
     from concurrent.futures import ThreadPoolExecutor
 
     from system.batch import check_fmus
     from system.executor import make_executor, run_in_order, ship_fmus, warm_up
+    from system.simulation import TraceCache
 
     check_fmus(config.engine, plant_fmu, detector_fmu)
     output = Path(output)
@@ -349,18 +362,32 @@ def run_campaign(config: CampaignConfig, output: Path, plant_fmu: Path, detector
     fmus = ship_fmus(plant_fmu, detector_fmu, config.engine)
     executor = make_executor(config.workers, config.scheduler)
     try:
-        # the workers start (a fork, before any thread of ours exists) and load the FMUs now
-        warming = [executor.submit(warm_up, fmus) for _ in range(getattr(executor, "workers", 1))]
+        # the workers start (a fork, before any thread of ours exists) and load the FMUs now;
+        # on the native engine they record the learning closings' plants, which do not depend
+        # on the detector (open loop), and this process replays the detector on them in order
+        workers = getattr(executor, "workers", 1)
+        learning = [scenario for scenario, _ in runs["learn"]] if config.engine == "native" else []
+        groups = [learning[i::workers] for i in range(workers)]
+        warming = [executor.submit(record_closings, group, fmus) if group
+                   else executor.submit(warm_up, fmus) for group in groups]
+        traces = TraceCache() if learning else None
         with ThreadPoolExecutor(1) as beside, \
                 GateSystem(plant_fmu, detector_fmu, engine=config.engine) as system:
             plots = beside.submit(__import__, "system.plots") if config.figures else None
-            rows += learn_signature(system, runs, signature, progress)
-            for future in warming:
-                try:
-                    future.result()
-                except BaseException as error:  # a dead worker: the parallel phase retries
-                    if not executor.is_worker_death(error):
-                        raise
+
+            def wait(futures):
+                for group, future in futures:
+                    try:
+                        for scenario, trace in zip(group, future.result() or ()):
+                            traces.add(scenario, trace)
+                    except BaseException as error:  # a dead worker: its closings run here,
+                        if not executor.is_worker_death(error):  # the parallel phase retries
+                            raise
+
+            wait([(g, f) for g, f in zip(groups, warming) if g])  # the recordings, first
+            rows += learn_signature(system, runs, signature, progress, traces)
+            wait([(g, f) for g, f in zip(groups, warming) if not g])
+            traces = None
             if plots:
                 plots.result()
             # the example closings and their figures in a thread: the master loop and the

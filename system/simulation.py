@@ -270,21 +270,31 @@ class TraceCache:
         self._traces: OrderedDict = OrderedDict()
         self.recorded = 0  # closings recorded, for tests and benchmarks
 
+    @staticmethod
+    def _key(scenario: Scenario) -> str:
+        import json
+        from dataclasses import asdict
+
+        return json.dumps(asdict(scenario), sort_keys=True, default=str)
+
+    def add(self, scenario: Scenario, trace: np.ndarray) -> None:
+        """Keeps `trace`, the recording of `scenario` (``GateSystem.record``, e.g. made by
+        another process), as the most recently used."""
+        key = self._key(scenario)
+        self._traces.pop(key, None)
+        self._traces[key] = trace
+        while sum(t.nbytes for t in self._traces.values()) > self.max_bytes and len(self._traces) > 1:
+            self._traces.popitem(last=False)
+
     def simulate(self, system: GateSystem, scenario: Scenario, values: dict | None = None):
         """``system.run(scenario, values)``, by replay of a recording where the loop is open."""
         if system.engine != "native" or not system.detector or scenario.stop_on in FLAGS:
             return system.run(scenario, values)
-        import json
-        from dataclasses import asdict
-
-        key = json.dumps(asdict(scenario), sort_keys=True, default=str)
-        trace = self._traces.pop(key, None)
+        trace = self._traces.get(self._key(scenario))
         if trace is None:
             trace = system.record(scenario)
             self.recorded += 1
-        self._traces[key] = trace
-        while sum(t.nbytes for t in self._traces.values()) > self.max_bytes and len(self._traces) > 1:
-            self._traces.popitem(last=False)
+        self.add(scenario, trace)
         return system.replay(trace, scenario, values)
 
 
