@@ -235,7 +235,11 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
                 "signature file '%s' holds %d closings, fewer than n_min=%d: detection not "
                 "armed (absolute limits c_max and F_max only)",
                 m->sig_path, m->sig_n_closings, m->n_min);
-    if (!compute_thresholds(inst, m)) return fmi2Error;
+    /* curves computed before on this signature with these parameters: from the cache */
+    if (!signature_thresholds(m)) {
+        if (!compute_thresholds(inst, m)) return fmi2Error;
+        signature_keep_thresholds(m);
+    }
     m->armed = m->sig_n_closings >= m->n_min;
 
     /* FeekfEKF: x0 = (C0, 0, 0), P0 = diag(P0_C, P0_OMEGA_DOT, P0_OMEGA); ForceKF: F0, P0_F */

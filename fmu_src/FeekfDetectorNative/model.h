@@ -141,6 +141,7 @@ typedef struct {
     /* signature in use: per-sample weighted running statistics of each signal */
     int sig_n_closings;
     int32_t sig_len;
+    int64_t sig_generation;      /* which signature of the process's cache sig_* is, 0: none */
     double sig_W[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_V2[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_mean[N_SIGNALS][FEEKF_MAX_SAMPLES];

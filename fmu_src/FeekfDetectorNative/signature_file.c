@@ -744,14 +744,23 @@ static int same_parameters(const SignatureParameters *a, const SignatureParamete
 
 /* One entry: a closing chain runs on one file. The statistics live in a ModelData so that
  * signature_save writes them as it writes an instance's (only sig_* and forgetting used). */
+/* The parameters a closing's threshold curves depend on, as bytes of ModelData: all of them
+ * (K_t to signature_write_every), so that a parameter added to the curves needs no key. */
+#define CURVE_KEY_FROM offsetof(ModelData, K_t)
+#define CURVE_KEY_SIZE (offsetof(ModelData, c_hat) - CURVE_KEY_FROM)
+
 static struct {
     int used;
     char path[FEEKF_PATH_MAX];
     FileId id;
     SignatureParameters parameters;
     int pending;
-    ModelData data;
+    int64_t generation;        /* of the signature in data: a new one for every change */
+    int64_t curves_generation; /* of the signature data.thr was derived from, 0: none */
+    unsigned char curves_key[CURVE_KEY_SIZE];
+    ModelData data;            /* sig_*, forgetting; thr and thr_len: the curves kept */
 } cache;
+static int64_t generations; /* signatures the cache has held */
 
 #ifndef _WIN32
 #include <pthread.h>
@@ -791,8 +800,10 @@ int signature_read(const char *path, int must_exist, const SignatureParameters *
     int ok = 1;
     *found = 0;
     int same_path = cache.used && !strcmp(cache.path, path);
+    m->sig_generation = 0;
     if (same_path && same_file(&cache.id, &now) && same_parameters(&cache.parameters, expected)) {
         copy_signature(m, &cache.data);
+        m->sig_generation = cache.generation;
         *found = 1;
         UNLOCK();
         return 1;
@@ -813,6 +824,7 @@ int signature_read(const char *path, int must_exist, const SignatureParameters *
                 cache.data.forgetting = m->forgetting;
                 copy_signature(&cache.data, m);
                 cache.used = 1;
+                m->sig_generation = cache.generation = ++generations;
             }
         }
     }
@@ -835,6 +847,7 @@ int signature_store(const char *path, const SignatureParameters *p, const ModelD
         cache.parameters = *p;
         cache.data.forgetting = m->forgetting;
         copy_signature(&cache.data, m);
+        cache.generation = ++generations;
         cache.pending = pending + 1;
         cache.used = 1;
         if (cache.pending >= write_every) {
@@ -858,6 +871,36 @@ int signature_flush(const char *path, int write_every, int *written, char *error
     }
     UNLOCK();
     return ok;
+}
+
+/* Copies the curves of `from` into `to` (thr_len and the rows below it). */
+static void copy_curves(ModelData *to, const ModelData *from) {
+    to->thr_len = from->thr_len;
+    for (int s = 0; s < N_SIGNALS; s++)
+        memcpy(to->thr[s], from->thr[s], sizeof(double) * (size_t)from->thr_len);
+}
+
+static int holds_signature_of(const ModelData *m) {
+    return cache.used && m->sig_generation && m->sig_generation == cache.generation;
+}
+
+int signature_thresholds(ModelData *m) {
+    LOCK();
+    const int hit = holds_signature_of(m) && cache.curves_generation == cache.generation &&
+                    !memcmp(cache.curves_key, (const char *)m + CURVE_KEY_FROM, CURVE_KEY_SIZE);
+    if (hit) copy_curves(m, &cache.data);
+    UNLOCK();
+    return hit;
+}
+
+void signature_keep_thresholds(const ModelData *m) {
+    LOCK();
+    if (holds_signature_of(m)) {
+        copy_curves(&cache.data, m);
+        memcpy(cache.curves_key, (const char *)m + CURVE_KEY_FROM, CURVE_KEY_SIZE);
+        cache.curves_generation = cache.generation;
+    }
+    UNLOCK();
 }
 
 #if defined(__GNUC__) && !defined(_WIN32)

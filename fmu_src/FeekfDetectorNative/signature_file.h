@@ -58,4 +58,14 @@ int signature_store(const char *path, const SignatureParameters *p, const ModelD
 int signature_flush(const char *path, int write_every, int *written, char *error,
                     size_t error_size);
 
+/* The threshold curves (m->thr, m->thr_len) the cache keeps beside its signature: every
+ * detect-mode closing of a campaign or a sweep point derives the same curves from the same
+ * signature and parameters (about 0.3 ms a closing). signature_read sets m->sig_generation to
+ * the cache's signature it gave m (0: none); signature_thresholds copies the curves kept for
+ * that signature and for parameters byte for byte m's (every parameter, from K_t to the last
+ * before the outputs), and returns 1, else 0; signature_keep_thresholds keeps m's. A closing
+ * merged into the cache (signature_store) makes it a new signature. */
+int signature_thresholds(ModelData *m);
+void signature_keep_thresholds(const ModelData *m);
+
 #endif
