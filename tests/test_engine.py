@@ -225,3 +225,28 @@ def test_a_sweep_of_detection_only_parameters_learns_once_with_the_same_sweep_cs
                                                for s in closings]) is None
     assert sweeps.LearnedSignatures.key(None, [(s, {"mode": Mode.DETECT_AND_UPDATE})
                                                for s in closings[:2]]) is None
+
+
+def test_threshold_curves_from_the_signature_cache_equal_computed_ones(plant_fmu, native_fmu,
+                                                                        native_signature,
+                                                                        engine_library, tmp_path):
+    """The native detector keeps the threshold curves beside its cached signature
+    (signature_file.h): a closing that takes them from the cache has the rows of the closing
+    that computed them, and another threshold factor gets the curves computed for it (those of
+    a copy of the file, which the cache does not hold)."""
+    copy = tmp_path / "copy.json"
+    shutil.copy(native_signature, copy)
+    scenario = Scenario(impact="stiff", x_obstacle=1.5, seed=11, after_contact=0.3)
+
+    def run(system, path, k):
+        return system.run(scenario, {"mode": Mode.DETECT, "signature_file": str(path),
+                                     "k_feekf": k})
+
+    with GateSystem(plant_fmu, native_fmu, engine="native") as system:
+        first = run(system, native_signature, 4.5)  # computed and kept
+        again = run(system, native_signature, 4.5)  # from the cache
+        other = run(system, native_signature, 6.0)  # another factor: computed
+        fresh = run(system, copy, 6.0)              # another file: read and computed
+    assert first.tobytes() == again.tobytes()
+    assert other.tobytes() == fresh.tobytes()
+    assert not np.array_equal(first["threshold_feekf"], other["threshold_feekf"])
