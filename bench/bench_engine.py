@@ -1,19 +1,24 @@
 """Benchmark of the two engines (system/batch.py): per-step cost, default campaign, reliability.
 
     python bench/bench_engine.py [--skip-alternatives] [--skip-reliability] [--reliability-fmpy]
+                                 [--skip-pythonfmu-campaign] [--campaign-only | --replay-only]
 
 In one run, on FMUs built here:
 
 * per 1 ms step, whole closings (GateSystem.run: start values, initialisation, the loop,
-  termination) divided by their communication points, best of 3 over the same 3 detect-mode
+  termination) divided by their communication points, in CPU time of the process (the closings
+  run in its one thread), best of 3 over the same 3 detect-mode
   closings on an armed signature: fmpy + pythonfmu detector, fmpy + native detector, native
   engine (+ native detector), and the native engine's C loop alone;
 * the existing masters on the same two C FMUs (dist/GateSystem.ssp): libcosim (libcosimpy), Ecos
   (ecospy) and fmpy's simulate_ssp, per step from a 17 s run minus a 1 s run (best of 5, the
   two in turn);
-* the default campaign's wall and CPU time with each engine (run_campaign, figures included),
-  and the CPU time of its parts on the native engine, one after the other (learning, the
-  detect-mode closings and their C loops alone, the figures): the least that the cores share;
+* the default campaign's wall and CPU time with each engine (run_campaign, figures included;
+  the native engine's runs best of 3, also without the figures and end to end through the
+  CLI), and the CPU time of its parts on the native engine, one after the other (the start-up,
+  the learning's recordings and replay, the detect-mode closings' C loops, starts, metrics and
+  the rest, the figures, the files): the least wall time two idle cores allow
+  (``--campaign-only`` runs this part alone);
 * ``feekf reliability`` on its defaults with the native engine (and with fmpy if asked: about
   9 minutes);
 * detector-parameter sweeps by replay (system.simulation.TraceCache), learning once
@@ -23,8 +28,8 @@ In one run, on FMUs built here:
 Every figure of wall time comes with the CPU time (user + sys, workers included) and the load
 average at its start: the machine is shared, and under load the CPU time is the steadier one.
 
-Prints the figures and writes docs/generated/engine.md and engine_replay.md (included in
-docs/benchmarks.md).
+Prints the figures and writes docs/generated/engine.md, engine_campaign.md and
+engine_replay.md (included in docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -47,12 +52,15 @@ from system.simulation import GateSystem  # noqa: E402
 
 REPEATS = 3
 ALTERNATIVE_REPEATS = 5
+CAMPAIGN_REPEATS = 3
 CLOSINGS = [Scenario(impact="none", seed=900), Scenario(impact="none", seed=901),
             Scenario(impact="stiff", seed=902, x_obstacle=1.5, after_contact=1.0)]
 
 
 def per_step(plant: Path, detector: Path, engine: str, signature: Path) -> tuple[float, float]:
-    """Seconds per communication point of whole closings, and of the C loop alone (native)."""
+    """Seconds per communication point of whole closings, and of the C loop alone (native), in
+    CPU time of this process: every engine runs a closing in this one thread, and on a shared
+    machine the wall time of a niced benchmark counts the other jobs' time slices too."""
     values = {"mode": params.MODE_DETECT, "signature_file": str(signature)}
     best, best_loop = float("inf"), float("inf")
     with GateSystem(plant, detector, engine=engine) as system:
@@ -62,18 +70,18 @@ def per_step(plant: Path, detector: Path, engine: str, signature: Path) -> tuple
             run = system._batch.run
 
             def timed(*args):
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 rows = run(*args)
-                loop[0] += time.perf_counter() - t0
+                loop[0] += time.process_time() - t0
                 return rows
 
             system._batch.run = timed
         for _ in range(REPEATS):
             loop[0], steps = 0.0, 0
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for scenario in CLOSINGS:
                 steps += len(system.run(scenario, values))
-            best = min(best, (time.perf_counter() - t0) / steps)
+            best = min(best, (time.process_time() - t0) / steps)
             best_loop = min(best_loop, loop[0] / steps)
     return best, best_loop
 
@@ -113,53 +121,131 @@ class Timed:
                        for f in ("user", "system", "children_user", "children_system"))
 
 
-def campaign_wall(plant: Path, detector: Path, engine: str, figures: bool = True) -> Timed:
-    """The default campaign (figures included unless `figures` is false) with `engine`, timed."""
+def campaign_wall(plant: Path, detector: Path, engine: str, figures: bool = True,
+                  repeats: int = 1) -> Timed:
+    """The default campaign (figures included unless `figures` is false) with `engine`, timed;
+    the run of least wall time of `repeats`."""
     from system.campaign import CampaignConfig, run_campaign
 
-    with tempfile.TemporaryDirectory(prefix=f"bench-engine-{engine}-") as out, Timed() as timed:
-        run_campaign(CampaignConfig(engine=engine, figures=figures), Path(out), plant, detector,
-                     progress=False)
-    return timed
+    runs = []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory(prefix=f"bench-engine-{engine}-") as out, \
+                Timed() as timed:
+            run_campaign(CampaignConfig(engine=engine, figures=figures), Path(out), plant,
+                         detector, progress=False)
+        runs.append(timed)
+    return min(runs, key=lambda t: t.wall)
+
+
+def campaign_cli(dist: Path, repeats: int = 1) -> Timed:
+    """``feekf campaign --engine native`` end to end in a fresh process (the interpreter's
+    start, the imports, the FMUs of `dist`), timed; the run of least wall time of `repeats`."""
+    import subprocess
+
+    runs = []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory(prefix="bench-engine-cli-") as out, Timed() as timed:
+            subprocess.run([sys.executable, "-m", "system.cli", "--dist", str(dist), "campaign",
+                            "--engine", "native", "--quiet", "--output", out], check=True,
+                           stdout=subprocess.DEVNULL, cwd=Path(__file__).resolve().parents[1])
+        runs.append(timed)
+    return min(runs, key=lambda t: t.wall)
+
+
+def charged(function, account: dict, part: str):
+    """`function`, adding the CPU time [s] of each of its calls to ``account[part]``."""
+    def wrapper(*args, **kwargs):
+        t0 = time.process_time()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            account[part] += time.process_time() - t0
+    return wrapper
+
+
+def startup_cpu() -> float:
+    """CPU time [s] of the interpreter's start and the campaign verb's imports, as `feekf
+    campaign` pays them (a fresh process importing system.cli and system.campaign)."""
+    import subprocess
+
+    before = os.times()
+    subprocess.run([sys.executable, "-c", "import system.cli, system.campaign"], check=True,
+                   cwd=Path(__file__).resolve().parents[1])
+    after = os.times()
+    return (after.children_user - before.children_user) + (after.children_system
+                                                           - before.children_system)
+
+
+#: the parts of the default campaign's CPU time (campaign_budget), in the order it spends them
+LEARN_RECORD = "learning: the plants recorded (on the workers, in parallel)"
+LEARN_REPLAY = "learning: the detector replayed in order, the signature written"
+C_LOOPS = "detect-mode closings: their C loops"
+STARTS = "detect-mode closings: start values, reset and initialisation"
+METRICS = "detect-mode closings: metrics (closing_metrics)"
+REST = "detect-mode closings: the rest (termination, records)"
+FIGURES = "figures and example CSVs (matplotlib's import included)"
+OUTPUT = "runs.csv and summary.md"
+STARTUP = "interpreter start and imports of `feekf campaign`"
 
 
 def campaign_budget(plant: Path, detector: Path) -> tuple[int, dict[str, float]]:
     """The default campaign's closings and the CPU time [s] of its parts, run one after the other
-    in this process (native engine): the learning, the detect-mode closings (whole runs with their
-    metrics, and their C loops alone), the figures and example CSVs (matplotlib's import
-    included). Their sum over the cores is the least wall time of the campaign."""
-    from system.campaign import DETECT_PHASES, CampaignConfig, closing_metrics, learn_signature, plan
+    in this process (native engine) as run_campaign runs them: the learning closings' plants
+    recorded, then their detector replayed in order; the detect-mode closings (their C loops,
+    start values with reset and initialisation, metrics, the rest); the figures and example
+    CSVs; runs.csv and summary.md; and a fresh interpreter's start with the verb's imports.
+    Their sum over the cores is the least wall time of the campaign."""
+    from system.atomic import write_rows
+    from system.batch import BatchEngine
+    from system.campaign import (DETECT_PHASES, CampaignConfig, closing_metrics, learn_signature,
+                                 plan, summarise, write_examples)
+    from system.fmu_host import FmuHost
+    from system.simulation import TraceCache
 
-    budget = {}
+    budget = dict.fromkeys([STARTUP, LEARN_RECORD, LEARN_REPLAY, C_LOOPS, STARTS, METRICS,
+                            REST, FIGURES, OUTPUT], 0.0)
+    budget[STARTUP] = startup_cpu()
+    spent = {"loop": 0.0, "start": 0.0}
+    run, start = BatchEngine.run, FmuHost.start
+
+    def timed(function, part):
+        return charged(function, spent, part)
+
+    config = CampaignConfig(engine="native")
     with tempfile.TemporaryDirectory(prefix="bench-budget-") as tmp, \
             GateSystem(plant, detector, engine="native") as system:
         signature = Path(tmp) / "signature.json"
-        runs = plan(CampaignConfig(engine="native"), signature)
+        runs = plan(config, signature)
+        traces = TraceCache()
         t0 = time.process_time()
-        learn_signature(system, runs, signature)
-        budget["learning"] = time.process_time() - t0
-        run, spent = system._batch.run, [0.0]
-
-        def timed(*args, **kwargs):
-            t0 = time.process_time()
-            rows = run(*args, **kwargs)
-            spent[0] += time.process_time() - t0
-            return rows
-
-        system._batch.run = timed
-        closings = [task for phase in DETECT_PHASES for task in runs[phase]]
+        for scenario, _ in runs["learn"]:
+            traces.add(scenario, system.record(scenario))
+        budget[LEARN_RECORD] = time.process_time() - t0
         t0 = time.process_time()
-        for scenario, values in closings:
-            closing_metrics(scenario, system.run(scenario, values))
-        budget["detect-mode closings, whole runs with their metrics"] = time.process_time() - t0
-        budget["detect-mode closings: their C loops alone"] = spent[0]
-        system._batch.run = run
+        rows = learn_signature(system, runs, signature, traces=traces)
+        budget[LEARN_REPLAY] = time.process_time() - t0
+        BatchEngine.run, FmuHost.start = timed(run, "loop"), timed(start, "start")
+        try:
+            closings = [(phase, task) for phase in DETECT_PHASES for task in runs[phase]]
+            t0, metrics = time.process_time(), 0.0
+            for phase, (scenario, values) in closings:
+                result = system.run(scenario, values)
+                t1 = time.process_time()
+                rows.append({"phase": phase, **closing_metrics(scenario, result)})
+                metrics += time.process_time() - t1
+            whole = time.process_time() - t0
+        finally:
+            BatchEngine.run, FmuHost.start = run, start
+        budget[C_LOOPS], budget[STARTS], budget[METRICS] = spent["loop"], spent["start"], metrics
+        budget[REST] = whole - spent["loop"] - spent["start"] - metrics
         t0 = time.process_time()
-        from system.campaign import write_examples
-
         write_examples(system, runs, Path(tmp))
-        budget["figures and example CSVs (matplotlib's import included)"] = time.process_time() - t0
-    return len(runs["learn"]) + len(closings), budget
+        budget[FIGURES] = time.process_time() - t0
+        t0 = time.process_time()
+        write_rows(Path(tmp) / "runs.csv", rows)
+        (Path(tmp) / "summary.md").write_text(summarise(rows, config, 1.0))
+        budget[OUTPUT] = time.process_time() - t0
+    return len(rows), budget
 
 
 def reliability_wall(plant: Path, detector: Path, engine: str) -> Timed:
@@ -187,13 +273,7 @@ def point_budget(plant: Path, detector: Path) -> tuple[int, dict[str, float]]:
     names = list(parts)[1:]
 
     def timed(function, part):
-        def wrapper(*args, **kwargs):
-            t0 = time.process_time()
-            try:
-                return function(*args, **kwargs)
-            finally:
-                parts[part] += time.process_time() - t0
-        return wrapper
+        return charged(function, parts, part)
 
     config = sweeps.SweepConfig(detector={"k_feekf": (4.0, 4.5)}, en12453=(), engine="native")
     originals = FmuHost.terminate, FmuHost.start, BatchEngine.replay
@@ -278,6 +358,59 @@ def replay_sweeps(plant: Path, detector: Path, header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def campaign_table(dist: Path, plant: Path, native: Path, python: Path, header: str,
+                   with_default: bool = True) -> tuple[str, str]:
+    """The default campaign on each engine (the native engine's runs best of CAMPAIGN_REPEATS,
+    and end to end through the CLI) and the CPU time of its parts: the Markdown table, and the
+    verdict on the 5 s target."""
+    cases = [("fmpy + native detector", native, "fmpy", True, 1),
+             ("native engine", native, "native", True, CAMPAIGN_REPEATS),
+             ("native engine, `--no-figures`", native, "native", False, CAMPAIGN_REPEATS)]
+    if with_default:
+        cases.insert(0, ("fmpy + pythonfmu detector (the README's default)", python, "fmpy",
+                         True, 1))
+    campaigns = {}
+    for name, detector, engine, figures, repeats in cases:
+        campaigns[name] = campaign_wall(plant, detector, engine, figures, repeats)
+        print(f"default campaign, {name}: {campaigns[name].wall:.1f} s wall, "
+              f"{campaigns[name].cpu:.1f} s CPU", flush=True)
+    cli = "`feekf campaign --engine native`, end to end (a new process)"
+    campaigns[cli] = campaign_cli(dist, CAMPAIGN_REPEATS)
+    print(f"default campaign, {cli}: {campaigns[cli].wall:.1f} s", flush=True)
+    closings, budget = campaign_budget(plant, native)
+    for name, t in budget.items():
+        print(f"default campaign, CPU of {name}: {t:.2f} s", flush=True)
+    cores = os.cpu_count() or 1
+    # what waits for what: the learning's replay waits for its recordings, the parallel phase
+    # (with the figures beside it) for the signature, the files for the parallel phase
+    parallel = sum(budget[k] for k in (C_LOOPS, STARTS, METRICS, REST, FIGURES))
+    floor = (budget[STARTUP] + budget[LEARN_RECORD] / cores + budget[LEARN_REPLAY]
+             + parallel / cores + budget[OUTPUT])
+    bare = floor - budget[FIGURES] / cores
+    base = campaigns[cases[0][0]]
+    lines = [f"`python bench/bench_engine.py` (or `--campaign-only`; the native engine's rows "
+             f"best of {CAMPAIGN_REPEATS} runs; CPU = user + sys of the process and its "
+             f"workers; {cores} workers). {header}", "",
+             f"| default campaign ({closings} closings, figures included) | wall [s] | CPU [s] | "
+             f"load at start | wall speed-up over {cases[0][0].split(' (')[0]} |",
+             "|---|---:|---:|---:|---:|"]
+    lines += [f"| {name} | {t.wall:.1f} | {t.cpu:.1f} | {t.load:.2f} | {base.wall / t.wall:.1f} |"
+              for name, t in campaigns.items()]
+    lines += ["", "| the default campaign's CPU, native engine, its parts one after the other in "
+              "one process | CPU [s] |", "|---|---:|"]
+    lines += [f"| {name} | {t:.2f} |" for name, t in budget.items()]
+    lines += [f"| sum | {sum(budget.values()):.2f} |",
+              f"| the least wall time on {cores} idle cores (start-up, the recordings / {cores}, "
+              f"the learning's replay, the parallel phase / {cores}, the files) | {floor:.2f} |",
+              f"| the same without the figures (`--no-figures`) | {bare:.2f} |"]
+    campaign = campaigns["native engine"]
+    verdict = (f"the default campaign on the native engine in at most 5 s: {campaign.wall:.1f} s "
+               f"at a load of {campaign.load:.1f} ({'met' if campaign.wall <= 5 else 'not met'}; "
+               f"its parts need at least {floor:.1f} s on {cores} idle cores)")
+    lines += ["", f"Target of issue 17 in this run: {verdict}."]
+    return "\n".join(lines) + "\n", verdict
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-alternatives", action="store_true")
@@ -286,8 +419,23 @@ def main() -> int:
                         help="also time feekf reliability with the fmpy engine (about 9 min)")
     parser.add_argument("--replay-only", action="store_true",
                         help="only the detector sweeps by replay (docs/generated/engine_replay.md)")
+    parser.add_argument("--campaign-only", action="store_true",
+                        help="only the default campaign (docs/generated/engine_campaign.md)")
+    parser.add_argument("--skip-pythonfmu-campaign", action="store_true",
+                        help="leave out the campaign on fmpy + pythonfmu (about 3 minutes)")
     args = parser.parse_args()
     header = measured_on()
+    if args.campaign_only:
+        with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
+            dist = Path(tmp) / "dist"
+            plant, native = build_plant(dist), build_detector_native(dist)
+            python = None if args.skip_pythonfmu_campaign else build_detector(dist)
+            build_batch_engine(dist)
+            text, _ = campaign_table(dist, plant, native, python, header,
+                                     not args.skip_pythonfmu_campaign)
+        write_generated("engine_campaign", text)
+        print(text)
+        return 0
     if args.replay_only:
         with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
             dist = Path(tmp) / "dist"
@@ -322,19 +470,8 @@ def main() -> int:
             others = alternatives(ssp)
             for name, t in others.items():
                 print(f"{name}: {t * us:.2f} us/step", flush=True)
-        campaigns = {}
-        for name, detector, engine in (("fmpy + pythonfmu detector (the README's default)", python,
-                                        "fmpy"),
-                                       ("fmpy + native detector", native, "fmpy"),
-                                       ("native engine", native, "native"),
-                                       ("native engine, `--no-figures`", native, "native")):
-            campaigns[name] = campaign_wall(plant, detector, engine, "figures" not in name)
-            print(f"default campaign, {name}: {campaigns[name].wall:.1f} s wall, "
-                  f"{campaigns[name].cpu:.1f} s CPU", flush=True)
-        closings, budget = campaign_budget(plant, native)
-        floor = sum(v for k, v in budget.items() if "alone" not in k)
-        for name, t in budget.items():
-            print(f"default campaign, CPU of {name}: {t:.2f} s", flush=True)
+        campaign_text, campaign = campaign_table(dist, plant, native, python, header,
+                                                 not args.skip_pythonfmu_campaign)
         reliability = {}
         if not args.skip_reliability:
             engines = [("native engine", native, "native")]
@@ -349,36 +486,19 @@ def main() -> int:
     reference = steps["fmpy + pythonfmu detector"]
     lines = [f"`python bench/bench_engine.py` (every figure of this table from one run; workers: "
              f"{os.cpu_count()}). {header}", "",
-             "| per 1 ms step (plant + detector), whole closings | µs | speed-up over fmpy + pythonfmu |",
+             "| per 1 ms step (plant + detector), whole closings, CPU time | µs | speed-up over fmpy + pythonfmu |",
              "|---|---:|---:|"]
     lines += [f"| {name} | {t * us:.2f} | {reference / t:.1f} |" for name, t in steps.items()]
     lines += [f"| {name}, GateSystem.ssp (two C FMUs, no early end) | {t * us:.2f} | "
               f"{reference / t:.1f} |" for name, t in others.items()]
-    base = campaigns["fmpy + pythonfmu detector (the README's default)"]
-    lines += ["", f"| default campaign ({closings} closings, figures included; {os.cpu_count()} "
-              "workers) | wall [s] | CPU [s] | load at start | wall speed-up over the default |",
-              "|---|---:|---:|---:|---:|"]
-    lines += [f"| {name} | {t.wall:.1f} | {t.cpu:.1f} | {t.load:.2f} | {base.wall / t.wall:.1f} |"
-              for name, t in campaigns.items()]
-    cores = os.cpu_count() or 1
-    lines += ["", f"| the default campaign's CPU, native engine, its parts one after the other in "
-              f"one process | CPU [s] |", "|---|---:|"]
-    lines += [f"| {name} | {t:.2f} |" for name, t in budget.items()]
-    bare = floor - budget["figures and example CSVs (matplotlib's import included)"]
-    lines += [f"| sum (C loops counted once) | {floor:.2f} |",
-              f"| sum / {cores} cores: the least wall time | {floor / cores:.2f} |",
-              f"| the same without the figures (`--no-figures`) | {bare / cores:.2f} |"]
     if reliability:
         lines += ["", "| `feekf reliability` on defaults (10 chains, 1 550 closings) | wall [s] | "
                   "CPU [s] | load at start |", "|---|---:|---:|---:|"]
         lines += [f"| {name} | {t.wall:.1f} | {t.cpu:.1f} | {t.load:.2f} |"
                   for name, t in reliability.items()]
-    fast, campaign = steps["native engine (+ native detector)"], campaigns["native engine"]
+    fast = steps["native engine (+ native detector)"]
     verdicts = [f"a native-engine step in at most 3 µs: {fast * us:.2f} µs "
-                f"({'met' if fast * us <= 3 else 'not met'})",
-                f"the default campaign on the native engine in at most 5 s: {campaign.wall:.1f} s "
-                f"({'met' if campaign.wall <= 5 else 'not met'}; its parts need at least "
-                f"{floor / cores:.1f} s on {cores} cores)"]
+                f"({'met' if fast * us <= 3 else 'not met'})", campaign]
     if reliability:
         verdicts.append(f"`feekf reliability` in at most 60 s: "
                         f"{reliability['native engine'].wall:.1f} s "
@@ -386,13 +506,10 @@ def main() -> int:
     lines += ["", "Targets of issue 17 in this run: " + "; ".join(verdicts) + "."]
     text = "\n".join(lines) + "\n"
     write_generated("engine", text)
+    write_generated("engine_campaign", campaign_text)
     write_generated("engine_replay", replay)
-    print(text + "\n" + replay)
-    fast = steps["native engine (+ native detector)"]
+    print(text + "\n" + campaign_text + "\n" + replay)
     print(f"target <= 3 us per step with the native engine: {'met' if fast * us <= 3 else 'NOT met'}")
-    print(f"target <= 5 s default campaign, native engine: "
-          f"{'met' if campaigns['native engine'].wall <= 5 else 'NOT met'} (its parts: "
-          f"{floor:.1f} s CPU, at least {floor / (os.cpu_count() or 1):.1f} s on every core)")
     if reliability:
         print(f"target <= 60 s feekf reliability, native engine: "
               f"{'met' if reliability['native engine'].wall <= 60 else 'NOT met'}")

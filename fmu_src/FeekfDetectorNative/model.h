@@ -12,7 +12,8 @@
  * signals, the signature statistics and the threshold curves are fixed-size arrays of
  * FEEKF_MAX_SAMPLES indices: the start's time-indexed samples and then one per travel bin, so a
  * 14.1 m travel at the default 0.5 mm bins. That makes ModelData about 7.7 MB; fmi2GetFMUstate copies it
- * (about 1.5 ms). A longer closing is processed (estimate, flags) but never learned.
+ * (about 1.5 ms), fmi2Reset clears only their entries below the fill counters (buffers.c). A
+ * longer closing is processed (estimate, flags) but never learned.
  */
 #ifndef FEEKF_DETECTOR_NATIVE_MODEL_H
 #define FEEKF_DETECTOR_NATIVE_MODEL_H
