@@ -400,13 +400,13 @@ def campaign_table(dist: Path, plant: Path, native: Path, python: Path, header: 
               "one process | CPU [s] |", "|---|---:|"]
     lines += [f"| {name} | {t:.2f} |" for name, t in budget.items()]
     lines += [f"| sum | {sum(budget.values()):.2f} |",
-              f"| the least wall time on {cores} idle cores (start-up, the recordings / {cores}, "
+              f"| the least wall time on {cores} cores of this speed (start-up, the recordings / {cores}, "
               f"the learning's replay, the parallel phase / {cores}, the files) | {floor:.2f} |",
               f"| the same without the figures (`--no-figures`) | {bare:.2f} |"]
     campaign = campaigns["native engine"]
     verdict = (f"the default campaign on the native engine in at most 5 s: {campaign.wall:.1f} s "
                f"at a load of {campaign.load:.1f} ({'met' if campaign.wall <= 5 else 'not met'}; "
-               f"its parts need at least {floor:.1f} s on {cores} idle cores)")
+               f"its parts need at least {floor:.1f} s on {cores} cores)")
     lines += ["", f"Target of issue 17 in this run: {verdict}."]
     return "\n".join(lines) + "\n", verdict
 
