@@ -2,6 +2,7 @@
 
     python bench/bench_engine.py [--skip-alternatives] [--skip-reliability] [--reliability-fmpy]
                                  [--skip-pythonfmu-campaign] [--campaign-only | --replay-only]
+    python bench/bench_engine.py --against REV   # the native campaign before (REV) and after
 
 In one run, on FMUs built here:
 
@@ -19,6 +20,8 @@ In one run, on FMUs built here:
   the learning's recordings and replay, the detect-mode closings' C loops, starts, metrics and
   the rest, the figures, the files): the least wall time two idle cores allow
   (``--campaign-only`` runs this part alone);
+* with ``--against REV`` only: ``feekf campaign --engine native`` end to end on the tree of a
+  git revision and on this one, in turn, their runs.csv compared;
 * ``feekf reliability`` on its defaults with the native engine (and with fmpy if asked: about
   9 minutes);
 * detector-parameter sweeps by replay (system.simulation.TraceCache), learning once
@@ -358,6 +361,50 @@ def replay_sweeps(plant: Path, detector: Path, header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def against(revision: str, repeats: int = 3) -> str:
+    """``feekf campaign --engine native`` end to end on the tree of `revision` (git archive into
+    a temporary folder, its FMUs built there) and on this one, in turn `repeats` times, with
+    their runs.csv compared byte for byte: the Markdown table of the medians."""
+    import statistics
+    import subprocess
+
+    here = Path(__file__).resolve().parents[1]
+    trees, timed, outputs = {}, {}, {}
+    with tempfile.TemporaryDirectory(prefix="bench-against-") as tmp:
+        before = Path(tmp) / "tree"
+        before.mkdir()
+        archive = subprocess.run(["git", "-C", str(here), "archive", revision], check=True,
+                                 capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(before)], input=archive, check=True)
+        trees = {f"`{revision}`": before, "this tree": here}
+        for name, tree in trees.items():
+            subprocess.run([sys.executable, "build_fmu.py"], cwd=tree, check=True,
+                           capture_output=True, env={**os.environ, "PYTHONPATH": str(tree)})
+            timed[name] = []
+        for _ in range(repeats):
+            for name, tree in trees.items():
+                out = Path(tmp) / f"out-{len(timed[name])}-{tree.name}"
+                with Timed() as t:
+                    subprocess.run([sys.executable, "-m", "system.cli", "--dist",
+                                    str(tree / "dist"), "campaign", "--engine", "native",
+                                    "--quiet", "--output", str(out)], cwd=tree, check=True,
+                                   stdout=subprocess.DEVNULL,
+                                   env={**os.environ, "PYTHONPATH": str(tree)})
+                timed[name].append(t)
+                outputs.setdefault(name, (out / "runs.csv").read_bytes())
+    same = len(set(outputs.values())) == 1
+    lines = [f"`python bench/bench_engine.py --against {revision}` (`feekf campaign --engine "
+             f"native` end to end, the two trees in turn, {repeats} runs each; medians; CPU = "
+             f"user + sys of the process and its workers). {measured_on()}", "",
+             "| tree | wall [s] | CPU [s] | load at the starts |", "|---|---:|---:|---:|"]
+    for name, runs in timed.items():
+        lines.append(f"| {name} | {statistics.median(t.wall for t in runs):.1f} | "
+                     f"{statistics.median(t.cpu for t in runs):.1f} | "
+                     f"{min(t.load for t in runs):.1f} to {max(t.load for t in runs):.1f} |")
+    lines += ["", f"runs.csv of the two trees: {'byte for byte the same' if same else 'DIFFERENT'}."]
+    return "\n".join(lines) + "\n"
+
+
 def campaign_table(dist: Path, plant: Path, native: Path, python: Path, header: str,
                    with_default: bool = True) -> tuple[str, str]:
     """The default campaign on each engine (the native engine's runs best of CAMPAIGN_REPEATS,
@@ -423,8 +470,16 @@ def main() -> int:
                         help="only the default campaign (docs/generated/engine_campaign.md)")
     parser.add_argument("--skip-pythonfmu-campaign", action="store_true",
                         help="leave out the campaign on fmpy + pythonfmu (about 3 minutes)")
+    parser.add_argument("--against", metavar="REV",
+                        help="only `feekf campaign --engine native` on the tree of git revision "
+                             "REV and on this one, in turn (docs/generated/engine_against.md)")
     args = parser.parse_args()
     header = measured_on()
+    if args.against:
+        text = against(args.against)
+        write_generated("engine_against", text)
+        print(text)
+        return 0
     if args.campaign_only:
         with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
             dist = Path(tmp) / "dist"
