@@ -475,31 +475,33 @@ def main() -> int:
                              "REV and on this one, in turn (docs/generated/engine_against.md)")
     args = parser.parse_args()
     header = measured_on()
+    def alone(block: str, make) -> int:
+        """One part of the benchmark alone: `make(dist)`, on FMUs it builds into a temporary
+        `dist`, gives the table of docs/generated/<block>.md."""
+        with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
+            text = make(Path(tmp) / "dist")
+        write_generated(block, text)
+        print(text)
+        return 0
+
+    def campaign_only(dist):
+        plant, native = build_plant(dist), build_detector_native(dist)
+        python = None if args.skip_pythonfmu_campaign else build_detector(dist)
+        build_batch_engine(dist)
+        return campaign_table(dist, plant, native, python, header,
+                              not args.skip_pythonfmu_campaign)[0]
+
+    def replay_only(dist):
+        plant, native = build_plant(dist), build_detector_native(dist)
+        build_batch_engine(dist)
+        return replay_sweeps(plant, native, header)
+
     if args.against:
-        text = against(args.against)
-        write_generated("engine_against", text)
-        print(text)
-        return 0
+        return alone("engine_against", lambda dist: against(args.against))
     if args.campaign_only:
-        with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
-            dist = Path(tmp) / "dist"
-            plant, native = build_plant(dist), build_detector_native(dist)
-            python = None if args.skip_pythonfmu_campaign else build_detector(dist)
-            build_batch_engine(dist)
-            text, _ = campaign_table(dist, plant, native, python, header,
-                                     not args.skip_pythonfmu_campaign)
-        write_generated("engine_campaign", text)
-        print(text)
-        return 0
+        return alone("engine_campaign", campaign_only)
     if args.replay_only:
-        with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
-            dist = Path(tmp) / "dist"
-            plant, native = build_plant(dist), build_detector_native(dist)
-            build_batch_engine(dist)
-            text = replay_sweeps(plant, native, header)
-        write_generated("engine_replay", text)
-        print(text)
-        return 0
+        return alone("engine_replay", replay_only)
     us = 1e6
     with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
         dist = Path(tmp) / "dist"
