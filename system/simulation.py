@@ -312,7 +312,8 @@ def write_csv(path: str | Path, result: np.ndarray) -> Path:
 
     The bytes of ``fmpy.util.write_csv`` (tests/test_system.py): a result of float64 columns,
     as every run's is, is written row by row from Python floats, whose repr is numpy's str of
-    a float64, about 20 times faster than fmpy's loop over numpy scalars (3 s for a closing)."""
+    a float64: about 7 times faster than fmpy's loop over numpy scalars (2.3 s for a 20 s
+    closing)."""
     from fmpy.util import write_csv as fmpy_write_csv
 
     names = result.dtype.names
