@@ -271,21 +271,31 @@ class TraceCache:
         self._traces: OrderedDict = OrderedDict()
         self.recorded = 0  # closings recorded, for tests and benchmarks
 
+    @staticmethod
+    def _key(scenario: Scenario) -> str:
+        import json
+        from dataclasses import asdict
+
+        return json.dumps(asdict(scenario), sort_keys=True, default=str)
+
+    def add(self, scenario: Scenario, trace: np.ndarray) -> None:
+        """Keeps `trace`, the recording of `scenario` (``GateSystem.record``, e.g. made by
+        another process), as the most recently used."""
+        key = self._key(scenario)
+        self._traces.pop(key, None)
+        self._traces[key] = trace
+        while sum(t.nbytes for t in self._traces.values()) > self.max_bytes and len(self._traces) > 1:
+            self._traces.popitem(last=False)
+
     def simulate(self, system: GateSystem, scenario: Scenario, values: dict | None = None):
         """``system.run(scenario, values)``, by replay of a recording where the loop is open."""
         if system.engine != "native" or not system.detector or scenario.stop_on in FLAGS:
             return system.run(scenario, values)
-        import json
-        from dataclasses import asdict
-
-        key = json.dumps(asdict(scenario), sort_keys=True, default=str)
-        trace = self._traces.pop(key, None)
+        trace = self._traces.get(self._key(scenario))
         if trace is None:
             trace = system.record(scenario)
             self.recorded += 1
-        self._traces[key] = trace
-        while sum(t.nbytes for t in self._traces.values()) > self.max_bytes and len(self._traces) > 1:
-            self._traces.popitem(last=False)
+        self.add(scenario, trace)
         return system.replay(trace, scenario, values)
 
 
@@ -299,11 +309,24 @@ def simulate(system: GateSystem, scenario: Scenario, values: dict | None = None,
 # ------------------------------------------------------------------------------- results
 
 def write_csv(path: str | Path, result: np.ndarray) -> Path:
-    """Writes a result in fmpy's CSV format (header of column names), atomically."""
+    """Writes a result in fmpy's CSV format (header of column names), atomically.
+
+    The bytes of ``fmpy.util.write_csv`` (tests/test_system.py): a result of float64 columns,
+    as every run's is, is written row by row from Python floats, whose repr is numpy's str of
+    a float64: about 7 times faster than fmpy's loop over numpy scalars (2.3 s for a 20 s
+    closing)."""
     from fmpy.util import write_csv as fmpy_write_csv
 
+    names = result.dtype.names
     with atomic_path(path, ".csv") as tmp:
-        fmpy_write_csv(str(tmp), result)
+        if all(result.dtype[name] == np.float64 for name in names):
+            table = np.stack([result[name] for name in names], axis=1).tolist() if len(result) \
+                else []
+            with open(tmp, "w") as f:
+                f.write(",".join(f'"{n}"' for n in names) + "\n")
+                f.writelines(",".join(map(repr, row)) + "\n" for row in table)
+        else:
+            fmpy_write_csv(str(tmp), result)
     return Path(path)
 
 

@@ -12,7 +12,8 @@
  * signals, the signature statistics and the threshold curves are fixed-size arrays of
  * FEEKF_MAX_SAMPLES indices: the start's time-indexed samples and then one per travel bin, so a
  * 14.1 m travel at the default 0.5 mm bins. That makes ModelData about 7.7 MB; fmi2GetFMUstate copies it
- * (about 1.5 ms). A longer closing is processed (estimate, flags) but never learned.
+ * (about 1.5 ms), fmi2Reset clears only their entries below the fill counters (buffers.c). A
+ * longer closing is processed (estimate, flags) but never learned.
  */
 #ifndef FEEKF_DETECTOR_NATIVE_MODEL_H
 #define FEEKF_DETECTOR_NATIVE_MODEL_H
@@ -20,6 +21,7 @@
 #include <stdint.h>
 
 #define FMU_HAS_TERMINATE 1     /* model_terminate merges the closing and writes the file */
+#define FMU_HAS_BUFFERS 1       /* model_buffers (buffers.c): a reset clears what closings used */
 #define FMU_NONFINITE_INPUTS 1  /* NaN / inf inputs reach the detector: a sensor fault */
 
 #define FEEKF_MAX_SAMPLES 30000 /* samples per closing and per signature */
@@ -142,6 +144,7 @@ typedef struct {
     /* signature in use: per-sample weighted running statistics of each signal */
     int sig_n_closings;
     int32_t sig_len;
+    int64_t sig_generation;      /* which signature of the process's cache sig_* is, 0: none */
     double sig_W[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_V2[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_mean[N_SIGNALS][FEEKF_MAX_SAMPLES];
