@@ -154,7 +154,7 @@ class Detector:
                  Ts: float = _p.TS,
                  Q: Sequence[float] = (_p.Q_C, _p.Q_OMEGA_DOT, _p.Q_OMEGA),
                  R: Sequence[float] = (_p.R_OMEGA_DOT, _p.R_OMEGA),
-                 use_accelerometer: bool = True,
+                 use_accelerometer: bool = True, *,
                  Q_F: float = _p.Q_F, F_max: float = _p.F_MAX,
                  F_drive_min: float = _p.F_DRIVE_MIN, cut_blanking: float = _p.CUT_BLANKING,
                  debounce: int = _p.DEBOUNCE,

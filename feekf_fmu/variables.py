@@ -89,8 +89,8 @@ VARIABLES = [
      "travel of the leaf, at any speed, and stands still with the leaf", _p.OFFSET_DISTANCE),
     ("offset_speed_floor", "Real", PARAMETER, "m/s",
      "In gusts, below this leaf speed (and above v_still) the offset estimate's low-pass runs at "
-     f"this speed's gain, times gust_level/{_p.GUST_LEVEL_FULL:g} (at most 1): none in calm "
-     "weather", _p.OFFSET_SPEED_FLOOR),
+     f"this speed's gain, times gust_level/GUST_LEVEL_FULL ({_p.GUST_LEVEL_FULL:g}; at most 1): "
+     "none in calm weather", _p.OFFSET_SPEED_FLOOR),
     ("offset_max", "Real", PARAMETER, "N", "Largest resisting-force offset the estimate accepts",
      _p.OFFSET_MAX),
     ("spread_time_constant", "Real", PARAMETER, "s",

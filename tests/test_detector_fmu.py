@@ -168,7 +168,8 @@ def test_state_restore_and_replay_gives_identical_outputs(host, learned):
     host.start(mode=params.MODE_DETECT, signature_file=str(path))
     fmu = host.slave
     vr_in = [host.vr[n] for n in ("i_m", "omega_m", "a_l")]
-    vr_out = [host.vr[n] for n in ("c_hat", "threshold_feekf", "t_detect_feekf")]
+    vr_out = [host.vr[n] for n in ("c_hat", "threshold_feekf", "t_detect_feekf", "F_offset",
+                                   "force_band_factor", "gust_level", "threshold_force")]
     vr_flags = [host.vr[n] for n in ("impact_feekf", "impact_motor", "sensor_fault")]
     k_snap = 1000
 

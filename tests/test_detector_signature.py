@@ -229,7 +229,8 @@ def test_state_restore_replays_identically(learned):
         out = []
         for k in range(5000, len(i)):
             det.step(i[k], w[k], a[k], k * params.TS)
-            out.append((det.c_hat, det.impact_feekf, det.t_detect_feekf))
+            out.append((det.c_hat, det.impact_feekf, det.t_detect_feekf, det.F_offset,
+                        det.force_band_factor, det.gust_level, det.threshold_force))
         return out
 
     first = tail()

@@ -575,6 +575,19 @@ def test_gusts_have_the_documented_rms_and_bandwidth_and_their_own_stream(plant_
     assert np.std(np.diff(y)) < 0.3 * np.std(np.diff(g))
 
 
+def test_the_gusts_start_in_their_stationary_distribution(host):
+    """At t = 0 the force on the leaf already has variance gust_rms^2, with the admittance too: a
+    start from zero (or from the free stream's larger variance, 3.5 times here) would not."""
+    gusts = {"gust_rms": 100.0, "gust_bandwidth": 5.0}
+    for admittance in (0.0, 2.0):
+        first = []
+        for seed in range(200):
+            host.start({**gusts, "gust_admittance": admittance, "seed": seed})
+            first.append(host.get("F_wind"))
+        # 200 draws: the variance estimate's sd is 10 %
+        assert np.var(first) / 100.0**2 == pytest.approx(1.0, abs=0.3), admittance
+
+
 def test_the_drag_zone_raises_the_drive_current_only_inside_it(plant_fmu):
     drag = {"drag_force": 150.0, "drag_start": 1.0, "drag_end": 1.5}
     base = run(plant_fmu, 12.0, **QUIET)

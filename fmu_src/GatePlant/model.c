@@ -497,8 +497,8 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->vib_gain = 1.0 / sqrt(variance); /* unit-variance resonator output */
     m->vib[0] = m->vib[1] = 0.0;
 
-    /* Gusts from their own stream, started in their stationary distribution. With the
-     * admittance (corner b = 2 pi gust_admittance) on the free stream (corner a), the leaf's gust
+    /* Gusts from their own stream, started in their (continuous-time) stationary distribution.
+     * With the admittance (corner b = 2 pi gust_admittance) on the free stream (corner a), the leaf's gust
      * y has variance s^2 b/(a + b) for a free stream of variance s^2, and Cov(free, y) = Var(y):
      * s is chosen so that y has rms gust_rms, and y is drawn first, then free = y + the rest. */
     rng_seed(&m->gust_rng, GUST_STREAM | (uint64_t)(uint32_t)m->seed);
