@@ -281,7 +281,9 @@ class TraceCache:
     def add(self, scenario: Scenario, trace: np.ndarray) -> None:
         """Keeps `trace`, the recording of `scenario` (``GateSystem.record``, e.g. made by
         another process), as the most recently used."""
-        key = self._key(scenario)
+        self._keep(self._key(scenario), trace)
+
+    def _keep(self, key: str, trace: np.ndarray) -> None:
         self._traces.pop(key, None)
         self._traces[key] = trace
         while sum(t.nbytes for t in self._traces.values()) > self.max_bytes and len(self._traces) > 1:
@@ -291,11 +293,12 @@ class TraceCache:
         """``system.run(scenario, values)``, by replay of a recording where the loop is open."""
         if system.engine != "native" or not system.detector or scenario.stop_on in FLAGS:
             return system.run(scenario, values)
-        trace = self._traces.get(self._key(scenario))
+        key = self._key(scenario)
+        trace = self._traces.get(key)
         if trace is None:
             trace = system.record(scenario)
             self.recorded += 1
-        self.add(scenario, trace)
+        self._keep(key, trace)
         return system.replay(trace, scenario, values)
 
 

@@ -206,7 +206,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         FAIL("invalid parameters: spread_time_constant=%.17g must be positive and finite and "
              "force_band_max=%.17g at least 1 and finite", m->spread_time_constant,
              m->force_band_max);
-    m->spread_gain = m->Ts / m->spread_time_constant < 1.0 ? m->Ts / m->spread_time_constant : 1.0;
+    m->spread_gain = fmin(1.0, m->Ts / m->spread_time_constant);
     if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
     if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
         FAIL("signature file '%s': path too long or working directory unknown",

@@ -504,10 +504,9 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     rng_seed(&m->gust_rng, GUST_STREAM | (uint64_t)(uint32_t)m->seed);
     const double a = TWO_PI * m->gust_bandwidth, b = TWO_PI * m->gust_admittance;
     const double share = b > 0 ? b / (a + b) : 1.0; /* Var(y) / Var(free) */
-    const double s_free = b > 0 ? m->gust_rms / sqrt(share) : m->gust_rms;
-    m->gust_a = exp(-TWO_PI * m->gust_bandwidth * m->Ts / SUBSTEPS_PER_SAMPLE);
-    m->gust_b = s_free * sqrt(-expm1(-2.0 * TWO_PI * m->gust_bandwidth * m->Ts /
-                                     SUBSTEPS_PER_SAMPLE));
+    const double s_free = m->gust_rms / sqrt(share);
+    m->gust_a = exp(-a * m->Ts / SUBSTEPS_PER_SAMPLE);
+    m->gust_b = s_free * sqrt(-expm1(-2.0 * a * m->Ts / SUBSTEPS_PER_SAMPLE));
     m->gust_c = b > 0 ? -expm1(-b * m->Ts / SUBSTEPS_PER_SAMPLE) : 1.0;
     m->gust = m->gust_free = 0.0;
     if (m->gust_rms > 0) {

@@ -165,7 +165,7 @@ typedef struct {
     Rng rng;
     double gust;                /* the gust on the leaf of the current integration step [N] */
     double gust_free;           /* the free-stream gust before the leaf's admittance [N] */
-    double gust_a, gust_b;      /* its exact discretisation: g' = a g + b w, w ~ N(0, 1) */
+    double gust_a, gust_b;      /* the free stream's exact discretisation: g' = a g + b w, w ~ N(0, 1) */
     double gust_c;              /* the admittance's first-order filter gain per step; 1: none */
     Rng gust_rng;               /* the gusts' own stream, so that they change nothing else */
 } ModelData;
