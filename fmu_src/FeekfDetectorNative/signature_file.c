@@ -210,8 +210,6 @@ static double number_at(Json *j) {
     return v;
 }
 
-/* An array of numbers into out[max]; returns the count, -1 if an element is not a number,
- * -2 if there are more than max. */
 /* Zeroes indices [from, to) of every signal's statistics: entries at or past sig_len stay zero,
  * for the plumbing's reset clears these arrays only below it (buffers.c). */
 static void clear_statistics(ModelData *m, long from, long to) {
@@ -226,6 +224,8 @@ static void clear_statistics(ModelData *m, long from, long to) {
     }
 }
 
+/* An array of numbers into out[max]; returns the count, -1 if an element is not a number,
+ * -2 if there are more than max. */
 static long number_array(Json *j, double *out, long max) {
     long n = 0;
     j->p++; /* '[' */
@@ -742,13 +742,13 @@ static int same_parameters(const SignatureParameters *a, const SignatureParamete
            a->v_still == b->v_still;
 }
 
-/* One entry: a closing chain runs on one file. The statistics live in a ModelData so that
- * signature_save writes them as it writes an instance's (only sig_* and forgetting used). */
 /* The parameters a closing's threshold curves depend on, as bytes of ModelData: all of them
  * (K_t to signature_write_every), so that a parameter added to the curves needs no key. */
 #define CURVE_KEY_FROM offsetof(ModelData, K_t)
 #define CURVE_KEY_SIZE (offsetof(ModelData, c_hat) - CURVE_KEY_FROM)
 
+/* One entry: a closing chain runs on one file. The statistics live in a ModelData so that
+ * signature_save writes them as it writes an instance's (only sig_* and forgetting used). */
 static struct {
     int used;
     char path[FEEKF_PATH_MAX];
