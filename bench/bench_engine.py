@@ -18,7 +18,9 @@ In one run, on FMUs built here:
   the native engine's runs best of 3, also without the figures and end to end through the
   CLI), and the CPU time of its parts on the native engine, one after the other (the start-up,
   the learning's recordings and replay, the detect-mode closings' C loops, starts, metrics and
-  the rest, the figures, the files): the least wall time two idle cores allow
+  the rest, the figures, the files): the least wall time two idle cores allow; and the
+  campaign that issue 17's 5 s target was set on (ISSUE_CAMPAIGN), on the native engine, with
+  every campaign's closings, simulated time and simulated steps per wall second
   (``--campaign-only`` runs this part alone);
 * with ``--against REV`` only: ``feekf campaign --engine native`` end to end on the tree of a
   git revision and on this one, in turn, their runs.csv compared;
@@ -124,18 +126,31 @@ class Timed:
                        for f in ("user", "system", "children_user", "children_system"))
 
 
+#: The campaign that issue 17's 5 s target was set on, "about 35-40 s" on fmpy then: 199
+#: closings, 2 953 s simulated (the campaign table of commit 87de2b5), before the zones of the
+#: travel and the EN 12453 cases at the closing edge joined the default campaign. Today's code
+#: runs it with these settings, and 8 closed-loop runs more (the fourth method's).
+ISSUE_CAMPAIGN = {"zones": False, "en12453_before_closed": (0.5, 0.3, 0.05)}
+
+
 def campaign_wall(plant: Path, detector: Path, engine: str, figures: bool = True,
-                  repeats: int = 1) -> Timed:
-    """The default campaign (figures included unless `figures` is false) with `engine`, timed;
-    the run of least wall time of `repeats`."""
+                  repeats: int = 1, settings: dict | None = None) -> Timed:
+    """The default campaign (figures included unless `figures` is false; other CampaignConfig
+    `settings` if given) with `engine`, timed; the run of least wall time of `repeats`, with
+    its closings and simulated time [s]."""
+    import csv
+
     from system.campaign import CampaignConfig, run_campaign
 
     runs = []
     for _ in range(repeats):
-        with tempfile.TemporaryDirectory(prefix=f"bench-engine-{engine}-") as out, \
-                Timed() as timed:
-            run_campaign(CampaignConfig(engine=engine, figures=figures), Path(out), plant,
-                         detector, progress=False)
+        with tempfile.TemporaryDirectory(prefix=f"bench-engine-{engine}-") as out:
+            with Timed() as timed:
+                run_campaign(CampaignConfig(engine=engine, figures=figures, **(settings or {})),
+                             Path(out), plant, detector, progress=False)
+            with open(Path(out) / "runs.csv", newline="") as f:
+                rows = list(csv.DictReader(f))
+        timed.closings, timed.simulated = len(rows), sum(float(r["t_end"]) for r in rows)
         runs.append(timed)
     return min(runs, key=lambda t: t.wall)
 
@@ -451,9 +466,22 @@ def campaign_table(dist: Path, plant: Path, native: Path, python: Path, header: 
               f"the learning's replay, the parallel phase / {cores}, the files) | {floor:.2f} |",
               f"| the same without the figures (`--no-figures`) | {bare:.2f} |"]
     campaign = campaigns["native engine"]
+    then = campaign_wall(plant, native, "native", True, CAMPAIGN_REPEATS, ISSUE_CAMPAIGN)
+    print(f"the campaign of issue 17's day, native engine: {then.wall:.1f} s wall, "
+          f"{then.cpu:.1f} s CPU", flush=True)
+    lines += ["", "| native engine, figures included | closings | simulated [s] | wall [s] | "
+              "CPU [s] | load at start | simulated steps per wall second |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
+    lines += [f"| {name} | {t.closings} | {t.simulated:.0f} | {t.wall:.1f} | {t.cpu:.1f} | "
+              f"{t.load:.2f} | {t.simulated / params.TS / t.wall / 1e6:.2f} M |"
+              for name, t in (("the default campaign", campaign),
+                              ("the campaign of issue 17's day (no zones; EN 12453 at 1.5 m and "
+                               "0.5, 0.3, 0.05 m before closed)", then))]
     verdict = (f"the default campaign on the native engine in at most 5 s: {campaign.wall:.1f} s "
                f"at a load of {campaign.load:.1f} ({'met' if campaign.wall <= 5 else 'not met'}; "
-               f"its parts need at least {floor:.1f} s on {cores} cores)")
+               f"its parts need at least {floor:.1f} s on {cores} cores); the campaign the "
+               f"target was set on, {then.closings} closings: {then.wall:.1f} s "
+               f"({'met' if then.wall <= 5 else 'not met'})")
     lines += ["", f"Target of issue 17 in this run: {verdict}."]
     return "\n".join(lines) + "\n", verdict
 
