@@ -221,7 +221,7 @@ def test_master_loop_equals_the_same_run_through_fmpy_api(plant_fmu, detector_fm
         np.testing.assert_array_equal(fast[name], reference[:, j], err_msg=name)
 
 
-def test_write_csv_writes_fmpy_s_bytes_faster(plant_fmu, tmp_path):
+def test_write_csv_writes_fmpy_s_bytes(plant_fmu, tmp_path):
     """system.simulation.write_csv writes float64 results itself: the bytes of fmpy's
     write_csv on a real closing and on the values whose text differs most between formatters."""
     from fmpy.util import write_csv as fmpy_write_csv
