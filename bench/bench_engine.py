@@ -130,7 +130,7 @@ class Timed:
 #: closings, 2 953 s simulated (the campaign table of commit 87de2b5), before the zones of the
 #: travel and the EN 12453 cases at the closing edge joined the default campaign. Today's code
 #: runs it with these settings, and 8 closed-loop runs more (the fourth method's).
-ISSUE_CAMPAIGN = {"zones": False, "en12453_before_closed": (0.5, 0.3, 0.05)}
+ISSUE_CAMPAIGN = {"zones": False, "en12453_before_closed": (0.5, 0.3, 0.05), "en12453_repetitions": 1}
 
 
 def campaign_wall(plant: Path, detector: Path, engine: str, figures: bool = True,

@@ -30,6 +30,8 @@ import numpy as np
 
 from feekf_fmu.params import Mode
 from system.atomic import write_rows
+from system import en12453
+from system.en12453 import F_END, F_RELEASE, T_END, T_RELEASE, force_figures
 from system.plant import DEFAULTS, IMPACT_KINDS, closing_time
 from feekf_fmu.methods import LABELS
 from system.scenario import DETECTORS, Scenario
@@ -53,16 +55,6 @@ CRUSH_ZONE = (0.001, 0.05)   # m before closed: the gap between leaf and post a 
 START_ZONE = (0.001, 0.05)   # m from open: the ramp-up, down to a leaf pinned at its first mm
 ZONES = ("crush", "ramp", "start")
 
-#: EN 12453 limits as summarised by trade bodies (not the standard's text).
-F_DYNAMIC_CRUSH = 400.0   # N, peak dynamic force in crush zones
-F_DYNAMIC_IMPACT = 1400.0  # N, in impact zones
-F_RELEASE = 150.0         # N, to be undercut within T_RELEASE
-T_RELEASE = 0.75          # s
-F_END = 25.0              # N, end force within T_END
-T_END = 5.0               # s
-
-
-
 @dataclass(frozen=True)
 class CampaignConfig:
     """What a campaign runs.
@@ -84,8 +76,12 @@ class CampaignConfig:
         Obstacle positions of the closed-loop runs along the travel [m] (impact zone).
     en12453_before_closed : tuple of float
         Obstacle positions of the closed-loop runs as distances before the closed position [m]:
-        the standard's measuring points near the closing edge, where the gate decelerates, and
-        the closing edge itself (contacts 5 to 50 mm before closed).
+        EN 12445's measuring points (500, 300 and 50 mm, system.en12453.MEASURING_POINTS), where
+        the gate decelerates, and as extra points the closing edge itself (20 and 5 mm; not run
+        with `zones` false).
+    en12453_repetitions : int
+        Closed-loop runs of each point, obstacle and stop method, on independent seeds: EN 12445
+        measures each point three times and judges the mean (system.en12453).
     zone_impacts : int
         Stiff and soft contacts each in the ramp and start zones (:data:`ZONES`); the crush zone
         gets ``impacts`` of each.
@@ -118,7 +114,8 @@ class CampaignConfig:
     x_range: tuple[float, float] = (0.6, 2.4)
     after_contact: float = 1.0
     en12453_mid_travel: tuple[float, ...] = (1.5,)
-    en12453_before_closed: tuple[float, ...] = (0.5, 0.3, 0.05, 0.02, 0.005)
+    en12453_before_closed: tuple[float, ...] = (*en12453.MEASURING_POINTS, 0.02, 0.005)
+    en12453_repetitions: int = en12453.REPETITIONS
     zone_impacts: int = 10
     zones: bool = True
     figures: bool = True
@@ -137,6 +134,17 @@ class CampaignConfig:
             raise ValueError("give a crossover to design the speed controller, or plant Kp/Ki, not both")
         if self.phase_margin is not None and self.crossover is None:
             raise ValueError("a phase_margin needs a crossover to design the speed controller for")
+        if not (isinstance(self.en12453_repetitions, int) and self.en12453_repetitions >= 1):
+            raise ValueError(f"en12453_repetitions: {self.en12453_repetitions!r} must be a whole "
+                             "number >= 1")
+
+    @property
+    def en12453_distances(self) -> tuple[float, ...]:
+        """The closed-loop points' distances before closed [m] that run: without the zones, only
+        those of the crush zone and beyond (the closing edge's extra points belong to the zones)."""
+        if self.zones:
+            return tuple(self.en12453_before_closed)
+        return tuple(d for d in self.en12453_before_closed if en12453.zone(d) is not en12453.CLOSING_EDGE)
 
     @property
     def design(self):
@@ -171,14 +179,7 @@ def closing_metrics(scenario: Scenario, result: np.ndarray) -> dict:
         row[f"activation_ms_{method}"] = ((t_detect - contact) * 1e3
                                           if hits.size and t_detect >= contact else float("nan"))
     if contact == contact:
-        F = result["F_contact"]
-        after = t >= contact
-        row["F_peak"] = float(F.max())
-        i_peak = int(np.argmax(F))
-        below = np.flatnonzero((F[i_peak:] < F_RELEASE))
-        row["t_release"] = float(t[i_peak + below[0]] - contact) if below.size else float("nan")
-        at_end = np.flatnonzero(after & (t >= contact + T_END))
-        row["F_end"] = float(F[at_end[0]]) if at_end.size else float(F[-1])
+        row.update(force_figures(t, result["F_contact"], contact))
     return row
 
 
@@ -265,8 +266,9 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
                 (Scenario(impact=kind, x_obstacle=round(float(x), 4), seed=seed, duration=duration,
                           after_contact=config.after_contact, plant=plant), detect_values)
                 for seed, x in zip(_seeds(seed_ss, n), xs)]
-    positions = [*config.en12453_mid_travel, *(stroke - d for d in config.en12453_before_closed)]
-    cases = [(k, x, m) for k in IMPACT_KINDS for x in positions for m in DETECTORS]
+    positions = [*config.en12453_mid_travel, *(stroke - d for d in config.en12453_distances)]
+    cases = [(k, x, m) for k in IMPACT_KINDS for x in positions for m in DETECTORS
+             for _ in range(config.en12453_repetitions)]
     runs["en12453"] = [
         (Scenario(impact=kind, x_obstacle=round(x, 4), seed=seed, stop_on=method,
                   duration=duration + T_END, after_contact=T_END + 0.05, plant=plant),
@@ -495,7 +497,22 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
                 against.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} | {pm} | {deviation:+.0%} | "
                                f"{'yes' if abs(deviation) <= PAPER_TOLERANCE else 'no'} |")
     lines += against
-    lines += ["", "## The rest of the travel: activation time [ms], stop not wired", ""]
+    if any(r["phase"].startswith(tuple(f"{zone}_" for zone in ZONES)) for r in rows):
+        lines += _zone_table(rows, plant)
+    validation = [r for r in rows if r["phase"] == "validate"]
+    lines += ["", "## False alarms on impact-free validation closings", "",
+              "| algorithm | closings with an alarm |", "|---|---|"]
+    for method in TABLE_ORDER:
+        alarms = sum(1 for r in validation if r[f"t_detect_{method}"] == r[f"t_detect_{method}"])
+        lines.append(f"| {METHOD_NAMES[method]} | {alarms}/{len(validation)} |")
+
+    lines += en12453_table([r for r in rows if r["phase"] == "en12453"], plant)
+    return "\n".join(lines) + "\n"
+
+
+def _zone_table(rows: list[dict], plant: dict) -> list[str]:
+    """Activation times in the zones of the travel beyond the cruise."""
+    lines = ["", "## The rest of the travel: activation time [ms], stop not wired", ""]
     for zone in ZONES:
         low, high = zone_range(zone, plant)
         lines.append(f"- `{zone}`: obstacles at x in [{low:.3f}, {high:.3f}] m")
@@ -508,40 +525,59 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
                 continue
             for method in TABLE_ORDER:
                 lines.append(_activation_rows(impacts, f"{zone} | {kind}", method))
-    validation = [r for r in rows if r["phase"] == "validate"]
-    lines += ["", "## False alarms on impact-free validation closings", "",
-              "| algorithm | closings with an alarm |", "|---|---|"]
-    for method in TABLE_ORDER:
-        alarms = sum(1 for r in validation if r[f"t_detect_{method}"] == r[f"t_detect_{method}"])
-        lines.append(f"| {METHOD_NAMES[method]} | {alarms}/{len(validation)} |")
+    return lines
 
-    en = [r for r in rows if r["phase"] == "en12453"]
-    lines += ["", "## Closed loop: EN 12453 force figures, stop wired to one detector", "",
-              "Limits (trade bodies' summaries of EN 12453, not the standard's text): peak dynamic "
-              f"force F_d <= {F_DYNAMIC_CRUSH:.0f} N in crush zones, <= {F_DYNAMIC_IMPACT:.0f} N in "
-              f"impact zones; below {F_RELEASE:.0f} N within {T_RELEASE} s (t_d); end force "
-              f"F_e <= {F_END:.0f} N at {T_END:.0f} s. A run whose method never flags is blind: "
-              "a miss.", "",
-              "| impact | x [m] | before closed [mm] | v at contact [m/s] | stop on | detected after [ms] | F_d [N] | t_d [s] | F_e [N] | verdict |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+
+def _point_label(gap: float) -> str:
+    """The closed-loop point of a gap [m] as a reader says it."""
+    if en12453.zone(gap) is en12453.IMPACT_ZONE:
+        return "mid-travel"
+    procedure = any(abs(gap - d) < 1e-6 for d in en12453.MEASURING_POINTS)
+    return f"{'EN 12445' if procedure else 'extra'} {gap * 1e3:.0f} mm"
+
+
+def en12453_table(en: list[dict], plant: dict) -> list[str]:
+    """The closed-loop runs judged by system.en12453: one row per point, obstacle and stop
+    method, the mean of its repetitions (what EN 12445 judges) beside the worst of them."""
+    lines = ["", "## Closed loop: EN 12453 force figures, stop wired to one detector", "",
+             en12453.limits_markdown() + " A run whose method never flags is blind; a run "
+             "stopped before the body is a false stop, left out of the means. The verdict is the "
+             "mean's; it never passes a mean over its zone's limit, and the worst column says "
+             "whether every single run would have passed too.", "",
+             "| impact | point | x [m] | zone: F_d limit | stop on | runs | v at contact [m/s] "
+             "| detected after [ms]: mean (worst) | F_d [N]: mean (worst) | t_d [s]: mean (worst) "
+             "| F_e [N]: mean (worst) | verdict on the mean | worst run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     stroke = plant.get("stroke", DEFAULTS["stroke"])
-    for r in sorted(en, key=lambda r: (r["impact"] != "stiff", r["x_obstacle"], TABLE_ORDER.index(r["stop_on"]))):
-        method = r["stop_on"]
-        act = r[f"activation_ms_{method}"]
-        if "F_peak" not in r:  # stopped by an alarm before it reached the body
-            lines.append(f"| {r['impact']} | {r['x_obstacle']:.3f} | "
-                         f"{(stroke - r['x_obstacle']) * 1e3:.0f} | - | {METHOD_NAMES[method]} | "
-                         "alarm before contact | - | - | - | no contact: a false stop |")
+    groups: dict[tuple, list[dict]] = {}
+    for r in en:
+        groups.setdefault((r["impact"], r["x_obstacle"], r["stop_on"]), []).append(r)
+    order = sorted(groups, key=lambda k: (k[0] != "stiff", k[1], TABLE_ORDER.index(k[2])))
+    for kind, x, method in order:
+        runs = groups[kind, x, method]
+        gap = max(stroke - x, 0.0)
+        zone = en12453.zone(gap)
+        contacts = [r for r in runs if "F_peak" in r]
+        head = (f"| {kind} | {_point_label(gap)} | {x:.3f} | {zone.name}: {zone.F_d_max:.0f} N | "
+                f"{METHOD_NAMES[method]} | {len(runs)}")
+        false_stops = len(runs) - len(contacts)
+        if not contacts:
+            lines.append(f"{head} | - | - | - | - | - | no contact: {false_stops} false "
+                         f"stop{'s' if false_stops > 1 else ''} | - |")
             continue
-        ok_release = r["t_release"] == r["t_release"] and r["t_release"] <= T_RELEASE
-        ok_end = r["F_end"] <= F_END
-        verdict = []
-        verdict.append("crush ok" if r["F_peak"] <= F_DYNAMIC_CRUSH else
-                       "impact-zone ok" if r["F_peak"] <= F_DYNAMIC_IMPACT else "F_d too high")
-        verdict.append("t_d ok" if ok_release else "t_d fails")
-        verdict.append("F_e ok" if ok_end else "F_e fails")
-        lines.append(f"| {r['impact']} | {r['x_obstacle']:.3f} | {(stroke - r['x_obstacle']) * 1e3:.0f} | "
-                     f"{r['v_contact']:.3f} | {METHOD_NAMES[method]} | "
-                     f"{'blind' if act != act else f'{act:.0f}'} | {r['F_peak']:.0f} | "
-                     f"{r['t_release']:.3f} | {r['F_end']:.0f} | {', '.join(verdict)} |")
-    return "\n".join(lines) + "\n"
+        point = en12453.assess_point(gap, contacts)
+        acts = [r[f"activation_ms_{method}"] for r in contacts]
+        blind = sum(1 for a in acts if a != a)
+        seen = [a for a in acts if a == a]
+        detected = ("blind" if not seen else f"{np.mean(seen):.0f} ({max(seen):.0f})"
+                    + (f", blind in {blind}" if blind else ""))
+        t_d = (f"{point.mean.t_d:.3f} ({point.worst.t_d:.3f})" if point.worst.t_d == point.worst.t_d
+               else "never below 150 N" if point.mean.t_d != point.mean.t_d
+               else f"{point.mean.t_d:.3f} (never below 150 N)")
+        verdict = str(point.mean) + (f"; {false_stops} false stop{'s' if false_stops > 1 else ''}"
+                                     if false_stops else "")
+        lines.append(f"{head} | {min(r['v_contact'] for r in contacts):.3f} | {detected} | "
+                     f"{point.mean.F_d:.0f} ({point.worst.F_d:.0f}) | {t_d} | "
+                     f"{point.mean.F_e:.0f} ({point.worst.F_e:.0f}) | {verdict} | "
+                     f"{'passes' if point.worst.passes else 'fails'} |")
+    return lines

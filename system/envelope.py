@@ -40,8 +40,9 @@ import numpy as np
 from feekf_fmu.methods import LABELS
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path, write_rows
-from system.campaign import (F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE,
-                             closing_metrics)
+from system import en12453
+from system.campaign import closing_metrics
+from system.en12453 import F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE
 from system.plant import DEFAULTS, IMPACT_KINDS
 from system.scenario import DETECTORS, Scenario
 from system.executor import make_executor, run_in_order, ship_fmus, worker_system

@@ -114,7 +114,8 @@ class SweepConfig:
         return CampaignConfig(learn=self.learn, validate=self.validate, impacts=self.impacts,
                               seed=self.seed, plant=plant, detector=detector,
                               crossover=point.get("crossover"), phase_margin=point.get("phase_margin"),
-                              en12453_mid_travel=tuple(self.en12453), en12453_before_closed=(), zones=False)
+                              en12453_mid_travel=tuple(self.en12453), en12453_before_closed=(),
+                              en12453_repetitions=1, zones=False)
 
 
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:

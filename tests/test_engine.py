@@ -61,7 +61,7 @@ def test_short_campaign_runs_csv_is_byte_identical(plant_fmu, native_fmu, engine
         # every phase, two closings of each impact kind in each zone
         config = CampaignConfig(learn=5, validate=2, impacts=2, zone_impacts=2, workers=1,
                                 engine=engine, detector={"n_min": 5}, en12453_mid_travel=(),
-                                en12453_before_closed=(0.05,))
+                                en12453_before_closed=(0.05,), en12453_repetitions=1)
         run_campaign(config, tmp_path / engine, plant_fmu, native_fmu, progress=False)
         out[engine] = tmp_path / engine
     for name in ("runs.csv", "signature.json", "example_stiff.csv", "example_soft.csv"):
@@ -69,7 +69,7 @@ def test_short_campaign_runs_csv_is_byte_identical(plant_fmu, native_fmu, engine
     # without the figures: the same rows and signature, no PNG or example CSV
     config = CampaignConfig(learn=5, validate=2, impacts=2, zone_impacts=2, workers=2,
                             engine="native", figures=False, detector={"n_min": 5},
-                            en12453_mid_travel=(), en12453_before_closed=(0.05,))
+                            en12453_mid_travel=(), en12453_before_closed=(0.05,), en12453_repetitions=1)
     run_campaign(config, tmp_path / "bare", plant_fmu, native_fmu, progress=False)
     for name in ("runs.csv", "signature.json"):
         assert (out["fmpy"] / name).read_bytes() == (tmp_path / "bare" / name).read_bytes(), name

@@ -7,7 +7,8 @@ import tomllib
 
 import pytest
 
-from system.campaign import (F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_RELEASE, CampaignConfig,
+from system.en12453 import F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_RELEASE
+from system.campaign import (CampaignConfig,
                              run_in_process)
 from system.envelope import CRUISE, EnvelopeConfig, bracket, run_envelope, suggested_profile
 from system.plant import equivalent_mass, DEFAULTS
@@ -92,7 +93,7 @@ def test_suggested_profile_run_by_the_campaign_meets_the_limits_it_claims(plant_
     with GateSystem(plant_fmu, native_fmu, engine="native") as system:
         rows = run_in_process(campaign, system, tmp_path)
     checked = [r for r in rows if r["phase"] == "en12453" and r["impact"] == "soft" and r["stop_on"] == "feekf"]
-    assert len(checked) == 2
+    assert len(checked) == 2 * 3  # two points, each measured three times
     for r in checked:
         mid = r["x_obstacle"] == 1.5
         assert r["F_peak"] <= (F_DYNAMIC_IMPACT if mid else F_DYNAMIC_CRUSH), r

@@ -150,24 +150,52 @@ def test_zone_table_counts_a_blind_method_as_a_miss():
     assert cells["FEEKF"][5] == "1/2" and cells["Motor-side"][5] == "2/2"
 
 
-def en12453_row(F_peak: float, t_release: float, F_end: float, activation: float) -> dict:
+def en12453_row(F_peak: float, t_release: float, F_end: float, activation: float,
+                x_obstacle: float = 2.95) -> dict:
     row = impact_row("en12453", {"feekf": activation})
-    row.update(impact="soft", x_obstacle=2.95, v_contact=0.07, stop_on="feekf",
+    row.update(impact="soft", x_obstacle=x_obstacle, v_contact=0.07, stop_on="feekf",
                F_peak=F_peak, t_release=t_release, F_end=F_end)
     return row
 
 
+def en12453_cells(rows: list[dict], x_obstacle: float = 2.95) -> list[str]:
+    report = summarise(rows, CampaignConfig(), 1.0)
+    line = next(line for line in report.splitlines() if line.startswith(f"| soft | ") and f"| {x_obstacle:.3f} |" in line)
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
 @pytest.mark.parametrize("F_peak, t_release, F_end, activation, verdict", [
-    (350.0, 0.2, 0.0, 40.0, "crush ok, t_d ok, F_e ok"),
-    (400.0, 0.75, 25.0, 40.0, "crush ok, t_d ok, F_e ok"),       # each limit is inclusive
-    (401.0, 0.2, 0.0, 40.0, "impact-zone ok, t_d ok, F_e ok"),
-    (1401.0, 0.76, 26.0, 40.0, "F_d too high, t_d fails, F_e fails"),
-    (900.0, math.nan, 1223.0, math.nan, "impact-zone ok, t_d fails, F_e fails"),  # never released
+    (350.0, 0.2, 0.0, 40.0, "passes"),
+    (400.0, 0.75, 25.0, 40.0, "passes"),                        # each limit is inclusive
+    (401.0, 0.2, 0.0, 40.0, "FAILS: F_d 401 > 400 N"),          # 50 mm before closed: crush zone
+    (1401.0, 0.76, 26.0, 40.0, "FAILS: F_d 1401 > 400 N, t_d 0.76 > 0.75 s, F_e 26 > 25 N"),
+    (900.0, math.nan, 1223.0, math.nan, "FAILS: F_d 900 > 400 N, never below 150 N, F_e 1223 > 25 N"),
 ])
 def test_en12453_verdict_against_each_limit(F_peak, t_release, F_end, activation, verdict):
-    report = summarise([en12453_row(F_peak, t_release, F_end, activation)], CampaignConfig(), 1.0)
-    line = next(line for line in report.splitlines() if line.startswith("| soft | 2.950 |"))
-    cells = [c.strip() for c in line.strip("|").split("|")]
-    assert cells[-1] == verdict
-    assert cells[2] == "50"  # mm before the closed position
-    assert cells[5] == ("blind" if activation != activation else f"{activation:.0f}")
+    cells = en12453_cells([en12453_row(F_peak, t_release, F_end, activation)])
+    assert cells[-2] == verdict
+    assert cells[1] == "EN 12445 50 mm" and cells[3] == "crush zone: 400 N"
+    assert cells[7] == ("blind" if activation != activation else f"{activation:.0f} ({activation:.0f})")
+
+
+@pytest.mark.parametrize("F_peaks, verdict, worst", [
+    ((390.0, 395.0, 399.0), "passes", "passes"),
+    ((300.0, 350.0, 500.0), "passes", "fails"),      # the mean, 383 N, is what EN 12445 judges
+    ((400.0, 400.0, 410.0), "FAILS: F_d 403 > 400 N", "fails"),
+])
+def test_en12453_judges_the_mean_of_a_points_three_runs_and_shows_the_worst(F_peaks, verdict, worst):
+    cells = en12453_cells([en12453_row(F, 0.2, 0.0, 40.0) for F in F_peaks])
+    assert cells[5] == "3"
+    assert cells[8] == f"{np.mean(F_peaks):.0f} ({max(F_peaks):.0f})"
+    assert cells[-2:] == [verdict, worst]
+
+
+@pytest.mark.parametrize("x_obstacle, zone, limit", [(2.499, "impact zone", "1400"),
+                                                      (2.5, "crush zone", "400"),
+                                                      (2.951, "closing edge", "400")])
+def test_en12453_limit_follows_the_gap_at_contact(x_obstacle, zone, limit):
+    """Just outside 500 mm before closed the impact zone's 1400 N applies, at 500 mm the crush
+    zone's 400 N, and within 50 mm the stricter 400 N: 755 N is a fail at 500 mm and at 49 mm."""
+    cells = en12453_cells([en12453_row(755.0, 0.2, 0.0, 40.0, x_obstacle)], x_obstacle)
+    assert cells[3] == f"{zone}: {limit} N"
+    assert cells[-2] == ("passes" if zone == "impact zone" else f"FAILS: F_d 755 > {limit} N")
