@@ -82,6 +82,10 @@ class CampaignConfig:
     en12453_repetitions : int
         Closed-loop runs of each point, obstacle and stop method, on independent seeds: EN 12445
         measures each point three times and judges the mean (system.en12453).
+    en12453_stops, en12453_impacts : tuple of str
+        The stop methods the closed-loop runs wire the stop to (detectors of
+        ``system.scenario.DETECTORS``, or ``"contact"``, the ideal stop at the first sample of
+        contact) and their obstacles (default: every method, every impact kind).
     zone_impacts : int
         Stiff and soft contacts each in the ramp and start zones (:data:`ZONES`); the crush zone
         gets ``impacts`` of each.
@@ -116,6 +120,8 @@ class CampaignConfig:
     en12453_mid_travel: tuple[float, ...] = (1.5,)
     en12453_before_closed: tuple[float, ...] = (*en12453.MEASURING_POINTS, 0.02, 0.005)
     en12453_repetitions: int = en12453.REPETITIONS
+    en12453_stops: tuple[str, ...] = DETECTORS
+    en12453_impacts: tuple[str, ...] = IMPACT_KINDS
     zone_impacts: int = 10
     zones: bool = True
     figures: bool = True
@@ -134,6 +140,12 @@ class CampaignConfig:
             raise ValueError("give a crossover to design the speed controller, or plant Kp/Ki, not both")
         if self.phase_margin is not None and self.crossover is None:
             raise ValueError("a phase_margin needs a crossover to design the speed controller for")
+        for stop in self.en12453_stops:
+            if stop not in (*DETECTORS, "contact"):
+                raise ValueError(f"en12453_stops: {stop!r} is not one of {', '.join(DETECTORS)}, contact")
+        for kind in self.en12453_impacts:
+            if kind not in IMPACT_KINDS:
+                raise ValueError(f"en12453_impacts: {kind!r} is not one of {', '.join(IMPACT_KINDS)}")
         if not (isinstance(self.en12453_repetitions, int) and self.en12453_repetitions >= 1):
             raise ValueError(f"en12453_repetitions: {self.en12453_repetitions!r} must be a whole "
                              "number >= 1")
@@ -267,8 +279,8 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
                           after_contact=config.after_contact, plant=plant), detect_values)
                 for seed, x in zip(_seeds(seed_ss, n), xs)]
     positions = [*config.en12453_mid_travel, *(stroke - d for d in config.en12453_distances)]
-    cases = [(k, x, m) for k in IMPACT_KINDS for x in positions for m in DETECTORS
-             for _ in range(config.en12453_repetitions)]
+    cases = [(k, x, m) for k in config.en12453_impacts for x in positions
+             for m in config.en12453_stops for _ in range(config.en12453_repetitions)]
     runs["en12453"] = [
         (Scenario(impact=kind, x_obstacle=round(x, 4), seed=seed, stop_on=method,
                   duration=duration + T_END, after_contact=T_END + 0.05, plant=plant),
@@ -286,8 +298,11 @@ def zone_range(zone: str, plant: dict | None = None) -> tuple[float, float]:
     if zone == "start":
         return START_ZONE
     if zone == "ramp":
-        ramp_down = min(p["v_max"] ** 2 / (2 * p["a_decel"]), stroke - START_ZONE[1])
-        return stroke - ramp_down, stroke - CRUSH_ZONE[1]
+        # the ramp-down and the creep before the crush zone; none on a profile that is already
+        # slow there (an empty zone: its upper end)
+        ramp_down = min(p["v_max"] ** 2 / (2 * p["a_decel"]) + p["creep_distance"],
+                        stroke - START_ZONE[1])
+        return stroke - max(ramp_down, CRUSH_ZONE[1]), stroke - CRUSH_ZONE[1]
     raise ValueError(f"no zone {zone!r}; the zones are {', '.join(ZONES)}")
 
 

@@ -4,9 +4,18 @@ For each stop method (each detector with the plant's stop wired to it, and the i
 first sample of contact, which bounds what any detector could achieve) and each obstacle (stiff
 500 N/mm, soft bumper), it finds the largest contact speed that meets, on every seed:
 
-* F_d <= 1400 N in the impact zone (mid-travel, the cruise speed) and <= 400 N in the crush zone
-  (the measuring points 500, 300 and 50 mm before the closed position);
+* the limits of system.en12453 by the gap at contact: F_d <= 1400 N in the impact zone
+  (mid-travel, the cruise speed), <= 400 N at EN 12445's measuring points 500, 300 and 50 mm
+  before the closed position (crush zone) and at the extra points 20 and 5 mm (closing edge);
 * t_d <= 0.75 s (below 150 N) and F_e <= 25 N (5 s after contact).
+
+Each stop method's suggested closing profile (cruise at the slowest compliant cruise speed,
+creep at the slowest compliant crush-zone speed from just before the first measuring point,
+``creep_distance``) is checked before it is written: its geometry (the ramps fit within the
+stroke, it reaches the cruise speed it states, :func:`check_profile_geometry`), then the
+campaign's closed-loop set on fresh seeds (every point, 20 and 5 mm included, three runs each,
+:func:`verify_profile`). An obstacle the profile fails there is dropped from what it covers, and
+the profile is planned again for the rest; only what passes is written.
 
 How the contact speed is set, in the plant's own profile ``min(v_max, v_up, max(sqrt(2 a_decel
 remaining), v_creep))``: at the cruise point the obstacle is at mid-travel and ``v_max`` is the
@@ -21,8 +30,8 @@ Search: a geometric grid of speeds, then bisection between the largest compliant
 the next one (the compliant speeds are not always an interval from 0: below the detectors' mask
 v_min nothing is detected, and the drive pushes at its current limit). Seeds are fixed.
 
-The limits are those of trade bodies' summaries of EN 12453 (system.campaign); the model is not
-certified, and a gate's own test on its own obstacles is what counts.
+The limits are those of trade bodies' summaries of EN 12453 (system.en12453); the model is not a
+certification, and a gate's own test on its own obstacles is what counts.
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ import numpy as np
 from feekf_fmu.methods import LABELS
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path, write_rows
+from system.batch import EngineError
 from system import en12453
 from system.campaign import closing_metrics
 from system.en12453 import F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE
@@ -67,8 +77,8 @@ class EnvelopeConfig:
     obstacles : tuple of str
         ``"stiff"`` and/or ``"soft"``.
     points : tuple
-        ``"cruise"`` (mid-travel, impact zone) and distances before the closed position [m]
-        (crush zone).
+        ``"cruise"`` (mid-travel, impact zone) and distances before the closed position [m]:
+        EN 12445's measuring points and the closing edge's extra points by default.
     speeds : tuple of float
         The grid of contact speeds [m/s], ascending.
     refine : int
@@ -81,6 +91,9 @@ class EnvelopeConfig:
         Travel before the obstacle [m].
     seed : int
         Root of every seed.
+    verify : bool
+        Whether each suggested profile is run through the campaign's closed-loop set
+        (:func:`verify_profile`) before it is written; False writes the plan unchecked, marked so.
     workers : int, optional
         Worker processes (default: CPU count).
     plant, detector : dict
@@ -89,13 +102,14 @@ class EnvelopeConfig:
 
     stops: tuple[str, ...] = STOPS
     obstacles: tuple[str, ...] = OBSTACLES
-    points: tuple = (CRUISE, 0.5, 0.3, 0.05)
+    points: tuple = (CRUISE, *en12453.MEASURING_POINTS, 0.02, 0.005)
     speeds: tuple[float, ...] = (0.02, 0.03, 0.045, 0.065, 0.1, 0.15, 0.22)
     refine: int = 2
     seeds: int = 2
     learn: int = 15
     approach: float = 0.4
     seed: int = 2026
+    verify: bool = True
     workers: int | None = None
     plant: dict = field(default_factory=dict)
     detector: dict = field(default_factory=dict)
@@ -118,8 +132,9 @@ class EnvelopeConfig:
 
 
 def limit(point) -> float:
-    """The dynamic-force limit at a point [N]: impact zone at cruise, crush zone near closed."""
-    return F_DYNAMIC_IMPACT if point == CRUISE else F_DYNAMIC_CRUSH
+    """The dynamic-force limit at a point [N]: the impact zone's at cruise (mid-travel), else the
+    limit of the zone of the gap `point` before closed (system.en12453.zone)."""
+    return en12453.IMPACT_ZONE.F_d_max if point == CRUISE else en12453.zone(point).F_d_max
 
 
 def time_to_reach(x: float, plant: dict) -> float:
@@ -127,8 +142,8 @@ def time_to_reach(x: float, plant: dict) -> float:
     dx / v_ref(x) integrated (the leaf lags the reference by a few ms)."""
     p = {**DEFAULTS, **plant}
     xs = np.linspace(0.0, x, 2001)
-    v = np.minimum(p["v_max"], np.maximum(np.sqrt(2 * p["a_decel"] * np.maximum(p["stroke"] - xs, 0)),
-                                          p["v_creep"]))
+    ramp_to_go = np.maximum(p["stroke"] - xs - p["creep_distance"], 0)
+    v = np.minimum(p["v_max"], np.maximum(np.sqrt(2 * p["a_decel"] * ramp_to_go), p["v_creep"]))
     ramp = 0.5 * p["t_ramp"]  # the ramp-up covers v_max * t_ramp / 2 in t_ramp
     dt = 0.5 * (1.0 / v[1:] + 1.0 / v[:-1]) * np.diff(xs)  # the trapezoidal rule
     return ramp + float(dt.sum())
@@ -140,7 +155,7 @@ def profile(config: EnvelopeConfig, point, speed: float) -> tuple[dict, float, f
     SIGNATURE_AFTER_CONTACT past the obstacle's position. The signature need not cover the rest
     of a slow closing (at 0.02 m/s, 500 mm before closed take 50 s more): beyond its end no
     method is armed, and the runs end 5 s after contact."""
-    plant = dict(config.plant)
+    plant = {**config.plant, "creep_distance": 0.0}  # the profile of the point, ramp-down to closed
     x = config.approach
     if point == CRUISE:
         plant.update(v_max=speed, stroke=2 * x)
@@ -261,13 +276,21 @@ def largest_compliant(rows: list[dict], point, obstacle: str, stop: str) -> tupl
     return ok[-1], (above[0] if above else math.nan)
 
 
-def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str) -> tuple[dict | None, list]:
-    """A closing profile for `stop`: the cruise speed, and the speed held from the first crush-zone
-    point to the closed position, meeting the limits at every point for the obstacles that allow
-    one. Returns (GatePlant parameters, those obstacles); (None, []) if no obstacle does."""
+#: How far before the first crush-zone point the suggested profile starts to creep [m]: the leaf
+#: lags its speed reference by a few ms, a few tenths of a millimetre at the creep speeds.
+CREEP_MARGIN = 0.02
+
+
+def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str,
+                      obstacles: tuple | None = None) -> tuple[dict | None, list]:
+    """A closing profile for `stop`: cruise at the slowest cruise speed that complies, then creep
+    at the slowest crush-zone speed that complies, from CREEP_MARGIN before the first crush-zone
+    point to the closed position, meeting the limits at every point for the obstacles (of
+    `obstacles`, default every one of the config) that allow one. Returns (GatePlant
+    parameters, those obstacles); (None, []) if no obstacle does."""
     crush_points = [p for p in config.points if p != CRUISE]
     covered, cruise, crush = [], [], []
-    for obstacle in config.obstacles:
+    for obstacle in (config.obstacles if obstacles is None else obstacles):
         speeds = {p: largest_compliant(rows, p, obstacle, stop)[0] for p in config.points}
         if all(v == v for v in speeds.values()):
             covered.append(obstacle)
@@ -280,8 +303,79 @@ def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str) -> tu
     plant["v_max"] = v_max
     if crush:
         v_crush = min(min(crush), v_max)
-        plant.update(a_decel=v_crush ** 2 / (2 * max(crush_points)), v_creep=v_crush)
+        plant.update(v_creep=v_crush, creep_distance=max(crush_points) + CREEP_MARGIN)
     return plant, covered
+
+
+def check_profile_geometry(plant: dict) -> list[str]:
+    """What keeps a closing profile from being what it states: its ramp-up (``v_max t_ramp / 2``),
+    its ramp-down from v_max to v_creep (``(v_max^2 - v_creep^2) / (2 a_decel)``) and its creep
+    (``creep_distance``) must fit within the stroke, or the leaf never reaches the cruise speed
+    v_max it states. Returns the problems, each one sentence; empty if there are none."""
+    p = {**DEFAULTS, **plant}
+    ramp_up = p["v_max"] * p["t_ramp"] / 2
+    ramp_down = (p["v_max"] ** 2 - p["v_creep"] ** 2) / (2 * p["a_decel"])
+    needed = ramp_up + ramp_down + p["creep_distance"]
+    problems = []
+    if needed > p["stroke"]:
+        reached = math.sqrt(max(2 * p["a_decel"] * (p["stroke"] - p["creep_distance"] - ramp_up), 0)
+                            + p["v_creep"] ** 2)
+        problems.append(f"its ramps need {needed:.2f} m of a {p['stroke']:.2f} m stroke (ramp-up "
+                        f"{ramp_up:.2f} m, ramp-down {ramp_down:.2f} m, creep "
+                        f"{p['creep_distance']:.2f} m): it would reach about {reached:.3f} m/s, "
+                        f"not the {p['v_max']:.3f} m/s it states")
+    if p["v_creep"] > p["v_max"]:
+        problems.append(f"its creep speed {p['v_creep']:.3f} m/s exceeds its cruise speed "
+                        f"{p['v_max']:.3f} m/s")
+    return problems
+
+
+def verification_config(config: EnvelopeConfig, plant: dict, stop: str,
+                        obstacles: list) -> "CampaignConfig":
+    """The campaign that checks a suggested profile: its closed-loop set (mid-travel, EN 12445's
+    points and the closing edge's, three runs each) with the stop on `stop`, for `obstacles`, on
+    seeds fresh to the envelope's, after learning the profile's signatures."""
+    from system.campaign import CampaignConfig
+
+    seed = _seeds(f"verify/{stop}", config.seed, 1)[0]
+    stroke = {**DEFAULTS, **plant}["stroke"]
+    return CampaignConfig(learn=config.learn, validate=0, impacts=0, zone_impacts=0, zones=True,
+                          en12453_mid_travel=(round(stroke / 2, 4),),
+                          seed=seed, workers=1, figures=False, plant=plant,
+                          detector=dict(config.detector), en12453_stops=(stop,),
+                          en12453_impacts=tuple(obstacles))
+
+
+def verify_profile(config: EnvelopeConfig, plant: dict, stop: str, obstacles: list,
+                   fmus: dict[str, bytes], folder: str) -> dict:
+    """Runs :func:`verification_config` for one profile; returns, per obstacle, the points that
+    fail (``{obstacle: [(point label, verdict), ...]}``, empty lists where all pass). A point
+    fails if the mean of its runs or any single run breaks a limit, or a run never reaches the
+    body (a false stop). A task of system.executor."""
+    from system.campaign import _point_label, run_in_process
+
+    system = worker_system(fmus)
+    workdir = Path(folder) / f"verify-{stop}-{os.getpid()}"
+    workdir.mkdir(parents=True, exist_ok=True)
+    campaign = verification_config(config, plant, stop, obstacles)
+    rows = [r for r in run_in_process(campaign, system, workdir) if r["phase"] == "en12453"]
+    stroke = {**DEFAULTS, **plant}["stroke"]
+    failures = {obstacle: [] for obstacle in obstacles}
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["impact"], r["x_obstacle"]), []).append(r)
+    for (obstacle, x), runs in sorted(groups.items()):
+        gap = max(stroke - x, 0.0)
+        contacts = [r for r in runs if "F_peak" in r]
+        if len(contacts) < len(runs):
+            failures[obstacle].append((_point_label(gap), f"{len(runs) - len(contacts)} false stops"))
+            continue
+        point = en12453.assess_point(gap, contacts)
+        if not (point.mean.passes and point.worst.passes):
+            verdict = point.mean if not point.mean.passes else point.worst
+            failures[obstacle].append((_point_label(gap), ", ".join(verdict.failures())
+                                       + ("" if verdict is point.mean else " (worst run)")))
+    return failures
 
 
 def markdown(config: EnvelopeConfig, rows: list[dict]) -> str:
@@ -297,52 +391,146 @@ def markdown(config: EnvelopeConfig, rows: list[dict]) -> str:
                 ok, bad = largest_compliant(rows, point, obstacle, stop)
                 cells.append("none" if ok != ok else f"{ok:.3f}" + (f" (< {bad:.3f})" if bad == bad else ""))
             lines.append(f"| {names[stop]} | {obstacle} | " + " | ".join(cells) + " |")
-    lines += ["", "Largest contact speed meeting F_d <= 1400 N (impact zone) or <= 400 N (crush zone), "
+    lines += ["", "Largest contact speed meeting the F_d limit of the point's zone (system.en12453: "
+              "1400 N in the impact zone, 400 N in the crush zone and at the closing edge), "
               f"t_d <= {T_RELEASE} s and F_e <= {F_END:.0f} N on all {config.seeds} seeds; in "
               "brackets the next speed tried, which fails. \"none\": no speed of the grid "
               f"({', '.join(f'{v:g}' for v in config.speeds)} m/s) complies."]
     return "\n".join(lines) + "\n"
 
 
-def profile_toml(profile_values: dict | None, covered: list, config: EnvelopeConfig, stop: str) -> str:
-    if profile_values is None:
-        return (f"# No closing profile meets the limits with the stop on {stop}, for any obstacle:\n"
-                "# at some point no speed of the grid complies (see envelope.md).\n[plant]\n")
-    left = [o for o in config.obstacles if o not in covered]
-    lines = [f"# Suggested closing profile, stop on {stop}: within the limits for {' and '.join(covered)}"
-             " obstacles" + (f"; NOT for {' and '.join(left)} obstacles, for which no speed complies"
-                             " at some point" if left else "") + ".",
-             "# Cruise at v_max, slow to v_creep (reached at the first crush-zone point) until closed.",
-             "# Check it with the campaign's closed-loop runs:  feekf campaign --plant THIS_FILE",
-             "[plant]"]
-    lines += [f"{k} = {json.dumps(v)}" for k, v in profile_values.items()]
+@dataclass
+class Profile:
+    """A stop method's suggested closing profile and what was found of it.
+
+    Attributes
+    ----------
+    stop : str
+        The stop method.
+    plant : dict or None
+        Its GatePlant parameters; None if no obstacle is covered.
+    covered : list of str
+        The obstacles it meets the limits for, at every point of the envelope and of the
+        campaign's closed-loop set.
+    rejected : dict
+        Per obstacle it does not cover, why: the points where it failed.
+    verified : bool
+        Whether the campaign's closed-loop set was run on it.
+    """
+
+    stop: str
+    plant: dict | None
+    covered: list
+    rejected: dict
+    verified: bool
+
+
+def profile_toml(profile: Profile, config: EnvelopeConfig) -> str:
+    """The profile file of `profile`: what it covers and why not the rest, then its [plant]."""
+    stop = profile.stop
+    why = [f"#   {obstacle}: {reason}" for obstacle, reason in profile.rejected.items()]
+    if profile.plant is None:
+        return "\n".join([f"# No closing profile meets the limits with the stop on {stop}, for any obstacle:",
+                          *why, "[plant]"]) + "\n"
+    check = ("# Checked before it was written: its geometry, and the campaign's closed-loop set "
+             "(mid-travel, EN 12445's 500/300/50 mm and 20/5 mm before closed, three runs each, "
+             "fresh seeds) with the stop on this method: every run within the limits."
+             if profile.verified else
+             "# NOT checked by the campaign's closed-loop set (EnvelopeConfig.verify false).")
+    lines = [f"# Suggested closing profile, stop on {stop}: within the limits for "
+             f"{' and '.join(profile.covered)} obstacles"
+             + ("; NOT for the others:" if why else "."), *why,
+             "# Cruise at v_max, ramp down at a_decel, creep at v_creep from creep_distance before "
+             "closed.", check,
+             "# Check it yourself:  feekf campaign --plant THIS_FILE", "[plant]"]
+    lines += [f"{k} = {json.dumps(v)}" for k, v in profile.plant.items()]
     return "\n".join(lines) + "\n"
+
+
+def _reasons(failures: list) -> str:
+    return "fails " + "; ".join(f"at {label}: {verdict}" for label, verdict in failures)
+
+
+def plan_profiles(config: EnvelopeConfig, rows: list[dict], verify) -> list[Profile]:
+    """Every stop method's profile: planned from `rows`, its geometry checked, then verified by
+    ``verify(list of (stop, plant, obstacles)) -> list of {obstacle: failures}``; an obstacle
+    that fails is dropped and the profile planned again for the others, until what is left
+    passes (at most one round per obstacle)."""
+    profiles = {}
+    pending = {}
+    for stop in config.stops:
+        rejected = {o: "no speed of the grid complies at some point (envelope.md)"
+                    for o in config.obstacles}
+        plant, covered = suggested_profile(config, rows, stop)
+        for o in covered:
+            rejected.pop(o)
+        profiles[stop] = Profile(stop, plant, covered, rejected, verified=config.verify)
+        if plant is not None:
+            pending[stop] = covered
+    for _ in config.obstacles:
+        for stop in list(pending):
+            profile = profiles[stop]
+            problems = check_profile_geometry(profile.plant)
+            if problems:
+                raise RuntimeError(f"the profile planned for {stop} is not what it states: "
+                                   + "; ".join(problems))
+        if not config.verify or not pending:
+            break
+        results = verify([(stop, profiles[stop].plant, pending[stop]) for stop in pending])
+        for stop, failures in zip(list(pending), results):
+            bad = {o: _reasons(f) for o, f in failures.items() if f}
+            if not bad:
+                del pending[stop]
+                continue
+            profile = profiles[stop]
+            profile.rejected.update(bad)
+            left = tuple(o for o in profile.covered if o not in bad)
+            plant, covered = suggested_profile(config, rows, stop, left) if left else (None, [])
+            profile.plant, profile.covered = plant, covered
+            if plant is None:
+                del pending[stop]
+            else:
+                pending[stop] = covered
+    return [profiles[stop] for stop in config.stops]
 
 
 def run_envelope(config: EnvelopeConfig, output: Path, plant_fmu: Path, detector_fmu: Path,
                  progress: bool = True) -> str:
     """Runs the envelope and writes ``output/``: envelope.csv (every speed tried), envelope.md,
-    peak_force.png and one suggested profile per stop method (``profile_<stop>.toml``).
-    Returns the Markdown table."""
+    peak_force.png and one suggested profile per stop method (``profile_<stop>.toml``), each
+    checked by :func:`plan_profiles` before it is written. Returns the Markdown table."""
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     fmus = ship_fmus(plant_fmu, detector_fmu)
-    executor = make_executor(min(config.workers or os.cpu_count() or 1, len(config.points)), None)
+    try:  # the profiles' checks are whole campaigns' learning and closed-loop runs: in C if it can
+        verify_fmus = ship_fmus(plant_fmu, detector_fmu, "native")
+    except EngineError:  # not built: the same rows on the fmpy engine (tests/test_engine.py)
+        verify_fmus = fmus
+    workers = config.workers or os.cpu_count() or 1
+    executor = make_executor(min(workers, len(config.points)), None)
     try:
         with tempfile.TemporaryDirectory(prefix="feekf-envelope-") as folder:
             results = run_in_order(executor, search,
                                    [(config, point, fmus, folder) for point in config.points],
                                    progress=progress, desc="envelope")
+            rows = [row for result in results for row in result]
+
+            def verify(profiles):
+                return run_in_order(executor, verify_profile,
+                                    [(config, plant, stop, obstacles, verify_fmus, folder)
+                                     for stop, plant, obstacles in profiles],
+                                    progress=progress, desc="profiles")
+
+            profiles = plan_profiles(config, rows, verify)
     finally:
         executor.close()
-    rows = [row for result in results for row in result]
     write_rows(output / "envelope.csv", rows)
     table = markdown(config, rows)
     with atomic_path(output / "envelope.md", ".md") as tmp:
         tmp.write_text(table)
-    for stop in config.stops:
-        with atomic_path(output / f"profile_{stop}.toml", ".toml") as tmp:
-            tmp.write_text(profile_toml(*suggested_profile(config, rows, stop), config, stop))
+    for profile in profiles:
+        with atomic_path(output / f"profile_{profile.stop}.toml", ".toml") as tmp:
+            tmp.write_text(profile_toml(profile, config))
     plot_peak_force(rows, config, output / "peak_force.png")
     return table
 
@@ -365,7 +553,7 @@ def plot_peak_force(rows: list[dict], config: EnvelopeConfig, path: Path) -> Non
                     label = f"{stop}, {'cruise' if point == CRUISE else f'{point * 1e3:.0f} mm'}"
                     ax.plot([r["v_contact"] for r in mine], [r["F_peak"] for r in mine], ".-",
                             label=label, linewidth=0.8)
-        for value, name in ((F_DYNAMIC_IMPACT, "impact zone"), (F_DYNAMIC_CRUSH, "crush zone")):
+        for value, name in ((F_DYNAMIC_IMPACT, "impact zone"), (F_DYNAMIC_CRUSH, "crush zone and closing edge")):
             ax.axhline(value, color="k", linestyle="--", linewidth=0.8)
             ax.text(0.0, value, f" {name} {value:.0f} N", va="bottom", fontsize=8)
         ax.set(title=f"{obstacle} obstacle", xlabel="contact speed [m/s]", ylabel="peak force F_d [N]",

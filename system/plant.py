@@ -131,6 +131,11 @@ PARAMETERS: tuple[Variable, ...] = (
        "Deceleration of the ramp-down, v_ref = sqrt(2*a_decel*remaining travel)",
        "gives a 0.4 m slow-down zone before the closed position"),
     _p("v_creep", "m/s", 0.01, "Minimum speed of the ramp-down until the closed position"),
+    _p("creep_distance", "m", 0.0,
+       "Distance before the closed position from which the leaf creeps at v_creep: the ramp-down "
+       "v_ref = max(sqrt(2*a_decel*(remaining travel - creep_distance)), v_creep) aims at it",
+       "0: the ramp-down runs to the closed position; a profile that must be slow in the whole "
+       "crush zone creeps from its first measuring point (feekf envelope)"),
     # --- drive electronics ---------------------------------------------------------------------
     _p("Ts", "s", 1.0e-3, "Sample time of controller and sensors; the model integrates at Ts/10"),
     _p("Kp", "A.s/rad", None, "Proportional gain of the speed PI controller (on motor speed)",
@@ -341,7 +346,7 @@ def closing_time(params: dict | None = None) -> float:
     """
     p = {**DEFAULTS, **(params or {})}
     v, a = p["v_max"], p["a_decel"]
-    creep = min(p["v_creep"] ** 2 / (2 * a), p["stroke"]) / p["v_creep"]
+    creep = (min(p["v_creep"] ** 2 / (2 * a), p["stroke"]) + p["creep_distance"]) / p["v_creep"]
     return p["t_ramp"] + p["stroke"] / v + v / (2 * a) + creep + 2.0
 
 

@@ -10,7 +10,8 @@ import pytest
 from system.en12453 import F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_RELEASE
 from system.campaign import (CampaignConfig,
                              run_in_process)
-from system.envelope import CRUISE, EnvelopeConfig, bracket, run_envelope, suggested_profile
+from system.envelope import (CREEP_MARGIN, CRUISE, EnvelopeConfig, bracket, check_profile_geometry,
+                             plan_profiles, profile_toml, run_envelope, suggested_profile)
 from system.plant import equivalent_mass, DEFAULTS
 from system.simulation import GateSystem
 
@@ -60,7 +61,7 @@ def test_ideal_stop_on_a_stiff_body_crosses_1400_N_where_the_kinetic_energy_says
     """Stopped at the first sample of contact, the peak is still about v*sqrt(k*m): the impact-zone
     limit is crossed near 1400 N / sqrt(k*m) = 0.074 m/s."""
     config = EnvelopeConfig(stops=("contact",), obstacles=("stiff",), points=(CRUISE,),
-                            speeds=(0.04, 0.16), refine=4, seeds=1, workers=1)
+                            speeds=(0.04, 0.16), refine=4, seeds=1, workers=1, verify=False)
     run_envelope(config, tmp_path, plant_fmu, native_fmu, progress=False)
     import csv
 
@@ -77,27 +78,93 @@ def test_ideal_stop_on_a_stiff_body_crosses_1400_N_where_the_kinetic_energy_says
     assert "0.0" in (tmp_path / "envelope.md").read_text()
 
 
-def test_suggested_profile_run_by_the_campaign_meets_the_limits_it_claims(plant_fmu, native_fmu,
-                                                                          engine_library, tmp_path):
-    config = EnvelopeConfig(stops=("feekf",), obstacles=("soft",), points=(CRUISE, 0.3),
-                            speeds=(0.1, 0.2), refine=0, seeds=1, workers=1)
+def test_a_written_profile_passes_feekf_campaign_at_every_point_it_claims(plant_fmu, native_fmu,
+                                                                         engine_library, tmp_path):
+    """The envelope plans a profile on three of its points, checks it on the campaign's whole
+    closed-loop set and writes it; `feekf campaign --plant` then gives "passes" at every point,
+    the 20 and 5 mm ones included, for the obstacles the file claims."""
+    import csv
+    import subprocess
+    import sys
+
+    from system import en12453
+
+    config = EnvelopeConfig(stops=("force",), obstacles=("soft",), points=(CRUISE, 0.3, 0.02),
+                            speeds=(0.05, 0.1, 0.2), refine=0, seeds=1, workers=1)
     run_envelope(config, tmp_path / "envelope", plant_fmu, native_fmu, progress=False)
-    text = (tmp_path / "envelope" / "profile_feekf.toml").read_text()
+    profile = tmp_path / "envelope" / "profile_force.toml"
+    text = profile.read_text()
+    assert "within the limits for soft obstacles" in text and "Checked before it was written" in text
     plant = tomllib.loads(text)["plant"]
-    assert plant["v_max"] > 0 and "within the limits for soft obstacles" in text
-    campaign = CampaignConfig(learn=15, validate=1, impacts=1, plant=plant,
-                              en12453_mid_travel=(1.5,), en12453_before_closed=(0.3,), zones=False)
-    # the native build (equal to the pythonfmu one sample for sample, tests/test_native_detector.py)
-    # on the native engine (the fmpy engine's rows bit for bit, tests/test_engine.py) keeps the
-    # slow profile's learning closings cheap
-    with GateSystem(plant_fmu, native_fmu, engine="native") as system:
-        rows = run_in_process(campaign, system, tmp_path)
-    checked = [r for r in rows if r["phase"] == "en12453" and r["impact"] == "soft" and r["stop_on"] == "feekf"]
-    assert len(checked) == 2 * 3  # two points, each measured three times
-    for r in checked:
-        mid = r["x_obstacle"] == 1.5
-        assert r["F_peak"] <= (F_DYNAMIC_IMPACT if mid else F_DYNAMIC_CRUSH), r
-        assert r["t_release"] <= T_RELEASE and r["F_end"] <= F_END, r
+    assert check_profile_geometry(plant) == []
+    out = tmp_path / "campaign"
+    result = subprocess.run([sys.executable, "-m", "system.cli", "campaign", "--plant", str(profile),
+                             "--engine", "native", "--learn", "15", "--validate", "1", "--impacts", "1",
+                             "--zone-impacts", "0", "--no-figures", "--workers", "1",
+                             "--output", str(out)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = [r for r in csv.DictReader(open(out / "runs.csv"))
+            if r["phase"] == "en12453" and r["impact"] == "soft" and r["stop_on"] == "force"]
+    points = {}
+    for r in rows:
+        points.setdefault(float(r["x_obstacle"]), []).append(
+            {k: float(r[k]) for k in ("F_peak", "t_release", "F_end")})
+    stroke = 3.0
+    assert sorted(round(stroke - x, 4) for x in points) == [0.005, 0.02, 0.05, 0.3, 0.5, 1.5]
+    for x, contacts in points.items():
+        point = en12453.assess_point(stroke - x, contacts)
+        assert len(contacts) == 3 and point.mean.passes and point.worst.passes, (x, point)
+    report = (out / "summary.md").read_text()
+    verdicts = [line.split("|")[-3].strip() for line in report.splitlines()
+                if line.startswith("| soft |") and "| Force |" in line and "00 N |" in line]
+    assert verdicts == ["passes"] * 6
+
+
+def test_the_old_force_profile_is_refused_for_a_ramp_longer_than_the_gate():
+    """The profile the envelope wrote before the plant had creep_distance: slow in the whole crush
+    zone only through a tiny a_decel, so its ramp-down was 5.35 m long on a 3 m gate."""
+    old = {"v_max": 0.07239107359608682, "a_decel": 0.0004898979485566357,
+           "v_creep": 0.022133638394006432}
+    problems = check_profile_geometry(old)
+    assert len(problems) == 1 and "not the 0.072 m/s it states" in problems[0], problems
+    assert check_profile_geometry({**old, "a_decel": 0.05, "creep_distance": 0.52}) == []
+
+
+def _rows(speeds: dict) -> list[dict]:
+    """Envelope rows where each (point, obstacle) complies up to the speed given."""
+    return [{"point": p, "obstacle": o, "stop": "force", "speed": v, "compliant": True}
+            for (p, o), v in speeds.items()] + \
+           [{"point": p, "obstacle": o, "stop": "force", "speed": 2 * v, "compliant": False}
+            for (p, o), v in speeds.items()]
+
+
+def test_an_obstacle_that_fails_the_closed_loop_check_is_dropped_and_the_rest_replanned():
+    config = EnvelopeConfig(stops=("force",), points=(CRUISE, 0.5, 0.02))
+    rows = _rows({(CRUISE, "stiff"): 0.07, (0.5, "stiff"): 0.02, (0.02, "stiff"): 0.02,
+                  (CRUISE, "soft"): 0.2, (0.5, "soft"): 0.15, (0.02, "soft"): 0.1})
+    calls = []
+
+    def verify(profiles):
+        calls.append(profiles)
+        return [{o: [("extra 5 mm", "F_d 450 > 400 N")] if o == "stiff" else [] for o in obstacles}
+                for _, _, obstacles in profiles]
+
+    (profile,) = plan_profiles(config, rows, verify)
+    assert [c[0][2] for c in calls] == [["stiff", "soft"], ["soft"]]
+    assert profile.covered == ["soft"] and profile.verified
+    assert profile.plant["v_max"] == 0.2 and profile.plant["v_creep"] == 0.1
+    assert profile.plant["creep_distance"] == pytest.approx(0.5 + CREEP_MARGIN)
+    assert "extra 5 mm: F_d 450 > 400 N" in profile.rejected["stiff"]
+    text = profile_toml(profile, config)
+    assert "NOT for the others" in text and "stiff: fails at extra 5 mm" in text
+
+
+def test_no_profile_is_written_when_every_obstacle_fails_the_check():
+    config = EnvelopeConfig(stops=("force",), obstacles=("soft",), points=(CRUISE, 0.5))
+    rows = _rows({(CRUISE, "soft"): 0.2, (0.5, "soft"): 0.15})
+    (profile,) = plan_profiles(config, rows, lambda ps: [{"soft": [("extra 5 mm", "t_d 1.13 > 0.75 s")]}])
+    assert profile.plant is None and profile.covered == []
+    assert tomllib.loads(profile_toml(profile, config))["plant"] == {}
 
 
 def test_no_profile_is_suggested_where_no_speed_complies():

@@ -69,6 +69,8 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     POSITIVE(a_decel);
     REQUIRE(isfinite(m->v_creep) && m->v_creep > 0 && m->v_creep <= m->v_max, v_creep,
             "must be in (0, v_max]");
+    REQUIRE(isfinite(m->creep_distance) && m->creep_distance >= 0 && m->creep_distance < m->stroke,
+            creep_distance, "must be in [0, stroke)");
     REQUIRE(isfinite(m->Ts) && m->Ts >= 1e-5 && m->Ts <= 0.1, Ts, "must be in [1e-5, 0.1] s");
     NON_NEGATIVE(Kp);
     NON_NEGATIVE(Ki);
@@ -415,7 +417,10 @@ static double speed_reference(ModelData *m, double t) {
         return 0.0;
     }
     const double v_up = m->v_max * t / m->t_ramp;
-    const double v_down = fmax(sqrt(2.0 * m->a_decel * remaining), m->v_creep);
+    /* The ramp-down aims at creep_distance before closed; from there the leaf creeps (remaining
+     * - 0.0 is remaining, to the bit, on defaults). */
+    const double v_down =
+        fmax(sqrt(2.0 * m->a_decel * fmax(remaining - m->creep_distance, 0.0)), m->v_creep);
     return fmin(m->v_max, fmin(v_up, v_down));
 }
 

@@ -49,6 +49,7 @@ typedef struct {
     double t_ramp;
     double a_decel;
     double v_creep;
+    double creep_distance;
     double Ts;
     double Kp;
     double Ki;
