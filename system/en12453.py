@@ -90,6 +90,9 @@ CRUSH_ZONE = Zone("crush zone", 400.0, "gap 50-500 mm")
 CLOSING_EDGE = Zone("closing edge", 400.0, "gap < 50 mm, the stricter limit")
 ZONES = (IMPACT_ZONE, CRUSH_ZONE, CLOSING_EDGE)
 
+#: A gap in the impact zone [m], for a study's point "mid-travel" that has no gap of its own.
+IMPACT_ZONE_GAP = math.inf
+
 #: The limits of the crush zone and the impact zone [N], by their usual names.
 F_DYNAMIC_CRUSH = CRUSH_ZONE.F_d_max
 F_DYNAMIC_IMPACT = IMPACT_ZONE.F_d_max
@@ -103,8 +106,8 @@ def zone(gap: float) -> Zone:
     >>> zone(0.5).name, zone(0.501).name, zone(0.02).name
     ('crush zone', 'impact zone', 'closing edge')
     """
-    if not (isinstance(gap, (int, float)) and math.isfinite(gap) and gap >= 0):
-        raise ValueError(f"gap {gap!r}: must be a finite distance >= 0 [m]")
+    if not (isinstance(gap, (int, float)) and not math.isnan(gap) and gap >= 0):
+        raise ValueError(f"gap {gap!r}: must be a distance >= 0 [m]")
     if gap > 0.5 + _GAP_TOLERANCE:
         return IMPACT_ZONE
     if gap >= 0.05 - _GAP_TOLERANCE:

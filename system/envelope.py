@@ -205,13 +205,21 @@ def evaluate(system: GateSystem, folder: Path, config: EnvelopeConfig, point, ob
         rows.append(closing_metrics(scenario, system.run(scenario, values)))
     if any("F_peak" not in r for r in rows):
         raise RuntimeError(f"{point}, {obstacle}, {speed:g} m/s: the leaf never reached the obstacle")
+    return {"point": point, "obstacle": obstacle, "stop": stop, "speed": speed,
+            **worst_over_seeds(point, rows)}
+
+
+def worst_over_seeds(point, rows: list[dict]) -> dict:
+    """The worst figures of one speed's closed-loop runs (`rows`, each with v_contact, F_peak,
+    t_release, F_end) and whether they comply at `point`: a run never released (t_release NaN)
+    makes the worst NaN, which never complies."""
     worst = {"v_contact": min(r["v_contact"] for r in rows),
              "F_peak": max(r["F_peak"] for r in rows),
              "t_release": max((r["t_release"] for r in rows), key=lambda t: math.inf if t != t else t),
              "F_end": max(r["F_end"] for r in rows)}
-    worst["compliant"] = bool(worst["F_peak"] <= limit(point) and worst["t_release"] <= T_RELEASE
-                              and worst["F_end"] <= F_END)
-    return {"point": point, "obstacle": obstacle, "stop": stop, "speed": speed, **worst}
+    gap = en12453.IMPACT_ZONE_GAP if point == CRUISE else point
+    worst["compliant"] = en12453.judge(gap, worst["F_peak"], worst["t_release"], worst["F_end"]).passes
+    return worst
 
 
 def bracket(compliant, speeds, refine: int) -> tuple[float, float]:

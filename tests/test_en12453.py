@@ -13,7 +13,7 @@ from system.en12453 import (CLOSING_EDGE, CRUSH_ZONE, IMPACT_ZONE, assess_point,
 
 
 @pytest.mark.parametrize("gap, expected", [
-    (2.0, IMPACT_ZONE), (0.5001, IMPACT_ZONE),   # just outside 500 mm: the impact zone
+    (math.inf, IMPACT_ZONE), (2.0, IMPACT_ZONE), (0.5001, IMPACT_ZONE),   # just outside 500 mm: the impact zone
     (0.5, CRUSH_ZONE), (0.4999, CRUSH_ZONE),     # at and just inside 500 mm: the crush zone
     (0.3, CRUSH_ZONE), (0.05, CRUSH_ZONE),
     (0.0499, CLOSING_EDGE), (0.005, CLOSING_EDGE), (0.0, CLOSING_EDGE),
@@ -34,7 +34,7 @@ def test_a_gap_computed_from_positions_rounded_to_a_tenth_of_a_millimetre_is_500
     assert zone(3.1 - round(3.1 - 0.5, 4)) is CRUSH_ZONE
 
 
-@pytest.mark.parametrize("gap", [-0.001, math.nan, math.inf, "0.5"])
+@pytest.mark.parametrize("gap", [-0.001, math.nan, "0.5"])
 def test_a_gap_that_is_no_distance_is_refused(gap):
     with pytest.raises(ValueError, match="gap"):
         zone(gap)

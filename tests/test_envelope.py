@@ -11,7 +11,8 @@ from system.en12453 import F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_RELEASE
 from system.campaign import (CampaignConfig,
                              run_in_process)
 from system.envelope import (CREEP_MARGIN, CRUISE, EnvelopeConfig, bracket, check_profile_geometry,
-                             plan_profiles, profile_toml, run_envelope, suggested_profile)
+                             plan_profiles, profile_toml, run_envelope, suggested_profile,
+                             worst_over_seeds)
 from system.plant import equivalent_mass, DEFAULTS
 from system.simulation import GateSystem
 
@@ -165,6 +166,22 @@ def test_no_profile_is_written_when_every_obstacle_fails_the_check():
     (profile,) = plan_profiles(config, rows, lambda ps: [{"soft": [("extra 5 mm", "t_d 1.13 > 0.75 s")]}])
     assert profile.plant is None and profile.covered == []
     assert tomllib.loads(profile_toml(profile, config))["plant"] == {}
+
+
+@pytest.mark.parametrize("point, F_peaks, releases, compliant", [
+    (CRUISE, (1300.0, 1390.0), (0.3, 0.4), True),
+    (0.5, (1300.0, 1390.0), (0.3, 0.4), False),          # the crush zone's 400 N
+    (0.3, (300.0, 390.0), (0.3, math.nan), False),       # one seed never released
+    (0.3, (300.0, 390.0), (math.nan, 0.3), False),       # whichever seed it is
+    (0.02, (300.0, 399.0), (0.3, 0.75), True),
+])
+def test_a_speed_complies_only_if_every_seed_does(point, F_peaks, releases, compliant):
+    rows = [{"v_contact": 0.1, "F_peak": F, "t_release": t, "F_end": 0.0}
+            for F, t in zip(F_peaks, releases)]
+    worst = worst_over_seeds(point, rows)
+    assert worst["compliant"] is compliant
+    assert worst["F_peak"] == max(F_peaks)
+    assert (worst["t_release"] != worst["t_release"]) == any(t != t for t in releases)
 
 
 def test_no_profile_is_suggested_where_no_speed_complies():
