@@ -131,12 +131,6 @@ class EnvelopeConfig:
         Scenario(impact="none", plant=dict(self.plant))  # names every bad [plant] key
 
 
-def limit(point) -> float:
-    """The dynamic-force limit at a point [N]: the impact zone's at cruise (mid-travel), else the
-    limit of the zone of the gap `point` before closed (system.en12453.zone)."""
-    return en12453.IMPACT_ZONE.F_d_max if point == CRUISE else en12453.zone(point).F_d_max
-
-
 def time_to_reach(x: float, plant: dict) -> float:
     """When the speed reference of the profile reaches position x [s]: the ramp-up, then
     dx / v_ref(x) integrated (the leaf lags the reference by a few ms)."""
