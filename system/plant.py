@@ -225,7 +225,8 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("F_external", "N", 0.0,
        "Constant external force on the leaf along the travel, positive pushing in the closing "
        "direction (a headwind against the closing is negative); acts whether or not the drive is on",
-       "the along-travel wind load of a clad leaf is of the order of 100-500 N in a strong wind"),
+       "a stress case, not weather: by the wind law (wind_speed) 200 N along the travel is a "
+       "26 m/s storm on a 6 m2 clad leaf"),
     _p("gust_rms", "N", 0.0,
        "RMS of the gusts added to F_external: first-order Gauss-Markov noise from its own random "
        "stream derived from seed (noise_enabled does not switch it); 0: none"),
@@ -245,6 +246,53 @@ PARAMETERS: tuple[Variable, ...] = (
        "smoothed near zero speed like the Coulomb friction (tanh(v/v_coulomb)); 0: none"),
     _p("drag_start", "m", 1.0, "Start of the drag zone along the travel (x_leaf >= drag_start)"),
     _p("drag_end", "m", 1.5, "End of the drag zone along the travel (x_leaf < drag_end), >= drag_start"),
+    # --- the drive's real limits (docs/plant.md, "The drive's limits"); appended --------------
+    _p("breakaway_ratio", "1", 1.3,
+       "Static (breakaway) friction of the leaf over its Coulomb friction: a leaf at rest stays "
+       "put (stuck) until the net force on it exceeds breakaway_ratio times the Coulomb "
+       "friction, and in motion the friction falls from that to the Coulomb friction as "
+       "exp(-(v/v_stribeck)^2) (Stribeck); a leaf slower than v_coulomb sticks again when the "
+       "net force is below the breakaway. 0: no stick state, the tanh-smoothed Coulomb law alone",
+       "issue 27: 1.2-1.5 times the Coulomb friction, the range of lubricated machine contacts "
+       "(Armstrong-Helouvry et al., Automatica 30(7), 1994)"),
+    _p("v_stribeck", "m/s", 2.0e-3,
+       "Stribeck speed: the friction's excess over Coulomb decays as exp(-(v/v_stribeck)^2)",
+       "a few mm/s for lubricated steel contacts (Armstrong-Helouvry et al., 1994)"),
+    _p("k_endstop", "N/m", 2.0e6,
+       "Stiffness of the mechanical end stops at x = 0 and x = stroke (spring-damper, pushes "
+       "only); 0: no end stops",
+       "a rubber buffer on a steel stop, 2 kN/mm: 5.6 mm of compression when the 620 kg leaf "
+       "hits it at 0.2 m/s, 0.6 mm under the drive's 1.2 kN"),
+    _p("d_endstop", "N.s/m", 1.4e4, "Damping of the mechanical end stops",
+       "damping ratio 0.2 with the 620 kg leaf (a rubber buffer, restitution about 0.5)"),
+    _p("V_supply", "V", 30.0,
+       "Supply voltage of the motor's power stage: the current is limited to "
+       "(V_supply - K_t omega_m)/R_winding as well as i_max (back-EMF constant K_e = K_t in SI), "
+       "in the motor and in the controller's clamp; 0: no supply limit",
+       "the rectified 24 V AC transformer of a gate operator's board (34 V peak, about 30 V "
+       "loaded); 24 V would leave no headroom, the default motor's back-EMF at 0.2 m/s is 24 V"),
+    _p("R_winding", "Ohm", 0.3, "Winding resistance of the motor, terminal to terminal",
+       "24 V motor of 0.12 N.m/A: 80 A stall current at 24 V, 7 times the 12 A limit"),
+    _p("brake_torque", "N.m", 1.5,
+       "Holding torque of the spring-applied brake on the motor shaft, engaged when the drive "
+       "switches off (closed, or after the reversal): it holds the motor up to brake_torque/tau "
+       "along the travel and slips with that force beyond; 0: no brake",
+       "brakes of 400 W servo motors hold 1.3-2.5 N.m; 1.5 N.m is 1.5 kN at the leaf, 7 times "
+       "the along-travel load of a 26 m/s storm"),
+    _p("wind_speed", "m/s", 0.0,
+       "Mean wind speed at the leaf, signed: its along-travel part pushes the leaf closed when "
+       "positive; loads the leaf along the travel with cd_along and normal to it with cd_normal "
+       "(q = 0.5 rho_air wind_speed^2 on leaf_area), the normal load resisting the motion through "
+       "the guides with mu_roll; 0: no wind",
+       "EN 1991-1-4: rho_air = 1.25 kg/m3; about 29 N along the travel at 10 m/s, 117 N at 20 m/s"),
+    _p("leaf_area", "m2", 6.0, "Area of the leaf's face exposed to the wind",
+       "the default leaf, 3 m of stroke by 2 m high, clad"),
+    _p("cd_normal", "1", 1.2, "Force coefficient of the wind normal to the leaf",
+       "a flat plate normal to the flow, 1.2 (Hoerner, Fluid-Dynamic Drag, 1965)"),
+    _p("cd_along", "1", 0.06,
+       "Force coefficient of the wind along the travel, on leaf_area (the leaf's edges, frame "
+       "and skin friction)",
+       "chosen for 29 N along the travel at 10 m/s with the guides' share (issue 27: about 30 N)"),
 )
 
 #: Plausible ranges [lower, upper] of the parameters `feekf calibrate` may fit (SI units, as in
@@ -301,7 +349,34 @@ OUTPUTS: tuple[Variable, ...] = (
     _out("stopped", "", "A stop request has been received", type_="Boolean"),
     _out("F_wind", "N", "External force on the leaf, F_external plus the gust, + closing"),
     _out("F_drag", "N", "Force of the drag zone against the motion (positive while closing)"),
+    _out("F_endstop", "N", "Force of the mechanical end stops on the leaf, + closing"),
+    _out("F_friction", "N",
+         "Coulomb friction of the leaf against the motion (rolling, the wind's load on the "
+         "guides, Stribeck; positive while closing); while stuck, the static friction that holds "
+         "it (with the rigid drivetrain, the brake's share too), + against closing"),
+    _out("stuck", "", "The leaf is held by static friction (and the brake, rigid drivetrain)",
+         type_="Boolean"),
+    _out("braked", "", "The brake is engaged (the drive is off)", type_="Boolean"),
 )
+
+#: The new mechanisms' neutral values (docs/plant.md, "The drive's limits"): with them the plant is
+#: the plant before they existed, output for output and bit for bit (tests/test_plant_limits.py).
+NEUTRAL: dict[str, float] = {"breakaway_ratio": 0.0, "k_endstop": 0.0, "V_supply": 0.0,
+                             "brake_torque": 0.0, "wind_speed": 0.0}
+
+#: Air density of EN 1991-1-4, 4.5 (recommended value) [kg/m3], as the C model's RHO_AIR.
+RHO_AIR = 1.25
+
+
+def wind_load(wind_speed: float, params: dict | None = None) -> tuple[float, float]:
+    """The wind's loads on the leaf [N]: (along the travel, + closing; normal to the leaf).
+
+    q = 0.5 rho_air U^2; along = cd_along A q sign(U), normal = cd_normal A q. The normal load
+    resists the motion through the guides as mu_roll * friction_factor * normal (docs/plant.md).
+    """
+    p = {**DEFAULTS, **(params or {})}
+    q = 0.5 * RHO_AIR * wind_speed * abs(wind_speed) * p["leaf_area"]
+    return p["cd_along"] * q, p["cd_normal"] * abs(q)
 
 VARIABLES: tuple[Variable, ...] = PARAMETERS + INPUTS + OUTPUTS
 

@@ -94,7 +94,9 @@ def test_seed_changes_noise_and_per_closing_variation(plant_fmu):
 
 def reference_trajectory(p, t_end):
     """The documented equations of docs/plant.md integrated by scipy's solve_ivp between the
-    samples, with the sampled PI controller and profile re-implemented here from the docs."""
+    samples, with the sampled PI controller and profile re-implemented here from the docs: the
+    smooth ones (the supply's limit and the end stops included); the stick state is a state
+    machine, tested against its own law in tests/test_plant_limits.py."""
     tau = p["r_pinion"] / p["gear_ratio"]
     m_m, m_l = p["J_motor"] / tau**2, p["m_leaf"]
     Ts = p["Ts"]
@@ -108,9 +110,17 @@ def reference_trajectory(p, t_end):
         F_s = p["k_drive"] * (x_m - x_l) + p["d_drive"] * (v_m - v_l)
         in_zone = p["drag_start"] <= x_l < p["drag_end"]
         F_world = p["F_external"] - (p["drag_force"] * math.tanh(v_l / p["v_coulomb"]) if in_zone else 0)
+        k_e, d_e = p["k_endstop"], p["d_endstop"]
+        F_end = (max(-k_e * x_l - d_e * v_l, 0.0) if x_l < 0 else
+                 min(-k_e * (x_l - p["stroke"]) - d_e * v_l, 0.0) if x_l > p["stroke"] else 0.0)
+        target = i_applied
+        if p["V_supply"] > 0:  # what the supply drives against the back-EMF K_t omega_m
+            emf = p["K_t"] * v_m / tau
+            target = min((p["V_supply"] - emf) / p["R_winding"],
+                         max((-p["V_supply"] - emf) / p["R_winding"], target))
         return [v_m, (F_motor - p["b_motor"] * v_m - F_s) / m_m,
-                v_l, (F_s - F_roll - p["b_leaf"] * v_l + F_world) / m_l,
-                (i_applied - i) / p["T_current"]]
+                v_l, (F_s - F_roll - p["b_leaf"] * v_l + F_world + F_end) / m_l,
+                (target - i) / p["T_current"]]
 
     s = np.zeros(5)
     theta_prev, integrator, i_applied, i_cmd = 0.0, 0.0, 0.0, 0.0
@@ -126,9 +136,14 @@ def reference_trajectory(p, t_end):
         e = v_ref / tau - omega_meas
         integrator += p["Ki"] * Ts * e
         command = p["Kp"] * e + integrator
-        if abs(command) > p["i_max"]:
-            command = math.copysign(p["i_max"], command)
-            integrator = max(-p["i_max"], min(p["i_max"], command - p["Kp"] * e))
+        hi, lo = p["i_max"], -p["i_max"]
+        if p["V_supply"] > 0:
+            emf = p["K_t"] * omega_meas
+            hi = min(hi, (p["V_supply"] - emf) / p["R_winding"])
+            lo = max(lo, (-p["V_supply"] - emf) / p["R_winding"])
+        if command > hi or command < lo:
+            command = hi if command > hi else lo
+            integrator = max(lo, min(hi, command - p["Kp"] * e))
         i_applied, i_cmd = i_cmd, command
         samples.append((t, s[2], s[3]))
         sol = solve_ivp(rhs, (t, t + Ts), s, args=(i_applied,), method="DOP853",
@@ -144,10 +159,11 @@ def test_noise_free_trajectory_matches_solve_ivp_reference(plant_fmu, world):
     md = read_model_description(str(plant_fmu))
     p = {v.name: float(v.start) for v in md.modelVariables
          if v.causality == "parameter" and v.type == "Real"}
-    p.update(world)
+    smooth = {"breakaway_ratio": 0.0}  # the stick state is not in the reference (its docstring)
+    p.update(world, **smooth)
     t_end = 1.5  # ramp-up and the start of the cruise
     ref = reference_trajectory(p, t_end)
-    fmu = run(plant_fmu, t_end, **IDEAL, **world)
+    fmu = run(plant_fmu, t_end, **IDEAL, **world, **smooth)
     # Stated tolerance: 1 um in position and 1e-5 m/s in speed (RK4 at Ts/10 vs DOP853).
     assert np.max(np.abs(fmu["x_leaf"] - ref[:, 1])) < 1e-6
     assert np.max(np.abs(fmu["v_true"] - ref[:, 2])) < 1e-5
@@ -456,30 +472,35 @@ def test_after_pushing_at_the_current_limit_a_stop_releases_the_obstacle_at_once
 
 # ------------------------------------------------------------------ the drive's speed check
 
-def glitch_run(plant_fmu, limit: float, glitch: float = 0.02):
-    """A closing with one resolver glitch at t = 5 s (seed 501, noise on) to t = 5.05 s."""
-    return run(plant_fmu, 5.05, seed=501, fault_kind=plant.FAULTS["resolver_glitch"], fault_time=5.0,
+def glitch_run(plant_fmu, limit: float, glitch: float = 0.02, seed: int = 501):
+    """A closing with one resolver glitch at t = 5 s (noise on) to t = 5.05 s."""
+    return run(plant_fmu, 5.05, seed=seed, fault_kind=plant.FAULTS["resolver_glitch"], fault_time=5.0,
                resolver_glitch=glitch, speed_slew_limit=limit)
 
 
 def test_drive_speed_check_holds_a_glitch_beyond_its_limit_and_not_the_return_after_one_below(plant_fmu):
     Ts = plant.DEFAULTS["Ts"]
-    free = glitch_run(plant_fmu, 0.0)  # the check off: the drive reacts to the glitch
-    k = int(np.flatnonzero(np.abs(free["time"] - 5.0) < 1e-9)[0])
-    w = free["omega_meas"]
-    spike, back = w[k] - w[k - 1], w[k] - w[k + 1]
-    assert 0 < spike < back  # with this seed the return jump is the larger one
-    clean = run(plant_fmu, 5.05, seed=501)
+    # the case under test needs a glitch whose return jump is the larger one (noise and the
+    # resolver's quantisation decide): the first seed from 501 that gives one, the check off
+    for seed in range(501, 531):
+        free = glitch_run(plant_fmu, 0.0, seed=seed)  # the drive reacts to the glitch
+        k = int(np.flatnonzero(np.abs(free["time"] - 5.0) < 1e-9)[0])
+        w = free["omega_meas"]
+        spike, back = w[k] - w[k - 1], w[k] - w[k + 1]
+        if 0 < spike < back:
+            break
+    assert 0 < spike < back, "no seed in 501-530 gives a return jump larger than the spike"
+    clean = run(plant_fmu, 5.05, seed=seed)
     assert not np.array_equal(free["i_cmd"], clean["i_cmd"])  # the glitch disturbs an unchecked drive
     # a limit between the two jumps: the spike passes, and the return to the sample before it
     # must pass too (holding it would give the drive a second kick)
-    between = glitch_run(plant_fmu, (spike + back) / 2 / Ts)
+    between = glitch_run(plant_fmu, (spike + back) / 2 / Ts, seed=seed)
     np.testing.assert_array_equal(between["i_cmd"], free["i_cmd"])
     # a limit below both: the spike is held (the drive uses the previous speed for that sample), so
     # the current command barely differs from a closing without the glitch
     limit = 0.9 * spike / Ts
-    below = glitch_run(plant_fmu, limit)
-    clean_checked = run(plant_fmu, 5.05, seed=501, speed_slew_limit=limit)
+    below = glitch_run(plant_fmu, limit, seed=seed)
+    clean_checked = run(plant_fmu, 5.05, seed=seed, speed_slew_limit=limit)
     window = slice(k, k + 5)
     kick = np.max(np.abs(free["i_cmd"][window] - clean["i_cmd"][window]))
     residue = np.max(np.abs(below["i_cmd"][window] - clean_checked["i_cmd"][window]))

@@ -2,12 +2,15 @@
  *
  * Equations (linear frame, see docs/plant.md):
  *   m_m dv_m/dt = eta K_t i / tau - b_m f v_m - F_s           (motor, reflected mass J_m/tau^2)
- *   m_l dv_l/dt = F_s - F_roll(x_l, v_l) - b_l f v_l - F_c + F_w - F_d   (leaf)
+ *   m_l dv_l/dt = F_s - F_roll(x_l, v_l) - b_l f v_l - F_c + F_w - F_d + F_e   (leaf)
  *   F_s = k_d (x_m - x_l) + d_d (v_m - v_l)                     (drivetrain compliance)
- *   F_roll = mu m_l g f (1 + r sin(2 pi x_l / lambda)) tanh(v_l / v_c)
- *   di/dt = (i_applied - i) / T_current                         (inner current loop)
+ *   F_roll = (mu m_l g f (1 + r sin(2 pi x_l / lambda)) + F_guide) S(v_l) tanh(v_l / v_c)
+ *   di/dt = (sat(i_applied) - i) / T_current                    (inner current loop)
  * with f the per-closing friction factor, F_c the obstacle's contact force, F_w the external force
- * (F_external plus the gusts, + closing) and F_d the drag zone's force against the motion.
+ * (F_external plus the wind and the gusts, + closing), F_d the drag zone's force against the
+ * motion, F_e the end stops', S the Stribeck factor and sat the supply's limit
+ * (V_supply -+ K_t omega_m) / R_winding. A leaf at rest under a net force below the breakaway
+ * is stuck, and the brake holds the motor once the drive is off (stick_or_slip).
  * The controller and the sensors run at Ts; the integration is RK4 at Ts / 10.
  */
 #include <math.h>
@@ -22,6 +25,10 @@
 /* The gusts' stream: seed in the low 32 bits, this tag in the high ones, so that it is never the
  * main stream's (seeded by the 32-bit seed alone) and draws from neither change the other. */
 #define GUST_STREAM 0x6775737400000000ULL /* "gust" */
+#define RHO_AIR 1.25 /* kg/m3, EN 1991-1-4, 4.5, recommended value (system.plant.RHO_AIR) */
+/* (v / v_stribeck)^2 beyond which the Stribeck factor 1 + e exp(-z^2), e <= 2, is 1 to the last
+ * bit: 2 exp(-40) = 8.5e-18, under half an ulp of 1 (1.1e-16). */
+#define STRIBECK_CUT_SQUARED 40.0
 
 double model_time(const ModelData *m) {
     return (double)m->n_substeps * (m->Ts / SUBSTEPS_PER_SAMPLE);
@@ -140,6 +147,20 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     NON_NEGATIVE(drag_start);
     REQUIRE(isfinite(m->drag_end) && m->drag_end >= m->drag_start, drag_end,
             "must be >= drag_start");
+    REQUIRE(isfinite(m->breakaway_ratio) && (m->breakaway_ratio == 0 ||
+                (m->breakaway_ratio >= 1 && m->breakaway_ratio <= 3)),
+            breakaway_ratio, "must be 0 (no stick state) or in [1, 3]");
+    POSITIVE(v_stribeck);
+    NON_NEGATIVE(k_endstop);
+    NON_NEGATIVE(d_endstop);
+    NON_NEGATIVE(V_supply);
+    POSITIVE(R_winding);
+    NON_NEGATIVE(brake_torque);
+    REQUIRE(isfinite(m->wind_speed) && fabs(m->wind_speed) <= 70, wind_speed,
+            "must be in [-70, 70] m/s");
+    POSITIVE(leaf_area);
+    NON_NEGATIVE(cd_normal);
+    NON_NEGATIVE(cd_along);
     return fmi2OK;
 }
 
@@ -167,10 +188,26 @@ static double drag_zone_force(const ModelData *m, double x, double v) {
     return m->drag_force * tanh(v / m->v_coulomb);
 }
 
-/* The world's force on the leaf, + closing: the external force with its gust, less the drag.
- * Exactly +0.0 on defaults, so that subtracting it leaves the resisting force bit for bit. */
+/* The world's force on the leaf, + closing: the external force and the wind's along-travel load
+ * (F_steady) with the gust, less the drag. Exactly +0.0 on defaults, so that subtracting it
+ * leaves the resisting force bit for bit. */
 static double world_force(const ModelData *m, double x, double v) {
-    return (m->F_external + m->gust) - drag_zone_force(m, x, v);
+    return (m->F_steady + m->gust) - drag_zone_force(m, x, v);
+}
+
+/* The end stops' force on the leaf at x [m], speed v [m/s], + closing: a spring-damper at x = 0
+ * and at x = stroke that pushes the leaf back into the travel and never pulls; 0 within it. */
+static double end_stop_force(const ModelData *m, double x, double v) {
+    if (m->k_endstop == 0) return 0.0;
+    if (x < 0) {
+        const double f = -m->k_endstop * x - m->d_endstop * v;
+        return f > 0 ? f : 0.0;
+    }
+    if (x > m->stroke) {
+        const double f = -m->k_endstop * (x - m->stroke) - m->d_endstop * v;
+        return f < 0 ? f : 0.0;
+    }
+    return 0.0;
 }
 
 /* tanh(v / v_coulomb), the rolling friction's smoothing near zero speed, bit for bit, without
@@ -195,38 +232,139 @@ static double ripple_phase(const ModelData *m, double x) {
     return m->ripple_inverse != 0 ? t * m->ripple_inverse : t / m->ripple_wavelength;
 }
 
+/* The magnitude of the leaf's Coulomb friction at x [m], speed v [m/s]: the rolling friction
+ * with the rail ripple, plus the wind's normal load on the guides, times the Stribeck factor
+ * 1 + (breakaway_ratio - 1) exp(-(v/v_stribeck)^2) while the stick state is on: at rest it is
+ * the breakaway force. On defaults of the world the product of the equations, bit for bit. */
+static double coulomb_level(const ModelData *m, double x, double v) {
+    double F = m->F_roll_gain * (1.0 + m->ripple_amplitude * sin(ripple_phase(m, x)));
+    if (m->F_guide != 0) F += m->F_guide;
+    if (m->stribeck_excess > 0 && fabs(v) < m->v_stribeck_cut) {
+        const double z = v / m->v_stribeck;
+        F *= 1.0 + m->stribeck_excess * exp(-z * z);
+    }
+    return F;
+}
+
+/* What resists the leaf's motion at x [m], v [m/s] [N, + against closing]: friction, viscous
+ * loss, the obstacle, less the world's force and the end stops'. */
+static double leaf_resistance(const ModelData *m, double x_l, double v_l) {
+    const double F_roll = coulomb_level(m, x_l, v_l) * friction_smoothing(m, v_l);
+    double F = F_roll + m->b_leaf_f * v_l + contact_force(m, x_l, v_l) - world_force(m, x_l, v_l);
+    if (m->k_endstop > 0) F -= end_stop_force(m, x_l, v_l);
+    return F;
+}
+
+/* The drivetrain's shaft force F_s at the state s [N] (two-mass drivetrain). */
+static double shaft_force(const ModelData *m, const double *s) {
+    return m->k_drive * (s[S_X_MOTOR] - s[S_X_LEAF]) + m->d_drive * (s[S_V_MOTOR] - s[S_V_LEAF]);
+}
+
+/* di/dt of the inner current loop at the state s: towards the held command, within what the
+ * supply can drive against the back-EMF, (+-V_supply - K_t omega_m) / R_winding. */
+static double current_rate(const ModelData *m, const double *s) {
+    double target = m->i_applied;
+    if (m->V_supply > 0) {
+        const double emf = m->emf_current * s[S_V_MOTOR];
+        target = fmin(m->i_supply - emf, fmax(-m->i_supply - emf, target));
+    }
+    return (target - s[S_CURRENT]) / m->T_current;
+}
+
 /* Time derivative ds of the continuous state s; returns the leaf acceleration via a_leaf.
- * The products of parameters are model_initialize's (F_roll_gain ...), the same terms. */
+ * The products of parameters are model_initialize's (F_roll_gain ...), the same terms. A stuck
+ * leaf (a held motor) has speed 0 and no acceleration; an engaged brake that slips resists the
+ * motor's motion with F_hold, smoothed near zero speed like the Coulomb friction. */
 static void derivatives(const ModelData *m, const double *s, double *ds, double *a_leaf) {
     const double F_motor = m->F_motor_gain * s[S_CURRENT] / m->tau;
     const double x_l = s[S_X_LEAF], v_l = s[S_V_LEAF];
-    const double F_roll = m->F_roll_gain *
-                          (1.0 + m->ripple_amplitude * sin(ripple_phase(m, x_l))) *
-                          friction_smoothing(m, v_l);
-    const double F_leaf =
-        F_roll + m->b_leaf_f * v_l + contact_force(m, x_l, v_l) - world_force(m, x_l, v_l);
 
-    ds[S_CURRENT] = (m->i_applied - s[S_CURRENT]) / m->T_current;
+    ds[S_CURRENT] = current_rate(m, s);
     if (m->rigid_drivetrain) {
-        const double a = (F_motor - m->b_motor_f * v_l - F_leaf) / m->m_rigid;
+        double a = 0.0;
+        if (!m->stuck) {
+            double F_leaf = leaf_resistance(m, x_l, v_l);
+            if (m->braked) F_leaf += m->F_hold * friction_smoothing(m, v_l);
+            a = (F_motor - m->b_motor_f * v_l - F_leaf) / m->m_rigid;
+        }
         ds[S_X_MOTOR] = ds[S_X_LEAF] = v_l;
         ds[S_V_MOTOR] = ds[S_V_LEAF] = a;
     } else {
         const double v_m = s[S_V_MOTOR];
         const double F_shaft = m->k_drive * (s[S_X_MOTOR] - x_l) + m->d_drive * (v_m - v_l);
         ds[S_X_MOTOR] = v_m;
-        ds[S_V_MOTOR] = (F_motor - m->b_motor_f * v_m - F_shaft) / m->m_motor;
+        if (m->motor_held) {
+            ds[S_V_MOTOR] = 0.0;
+        } else if (m->braked) {
+            ds[S_V_MOTOR] = (F_motor - m->b_motor_f * v_m - F_shaft -
+                             m->F_hold * friction_smoothing(m, v_m)) / m->m_motor;
+        } else {
+            ds[S_V_MOTOR] = (F_motor - m->b_motor_f * v_m - F_shaft) / m->m_motor;
+        }
         ds[S_X_LEAF] = v_l;
-        ds[S_V_LEAF] = (F_shaft - F_leaf) / m->m_leaf_actual;
+        ds[S_V_LEAF] = m->stuck ? 0.0 : (F_shaft - leaf_resistance(m, x_l, v_l)) / m->m_leaf_actual;
     }
     *a_leaf = ds[S_V_LEAF];
+}
+
+/* The net force on the leaf but its Coulomb friction and the brake, + closing [N], at the state
+ * s; with the rigid drivetrain, on the whole drivetrain (the motor's force included). */
+static double leaf_net_force(const ModelData *m, const double *s) {
+    const double x_l = s[S_X_LEAF], v_l = s[S_V_LEAF];
+    double F = world_force(m, x_l, v_l) + end_stop_force(m, x_l, v_l) - m->b_leaf_f * v_l -
+               contact_force(m, x_l, v_l);
+    if (m->rigid_drivetrain)
+        return F + m->F_motor_gain * s[S_CURRENT] / m->tau - m->b_motor_f * v_l;
+    return F + shaft_force(m, s);
+}
+
+/* The net force on the motor but the brake, + closing [N] (two-mass drivetrain). */
+static double motor_net_force(const ModelData *m, const double *s) {
+    return m->F_motor_gain * s[S_CURRENT] / m->tau - m->b_motor_f * s[S_V_MOTOR] -
+           shaft_force(m, s);
+}
+
+/* The stick/slip state machine, evaluated after each integration step (v_leaf, v_motor: the
+ * speeds before it). A stuck body breaks away when the net force on it, evaluated at rest,
+ * exceeds what holds it (`hold`: the breakaway force, the brake's); a slipping body slower than
+ * v_coulomb, or whose speed changed sign in the step, sticks when the net force is within
+ * `hold`. A body that sticks has its speed set to exactly 0 (a loss of at most m v_coulomb^2 / 2
+ * of kinetic energy); while stuck, derivatives() holds it. */
+static void stick_or_slip(ModelData *m, double v_leaf, double v_motor) {
+    double *s = m->s;
+    if (m->braked && !m->rigid_drivetrain) { /* the brake on the motor shaft */
+        const double v = s[S_V_MOTOR];
+        if (m->motor_held || fabs(v) < m->v_coulomb || v * v_motor <= 0) {
+            double rest[N_STATES];
+            for (int j = 0; j < N_STATES; j++) rest[j] = s[j];
+            rest[S_V_MOTOR] = 0.0;
+            m->motor_held = fabs(motor_net_force(m, rest)) <= m->F_hold;
+            if (m->motor_held) s[S_V_MOTOR] = 0.0;
+        }
+    }
+    if (m->breakaway_ratio > 0 || (m->braked && m->rigid_drivetrain)) { /* the leaf */
+        const double v = s[S_V_LEAF];
+        if (m->stuck || fabs(v) < m->v_coulomb || v * v_leaf <= 0) {
+            double rest[N_STATES];
+            for (int j = 0; j < N_STATES; j++) rest[j] = s[j];
+            rest[S_V_LEAF] = 0.0;
+            if (m->rigid_drivetrain) rest[S_V_MOTOR] = 0.0;
+            double hold = m->breakaway_ratio > 0 ? coulomb_level(m, rest[S_X_LEAF], 0.0) : 0.0;
+            if (m->braked && m->rigid_drivetrain) hold += m->F_hold;
+            m->stuck = fabs(leaf_net_force(m, rest)) <= hold;
+            if (m->stuck) {
+                s[S_V_LEAF] = 0.0;
+                if (m->rigid_drivetrain) s[S_V_MOTOR] = 0.0;
+            }
+        }
+    }
 }
 
 static void rk4_step(ModelData *m, double h) {
     double k1[N_STATES], k2[N_STATES], k3[N_STATES], k4[N_STATES], tmp[N_STATES], a;
     if (m->ds_substep == m->n_substeps) { /* update_true_outputs had them on this state */
         for (int j = 0; j < N_STATES; j++) k1[j] = m->ds[j];
-        k1[S_CURRENT] = (m->i_applied - m->s[S_CURRENT]) / m->T_current; /* a new command */
+        k1[S_CURRENT] = current_rate(m, m->s); /* a new command */
     } else {
         derivatives(m, m->s, k1, &a);
     }
@@ -248,8 +386,12 @@ static void update_true_outputs(ModelData *m) {
     m->v_true = m->s[S_V_LEAF];
     m->omega_true = m->s[S_V_MOTOR] / m->tau;
     m->F_contact = contact_force(m, m->s[S_X_LEAF], m->s[S_V_LEAF]);
-    m->F_wind = m->F_external + m->gust;
+    m->F_wind = m->F_steady + m->gust;
     m->F_drag = drag_zone_force(m, m->s[S_X_LEAF], m->s[S_V_LEAF]);
+    m->F_endstop = end_stop_force(m, m->s[S_X_LEAF], m->s[S_V_LEAF]);
+    m->F_friction = m->stuck ? leaf_net_force(m, m->s)
+                             : coulomb_level(m, m->s[S_X_LEAF], m->s[S_V_LEAF]) *
+                                   friction_smoothing(m, m->s[S_V_LEAF]);
 }
 
 /* The next integration step's gust: the free-stream gust is a first-order Gauss-Markov
@@ -441,13 +583,26 @@ static void control_step(ModelData *m, double t) {
         const double e = m->v_ref / m->tau - omega;
         double integrator = m->integrator + m->Ki * m->Ts * e;
         command = m->Kp * e + integrator;
-        if (command > m->i_max || command < -m->i_max) {
-            command = command > 0 ? m->i_max : -m->i_max;
-            integrator = fmax(-m->i_max, fmin(m->i_max, command - m->Kp * e));
+        /* The current limit, and what the supply can drive against the back-EMF at the speed
+         * the drive measures, so that the integrator does not wind up on the voltage limit. */
+        double hi = m->i_max, lo = -m->i_max;
+        if (m->V_supply > 0) {
+            const double emf = m->emf_current * m->tau * omega;
+            hi = fmin(hi, m->i_supply - emf);
+            lo = fmax(lo, -m->i_supply - emf);
+            if (lo > hi) lo = hi = fmin(m->i_max, fmax(-m->i_max, -emf));
+        }
+        if (command > hi || command < lo) {
+            command = command > hi ? hi : lo;
+            integrator = fmax(lo, fmin(hi, command - m->Kp * e));
         }
         m->integrator = integrator;
     } else {
         m->integrator = 0.0;
+        if (m->F_hold > 0 && !m->braked) { /* the drive is off: the brake engages */
+            m->braked = 1;
+            m->ds_substep = -1; /* the derivatives cached at this state did not have it */
+        }
     }
     /* One sample of computation delay: the command computed now acts from the next sample. */
     m->i_applied = m->i_cmd;
@@ -484,6 +639,15 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->b_motor_f = m->b_motor * f;
     m->m_rigid = m->m_motor + m->m_leaf_actual;
     m->v_saturated = 22.5 * m->v_coulomb;
+    /* The drive's limits: the Stribeck factor, the wind, the supply, the brake. */
+    m->stribeck_excess = m->breakaway_ratio > 0 ? m->breakaway_ratio - 1.0 : 0.0;
+    m->v_stribeck_cut = m->v_stribeck * sqrt(STRIBECK_CUT_SQUARED);
+    const double q = 0.5 * RHO_AIR * m->wind_speed * fabs(m->wind_speed) * m->leaf_area;
+    m->F_steady = m->wind_speed != 0 ? m->F_external + m->cd_along * q : m->F_external;
+    m->F_guide = m->wind_speed != 0 ? m->mu_roll * f * m->cd_normal * fabs(q) : 0.0;
+    m->i_supply = m->V_supply / m->R_winding;
+    m->emf_current = m->K_t / (m->R_winding * m->tau);
+    m->F_hold = m->brake_torque / m->tau;
     int exponent;
     m->ripple_inverse = frexp(m->ripple_wavelength, &exponent) == 0.5
                             ? ldexp(1.0, 1 - exponent) : 0.0; /* 0: not a power of two */
@@ -536,6 +700,8 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     m->omega_control = m->omega_previous = m->omega_previous2 = 0.0;
     m->drive_on = 1;
     m->closed = m->stopped = m->reversing = 0;
+    m->stuck = m->breakaway_ratio > 0; /* the leaf starts at rest */
+    m->motor_held = m->braked = 0;
     m->v_ref = 0.0;
     m->theta_q_prev = quantised_angle(m, 0.0);
     sample(m);
@@ -549,8 +715,11 @@ fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
                                        MAX_SUBSTEPS_PER_CALL, "integration step Ts/10");
     if (n < 0) return fmi2Error;
     const double dt = m->Ts / SUBSTEPS_PER_SAMPLE;
+    const int may_stick = m->breakaway_ratio > 0 || m->F_hold > 0;
     for (int64_t k = 0; k < n; k++) {
+        const double v_leaf = m->s[S_V_LEAF], v_motor = m->s[S_V_MOTOR];
         rk4_step(m, dt);
+        if (may_stick) stick_or_slip(m, v_leaf, v_motor);
         m->n_substeps++;
         advance_gust(m);
         if (m->n_substeps % SUBSTEPS_PER_SAMPLE == 0) sample(m);

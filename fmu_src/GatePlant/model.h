@@ -95,6 +95,17 @@ typedef struct {
     double drag_force;          /* resisting force of the drag zone [N]; 0: none */
     double drag_start;          /* the drag zone: drag_start <= x_leaf < drag_end [m] */
     double drag_end;
+    double breakaway_ratio;     /* static over Coulomb friction of the leaf; 0: no stick state */
+    double v_stribeck;          /* Stribeck speed of the friction's excess over Coulomb [m/s] */
+    double k_endstop;           /* stiffness of the end stops at 0 and stroke [N/m]; 0: none */
+    double d_endstop;           /* their damping [N s/m] */
+    double V_supply;            /* supply voltage of the power stage [V]; 0: no supply limit */
+    double R_winding;           /* winding resistance [Ohm] */
+    double brake_torque;        /* holding torque of the brake on the motor shaft [N m]; 0: none */
+    double wind_speed;          /* mean wind speed, + pushes closed along the travel [m/s] */
+    double leaf_area;           /* the leaf's face [m2] */
+    double cd_normal;           /* force coefficient normal to the leaf */
+    double cd_along;            /* force coefficient along the travel */
 
     /* inputs */
     int stop;
@@ -116,8 +127,12 @@ typedef struct {
     double friction_factor;
     double F_wind;              /* F_external plus the gust of this instant [N] */
     double F_drag;              /* the drag zone's force against the motion [N] */
+    double F_endstop;           /* the end stops' force on the leaf, + closing [N] */
+    double F_friction;          /* the leaf's Coulomb or static friction, + against closing [N] */
     int closed;
     int stopped;
+    int stuck;                  /* the leaf (rigid: the drivetrain) is held by static friction */
+    int braked;                 /* the brake is engaged */
 
     /* internal state */
     double s[N_STATES];         /* x_m [m], v_m [m/s], x_l [m], v_l [m/s], i [A] */
@@ -168,6 +183,15 @@ typedef struct {
     double gust_a, gust_b;      /* the free stream's exact discretisation: g' = a g + b w, w ~ N(0, 1) */
     double gust_c;              /* the admittance's first-order filter gain per step; 1: none */
     Rng gust_rng;               /* the gusts' own stream, so that they change nothing else */
+    /* The drive's limits (docs/plant.md, "The drive's limits"), formed at initialisation */
+    double stribeck_excess;     /* breakaway_ratio - 1 while the stick state is on, else 0 */
+    double v_stribeck_cut;      /* beyond it exp(-(v/v_stribeck)^2) no longer moves the sum [m/s] */
+    double F_guide;             /* the wind's normal load times mu_roll f, on the guides [N] */
+    double F_steady;            /* F_external plus the wind's along-travel load [N] */
+    double i_supply;            /* V_supply / R_winding [A] */
+    double emf_current;         /* K_t / (R_winding tau): current lost per m/s of motor speed [A s/m] */
+    double F_hold;              /* brake_torque / tau, the brake's force along the travel [N] */
+    int motor_held;             /* two-mass drivetrain: the brake holds the motor at rest */
 } ModelData;
 
 #endif
