@@ -274,11 +274,16 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("R_winding", "Ohm", 0.3, "Winding resistance of the motor, terminal to terminal",
        "24 V motor of 0.12 N.m/A: 80 A stall current at 24 V, 7 times the 12 A limit"),
     _p("brake_torque", "N.m", 1.5,
-       "Holding torque of the spring-applied brake on the motor shaft, engaged when the drive "
-       "switches off (closed, or after the reversal): it holds the motor up to brake_torque/tau "
-       "along the travel and slips with that force beyond; 0: no brake",
+       "Holding torque of the spring-applied brake on the motor shaft, engaged once the drive "
+       "is off (closed, or after the reversal) and the measured speed is below brake_speed: it "
+       "holds the motor up to brake_torque/tau along the travel and slips with that force "
+       "beyond; 0: no brake",
        "brakes of 400 W servo motors hold 1.3-2.5 N.m; 1.5 N.m is 1.5 kN at the leaf, 7 times "
        "the along-travel load of a 26 m/s storm"),
+    _p("brake_speed", "m/s", 5.0e-3,
+       "Leaf speed (from the measured motor speed) below which the drive, off, engages the brake",
+       "a holding brake engages at standstill, it is not rated to stop a moving leaf; 5 mm/s is "
+       "the rest the reversal's end waits for (0.5 v_creep)"),
     _p("wind_speed", "m/s", 0.0,
        "Mean wind speed at the leaf, signed: its along-travel part pushes the leaf closed when "
        "positive; loads the leaf along the travel with cd_along and normal to it with cd_normal "

@@ -91,7 +91,8 @@ def force_alarm_time(system, signature, seed, **detector):
 def test_gusts_are_followed_in_travel_and_in_the_slow_approach(system, signature):
     """Gusts of +-100 N at 0.1 Hz on the leaf (its aerodynamic admittance included): the force
     method raises no alarm on these closings. Each part of the treatment is what it takes on some
-    of them: without the offset estimate (and the band's widening) they alarm in the cruise;
+    of them: without the offset estimate (and the band's widening) they alarm before the slow
+    approach;
     without the widening by the closing's spread one alarms in the slow approach of the last
     100 mm; without the speed floor that the gust level scales, three do. The gust level reads the
     gusts, and near 0 on a calm closing. A soft contact in the gusts is still flagged within 40 ms."""
@@ -102,7 +103,9 @@ def test_gusts_are_followed_in_travel_and_in_the_slow_approach(system, signature
     slow_approach = 15.5  # s: it begins some 15 s into the closing
     for seed in (900, 901):
         t = force_alarm_time(system, signature, seed, offset_window=0, **plain)
-        assert 1.0 < t < 14.0, (seed, t)  # in the cruise
+        # before the slow approach: in the cruise, or for seed 901 already in the ramp-up (0.12 s),
+        # where its gust meets the leaf's breakaway from rest (docs/plant.md, the stick state)
+        assert 0.0 < t < 14.0, (seed, t)
     assert force_alarm_time(system, signature, 917, **plain) > slow_approach
     for seed in (913, 946, 961):
         assert force_alarm_time(system, signature, seed, offset_speed_floor=0.0) > slow_approach

@@ -156,6 +156,7 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     NON_NEGATIVE(V_supply);
     POSITIVE(R_winding);
     NON_NEGATIVE(brake_torque);
+    POSITIVE(brake_speed);
     REQUIRE(isfinite(m->wind_speed) && fabs(m->wind_speed) <= 70, wind_speed,
             "must be in [-70, 70] m/s");
     POSITIVE(leaf_area);
@@ -599,7 +600,9 @@ static void control_step(ModelData *m, double t) {
         m->integrator = integrator;
     } else {
         m->integrator = 0.0;
-        if (m->F_hold > 0 && !m->braked) { /* the drive is off: the brake engages */
+        /* the drive is off and the leaf at rest, by the drive's own speed: the holding brake
+         * engages (it is not rated to stop a moving leaf) */
+        if (m->F_hold > 0 && !m->braked && fabs(omega * m->tau) < m->brake_speed) {
             m->braked = 1;
             m->ds_substep = -1; /* the derivatives cached at this state did not have it */
         }

@@ -102,6 +102,7 @@ typedef struct {
     double V_supply;            /* supply voltage of the power stage [V]; 0: no supply limit */
     double R_winding;           /* winding resistance [Ohm] */
     double brake_torque;        /* holding torque of the brake on the motor shaft [N m]; 0: none */
+    double brake_speed;         /* the drive, off, engages the brake below this leaf speed [m/s] */
     double wind_speed;          /* mean wind speed, + pushes closed along the travel [m/s] */
     double leaf_area;           /* the leaf's face [m2] */
     double cd_normal;           /* force coefficient normal to the leaf */
