@@ -131,11 +131,6 @@ PARAMETERS: tuple[Variable, ...] = (
        "Deceleration of the ramp-down, v_ref = sqrt(2*a_decel*remaining travel)",
        "gives a 0.4 m slow-down zone before the closed position"),
     _p("v_creep", "m/s", 0.01, "Minimum speed of the ramp-down until the closed position"),
-    _p("creep_distance", "m", 0.0,
-       "Distance before the closed position from which the leaf creeps at v_creep: the ramp-down "
-       "v_ref = max(sqrt(2*a_decel*(remaining travel - creep_distance)), v_creep) aims at it",
-       "0: the ramp-down runs to the closed position; a profile that must be slow in the whole "
-       "crush zone creeps from its first measuring point (feekf envelope)"),
     # --- drive electronics ---------------------------------------------------------------------
     _p("Ts", "s", 1.0e-3, "Sample time of controller and sensors; the model integrates at Ts/10"),
     _p("Kp", "A.s/rad", None, "Proportional gain of the speed PI controller (on motor speed)",
@@ -303,6 +298,12 @@ PARAMETERS: tuple[Variable, ...] = (
        "Force coefficient of the wind along the travel, on leaf_area (the leaf's edges, frame "
        "and skin friction)",
        "chosen for 29 N along the travel at 10 m/s with the guides' share (issue 27: about 30 N)"),
+    # --- the closing profile, appended so that earlier value references stay ----------------
+    _p("creep_distance", "m", 0.0,
+       "Distance before the closed position from which the leaf creeps at v_creep: the ramp-down "
+       "v_ref = max(sqrt(2*a_decel*(remaining travel - creep_distance)), v_creep) aims at it",
+       "0: the ramp-down runs to the closed position; a profile that must be slow in the whole "
+       "crush zone creeps from its first measuring point (feekf envelope)"),
 )
 
 #: Plausible ranges [lower, upper] of the parameters `feekf calibrate` may fit (SI units, as in
