@@ -36,7 +36,7 @@ import numpy as np
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
 from system.campaign import closing_metrics, write_behind
-from system.plant import DEFAULTS, IMPACT_KINDS, closing_time
+from system.plant import DEFAULTS, IMPACT_KINDS, closing_time, wind_load
 from system.scenario import DETECTORS, Scenario
 from system.simulation import ARMED
 from system.executor import collect, fmus_digest, make_executor, run_tasks, ship_fmus, worker_system
@@ -128,6 +128,21 @@ def _friction(factor: float) -> dict:
     return {k: DEFAULTS[k] * factor for k in ("mu_roll", "b_leaf", "b_motor")}
 
 
+#: Mean wind speeds of the weather conditions [m/s], + pushing the leaf closed (tailwind).
+WIND_SPEEDS = (10.0, 20.0, -20.0)
+
+
+def _wind(speed: float) -> Condition:
+    """A steady wind of `speed` [m/s] on the leaf (plant.wind_load), named by its speed."""
+    along, normal = wind_load(speed)
+    guides = DEFAULTS["mu_roll"] * normal
+    name = f"{'tailwind' if speed > 0 else 'headwind'}_{abs(speed):g}mps"
+    push = "pushing the leaf closed" if speed > 0 else "against the closing"
+    return Condition(name, f"a steady {abs(speed):g} m/s wind {push}: {abs(along):.0f} N directly "
+                     f"along the travel, and {guides:.0f} N of friction in the guides from its "
+                     f"{normal:.0f} N normal load", {"wind_speed": speed})
+
+
 #: The step changes of ``feekf reliability --conditions``: the one place where a condition is
 #: defined (issue 11). Gusts of 50 N rms stay within +-100 N 95 % of the time; their bandwidth of
 #: 0.1 Hz is twice EN 1991-1-4's near the ground, and the leaf's aerodynamic admittance of 1 Hz
@@ -137,8 +152,12 @@ CONDITIONS: tuple[Condition, ...] = (
     Condition("friction_x0.8", "every friction term x0.8 (warm weather, fresh grease)", _friction(0.8)),
     Condition("friction_x1.2", "every friction term x1.2", _friction(1.2)),
     Condition("friction_x1.4", "every friction term x1.4 (cold grease, ice)", _friction(1.4)),
-    Condition("wind_+200N", "a constant 200 N pushing the leaf closed", {"F_external": 200.0}),
-    Condition("wind_-200N", "a constant 200 N headwind against the closing", {"F_external": -200.0}),
+    *(_wind(speed) for speed in WIND_SPEEDS),
+    Condition("stress_push_200N", "stress case, not weather: a constant 200 N pushing the leaf "
+              "closed (a person pushing it along; a 26 m/s storm's load along the travel)",
+              {"F_external": 200.0}),
+    Condition("stress_headwind_200N", "stress case, not weather: a constant 200 N against the "
+              "closing", {"F_external": -200.0}),
     Condition("gusts_100N", "gusts of +-100 N on the leaf (50 N rms, 0.1 Hz bandwidth, the leaf's "
               "1 Hz admittance), no mean wind",
               {"gust_rms": 50.0, "gust_bandwidth": 0.1, "gust_admittance": 1.0}),

@@ -76,7 +76,7 @@ def test_a_short_step_change_campaign_applies_each_change_and_reports_it(plant_f
     """Learn on the default plant, change it, update with the stop wired: the rows' measured
     cruise shows each change (the headwind's current, the slower speed), the learning closings
     are the same in every condition, and the report has a row per condition and method."""
-    conditions = ("baseline", "wind_-200N", "speed_-30%")
+    conditions = ("baseline", "stress_headwind_200N", "speed_-30%")
     config = ReliabilityConfig(chains=1, free=2, impacts=1, workers=1, engine="native",
                                conditions=conditions, methods=("feekf",))
     report = run_reliability(config, tmp_path, plant_fmu, native_fmu, progress=False)
@@ -85,13 +85,13 @@ def test_a_short_step_change_campaign_applies_each_change_and_reports_it(plant_f
     assert len(rows) == len(conditions) * (15 + 2 + 1 + 1)
     by = {c: [r for r in rows if r["condition"] == c] for c in conditions}
     learned = {c: [r["i_cruise"] for r in by[c] if r["phase"] == "learn"] for c in conditions}
-    assert learned["baseline"] == learned["wind_-200N"] == learned["speed_-30%"]
+    assert learned["baseline"] == learned["stress_headwind_200N"] == learned["speed_-30%"]
 
     def free_mean(c, key):  # over the closings after the change that reached a cruise
         return np.nanmean([float(r[key]) for r in by[c] if r["phase"] != "learn"])
 
     per_newton = plant.transmission_ratio() / (plant.DEFAULTS["efficiency"] * plant.DEFAULTS["K_t"])
-    assert free_mean("wind_-200N", "i_cruise") - free_mean("baseline", "i_cruise") == pytest.approx(
+    assert free_mean("stress_headwind_200N", "i_cruise") - free_mean("baseline", "i_cruise") == pytest.approx(
         200 * per_newton, rel=0.15)
     assert free_mean("speed_-30%", "v_cruise") == pytest.approx(0.14, rel=0.01)
     assert free_mean("baseline", "v_cruise") == pytest.approx(0.20, rel=0.01)
