@@ -113,9 +113,12 @@ class Detector:
     F_max : float
         Absolute limit on F_r wherever the force signature has no threshold [N].
     F_drive_min : float
-        The drive is cut when its force ``|K_t*i_m/tau|`` falls below this [N].
+        The drive is cut when its force ``|K_t*i_m/tau|`` falls below this while the measured
+        leaf speed is below v_min; it pushes again (the cut ends) when its force is this or more
+        on two samples in a row [N].
     cut_blanking : float
-        The force method does not watch for this long after the drive is cut [s].
+        The force method does not look at the samples of a cut while the drive stays cut, for
+        at most this long [s].
     std_window : int
         Half-width of the window over which the per-sample variance is averaged
         for the threshold [samples] (see ``RunningStats.pooled_std``).
@@ -361,9 +364,18 @@ class Detector:
                 idx = self._travel_base + self.bin
         self.index = idx
         moving = v >= self.v_min
-        # --- the drive's cut: the force method is blanked for cut_blanking after it ---
+        # --- the drive's cut: the force method is blanked while the drive stays cut ---
+        # A cut is what the detector sees of the drive, its force |K_t*i/tau|, falling below
+        # F_drive_min; it is believed only while the drive stays cut: the blanking ends on the
+        # second sample in a row on which the drive pushes again (a drive braking against a
+        # tailwind or a push passes through zero at a contact and pushes on: a cut drive does
+        # not), and it never lasts longer than cut_blanking. A blanked sample is not looked at:
+        # the force method's debounce neither counts nor resets on it.
         drive_on = u >= self.F_drive_min or u <= -self.F_drive_min
-        if self._drive_on and not drive_on:
+        if drive_on:
+            if self._drive_on:
+                self._blank = 0  # pushing on two samples in a row: the drive was not cut
+        elif self._drive_on and -self.v_min < v < self.v_min:  # cut where it is cut: crawling
             self._blank = self.cut_blanking
         self._drive_on = drive_on
         blank = self._blank > 0
@@ -457,7 +469,7 @@ class Detector:
                 continue
             if j == _FORCE:  # the force method: no speed mask; F_max wherever there is no threshold
                 if blank:
-                    over = False  # the drive was just cut: the filter's own transient
+                    continue  # the drive is cut: the filter's own transient, not looked at
                 elif thr != thr:
                     over = F > self.F_max
                 elif self._moved or not window:

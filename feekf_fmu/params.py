@@ -60,11 +60,24 @@ K_MOTOR = 2.5              # motor-side baseline (motor torque)
 K_INERTIAL = 5.5           # pure-inertial baseline (deceleration -a_l)
 K_FORCE = 4.0              # force method (resisting force F_r); see docs/detector.md
 F_MAX = 600.0              # absolute limit on F_r where the force signature has no threshold [N]
-# The drive's cut (the limit switch at the closed position, |K_t*i_m/tau| falling below
-# F_DRIVE_MIN) makes the force filter's estimate swing by some 300 N, more when a headwind made the
-# drive push harder: the force method does not watch for CUT_BLANKING after it. It watches again
-# after that, so a body trapped at the closing edge is still flagged (the stop reverses the leaf
-# and releases it). 25 N is 4 std of the current noise (0.05 A) as a force; the drive holds
+# The drive's cut (the limit switch at the closed position, the drive switched off at rest after a
+# reversal) makes the force filter's estimate swing by some 300 N, more when a headwind made the
+# drive push harder: the force method does not look at the samples of the cut, for at most
+# CUT_BLANKING. What the detector sees of the drive is its force |K_t*i_m/tau| (the detector has no
+# other input from the drive), and the world can take that force to zero too: a drive braking
+# against a tailwind or a person pushing the leaf along the closing passes through zero at every
+# contact. So a cut is believed only where the drive is cut, and only while it stays cut:
+# * it begins where the drive's force falls below F_DRIVE_MIN while the leaf crawls (measured speed
+#   below v_min: the limit switch cuts at the 0.01 m/s creep, the reversal's end at rest); in the
+#   cruise a fall of the drive's force is the world's, never blanked;
+# * it ends on the second sample in a row on which the drive pushes F_DRIVE_MIN or more again (a
+#   drive that pushes is not cut; two samples, so that the current's noise, 6 N rms as a force,
+#   does not end it: 4 std on two samples in a row, 1e-9), and after CUT_BLANKING at the latest.
+# A blanked sample is not looked at: the force method's debounce neither counts nor resets on it.
+# A contact in the crawl while the drive's force is within +-F_DRIVE_MIN (a tailwind balancing the
+# friction) is blanked only until the drive pushes against it, at most CUT_BLANKING; it watches
+# again after that, so a body trapped at the closing edge is still flagged (the stop reverses the
+# leaf and releases it). 25 N is 4 std of the current noise (0.05 A) as a force; the drive holds
 # about 90 N at the creep speed.
 F_DRIVE_MIN = 25.0         # [N]
 CUT_BLANKING = 0.1         # [s]

@@ -60,10 +60,12 @@ VARIABLES = [
      "Absolute limit on the force filter's F_hat wherever the force signature has no threshold "
      "(before arming, past the samples it reaches)", _p.F_MAX),
     ("F_drive_min", "Real", PARAMETER, "N",
-     "The drive is cut when its force |K_t*i_m/tau| falls below this", _p.F_DRIVE_MIN),
+     "The drive is cut when its force |K_t*i_m/tau| falls below this while the leaf is slower "
+     "than v_min; it pushes again when its force is this or more on two samples in a row",
+     _p.F_DRIVE_MIN),
     ("cut_blanking", "Real", PARAMETER, "s",
-     "The force method does not watch for this long after the drive is cut (the force filter's "
-     "transient on the cut)", _p.CUT_BLANKING),
+     "The force method does not look at the samples of a cut of the drive (the force filter's "
+     "transient on the cut) while the drive stays cut, for at most this long", _p.CUT_BLANKING),
     ("n_min", "Integer", PARAMETER, None,
      "Impact-free closings in the signature before detection is armed", _p.N_MIN),
     ("forgetting", "Real", PARAMETER, "1",

@@ -8,7 +8,7 @@
  *   the closing's resisting-force offset F_offset, removed from every signal through the model;
  *   signals c(k|k), T_m = K_t*i_m, -a_l, F_r(k|k) net of it accumulated per index and compared
  *   with mean + k*std of their signature at that index, masked below v_min (all but the force
- *   method, which is blanked after the drive's cut instead), debounced, latched.
+ *   method, which is blanked while the drive is cut instead), debounced, latched.
  * fmi2Terminate merges a clean closing into the signature (modes 0 and 2) and rewrites the
  * file atomically every signature_write_every merged closings (1: every one); the process's
  * signature cache (signature_file.h) holds the closings merged in between. The signature file
@@ -537,9 +537,16 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     if (idx > INT32_MAX - 1) idx = INT32_MAX - 1;
     m->index = (int32_t)idx;
     const int moving = v >= m->v_min;
-    /* the drive's cut: the force method is blanked for cut_blanking after it */
+    /* the drive's cut: the force method is blanked while the drive stays cut, as
+     * feekf_fmu.detector: at most cut_blanking, and no longer than the second sample in a row on
+     * which the drive pushes again (a drive braking against a tailwind passes through zero at a
+     * contact and pushes on; a cut drive does not) */
     const int drive_on = u >= m->F_drive_min || u <= -m->F_drive_min;
-    if (m->drive_on && !drive_on) m->blank = m->blank_samples;
+    if (drive_on) {
+        if (m->drive_on) m->blank = 0;
+    } else if (m->drive_on && -m->v_min < v && v < m->v_min) { /* cut where it is cut: crawling */
+        m->blank = m->blank_samples;
+    }
     m->drive_on = drive_on;
     const int blank = m->blank > 0;
     if (blank) m->blank--;
@@ -606,7 +613,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         int over;
         if (s == SIG_FORCE) { /* no speed mask; F_max wherever there is no threshold */
             if (blank) {
-                over = 0; /* the drive was just cut: the filter's own transient */
+                continue; /* the drive is cut: its transient is not looked at (debounce held) */
             } else if (t_s != t_s) {
                 over = F > m->F_max;
             } else if (m->moved || !m->offset_window) {
