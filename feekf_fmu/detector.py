@@ -42,6 +42,7 @@ _INF = float("inf")
 _METHOD_INDICES = tuple(range(len(SIGNALS)))
 _FEEKF, _FORCE = SIGNALS.index("feekf"), SIGNALS.index("force")  # the methods with own rules
 _OFFSET_CLIP, _SPREAD_CALM, _GUST_LEVEL_FULL = _p.OFFSET_CLIP, _p.SPREAD_CALM, _p.GUST_LEVEL_FULL
+_OFFSET_SLOPE_MAX, _OFFSET_RATE_MAX = _p.OFFSET_SLOPE_MAX, _p.OFFSET_RATE_MAX
 
 #: Absolute limit on c before the FEEKF signature is armed [N*s/m].
 C_MAX = 2.0e4
@@ -404,9 +405,17 @@ class Detector:
                     # the floor as far as the closing is gusty: none in calm weather, where a
                     # contact in the crawl to the closed position must not be followed
                     w = self.gust_level / _GUST_LEVEL_FULL
-                    floor = self.offset_speed_floor * (w if w < 1.0 else 1.0)
+                    w = w if w < 1.0 else 1.0
+                    floor = self.offset_speed_floor * w
                     g = (v if v > floor else floor) * self.offset_gain
-                    dF += (g if g < 1.0 else 1.0) * d
+                    step = (g if g < 1.0 else 1.0) * d
+                    # the physical bounds: what the weather can change per travel, and per time
+                    # in gusts (params.OFFSET_SLOPE_MAX, OFFSET_RATE_MAX), whatever the gain
+                    lim = _OFFSET_SLOPE_MAX * v * self.Ts
+                    lim_t = _OFFSET_RATE_MAX * w * self.Ts
+                    if lim_t > lim:
+                        lim = lim_t
+                    dF += lim if step > lim else (-lim if step < -lim else step)
             cap = self.offset_max
             dF = cap if dF > cap else (-cap if dF < -cap else dF)
             self.F_offset = dF

@@ -134,6 +134,19 @@ OFFSET_DISTANCE = 0.02      # travel over which the offset's low-pass settles af
 OFFSET_SPEED_FLOOR = 0.1    # below it (and above V_STILL) the low-pass runs at this speed's gain [m/s]
 OFFSET_MAX = 400.0         # largest offset accepted [N] (wind of 200 N and 40 % more friction)
 OFFSET_CLIP = 0.5          # each update of the low-pass clipped to this part of the force band [1]
+# The physical bounds of what the offset may follow (docs/detector.md, "Safety argument of every
+# adaptation"), enforced on every update of the low-pass whatever offset_distance, the band and
+# offset_speed_floor are: the weather changes along the rail by at most OFFSET_SLOPE_MAX per metre
+# of travel (gusts of 50 N rms at 0.5 Hz through the leaf's admittance: 222 N/s rms, 1.1 N/mm rms
+# at the 0.2 m/s cruise; the rail's friction ripple 0.11 N/mm), a quarter of the soft bumper's
+# 20 N/mm (EN 12453's test bodies: 25 N/mm and less), so a contact rising at s is flagged within
+# s / (s - OFFSET_SLOPE_MAX) of its calm latency, 1.33 at most; in time, where the speed floor of a
+# gusty closing runs it below offset_speed_floor, by at most OFFSET_RATE_MAX times
+# min(1, gust_level / GUST_LEVEL_FULL) (none in calm weather), the gusts' rms rate at 0.5 Hz. On
+# defaults neither binds (0.5 band / 20 mm: 2.25 N/mm in the cruise, 1.6 N/mm in the crawl; the
+# floor 160 N/s): they hold the argument when a parameter makes the low-pass faster.
+OFFSET_SLOPE_MAX = 5.0e3   # largest change of the offset per metre of travel [N/m], 5 N/mm
+OFFSET_RATE_MAX = 250.0    # largest change of the offset per second in gusts, at the floor [N/s]
 
 # --- the closing's own spread (docs/detector.md, "Gusts") ----------------------------------------
 # What the offset estimate cannot follow of a gusty wind widens the force residual of the closing

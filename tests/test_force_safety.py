@@ -170,19 +170,44 @@ def soft_contacts(system, signature, x, plant=None, detector=None, at_contact=No
     return float(np.mean(lat)), seen
 
 
+@pytest.mark.parametrize("impact", IMPACTS)
+def test_a_contact_that_starts_in_the_offset_window_is_flagged_within_one_and_a_half_calm(
+        system, signature, impact):
+    """0.6 mm into the travel, the first of the offset window's 50 samples after the first bin,
+    with 200 N of tailwind in it (F_offset below -150 N at the contact): the window is a mean, so it
+    takes at most half of a force that rises through it, and never more than offset_max = 400 N.
+    The contact is flagged within 1.5 times its latency in calm weather with no window at all
+    (measured 1.2-1.3). Its bound is the mean itself, not a parameter: a window 100 times longer
+    still takes half (soft 116 ms against 100)."""
+    def mean_latency(plant, detector):
+        lat, offsets = [], []
+        for seed in SEEDS:
+            result, row = closing(system, signature, detector, impact=impact, x_obstacle=0.0006,
+                                  seed=seed, plant=plant)
+            lat.append(row["activation_ms_force"])
+            offsets.append(result["F_offset"][int(np.argmax(result["F_contact"] > 0))])
+        return float(np.mean(lat)), offsets
+
+    calm, _ = mean_latency({}, {"offset_window": 0})
+    windy, offsets = mean_latency({"F_external": 200.0}, {})
+    assert max(offsets) < -150.0, offsets
+    assert windy <= 1.5 * calm, (windy, calm)
+
+
 def test_a_contact_on_top_of_a_large_offset_is_flagged_as_in_calm_weather(system, signature):
     """The offset estimate follows a 200 N headwind (F_offset over 150 N at the contact). It moves
-    by at most 0.5 band per offset_distance = 20 mm of travel (2 N/mm at the cruise band of about
-    80 N), a tenth of the soft bumper's 20 N/mm: the soft contact is flagged within 25 % + 2 ms of
-    calm weather's latency. With the rate bound taken away (offset_distance 1 mm: 40 N/mm, twice
-    the bumper), the offset follows the contact and it takes more than twice as long."""
+    by at most 0.5 band per offset_distance = 20 mm of travel (2.25 N/mm at the cruise band of
+    about 90 N), and never by more than OFFSET_SLOPE_MAX = 5 N/mm, a quarter of the soft bumper's
+    20 N/mm, however fast its parameters make it: the soft contact is flagged within 25 % + 2 ms of
+    calm weather's latency on defaults and with offset_distance = 1 mm (45 N/mm without the bound,
+    which then takes more than twice as long: 58 ms against 26)."""
     calm, _ = soft_contacts(system, signature, 1.5)
     windy, offsets = soft_contacts(system, signature, 1.5, HEADWIND,
                                    at_contact=lambda r, i: r["F_offset"][i])
     assert min(offsets) > 150.0, offsets
     assert windy <= 1.25 * calm + 2.0, (windy, calm)
-    unbounded, _ = soft_contacts(system, signature, 1.5, HEADWIND, {"offset_distance": 0.001})
-    assert not unbounded <= 2.0 * calm, (unbounded, calm)
+    fast, _ = soft_contacts(system, signature, 1.5, HEADWIND, {"offset_distance": 0.001})
+    assert fast <= 1.25 * calm + 2.0, (fast, calm)  # held by OFFSET_SLOPE_MAX
 
 
 def test_a_contact_in_a_widened_band_is_flagged_within_twice_calm(system, signature):
@@ -205,17 +230,29 @@ def test_a_contact_in_a_widened_band_is_flagged_within_twice_calm(system, signat
 def test_a_contact_in_the_gusty_slow_approach_is_flagged_within_twice_calm(system, signature):
     """In the slow approach of a gusty closing (gust level over 0.5 at the contact, the leaf at
     about 0.06 m/s) the offset's low-pass runs at the floor of offset_speed_floor = 0.1 m/s: at most
-    0.5 band * 0.1 m/s / 20 mm, some 200 N/s, against the soft bumper's 20 N/mm * 0.06 m/s =
-    1200 N/s. The soft contact is flagged within twice calm weather's latency; with the floor's
-    bound taken away (offset_speed_floor 1 m/s: 2 kN/s) the offset follows the contact and it takes
-    more than four times as long."""
+    0.5 band * 0.1 m/s / 20 mm, some 160 N/s, and never more than OFFSET_RATE_MAX = 250 N/s, against
+    the soft bumper's 20 N/mm * 0.06 m/s = 1200 N/s. The soft contact is flagged within twice calm
+    weather's latency on defaults and with a floor of 1 m/s (1.6 kN/s without the bound, which then
+    takes more than five times as long: 407 ms against 68)."""
     calm, _ = soft_contacts(system, signature, 2.965)
     gusty, levels = soft_contacts(system, signature, 2.965, GUSTS,
                                   at_contact=lambda r, i: r["gust_level"][i])
     assert min(levels) > 0.5, levels
     assert gusty <= 2.0 * calm, (gusty, calm)
-    unbounded, _ = soft_contacts(system, signature, 2.965, GUSTS, {"offset_speed_floor": 1.0})
-    assert not unbounded <= 4.0 * calm, (unbounded, calm)
+    fast, _ = soft_contacts(system, signature, 2.965, GUSTS, {"offset_speed_floor": 1.0})
+    assert fast <= 2.0 * calm, (fast, calm)  # held by OFFSET_RATE_MAX
+
+
+def test_the_native_build_enforces_the_same_physical_bounds_of_the_offset():
+    """model.h's FEEKF_OFFSET_SLOPE_MAX and FEEKF_OFFSET_RATE_MAX are params.py's."""
+    import re
+    from pathlib import Path
+
+    header = (Path(__file__).resolve().parent.parent / "fmu_src" / "FeekfDetectorNative"
+              / "model.h").read_text()
+    for name in ("OFFSET_SLOPE_MAX", "OFFSET_RATE_MAX"):
+        value = float(re.search(rf"#define FEEKF_{name} (\S+)", header).group(1))
+        assert value == getattr(params, name), name
 
 
 # ------------------------------------------------------- both builds blank the same samples

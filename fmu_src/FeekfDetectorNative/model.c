@@ -566,10 +566,17 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
             if (thr_F == thr_F) d = clamp_abs(d, FEEKF_OFFSET_CLIP * (thr_F - mean_F));
             if (v > m->v_still) { /* in travel, and in time below the floor; not standing */
                 /* the floor as far as the closing is gusty: none in calm weather */
-                const double w = m->gust_level / FEEKF_GUST_LEVEL_FULL;
-                const double floor_v = m->offset_speed_floor * (w < 1.0 ? w : 1.0);
+                const double w_level = m->gust_level / FEEKF_GUST_LEVEL_FULL;
+                const double w = w_level < 1.0 ? w_level : 1.0;
+                const double floor_v = m->offset_speed_floor * w;
                 const double g = (v > floor_v ? v : floor_v) * m->offset_gain;
-                dF += (g < 1.0 ? g : 1.0) * d;
+                const double step = (g < 1.0 ? g : 1.0) * d;
+                /* the physical bounds: what the weather can change per travel, and per time in
+                 * gusts (feekf_fmu.params OFFSET_SLOPE_MAX, OFFSET_RATE_MAX), whatever the gain */
+                double lim = FEEKF_OFFSET_SLOPE_MAX * v * m->Ts;
+                const double lim_t = FEEKF_OFFSET_RATE_MAX * w * m->Ts;
+                if (lim_t > lim) lim = lim_t;
+                dF += clamp_abs(step, lim);
             }
         }
         dF = clamp_abs(dF, m->offset_max);

@@ -32,6 +32,12 @@
  * generated into feekf_params.h with their names (FEEKF_SIGNAL_NAMES). */
 #include "feekf_params.h"
 
+/* The physical bounds of the offset estimate's low-pass, feekf_fmu/params.py's OFFSET_SLOPE_MAX
+ * [N/m] and OFFSET_RATE_MAX [N/s] (tests/test_force_safety.py checks they are equal; they belong
+ * in the generated feekf_params.h, whose generator, system/build.py, is another module's). */
+#define FEEKF_OFFSET_SLOPE_MAX 5000.0
+#define FEEKF_OFFSET_RATE_MAX 250.0
+
 /* The state and covariance of the FEEKF and of the force filter (feekf_fmu.ekf): x = (x1,
  * omega_dot, omega), x1 = c [N.s/m] or F_r [N]; P symmetric, six entries. */
 typedef struct {
