@@ -138,9 +138,9 @@ def test_a_tailwind_or_a_push_along_the_closing_keeps_each_method_within_twice_c
     assert not within_calm(push_table, method, phase)
 
 
-def test_the_push_table_is_finite_where_the_force_method_watches(push_table):
-    """Every contact of every phase and push is flagged by force, and the calm row is today's
-    campaign figure (8 ms stiff, about 27 ms soft in the cruise)."""
+def test_the_calm_row_of_the_push_table_is_the_campaign_s_figure(push_table):
+    """The reference of the push table: in calm weather the force method flags the cruise contacts
+    as in the campaign (8-9 ms stiff, 24-36 ms soft here; 8 and 27 ms on average there)."""
     cruise = [push_table[0.0, impact, "cruise", x]["force"] for impact in IMPACTS
               for x in PHASES["cruise"]]
     assert all(3.0 < t < 40.0 for t in cruise), cruise
