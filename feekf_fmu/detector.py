@@ -42,6 +42,7 @@ _INF = float("inf")
 _METHOD_INDICES = tuple(range(len(SIGNALS)))
 _FEEKF, _FORCE = SIGNALS.index("feekf"), SIGNALS.index("force")  # the methods with own rules
 _OFFSET_CLIP, _SPREAD_CALM, _GUST_LEVEL_FULL = _p.OFFSET_CLIP, _p.SPREAD_CALM, _p.GUST_LEVEL_FULL
+_OFFSET_SLOPE_MAX, _OFFSET_RATE_MAX = _p.OFFSET_SLOPE_MAX, _p.OFFSET_RATE_MAX
 
 #: Absolute limit on c before the FEEKF signature is armed [N*s/m].
 C_MAX = 2.0e4
@@ -113,9 +114,12 @@ class Detector:
     F_max : float
         Absolute limit on F_r wherever the force signature has no threshold [N].
     F_drive_min : float
-        The drive is cut when its force ``|K_t*i_m/tau|`` falls below this [N].
+        The drive is cut when its force ``|K_t*i_m/tau|`` falls below this while the measured
+        leaf speed is below v_min; it pushes again (the cut ends) when its force is this or more
+        on two samples in a row [N].
     cut_blanking : float
-        The force method does not watch for this long after the drive is cut [s].
+        The force method does not look at the samples of a cut while the drive stays cut, for
+        at most this long [s].
     std_window : int
         Half-width of the window over which the per-sample variance is averaged
         for the threshold [samples] (see ``RunningStats.pooled_std``).
@@ -361,9 +365,18 @@ class Detector:
                 idx = self._travel_base + self.bin
         self.index = idx
         moving = v >= self.v_min
-        # --- the drive's cut: the force method is blanked for cut_blanking after it ---
+        # --- the drive's cut: the force method is blanked while the drive stays cut ---
+        # A cut is what the detector sees of the drive, its force |K_t*i/tau|, falling below
+        # F_drive_min; it is believed only while the drive stays cut: the blanking ends on the
+        # second sample in a row on which the drive pushes again (a drive braking against a
+        # tailwind or a push passes through zero at a contact and pushes on: a cut drive does
+        # not), and it never lasts longer than cut_blanking. A blanked sample is not looked at:
+        # the force method's debounce neither counts nor resets on it.
         drive_on = u >= self.F_drive_min or u <= -self.F_drive_min
-        if self._drive_on and not drive_on:
+        if drive_on:
+            if self._drive_on:
+                self._blank = 0  # pushing on two samples in a row: the drive was not cut
+        elif self._drive_on and -self.v_min < v < self.v_min:  # cut where it is cut: crawling
             self._blank = self.cut_blanking
         self._drive_on = drive_on
         blank = self._blank > 0
@@ -392,9 +405,17 @@ class Detector:
                     # the floor as far as the closing is gusty: none in calm weather, where a
                     # contact in the crawl to the closed position must not be followed
                     w = self.gust_level / _GUST_LEVEL_FULL
-                    floor = self.offset_speed_floor * (w if w < 1.0 else 1.0)
+                    w = w if w < 1.0 else 1.0
+                    floor = self.offset_speed_floor * w
                     g = (v if v > floor else floor) * self.offset_gain
-                    dF += (g if g < 1.0 else 1.0) * d
+                    step = (g if g < 1.0 else 1.0) * d
+                    # the physical bounds: what the weather can change per travel, and per time
+                    # in gusts (params.OFFSET_SLOPE_MAX, OFFSET_RATE_MAX), whatever the gain
+                    lim = _OFFSET_SLOPE_MAX * v * self.Ts
+                    lim_t = _OFFSET_RATE_MAX * w * self.Ts
+                    if lim_t > lim:
+                        lim = lim_t
+                    dF += lim if step > lim else (-lim if step < -lim else step)
             cap = self.offset_max
             dF = cap if dF > cap else (-cap if dF < -cap else dF)
             self.F_offset = dF
@@ -457,7 +478,7 @@ class Detector:
                 continue
             if j == _FORCE:  # the force method: no speed mask; F_max wherever there is no threshold
                 if blank:
-                    over = False  # the drive was just cut: the filter's own transient
+                    continue  # the drive is cut: the filter's own transient, not looked at
                 elif thr != thr:
                     over = F > self.F_max
                 elif self._moved or not window:

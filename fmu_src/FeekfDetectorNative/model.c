@@ -8,7 +8,7 @@
  *   the closing's resisting-force offset F_offset, removed from every signal through the model;
  *   signals c(k|k), T_m = K_t*i_m, -a_l, F_r(k|k) net of it accumulated per index and compared
  *   with mean + k*std of their signature at that index, masked below v_min (all but the force
- *   method, which is blanked after the drive's cut instead), debounced, latched.
+ *   method, which is blanked while the drive is cut instead), debounced, latched.
  * fmi2Terminate merges a clean closing into the signature (modes 0 and 2) and rewrites the
  * file atomically every signature_write_every merged closings (1: every one); the process's
  * signature cache (signature_file.h) holds the closings merged in between. The signature file
@@ -537,9 +537,16 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     if (idx > INT32_MAX - 1) idx = INT32_MAX - 1;
     m->index = (int32_t)idx;
     const int moving = v >= m->v_min;
-    /* the drive's cut: the force method is blanked for cut_blanking after it */
+    /* the drive's cut: the force method is blanked while the drive stays cut, as
+     * feekf_fmu.detector: at most cut_blanking, and no longer than the second sample in a row on
+     * which the drive pushes again (a drive braking against a tailwind passes through zero at a
+     * contact and pushes on; a cut drive does not) */
     const int drive_on = u >= m->F_drive_min || u <= -m->F_drive_min;
-    if (m->drive_on && !drive_on) m->blank = m->blank_samples;
+    if (drive_on) {
+        if (m->drive_on) m->blank = 0;
+    } else if (m->drive_on && -m->v_min < v && v < m->v_min) { /* cut where it is cut: crawling */
+        m->blank = m->blank_samples;
+    }
     m->drive_on = drive_on;
     const int blank = m->blank > 0;
     if (blank) m->blank--;
@@ -559,10 +566,17 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
             if (thr_F == thr_F) d = clamp_abs(d, FEEKF_OFFSET_CLIP * (thr_F - mean_F));
             if (v > m->v_still) { /* in travel, and in time below the floor; not standing */
                 /* the floor as far as the closing is gusty: none in calm weather */
-                const double w = m->gust_level / FEEKF_GUST_LEVEL_FULL;
-                const double floor_v = m->offset_speed_floor * (w < 1.0 ? w : 1.0);
+                const double w_level = m->gust_level / FEEKF_GUST_LEVEL_FULL;
+                const double w = w_level < 1.0 ? w_level : 1.0;
+                const double floor_v = m->offset_speed_floor * w;
                 const double g = (v > floor_v ? v : floor_v) * m->offset_gain;
-                dF += (g < 1.0 ? g : 1.0) * d;
+                const double step = (g < 1.0 ? g : 1.0) * d;
+                /* the physical bounds: what the weather can change per travel, and per time in
+                 * gusts (feekf_fmu.params OFFSET_SLOPE_MAX, OFFSET_RATE_MAX), whatever the gain */
+                double lim = FEEKF_OFFSET_SLOPE_MAX * v * m->Ts;
+                const double lim_t = FEEKF_OFFSET_RATE_MAX * w * m->Ts;
+                if (lim_t > lim) lim = lim_t;
+                dF += clamp_abs(step, lim);
             }
         }
         dF = clamp_abs(dF, m->offset_max);
@@ -606,7 +620,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         int over;
         if (s == SIG_FORCE) { /* no speed mask; F_max wherever there is no threshold */
             if (blank) {
-                over = 0; /* the drive was just cut: the filter's own transient */
+                continue; /* the drive is cut: its transient is not looked at (debounce held) */
             } else if (t_s != t_s) {
                 over = F > m->F_max;
             } else if (m->moved || !m->offset_window) {
