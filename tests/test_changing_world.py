@@ -107,7 +107,7 @@ def test_gusts_are_followed_in_travel_and_in_the_slow_approach(system, signature
         # where its gust meets the leaf's breakaway from rest (docs/plant.md, the stick state)
         assert 0.0 < t < 14.0, (seed, t)
     assert force_alarm_time(system, signature, 917, **plain) > slow_approach
-    for seed in (913, 946, 961):
+    for seed in (913, 915, 946):
         assert force_alarm_time(system, signature, seed, offset_speed_floor=0.0) > slow_approach
     gusty, _ = run(system, signature, impact="none", seed=913, plant=GUSTS)
     calm, _ = run(system, signature, impact="none", seed=913)
