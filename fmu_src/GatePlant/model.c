@@ -29,6 +29,13 @@
 /* (v / v_stribeck)^2 beyond which the Stribeck factor 1 + e exp(-z^2), e <= 2, is 1 to the last
  * bit: 2 exp(-40) = 8.5e-18, under half an ulp of 1 (1.1e-16). */
 #define STRIBECK_CUT_SQUARED 40.0
+/* The small force laws that every evaluation of the derivatives calls, inlined into it: as calls
+ * they cost the plant step about a third more (bench/bench_plant.py). */
+#if defined(__GNUC__)
+#define FORCE_LAW static inline __attribute__((always_inline))
+#else
+#define FORCE_LAW static inline
+#endif
 
 double model_time(const ModelData *m) {
     return (double)m->n_substeps * (m->Ts / SUBSTEPS_PER_SAMPLE);
@@ -168,7 +175,7 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
 /* ------------------------------------------------------------------------------- physics */
 
 /* Load-cell force of the obstacle on the leaf at position x [m], speed v [m/s]; >= 0. */
-static double contact_force(const ModelData *m, double x, double v) {
+FORCE_LAW double contact_force(const ModelData *m, double x, double v) {
     const double d = x - m->x_obstacle;
     if (m->obstacle == OBSTACLE_NONE || d <= 0) return 0.0;
     double f;
@@ -198,7 +205,7 @@ static double world_force(const ModelData *m, double x, double v) {
 
 /* The end stops' force on the leaf at x [m], speed v [m/s], + closing: a spring-damper at x = 0
  * and at x = stroke that pushes the leaf back into the travel and never pulls; 0 within it. */
-static double end_stop_force(const ModelData *m, double x, double v) {
+FORCE_LAW double end_stop_force(const ModelData *m, double x, double v) {
     if (m->k_endstop == 0) return 0.0;
     if (x < 0) {
         const double f = -m->k_endstop * x - m->d_endstop * v;
@@ -237,7 +244,7 @@ static double ripple_phase(const ModelData *m, double x) {
  * with the rail ripple, plus the wind's normal load on the guides, times the Stribeck factor
  * 1 + (breakaway_ratio - 1) exp(-(v/v_stribeck)^2) while the stick state is on: at rest it is
  * the breakaway force. On defaults of the world the product of the equations, bit for bit. */
-static double coulomb_level(const ModelData *m, double x, double v) {
+FORCE_LAW double coulomb_level(const ModelData *m, double x, double v) {
     double F = m->F_roll_gain * (1.0 + m->ripple_amplitude * sin(ripple_phase(m, x)));
     if (m->F_guide != 0) F += m->F_guide;
     if (m->stribeck_excess > 0 && fabs(v) < m->v_stribeck_cut) {
@@ -249,7 +256,7 @@ static double coulomb_level(const ModelData *m, double x, double v) {
 
 /* What resists the leaf's motion at x [m], v [m/s] [N, + against closing]: friction, viscous
  * loss, the obstacle, less the world's force and the end stops'. */
-static double leaf_resistance(const ModelData *m, double x_l, double v_l) {
+FORCE_LAW double leaf_resistance(const ModelData *m, double x_l, double v_l) {
     const double F_roll = coulomb_level(m, x_l, v_l) * friction_smoothing(m, v_l);
     double F = F_roll + m->b_leaf_f * v_l + contact_force(m, x_l, v_l) - world_force(m, x_l, v_l);
     if (m->k_endstop > 0) F -= end_stop_force(m, x_l, v_l);
@@ -257,17 +264,18 @@ static double leaf_resistance(const ModelData *m, double x_l, double v_l) {
 }
 
 /* The drivetrain's shaft force F_s at the state s [N] (two-mass drivetrain). */
-static double shaft_force(const ModelData *m, const double *s) {
+FORCE_LAW double shaft_force(const ModelData *m, const double *s) {
     return m->k_drive * (s[S_X_MOTOR] - s[S_X_LEAF]) + m->d_drive * (s[S_V_MOTOR] - s[S_V_LEAF]);
 }
 
 /* di/dt of the inner current loop at the state s: towards the held command, within what the
  * supply can drive against the back-EMF, (+-V_supply - K_t omega_m) / R_winding. */
-static double current_rate(const ModelData *m, const double *s) {
+FORCE_LAW double current_rate(const ModelData *m, const double *s) {
     double target = m->i_applied;
     if (m->V_supply > 0) {
         const double emf = m->emf_current * s[S_V_MOTOR];
-        target = fmin(m->i_supply - emf, fmax(-m->i_supply - emf, target));
+        const double hi = m->i_supply - emf, lo = -m->i_supply - emf;
+        target = target > hi ? hi : (target < lo ? lo : target);
     }
     return (target - s[S_CURRENT]) / m->T_current;
 }

@@ -153,6 +153,15 @@ typedef struct {
      * next RK4 step's first stage, but for the current's, which the controller's command changes */
     double ds[N_STATES];
     int64_t ds_substep;
+    /* The drive's limits (docs/plant.md, "The drive's limits"), formed at initialisation */
+    double stribeck_excess;     /* breakaway_ratio - 1 while the stick state is on, else 0 */
+    double v_stribeck_cut;      /* beyond it exp(-(v/v_stribeck)^2) no longer moves the sum [m/s] */
+    double F_guide;             /* the wind's normal load times mu_roll f, on the guides [N] */
+    double F_steady;            /* F_external plus the wind's along-travel load [N] */
+    double i_supply;            /* V_supply / R_winding [A] */
+    double emf_current;         /* K_t / (R_winding tau): current lost per m/s of motor speed [A s/m] */
+    double F_hold;              /* brake_torque / tau, the brake's force along the travel [N] */
+    int motor_held;             /* two-mass drivetrain: the brake holds the motor at rest */
     double i_applied;           /* current command held by the current loop this sample [A] */
     double integrator;          /* PI integral state [A] */
     double omega_control;       /* speed feedback the controller used last [rad/s] */
@@ -184,15 +193,6 @@ typedef struct {
     double gust_a, gust_b;      /* the free stream's exact discretisation: g' = a g + b w, w ~ N(0, 1) */
     double gust_c;              /* the admittance's first-order filter gain per step; 1: none */
     Rng gust_rng;               /* the gusts' own stream, so that they change nothing else */
-    /* The drive's limits (docs/plant.md, "The drive's limits"), formed at initialisation */
-    double stribeck_excess;     /* breakaway_ratio - 1 while the stick state is on, else 0 */
-    double v_stribeck_cut;      /* beyond it exp(-(v/v_stribeck)^2) no longer moves the sum [m/s] */
-    double F_guide;             /* the wind's normal load times mu_roll f, on the guides [N] */
-    double F_steady;            /* F_external plus the wind's along-travel load [N] */
-    double i_supply;            /* V_supply / R_winding [A] */
-    double emf_current;         /* K_t / (R_winding tau): current lost per m/s of motor speed [A s/m] */
-    double F_hold;              /* brake_torque / tau, the brake's force along the travel [N] */
-    int motor_held;             /* two-mass drivetrain: the brake holds the motor at rest */
 } ModelData;
 
 #endif
