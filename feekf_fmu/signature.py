@@ -39,6 +39,48 @@ from . import methods as _methods
 
 FORMAT_NAME = "feekf-signature"
 FORMAT_VERSION = 3  # 2: the force method and Q_F; 3: indexed by travel, values net of offsets
+#: The file name learn mode writes without a signature_file, in a new temporary folder
+#: (:func:`temporary_signature_path`; FEEKF_SIGNATURE_NAME of the native build).
+TEMPORARY_NAME = "feekf_signature.json"
+
+
+def temporary_signature_path() -> str:
+    """The path of :data:`TEMPORARY_NAME` in the private folder ``$TMPDIR/feekf-<uid>``
+    (:func:`tempfile.gettempdir`; made 0700, refused unless it is this user's and closed to
+    others): where learn mode writes without a signature_file, as the native build
+    (``signature_temporary_path`` in fmu_src/FeekfDetectorNative/signature_file.h).
+
+    Raises
+    ------
+    OSError
+        The folder cannot be made, or is a link, another user's or open to others.
+    """
+    import stat
+
+    uid = getattr(os, "getuid", None)
+    folder = os.path.join(tempfile.gettempdir(), f"feekf-{uid()}" if uid else "feekf")
+    try:
+        os.mkdir(folder, 0o700)
+    except FileExistsError:
+        pass
+    if uid:
+        st = os.lstat(folder)
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != uid() or st.st_mode & 0o077:
+            raise PermissionError(f"{folder} is not a private folder of this user")
+    return os.path.join(folder, TEMPORARY_NAME)
+
+
+def _create_exclusive(folder: str, prefix: str, suffix: str) -> tuple[int, str]:
+    """A new file in `folder` opened for writing (O_EXCL, as mkstemp) with mode 0666 less the
+    umask, applied by the system (0644 under the usual 022), not mkstemp's 0600."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        name = os.path.join(folder, f"{prefix}{os.urandom(6).hex()}{suffix}")
+        try:
+            return os.open(name, flags, 0o666), name
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name in {folder}")
 SIGNALS = _methods.NAMES  # one signature per detection method (feekf_fmu.methods)
 
 __all__ = ["RunningStats", "Debouncer", "SignatureSet", "SignatureError",
@@ -268,11 +310,12 @@ class SignatureSet:
                 "signals": {name: self.stats[name].to_dict() for name in SIGNALS}}
 
     def save(self, path: str) -> None:
-        """Write atomically (temporary file in the same folder, then os.replace)."""
+        """Write atomically (temporary file in the same folder, then os.replace), with mode
+        0666 less the umask."""
         path = os.path.abspath(path)
         folder = os.path.dirname(path)
         os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".sig_", suffix=".tmp", dir=folder)
+        fd, tmp = _create_exclusive(folder, ".sig_", ".tmp")
         try:
             with os.fdopen(fd, "w") as f:
                 json.dump(self.to_json_dict(), f, separators=(",", ":"),

@@ -9,6 +9,7 @@
 #include <string.h>
 #include <sys/stat.h>
 #ifndef _WIN32
+#include <fcntl.h>
 #include <unistd.h>
 #endif
 
@@ -638,8 +639,14 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     }
     FILE *f = NULL;
 #ifndef _WIN32
-    snprintf(tmp, sizeof tmp, "%s/.sig_XXXXXX", folder);
-    int fd = mkstemp(tmp);
+    /* O_EXCL as mkstemp, but mode 0666 & ~umask (applied by the kernel), not 0600 */
+    static unsigned counter;
+    int fd = -1;
+    for (int attempt = 0; fd < 0 && attempt < 100; attempt++) {
+        snprintf(tmp, sizeof tmp, "%s/.sig_%ld_%u", folder, (long)getpid(), counter++);
+        fd = open(tmp, O_WRONLY | O_CREAT | O_EXCL, 0666);
+        if (fd < 0 && errno != EEXIST) break;
+    }
     if (fd >= 0) f = fdopen(fd, "w");
 #else
     snprintf(tmp, sizeof tmp, "%s.tmp", path);
@@ -913,3 +920,50 @@ __attribute__((destructor)) static void flush_at_unload(void) {
     UNLOCK();
 }
 #endif
+
+/* The folder of signature_temporary_path, $TMPDIR/feekf-<uid>: the same path in every process
+ * and instance of a user (an FMU's state, which holds the path, serialises to the same bytes in
+ * two instances), made private (0700) and refused unless it is a folder of this user that no one
+ * else may enter, so that no other user can plant the file or a link to another. */
+static int make_temporary_folder(const char *base, char *folder, size_t size) {
+#ifdef _WIN32
+    int n = snprintf(folder, size, "%s\\feekf", base);
+    if (n < 0 || n >= (int)size) {
+        errno = ENAMETOOLONG;
+        return 0;
+    }
+    return mkdir(folder) == 0 || errno == EEXIST;
+#else
+    int n = snprintf(folder, size, "%s/feekf-%ld", base, (long)getuid());
+    if (n < 0 || n >= (int)size) {
+        errno = ENAMETOOLONG;
+        return 0;
+    }
+    if (mkdir(folder, 0700) != 0 && errno != EEXIST) return 0;
+    struct stat st;
+    if (lstat(folder, &st) != 0) return 0;
+    if (!S_ISDIR(st.st_mode) || st.st_uid != getuid() || (st.st_mode & 077)) {
+        errno = EPERM; /* a link, another user's folder, or one others may write to */
+        return 0;
+    }
+    return 1;
+#endif
+}
+
+int signature_temporary_path(char *out, size_t size) {
+    const char *base = getenv("TMPDIR");
+#ifdef _WIN32
+    if (!base || !base[0]) base = getenv("TEMP");
+    if (!base || !base[0]) base = ".";
+#else
+    if (!base || !base[0]) base = "/tmp";
+#endif
+    char folder[FEEKF_PATH_MAX];
+    if (!make_temporary_folder(base, folder, sizeof folder)) return 0;
+    int n = snprintf(out, size, "%s/%s", folder, FEEKF_SIGNATURE_NAME);
+    if (n < 0 || n >= (int)size) {
+        errno = ENAMETOOLONG;
+        return 0;
+    }
+    return 1;
+}
