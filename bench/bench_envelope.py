@@ -1,10 +1,13 @@
 """Benchmark: wall time of the default EN 12453 envelope (``feekf envelope``).
 
     python bench/bench_envelope.py [--workers N]
+    python bench/bench_envelope.py --quick     # one seed per speed, one refinement: CI's variant
 
 Runs system.envelope.run_envelope on its defaults into a temporary folder, prints its table and
 writes the wall time to docs/generated/bench_envelope.md and the table to
 docs/generated/envelope_defaults.md (docs/envelope.md and docs/benchmarks.md include them).
+``--quick`` runs a reduced envelope (1 seed per speed, 1 refinement) and writes only its table, to
+docs/generated/ci/envelope_quick.md: the variant ``bench/regenerate.py --check --quick`` checks.
 """
 
 from __future__ import annotations
@@ -23,13 +26,18 @@ from system.docs import measured_on, write_generated  # noqa: E402
 from system.envelope import EnvelopeConfig, run_envelope  # noqa: E402
 
 
-def main() -> None:
+QUICK = {"seeds": 1, "refine": 1}  # the reduced envelope of --quick
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=None)
-    args = parser.parse_args()
+    parser.add_argument("--quick", action="store_true",
+                        help=f"a reduced envelope ({QUICK}) into docs/generated/ci/envelope_quick.md")
+    args = parser.parse_args(argv)
     build_all(DIST, only=["plant", "detector-native"])
     header = measured_on()
-    config = EnvelopeConfig(workers=args.workers)
+    config = EnvelopeConfig(workers=args.workers, **(QUICK if args.quick else {}))
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         table = run_envelope(config, Path(out), DIST / "GatePlant.fmu", DIST / "FeekfDetectorNative.fmu",
@@ -38,6 +46,10 @@ def main() -> None:
         tried = sum(1 for _ in open(Path(out) / "envelope.csv")) - 1
         profiles = {stop: (Path(out) / f"profile_{stop}.toml").read_text() for stop in config.stops}
     print(table)
+    if args.quick:
+        write_generated("ci/envelope_quick", f"`python bench/bench_envelope.py --quick` (the default "
+                        f"envelope with {QUICK}: the CI's reduced variant).\n\n" + table)
+        return
     write_generated("envelope_defaults", table)
     write_generated("envelope_profiles", "".join(
         f"`profile_{stop}.toml`:\n\n```toml\n{text}```\n\n" for stop, text in profiles.items()))

@@ -13,6 +13,10 @@ Two measurements, each written to a block of docs/calibration.md:
 
     python bench/paper_rig.py                  # both, about 8 minutes on 2 cores
     python bench/paper_rig.py --alternatives   # the second only, about 3 minutes
+    python bench/paper_rig.py --engine native --no-alternatives   # the first on the native engine
+
+``--engine native`` runs both on the native engine and detector (the same runs, faster: how
+``bench/regenerate.py --check`` reruns them).
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ ALTERNATIVES = [
 ]
 
 
-def _short(label_changes) -> str:
+def _short(label_changes, engine: str = "fmpy") -> str:
     label, plant_changes, detector_changes = label_changes
     preset = load_scenario(PRESET)
     plant = {k: v for k, v in {**preset.plant, **plant_changes}.items() if v is not None}
@@ -63,7 +67,7 @@ def _short(label_changes) -> str:
 
     with tempfile.TemporaryDirectory() as workdir, \
             GateSystem(REPO / "dist" / "GatePlant.fmu",
-                       REPO / "dist" / "FeekfDetectorNative.fmu") as system:
+                       REPO / "dist" / "FeekfDetectorNative.fmu", engine=engine) as system:
         rows = run_in_process(config, system, Path(workdir))
     cells = []
     for kind in ("stiff", "soft"):
@@ -78,21 +82,23 @@ def _short(label_changes) -> str:
     return f"| {label} | " + " | ".join(cells) + f" | {alarms}/{len(validation)} |"
 
 
-def alternatives() -> str:
+def alternatives(engine: str = "fmpy") -> str:
     header = ("| change to the preset | stiff FEEKF | stiff inertial | stiff motor-side | "
               "soft FEEKF | soft inertial | soft motor-side | validation closings with an alarm |")
     paper = "| the paper | " + " | ".join(str(PAPER[k][m][0]) for k in ("stiff", "soft")
                                           for m in METHODS) + " | 0/100 |"
     with ProcessPoolExecutor(2) as pool:
-        rows = list(pool.map(_short, ALTERNATIVES))
+        rows = list(pool.map(_short, ALTERNATIVES, [engine] * len(ALTERNATIVES)))
     return "\n".join([header, "|---|---|---|---|---|---|---|---|", paper, *rows]) + "\n"
 
 
-def whole_campaign(output: Path) -> str:
+def whole_campaign(output: Path, engine: str = "fmpy") -> str:
     preset = load_scenario(PRESET)
-    config = CampaignConfig(plant=preset.plant, detector=preset.detector, workers=2)
+    config = CampaignConfig(plant=preset.plant, detector=preset.detector, workers=2, engine=engine,
+                            figures=engine == "fmpy")
+    detector = "FeekfDetectorNative.fmu" if engine == "native" else "FeekfDetector.fmu"
     report = run_campaign(config, output, REPO / "dist" / "GatePlant.fmu",
-                          REPO / "dist" / "FeekfDetector.fmu", progress=False)
+                          REPO / "dist" / detector, progress=False)
     # the three tables of the report that docs/calibration.md quotes, with their headings
     sections = report.split("\n## ")
     keep = [s for s in sections if s.startswith(("Activation time", "Against the paper",
@@ -100,19 +106,25 @@ def whole_campaign(output: Path) -> str:
     return "".join(f"#### {s.rstrip()}\n\n" for s in keep)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--alternatives", action="store_true", help="only the short campaigns")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--alternatives", action="store_true", help="only the short campaigns")
+    which.add_argument("--no-alternatives", action="store_true", help="only the whole campaign")
+    parser.add_argument("--engine", choices=["fmpy", "native"], default="fmpy",
+                        help="master loop (and detector build) of the campaigns")
     parser.add_argument("--output", type=Path, default=REPO / "results" / "paper_rig")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     from system.build import build_all
 
-    build_all(REPO / "dist", only=["plant", "detector", "detector-native"])
+    build_all(REPO / "dist", only=["plant", "detector", "detector-native", "engine"])
     if not args.alternatives:
-        text = whole_campaign(args.output)
+        text = whole_campaign(args.output, args.engine)
         write_generated("paper_rig", text)
         print(text)
-    text = alternatives()
+    if args.no_alternatives:
+        return
+    text = alternatives(args.engine)
     write_generated("paper_rig_alternatives", text)
     print(text)
 

@@ -7,6 +7,11 @@ report, with the command, the wall time and the machine's load, to
 
     nice -n 5 python bench/reliability_conditions.py                 # 1 replicate, 100 + 20 + 20
     python bench/reliability_conditions.py --free 10 --impacts 2 --no-docs   # a quick look
+    python bench/reliability_conditions.py --fresh --free 10 --impacts 2 --block ci/reliability_conditions_quick
+
+``--fresh`` runs into a temporary folder instead of resuming the chains of ``--output`` (a chain
+is keyed by its settings and the FMUs, not by the Python around them); ``--block`` names the
+docs/generated/ file to write (the CI's reduced variant, bench/regenerate.py).
 
 The same figures come from ``feekf reliability --conditions all`` (its ``summary.md``).
 """
@@ -15,6 +20,7 @@ from __future__ import annotations
 import argparse
 import pathlib
 import sys
+import tempfile
 import time
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
@@ -33,7 +39,11 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--seed", type=int, default=7)
     a.add_argument("--workers", type=int)
     a.add_argument("--output", type=pathlib.Path, default=REPO / "results" / "reliability_conditions")
+    a.add_argument("--fresh", action="store_true",
+                   help="run every chain into a temporary folder (no resume from --output)")
     a.add_argument("--no-docs", action="store_true", help="print only, leave docs/generated alone")
+    a.add_argument("--block", default="reliability_conditions",
+                   help="the docs/generated/ file to write (default: %(default)s)")
     args = a.parse_args(argv)
     config = ReliabilityConfig(chains=args.chains, free=args.free, impacts=args.impacts,
                                seed=args.seed, workers=args.workers,
@@ -41,8 +51,10 @@ def main(argv: list[str] | None = None) -> int:
     fmus = ensure_fmus(REPO / "dist")
     header = measured_on()
     start = time.perf_counter()
-    report = run_reliability(config, args.output, fmus["plant"], fmus["detector-native"],
-                             progress=False)
+    with tempfile.TemporaryDirectory(prefix="reliability-conditions-") as tmp:
+        output = pathlib.Path(tmp) if args.fresh else args.output
+        report = run_reliability(config, output, fmus["plant"], fmus["detector-native"],
+                                 progress=False)
     wall = time.perf_counter() - start
     command = (f"feekf reliability --conditions all --chains {args.chains} --free {args.free} "
                f"--impacts {args.impacts} --seed {args.seed}")
@@ -51,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
             f"workers. {header}\n\n" + report.split("\n", 2)[2].replace("\n## ", "\n### "))
     print(text)
     if not args.no_docs:
-        write_generated("reliability_conditions", text)
+        write_generated(args.block, text)
     return 0
 
 

@@ -8,6 +8,17 @@ Two kinds of generated block, each between ``<!-- generated: NAME -->`` and
 * any other NAME: the file ``docs/generated/NAME.md``, written by the script that measured it
   (a benchmark in bench/, the campaign). A figure that a doc quotes is copied from there, never
   typed by hand, and ``tests/test_docs.py`` checks every block against its source.
+
+Every file of docs/generated/ starts with a provenance line, an HTML comment a reader of the
+rendered page does not see::
+
+    <!-- made by: python bench/bench_campaign.py --engine native; revision 485e937 -->
+
+the command that wrote it (from ``sys.argv``) and the git revision of the tree it ran on
+(``+dirty`` when sources outside docs/ differed from it). ``python bench/regenerate.py`` knows
+which command writes which file and reruns them; with ``FEEKF_GENERATED_DIR`` set,
+:func:`write_generated` writes into that folder instead and leaves docs/ alone (how
+``regenerate.py --check`` reruns a script without touching the committed pages).
 """
 
 from __future__ import annotations
@@ -16,15 +27,22 @@ import datetime
 import os
 import platform
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 from system.atomic import atomic_path
 from system.plant import variable_table_markdown
 
-DOCS = Path(__file__).resolve().parent.parent / "docs"
+REPO = Path(__file__).resolve().parent.parent
+DOCS = REPO / "docs"
 GENERATED = DOCS / "generated"
 END = "<!-- end generated -->"
 _BLOCK = re.compile(r"<!-- generated: ([\w.-]+) -->\n(.*?)" + re.escape(END), re.S)
+#: The environment variable that sends :func:`write_generated` to another folder.
+OUTPUT_ENV = "FEEKF_GENERATED_DIR"
+#: The first line of a generated file: the command that wrote it and the revision it ran on.
+PROVENANCE = re.compile(r"<!-- made by: (?P<command>.*?); revision (?P<revision>\S+) -->\n")
 
 
 def plant_table() -> str:
@@ -69,13 +87,64 @@ def measured_on() -> str:
             f"{load:.2f} at the start: compare the figures of one run as ratios, not across runs.")
 
 
-def write_generated(name: str, text: str) -> Path:
-    """Writes ``docs/generated/NAME.md`` atomically and refreshes every doc that includes it."""
-    GENERATED.mkdir(exist_ok=True)
-    path = GENERATED / f"{name}.md"
+def current_command(argv: list[str] | None = None) -> str:
+    """The command line of this process as a reader would retype it from the repository's root:
+    ``python bench/NAME.py ARGS`` (``sys.argv`` by default)."""
+    argv = list(sys.argv if argv is None else argv)
+    if not argv or not argv[0] or argv[0] == "-c":
+        return "python -c ..."
+    script = Path(argv[0])
+    try:
+        script = script.resolve().relative_to(REPO)
+    except ValueError:
+        pass
+    return " ".join(["python", script.as_posix(), *argv[1:]])
+
+
+def revision() -> str:
+    """The short git revision of the repository, ``+dirty`` if a file outside docs/ differs from
+    it (a figure measured on uncommitted code); ``unknown`` outside a git checkout."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True,
+                              check=True).stdout.strip()
+
+    try:
+        rev = git("rev-parse", "--short", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)docs")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return rev + ("+dirty" if dirty else "")
+
+
+def provenance(command: str | None = None, rev: str | None = None) -> str:
+    """The provenance line of a generated file (see the module's docstring)."""
+    command = current_command() if command is None else command
+    return f"<!-- made by: {command}; revision {revision() if rev is None else rev} -->\n"
+
+
+def split_provenance(text: str) -> tuple[dict | None, str]:
+    """({"command", "revision"} or None, the rest) of a generated file's text."""
+    m = PROVENANCE.match(text)
+    return (m.groupdict(), text[m.end():]) if m else (None, text)
+
+
+def output_dir() -> Path:
+    """Where :func:`write_generated` writes: ``$FEEKF_GENERATED_DIR`` or docs/generated/."""
+    return Path(os.environ[OUTPUT_ENV]) if os.environ.get(OUTPUT_ENV) else GENERATED
+
+
+def write_generated(name: str, text: str, command: str | None = None) -> Path:
+    """Writes ``docs/generated/NAME.md`` atomically, after its provenance line (`command`, by
+    default this process's command line, and the git revision), and refreshes every doc that
+    includes it. With ``$FEEKF_GENERATED_DIR`` set, writes ``NAME.md`` there and leaves docs/
+    alone."""
+    folder = output_dir()
+    path = folder / f"{name}.md"
+    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path, ".md") as tmp:
-        Path(tmp).write_text(text)
-    update_docs()
+        Path(tmp).write_text(provenance(command) + split_provenance(text)[1])
+    if folder == GENERATED:
+        update_docs()
     return path
 
 
