@@ -4,6 +4,7 @@
     python bench/regenerate.py --check             # rerun the deterministic blocks into a temporary
                                                    # folder; exit 1 naming each block that differs
     python bench/regenerate.py --check --quick     # the CI subset (.ci/run), a few minutes on 2 cores
+    python bench/regenerate.py --quick             # regenerate that subset, with the same commands
     python bench/regenerate.py --only paper_rig campaign_en12453 [--check]
     python bench/regenerate.py --list              # the table: block, kind, command, check command
     python bench/regenerate.py --prose-report      # numbers with a unit the prose types by hand
@@ -163,7 +164,7 @@ def normalised(name: str, text: str) -> str:
     return text
 
 
-def short_diff(name: str, committed: str, fresh: str, lines: int = 12) -> str:
+def short_diff(name: str, committed: str, fresh: str, lines: int = 20) -> str:
     """The first `lines` lines of a unified diff, committed -> fresh."""
     diff = list(difflib.unified_diff(committed.splitlines(), fresh.splitlines(),
                                      f"docs/generated/{name}.md (committed)", f"{name}.md (rerun)",
@@ -187,24 +188,32 @@ def selected(only: list[str] | None, quick: bool, check: bool) -> list[str]:
     return names
 
 
-def commands(names: list[str], check: bool) -> dict[str, list[str]]:
-    """Command -> the blocks of `names` it writes, each command once."""
+def commands(names: list[str], fast: bool) -> dict[str, list[str]]:
+    """Command -> the blocks of `names` it writes, each command once; with `fast`, a block's
+    `check` command where it has one."""
     out: dict[str, list[str]] = {}
     for name in names:
         block = BLOCKS[name]
-        out.setdefault((block.check or block.command) if check else block.command, []).append(name)
+        out.setdefault((block.check or block.command) if fast else block.command, []).append(name)
     return out
 
 
-def run(command: str, folder: Path, timeout: float | None = None, log=None) -> float:
+def cpu_of_children() -> float:
+    """User + system CPU time [s] of the finished children of this process (their own children
+    included once waited for): on a shared machine the steadier figure than the wall time."""
+    t = os.times()
+    return t.children_user + t.children_system
+
+
+def run(command: str, folder: Path, timeout: float | None = None, log=None) -> tuple[float, float]:
     """Runs `command` from the repository's root with its generated files sent to `folder`;
-    returns its wall time [s]. Raises Failure with one line naming it if it fails."""
+    returns its wall and CPU time [s]. Raises Failure with one line naming it if it fails."""
     argv = shlex.split(command)
     if argv[0] == "python":
         argv[0] = sys.executable
     env = {**os.environ, OUTPUT_ENV: str(folder),
            "PYTHONPATH": os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), cpu_of_children()
     try:
         proc = subprocess.run(argv, cwd=REPO, env=env, stdout=log or subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True, timeout=timeout)
@@ -216,7 +225,7 @@ def run(command: str, folder: Path, timeout: float | None = None, log=None) -> f
         last = next((line.strip() for line in reversed(proc.stderr.splitlines()) if line.strip()),
                     "no message")
         raise Failure(f"`{command}` failed (exit {proc.returncode}): {last}")
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, cpu_of_children() - cpu0
 
 
 def build(log=None) -> None:
@@ -225,21 +234,27 @@ def build(log=None) -> None:
 
 
 def regenerate(names: list[str], check: bool, timeout: float | None = None, log=None,
-               out=print) -> int:
+               out=print, keep: Path | None = None, fast: bool | None = None) -> int:
     """Runs the commands of the blocks `names`; regenerates them into docs/generated/ (and the
     pages), or with `check` compares them with the committed files. Returns the exit status: 0,
-    or 1 if a block differs or a command failed."""
+    or 1 if a block differs or a command failed. `fast` (default: `check`) runs the blocks'
+    `check` commands. With `keep`, the reruns' files stay there (one folder per command,
+    numbered in order)."""
     status = 0
     with tempfile.TemporaryDirectory(prefix="regenerate-") as tmp:
-        for i, (command, written) in enumerate(commands(names, check).items()):
+        if keep is not None:
+            tmp = keep
+        for i, (command, written) in enumerate(commands(names, check if fast is None else fast).items()):
             folder = Path(tmp) / str(i)
             out(f"== {command}  ({', '.join(written)})", flush=True)
+            load = os.getloadavg()[0]
             try:
-                seconds = run(command, folder, timeout, log)
+                wall, cpu = run(command, folder, timeout, log)
             except Failure as failure:
                 out(f"regenerate.py: error: {failure}", flush=True)
                 status = 1
                 continue
+            out(f"   {wall:.0f} s wall, {cpu:.0f} s CPU, load {load:.1f} at the start", flush=True)
             for name in written:
                 fresh = folder / f"{name}.md"
                 if not fresh.exists():
@@ -251,7 +266,7 @@ def regenerate(names: list[str], check: bool, timeout: float | None = None, log=
                     old = normalised(name, committed.read_text()) if committed.exists() else ""
                     new = normalised(name, fresh.read_text())
                     if old == new:
-                        out(f"   {name}: same as committed ({seconds:.0f} s)", flush=True)
+                        out(f"   {name}: same as committed", flush=True)
                     else:
                         status = 1
                         what = "differs from the committed page" if committed.exists() else \
@@ -262,7 +277,7 @@ def regenerate(names: list[str], check: bool, timeout: float | None = None, log=
                 else:
                     committed.parent.mkdir(parents=True, exist_ok=True)
                     shutil.copyfile(fresh, committed)
-                    out(f"   wrote docs/generated/{name}.md ({seconds:.0f} s)", flush=True)
+                    out(f"   wrote docs/generated/{name}.md", flush=True)
     if not check:
         for page in update_docs():
             out(f"   refreshed {page.relative_to(REPO)}", flush=True)
@@ -414,6 +429,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-build", action="store_true", help="use the FMUs already in dist/")
     parser.add_argument("--timeout", type=float, help="seconds per command (default: none)")
     parser.add_argument("--log", type=Path, help="append the commands' standard output here")
+    parser.add_argument("--keep", type=Path, metavar="DIR",
+                        help="leave the reruns' files in DIR (one folder per command) to compare")
     args = parser.parse_args(argv)
     if args.list:
         print(listing())
@@ -421,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.prose_report:
         prose_report()
         return 0
-    t0 = time.perf_counter()
+    t0, cpu0, load = time.perf_counter(), cpu_of_children(), os.getloadavg()[0]
     try:
         names = selected(args.only, args.quick, args.check)
         if not names:
@@ -430,19 +447,21 @@ def main(argv: list[str] | None = None) -> int:
         try:
             if not args.no_build:
                 build(log)
-            status = regenerate(names, args.check, args.timeout, log)
+            status = regenerate(names, args.check, args.timeout, log, keep=args.keep,
+                                fast=args.check or args.quick)
         finally:
             if log:
                 log.close()
     except Failure as failure:
         print(f"regenerate.py: error: {failure}", file=sys.stderr)
         return 1
-    seconds = time.perf_counter() - t0
+    cost = (f"{time.perf_counter() - t0:.0f} s wall, {cpu_of_children() - cpu0:.0f} s CPU, "
+            f"load {load:.1f} at the start")
     if args.check:
         verdict = "every one as committed" if status == 0 else "some differ or failed (above)"
-        print(f"checked {len(names)} deterministic block(s) in {seconds:.0f} s: {verdict}")
+        print(f"checked {len(names)} deterministic block(s) in {cost}: {verdict}")
     else:
-        print(f"regenerated {len(names)} block(s) in {seconds:.0f} s"
+        print(f"regenerated {len(names)} block(s) in {cost}"
               + ("" if status == 0 else ": some command failed (above)"))
     return status
 

@@ -44,11 +44,13 @@ def test_every_block_the_pages_include_is_in_the_table_or_made_from_sources():
 
 
 def test_a_generated_file_records_the_command_the_table_gives_for_it():
-    """A block made by another command (a reduced run, a changed option) is caught here."""
+    """A block made by another command (a reduced run, a changed option) is caught here; the
+    check command (the native engine's run of the same figures) is one of the table's."""
     for name in generated_files():
         made_by, _ = split_provenance((GENERATED / f"{name}.md").read_text())
         if made_by is not None:  # files older than the provenance line have none
-            assert made_by["command"] == regenerate.BLOCKS[name].command, (name, made_by)
+            block = regenerate.BLOCKS[name]
+            assert made_by["command"] in (block.command, block.check), (name, made_by)
 
 
 def test_quick_subset_checks_the_campaign_the_paper_rig_an_envelope_and_a_reliability_chain():
