@@ -47,8 +47,9 @@ def main(argv: list[str] | None = None) -> None:
         profiles = {stop: (Path(out) / f"profile_{stop}.toml").read_text() for stop in config.stops}
     print(table)
     if args.quick:
-        write_generated("ci/envelope_quick", f"`python bench/bench_envelope.py --quick` (the default "
-                        f"envelope with {QUICK}: the CI's reduced variant).\n\n" + table)
+        write_generated("ci/envelope_quick", f"`python bench/bench_envelope.py --quick`: the default "
+                        f"envelope on {config.seeds} seed per speed, refined {config.refine} time "
+                        f"(the CI's reduced variant of envelope_defaults).\n\n" + table)
         return
     write_generated("envelope_defaults", table)
     write_generated("envelope_profiles", "".join(

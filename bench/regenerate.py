@@ -47,7 +47,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from system.docs import DOCS, GENERATED, OUTPUT_ENV, blocks, split_provenance, update_docs  # noqa: E402
+from system.docs import (DOCS, GENERATED, OUTPUT_ENV, REVISION_ENV, blocks, revision,  # noqa: E402
+                         split_provenance, update_docs)
 
 DETERMINISTIC, TIMING = "deterministic", "timing"
 
@@ -147,6 +148,9 @@ BLOCKS: dict[str, Block] = {
 FROM_SOURCES = {"variables": "system.plant's variable table",
                 "detector_variables": "feekf_fmu.variables' table"}
 
+#: Seconds a command of the CI subset may take before it counts as failed (a hung script).
+QUICK_TIMEOUT = 1200.0
+
 MEASURED_ON = re.compile(r"Measured on \S+ on .*?not across runs\.", re.S)
 
 
@@ -211,7 +215,7 @@ def run(command: str, folder: Path, timeout: float | None = None, log=None) -> t
     argv = shlex.split(command)
     if argv[0] == "python":
         argv[0] = sys.executable
-    env = {**os.environ, OUTPUT_ENV: str(folder),
+    env = {REVISION_ENV: revision(), **os.environ, OUTPUT_ENV: str(folder),
            "PYTHONPATH": os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
     t0, cpu0 = time.perf_counter(), cpu_of_children()
     try:
@@ -427,11 +431,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--prose-report", action="store_true",
                         help="print the numbers with a unit typed in the prose, per page")
     parser.add_argument("--no-build", action="store_true", help="use the FMUs already in dist/")
-    parser.add_argument("--timeout", type=float, help="seconds per command (default: none)")
+    parser.add_argument("--timeout", type=float,
+                        help=f"seconds per command (default: none; {QUICK_TIMEOUT:.0f} with --quick)")
     parser.add_argument("--log", type=Path, help="append the commands' standard output here")
     parser.add_argument("--keep", type=Path, metavar="DIR",
                         help="leave the reruns' files in DIR (one folder per command) to compare")
     args = parser.parse_args(argv)
+    if args.timeout is None and args.quick:
+        args.timeout = QUICK_TIMEOUT  # CI: a hung script fails the job with its name
     if args.list:
         print(listing())
         return 0
@@ -439,6 +446,7 @@ def main(argv: list[str] | None = None) -> int:
         prose_report()
         return 0
     t0, cpu0, load = time.perf_counter(), cpu_of_children(), os.getloadavg()[0]
+    os.environ.setdefault(REVISION_ENV, revision())  # the tree the run starts on, for every block
     try:
         names = selected(args.only, args.quick, args.check)
         if not names:

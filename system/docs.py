@@ -15,7 +15,8 @@ rendered page does not see::
     <!-- made by: python bench/bench_campaign.py --engine native; revision 485e937 -->
 
 the command that wrote it (from ``sys.argv``) and the git revision of the tree it ran on
-(``+dirty`` when sources outside docs/ differed from it). ``python bench/regenerate.py`` knows
+(``+dirty`` when sources outside docs/ differed from it; ``FEEKF_GENERATED_REVISION`` overrides
+it, as regenerate.py does with the revision it started on). ``python bench/regenerate.py`` knows
 which command writes which file and reruns them; with ``FEEKF_GENERATED_DIR`` set,
 :func:`write_generated` writes into that folder instead and leaves docs/ alone (how
 ``regenerate.py --check`` reruns a script without touching the committed pages).
@@ -41,6 +42,9 @@ END = "<!-- end generated -->"
 _BLOCK = re.compile(r"<!-- generated: ([\w.-]+) -->\n(.*?)" + re.escape(END), re.S)
 #: The environment variable that sends :func:`write_generated` to another folder.
 OUTPUT_ENV = "FEEKF_GENERATED_DIR"
+#: The environment variable that gives the revision to record (bench/regenerate.py sets it once,
+#: at its start, for every script it runs).
+REVISION_ENV = "FEEKF_GENERATED_REVISION"
 #: The first line of a generated file: the command that wrote it and the revision it ran on.
 PROVENANCE = re.compile(r"<!-- made by: (?P<command>.*?); revision (?P<revision>\S+) -->\n")
 
@@ -119,7 +123,8 @@ def revision() -> str:
 def provenance(command: str | None = None, rev: str | None = None) -> str:
     """The provenance line of a generated file (see the module's docstring)."""
     command = current_command() if command is None else command
-    return f"<!-- made by: {command}; revision {revision() if rev is None else rev} -->\n"
+    rev = rev or os.environ.get(REVISION_ENV) or revision()
+    return f"<!-- made by: {command}; revision {rev} -->\n"
 
 
 def split_provenance(text: str) -> tuple[dict | None, str]:
