@@ -70,8 +70,6 @@ class Block:
         comparison (besides the "Measured on ..." sentence every block may carry).
     quick
         In the CI subset (``--quick``).
-    seconds
-        The full command's wall time measured on 2 cores (a guide for ``--list``).
     """
 
     command: str
@@ -79,7 +77,6 @@ class Block:
     check: str | None = None
     masks: tuple[str, ...] = ()
     quick: bool = False
-    seconds: float | None = None
 
 
 CAMPAIGN = "python bench/bench_campaign.py"
@@ -93,8 +90,7 @@ FAULTS = "python tests/test_sensor_faults.py"
 RELIABILITY = "python bench/reliability_conditions.py --fresh"
 WALL = r"\d+ s wall time"
 
-#: Block name (docs/generated/NAME.md) -> how it is made. The seconds: see docs/benchmarks.md's
-#: measurements of these commands on the shared 2-core host (load 2-4).
+#: Block name (docs/generated/NAME.md) -> how it is made.
 BLOCKS: dict[str, Block] = {
     # benchmarks: timings
     "bench_plant": Block("python bench/bench_plant.py", TIMING),
