@@ -6,7 +6,7 @@
 Runs system.envelope.run_envelope on its defaults into a temporary folder, prints its table and
 writes the wall time to docs/generated/bench_envelope.md and the table to
 docs/generated/envelope_defaults.md (docs/envelope.md and docs/benchmarks.md include them).
-``--quick`` runs a reduced envelope (1 seed per speed, 1 refinement) and writes only its table, to
+``--quick`` runs a reduced envelope (:data:`QUICK`) and writes only its table, to
 docs/generated/ci/envelope_quick.md: the variant ``bench/regenerate.py --check --quick`` checks.
 """
 
@@ -23,10 +23,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from system.build import DIST, build_all  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
-from system.envelope import EnvelopeConfig, run_envelope  # noqa: E402
+from system.envelope import CRUISE, EnvelopeConfig, run_envelope  # noqa: E402
 
 
-QUICK = {"seeds": 1, "refine": 1}  # the reduced envelope of --quick
+#: The reduced envelope of --quick: the cruise and 50 mm before closed, a grid of 3 speeds refined
+#: once, 1 seed per speed (a quarter of the default's closings: a signature is learned per speed).
+QUICK = {"points": (CRUISE, 0.05), "speeds": (0.02, 0.065, 0.22), "refine": 1, "seeds": 1}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -48,8 +50,9 @@ def main(argv: list[str] | None = None) -> None:
     print(table)
     if args.quick:
         write_generated("ci/envelope_quick", f"`python bench/bench_envelope.py --quick`: the default "
-                        f"envelope on {config.seeds} seed per speed, refined {config.refine} time "
-                        f"(the CI's reduced variant of envelope_defaults).\n\n" + table)
+                        f"envelope at {len(config.points)} points, on a grid of {len(config.speeds)} "
+                        f"speeds refined {config.refine} time, {config.seeds} seed per speed (the "
+                        f"CI's reduced variant of envelope_defaults).\n\n" + table)
         return
     write_generated("envelope_defaults", table)
     write_generated("envelope_profiles", "".join(
