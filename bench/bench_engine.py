@@ -19,7 +19,7 @@ In one run, on FMUs built here:
   CLI), and the CPU time of its parts on the native engine, one after the other (the start-up,
   the learning's recordings and replay, the detect-mode closings' C loops, starts, metrics and
   the rest, the figures, the files): the least wall time two idle cores allow; and the
-  campaign that issue 17's 5 s target was set on (ISSUE_CAMPAIGN), on the native engine, with
+  campaign that the native engine's 5 s target was set on (ISSUE_CAMPAIGN), on the native engine, with
   every campaign's closings, simulated time and simulated steps per wall second
   (``--campaign-only`` runs this part alone);
 * with ``--against REV`` only: ``feekf campaign --engine native`` end to end on the tree of a
@@ -126,7 +126,7 @@ class Timed:
                        for f in ("user", "system", "children_user", "children_system"))
 
 
-#: The campaign that issue 17's 5 s target was set on, "about 35-40 s" on fmpy then: 199
+#: The campaign that the native engine's 5 s target was set on, "about 35-40 s" on fmpy then: 199
 #: closings, 2 953 s simulated (the campaign table of commit 87de2b5), before the zones of the
 #: travel and the EN 12453 cases at the closing edge joined the default campaign. Today's code
 #: runs it with these settings, and 8 closed-loop runs more (the fourth method's).
@@ -370,7 +370,7 @@ def replay_sweeps(plant: Path, detector: Path, header: str) -> str:
     lines += [f"| {name} | {t * 1e3:.0f} | {t * 1e3 / closings:.2f} |" for name, t in parts.items()]
     targets = {f"{w} worker(s)": runs[f"10 points, by replay, {w} worker(s)"].wall
                / runs[f"1 point, by replay, {w} worker(s)"].wall for w in sorted({1, cores})}
-    lines += ["", "Target of issue 17, a 10-point sweep in at most 2 times a 1-point sweep's wall "
+    lines += ["", "Target of the native engine, a 10-point sweep in at most 2 times a 1-point sweep's wall "
               "time: " + "; ".join(f"{name} {ratio:.2f} ({'met' if ratio <= 2 else 'not met'})"
                                    for name, ratio in targets.items()) + "."]
     return "\n".join(lines) + "\n"
@@ -467,7 +467,7 @@ def campaign_table(dist: Path, plant: Path, native: Path, python: Path, header: 
               f"| the same without the figures (`--no-figures`) | {bare:.2f} |"]
     campaign = campaigns["native engine"]
     then = campaign_wall(plant, native, "native", True, CAMPAIGN_REPEATS, ISSUE_CAMPAIGN)
-    print(f"the campaign of issue 17's day, native engine: {then.wall:.1f} s wall, "
+    print(f"the campaign of the 5 s target's day, native engine: {then.wall:.1f} s wall, "
           f"{then.cpu:.1f} s CPU", flush=True)
     lines += ["", "| native engine, figures included | closings | simulated [s] | wall [s] | "
               "CPU [s] | load at start | simulated steps per wall second |",
@@ -475,14 +475,14 @@ def campaign_table(dist: Path, plant: Path, native: Path, python: Path, header: 
     lines += [f"| {name} | {t.closings} | {t.simulated:.0f} | {t.wall:.1f} | {t.cpu:.1f} | "
               f"{t.load:.2f} | {t.simulated / params.TS / t.wall / 1e6:.2f} M |"
               for name, t in (("the default campaign", campaign),
-                              ("the campaign of issue 17's day (no zones; EN 12453 at 1.5 m and "
+                              ("the campaign of the 5 s target's day (no zones; EN 12453 at 1.5 m and "
                                "0.5, 0.3, 0.05 m before closed)", then))]
     verdict = (f"the default campaign on the native engine in at most 5 s: {campaign.wall:.1f} s "
                f"at a load of {campaign.load:.1f} ({'met' if campaign.wall <= 5 else 'not met'}; "
                f"its parts need at least {floor:.1f} s on {cores} cores); the campaign the "
                f"target was set on, {then.closings} closings: {then.wall:.1f} s "
                f"({'met' if then.wall <= 5 else 'not met'})")
-    lines += ["", f"Target of issue 17 in this run: {verdict}."]
+    lines += ["", f"Target of the native engine in this run: {verdict}."]
     return "\n".join(lines) + "\n", verdict
 
 
@@ -588,7 +588,7 @@ def main() -> int:
         verdicts.append(f"`feekf reliability` in at most 60 s: "
                         f"{reliability['native engine'].wall:.1f} s "
                         f"({'met' if reliability['native engine'].wall <= 60 else 'not met'})")
-    lines += ["", "Targets of issue 17 in this run: " + "; ".join(verdicts) + "."]
+    lines += ["", "Targets of the native engine in this run: " + "; ".join(verdicts) + "."]
     text = "\n".join(lines) + "\n"
     write_generated("engine", text)
     write_generated("engine_campaign", campaign_text)

@@ -1,4 +1,4 @@
-"""How the signature's index, its offsets and the threshold factors were chosen (issue 11).
+"""How the signature's index, its offsets and the threshold factors were chosen (the signature indexed by travel, with offsets).
 
     python bench/tune_signature.py
 

@@ -1,5 +1,5 @@
 """Which detector settings survive a changing world: false alarms after each step change, per
-variant of the signature's index and offset estimate (issue 11).
+variant of the signature's index and offset estimate (signatures that survive a changing world).
 
     python bench/world_changes.py [--closings 20]
 

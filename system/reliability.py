@@ -144,7 +144,7 @@ def _wind(speed: float) -> Condition:
 
 
 #: The step changes of ``feekf reliability --conditions``: the one place where a condition is
-#: defined (issue 11). Gusts of 50 N rms stay within +-100 N 95 % of the time; their bandwidth of
+#: defined. Gusts of 50 N rms stay within +-100 N 95 % of the time; their bandwidth of
 #: 0.1 Hz is twice EN 1991-1-4's near the ground, and the leaf's aerodynamic admittance of 1 Hz
 #: that of a 6 m2 leaf at 10 m/s (docs/plant.md); 0.5 Hz is a 3 m turbulence scale.
 CONDITIONS: tuple[Condition, ...] = (

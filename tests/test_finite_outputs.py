@@ -1,7 +1,7 @@
 """No detector output is ever non-finite, in either build: where a method has no threshold at a
 sample (no signature yet, or past the samples n_min closings reached) its threshold output reads
 params.THRESHOLD_UNARMED and its armed_<method> output is false. Hosts such as OMSimulator
-reject NaN outputs (issue 13)."""
+reject NaN outputs (the fuzzing of the FMI interface)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""No adaptation of the force method that the world can use to hide a contact (issue 29).
+"""No adaptation of the force method that the world can use to hide a contact.
 
 Through the real FMUs (native detector, fmpy master), on the session's ``native_signature``
 (15 impact-free closings of the default plant, calm weather):
@@ -130,7 +130,7 @@ def test_a_tailwind_or_a_push_along_the_closing_keeps_each_method_within_twice_c
     """A drive braking against 50-200 N along the closing passes through zero at the contact; the
     force method's blanking of the drive's cut does not follow it there (it is believed only where
     the leaf crawls and only while the drive stays cut), so its latency stays within twice calm
-    weather's. Before issue 29 it was blanked for 0.1 s: 108-121 ms stiff, 112-248 ms soft where
+    weather's. Before the blanking was limited to a crawling leaf it was blanked for 0.1 s: 108-121 ms stiff, 112-248 ms soft where
     the drive's force crossed zero (this test fails on that rule). The other methods do not blank; they are in the same table."""
     for (push, impact, where, x), row in push_table.items():
         if where == phase and method == "force":

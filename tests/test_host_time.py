@@ -46,7 +46,7 @@ def closing(plant: FmuHost, detector: FmuHost, scenario: Scenario, detector_valu
         t += H
     if accumulate:
         last = T_STOP - t
-        assert t == 17.999999999999016 and 0 < last < 1e-12  # the host of issue 13
+        assert t == 17.999999999999016 and 0 < last < 1e-12  # the host the time-drift bug was found with
         write(list(read()))
         step_detector(t, last)
         step_plant(t, last)

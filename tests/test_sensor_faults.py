@@ -157,7 +157,7 @@ def outcomes(plant_fmu, detector_fmu, native_fmu, engine_library, tmp_path_facto
 KNOWN_FALSE_IMPACTS: dict[tuple[str, str], str] = {
     # FEEKF: none left: the current spike is held off the EKF by the detector's glitch gate, and
     # the resolver glitch by the drive's speed plausibility check (plant speed_slew_limit).
-    # Force: none left since the signature is indexed by travel (issue 11): the 0.5 rad angle jump
+    # Force: none left since the signature is indexed by travel: the 0.5 rad angle jump
     # is kept, so the drive switches off at the closed position 3 ms away from where the learned
     # closings did, which a time-indexed threshold did not follow.
 }
