@@ -3,7 +3,7 @@
     python bench/regenerate.py                     # rerun every script, refresh docs/generated/ and docs/
     python bench/regenerate.py --check             # rerun the deterministic blocks into a temporary
                                                    # folder; exit 1 naming each block that differs
-    python bench/regenerate.py --check --quick     # the CI subset (.ci/run), a few minutes on 2 cores
+    python bench/regenerate.py --check --quick     # the CI subset (.ci/run): about 260 s of CPU
     python bench/regenerate.py --quick             # regenerate that subset, with the same commands
     python bench/regenerate.py --only paper_rig campaign_en12453 [--check]
     python bench/regenerate.py --list              # the table: block, kind, command, check command
@@ -27,6 +27,12 @@ Blocks under ``ci/`` are reduced variants for the CI subset that no page include
 versions take too long for CI): ``ci/envelope_quick`` (the envelope on one seed, one refinement,
 for ``envelope_defaults``) and ``ci/reliability_conditions_quick`` (10 impact-free closings and
 2 + 2 impacts per condition and method, for ``reliability_conditions``).
+
+The CI subset's cost, measured command by command on the shared 2-core host (load 7-9, so the
+wall times were 4-7 times the CPU): the build, then the default campaign on the native engine
+29 s of CPU, the paper rig's whole campaign on the native engine 23 s, ``ci/envelope_quick``
+83-88 s, ``ci/reliability_conditions_quick`` 113 s; every part but the build runs on 2 workers,
+so about 2.5 minutes of wall time on 2 idle cores.
 """
 
 from __future__ import annotations
