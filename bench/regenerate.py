@@ -43,6 +43,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -221,14 +222,19 @@ def run(command: str, folder: Path, timeout: float | None = None, log=None) -> t
            "PYTHONPATH": os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
     t0, cpu0 = time.perf_counter(), cpu_of_children()
     try:
-        proc = subprocess.run(argv, cwd=REPO, env=env, stdout=log or subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        raise Failure(f"`{command}` timed out after {timeout:.0f} s") from None
+        # its own process group, so that a timeout also ends the script's worker processes
+        proc = subprocess.Popen(argv, cwd=REPO, env=env, stdout=log or subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
     except OSError as error:
         raise Failure(f"`{command}` could not start: {error}") from None
+    try:
+        _, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise Failure(f"`{command}` timed out after {timeout:.0f} s") from None
     if proc.returncode:
-        last = next((line.strip() for line in reversed(proc.stderr.splitlines()) if line.strip()),
+        last = next((line.strip() for line in reversed(stderr.splitlines()) if line.strip()),
                     "no message")
         raise Failure(f"`{command}` failed (exit {proc.returncode}): {last}")
     return time.perf_counter() - t0, cpu_of_children() - cpu0

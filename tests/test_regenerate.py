@@ -91,6 +91,29 @@ def test_a_failing_script_is_named_in_one_line_and_the_exit_status_is_not_zero(m
     assert errors[0].endswith("FileNotFoundError: no dist/GatePlant.fmu") and "\n" not in errors[0]
 
 
+def test_a_script_past_its_timeout_is_ended_with_its_workers_and_named(monkeypatch, tmp_path):
+    script = tmp_path / "hangs.py"
+    pid_file = tmp_path / "worker.pid"
+    script.write_text("import subprocess, sys, time\n"
+                      "worker = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])\n"
+                      f"open({str(pid_file)!r}, 'w').write(str(worker.pid))\n"
+                      "time.sleep(60)\n")
+    with pytest.raises(regenerate.Failure, match="hangs.py` timed out after 3 s"):
+        regenerate.run(f"python {script}", tmp_path, timeout=3)
+    import os
+    import time
+
+    pid = int(pid_file.read_text())
+    for _ in range(50):  # the killed worker is reaped by init shortly after
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail("the script's worker process outlived the timeout")
+
+
 def test_check_names_a_stale_block_with_a_diff_and_passes_a_current_one(monkeypatch, tmp_path):
     committed = tmp_path / "committed"
     committed.mkdir()
