@@ -3,7 +3,7 @@
     python bench/regenerate.py                     # rerun every script, refresh docs/generated/ and docs/
     python bench/regenerate.py --check             # rerun the deterministic blocks into a temporary
                                                    # folder; exit 1 naming each block that differs
-    python bench/regenerate.py --check --quick     # the CI subset (.ci/run), a few minutes on 2 cores
+    python bench/regenerate.py --check --quick     # the CI subset (.ci/run): about 260 s of CPU
     python bench/regenerate.py --quick             # regenerate that subset, with the same commands
     python bench/regenerate.py --only paper_rig campaign_en12453 [--check]
     python bench/regenerate.py --list              # the table: block, kind, command, check command
@@ -27,6 +27,12 @@ Blocks under ``ci/`` are reduced variants for the CI subset that no page include
 versions take too long for CI): ``ci/envelope_quick`` (the envelope on one seed, one refinement,
 for ``envelope_defaults``) and ``ci/reliability_conditions_quick`` (10 impact-free closings and
 2 + 2 impacts per condition and method, for ``reliability_conditions``).
+
+The CI subset's cost, measured command by command on the shared 2-core host (load 7-9, so the
+wall times were 4-7 times the CPU): the build, then the default campaign on the native engine
+29 s of CPU, the paper rig's whole campaign on the native engine 23 s, ``ci/envelope_quick``
+83-88 s, ``ci/reliability_conditions_quick`` 113 s; every part but the build runs on 2 workers,
+so about 2.5 minutes of wall time on 2 idle cores.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -215,14 +222,19 @@ def run(command: str, folder: Path, timeout: float | None = None, log=None) -> t
            "PYTHONPATH": os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
     t0, cpu0 = time.perf_counter(), cpu_of_children()
     try:
-        proc = subprocess.run(argv, cwd=REPO, env=env, stdout=log or subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        raise Failure(f"`{command}` timed out after {timeout:.0f} s") from None
+        # its own process group, so that a timeout also ends the script's worker processes
+        proc = subprocess.Popen(argv, cwd=REPO, env=env, stdout=log or subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
     except OSError as error:
         raise Failure(f"`{command}` could not start: {error}") from None
+    try:
+        _, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise Failure(f"`{command}` timed out after {timeout:.0f} s") from None
     if proc.returncode:
-        last = next((line.strip() for line in reversed(proc.stderr.splitlines()) if line.strip()),
+        last = next((line.strip() for line in reversed(stderr.splitlines()) if line.strip()),
                     "no message")
         raise Failure(f"`{command}` failed (exit {proc.returncode}): {last}")
     return time.perf_counter() - t0, cpu_of_children() - cpu0
