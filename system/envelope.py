@@ -509,9 +509,11 @@ def run_envelope(config: EnvelopeConfig, output: Path, plant_fmu: Path, detector
     except EngineError:  # not built: the same rows on the fmpy engine (tests/test_engine.py)
         verify_fmus = fmus
     workers = config.workers or os.cpu_count() or 1
-    executor = make_executor(min(workers, len(config.points)), None)
-    try:
-        with tempfile.TemporaryDirectory(prefix="feekf-envelope-") as folder:
+    # the workers' detectors keep their signature files open until they are closed: the executor
+    # closes before the folder is removed
+    with tempfile.TemporaryDirectory(prefix="feekf-envelope-") as folder:
+        executor = make_executor(min(workers, len(config.points)), None)
+        try:
             results = run_in_order(executor, search,
                                    [(config, point, fmus, folder) for point in config.points],
                                    progress=progress, desc="envelope")
@@ -524,8 +526,8 @@ def run_envelope(config: EnvelopeConfig, output: Path, plant_fmu: Path, detector
                                     progress=progress, desc="profiles")
 
             profiles = plan_profiles(config, rows, verify)
-    finally:
-        executor.close()
+        finally:
+            executor.close()
     write_rows(output / "envelope.csv", rows)
     table = markdown(config, rows)
     with atomic_path(output / "envelope.md", ".md") as tmp:
