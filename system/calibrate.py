@@ -10,6 +10,10 @@ the motor speed, ``a_l`` the leaf's acceleration, positive while closing, and op
 leaf's travel from the open position. The unit in brackets may be left out; when it is given it
 must be the SI unit above (a file in mA or rpm is refused, not converted).
 
+The CSV of ``feekf simulate`` is a recording too: its GatePlant output names (:data:`ALIASES`,
+``i_meas``, ``omega_meas``, ``a_meas``, ``x_leaf``) stand for the columns above when the file has
+no column of that name, and a closing of it with a contact force (``F_contact > 0``) is refused.
+
 Method: the plant FMU simulates each recorded closing noise-free and without per-closing
 variation, and :func:`scipy.optimize.least_squares` moves the chosen parameters within their
 plausible ranges (:data:`system.plant.PLAUSIBLE`) to minimise the recorded-minus-simulated
@@ -39,6 +43,10 @@ from system import plant
 COLUMNS = {"time": ("s", None), "i_m": ("A", "i_meas"), "omega_m": ("rad/s", "omega_meas"),
            "a_l": ("m/s2", "a_meas"), "x": ("m", "x_leaf")}
 REQUIRED = ("time", "i_m", "omega_m", "a_l")
+#: The GatePlant output names of a ``feekf simulate`` CSV -> the recorded column they stand for.
+ALIASES = {output: name for name, (_, output) in COLUMNS.items() if output}
+#: A column of a simulated closing that a recording must not have above 0: it was not impact-free.
+CONTACT = "F_contact"
 #: Noise parameters estimated from the residual of their signal (method of moments).
 NOISE = {"sigma_current": "i_m", "sigma_speed": "omega_m", "sigma_accel": "a_l"}
 MIN_SAMPLES = 100  # a closing shorter than 0.1 s at 1 ms says nothing about the drive
@@ -159,16 +167,20 @@ def read_recording(path: str | Path) -> Recording:
     if not rows:
         raise CalibrationError(f"{path}: empty file; expected a header row "
                                f"{', '.join(f'{n} [{COLUMNS[n][0]}]' for n in REQUIRED)}")
-    index = {}
+    index, aliased, contact = {}, {}, None
     for j, text in enumerate(rows[0]):
         match = _HEADER.match(text)
-        if not match or match.group(1) not in COLUMNS:
+        if match and match.group(1) == CONTACT:
+            contact = j
+        if not match or match.group(1) not in (*COLUMNS, *ALIASES):
             continue  # other columns are allowed and ignored
-        name, unit = match.group(1), match.group(2)
+        name, unit = ALIASES.get(match.group(1), match.group(1)), match.group(2)
         if unit is not None and unit != COLUMNS[name][0]:
-            raise CalibrationError(f"{path}: column {name} is in [{unit}]; it must be in "
-                                   f"[{COLUMNS[name][0]}] (SI, see docs/calibration.md)")
-        index[name] = j
+            raise CalibrationError(f"{path}: column {match.group(1)} is in [{unit}]; it must be "
+                                   f"in [{COLUMNS[name][0]}] (SI, see docs/calibration.md)")
+        (aliased if match.group(1) in ALIASES else index)[name] = j
+    index = {name: index.get(name, aliased.get(name)) for name in COLUMNS
+             if name in index or name in aliased}  # a recorded column's own name first
     missing = [n for n in REQUIRED if n not in index]
     if missing:
         raise CalibrationError(f"{path}: missing column(s) {', '.join(missing)}; the header must "
@@ -188,6 +200,12 @@ def read_recording(path: str | Path) -> Recording:
             line = int(np.flatnonzero(~np.isfinite(column))[0]) + 2
             raise CalibrationError(f"{path}: line {line}: column {name} is not finite")
         signals[name] = column
+    if contact is not None and any(_is_number(row, contact) and float(row[contact]) > 0
+                                   for row in data):
+        line = next(k for k, row in enumerate(data, 2)
+                    if _is_number(row, contact) and float(row[contact]) > 0)
+        raise CalibrationError(f"{path}: line {line}: {CONTACT} > 0; a recording must be an "
+                               "impact-free closing (feekf simulate --impact none)")
     t = signals["time"]
     if not np.all(np.diff(t) > 0):
         line = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
