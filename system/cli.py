@@ -218,7 +218,7 @@ def cmd_reliability(args) -> int:
 
     names = _choice_list(args.conditions, [c.name for c in CONDITIONS], "condition", none=True)
     methods = _choice_list(args.methods, list(DETECTORS), "method") if args.methods else ()
-    chains = args.chains or (1 if names else 10)
+    chains = args.chains or (1 if names else _default(ReliabilityConfig, "chains"))
     try:
         config = ReliabilityConfig(chains=chains, free=args.free, impacts=args.impacts,
                                    seed=args.seed, workers=args.workers,
@@ -305,7 +305,19 @@ def _executor_options(verb: argparse.ArgumentParser, output: Path, engine: str) 
     verb.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _default(config, name: str):
+    """The default of field `name` of the dataclass `config` (e.g. EnvelopeConfig.refine): the
+    help texts and the option defaults come from the configuration, not a copy of it."""
+    import dataclasses
+
+    return next(f.default for f in dataclasses.fields(config) if f.name == name)
+
+
 def parser() -> argparse.ArgumentParser:
+    from system.campaign import CampaignConfig
+    from system.envelope import EnvelopeConfig
+    from system.reliability import ReliabilityConfig
+
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
     verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,calibrate,reliability}")
@@ -332,19 +344,25 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("scenario", nargs="?", type=Path,
                    help="scenario TOML file whose [plant] and [detector] tables every run uses, "
                         "e.g. examples/paper_rig.toml (its [scenario] table is not used)")
-    c.add_argument("--learn", type=_positive_int, default=15, help="learning closings (default 15)")
-    c.add_argument("--validate", type=_positive_int, default=100,
-                   help="impact-free validation closings (default 100)")
-    c.add_argument("--impacts", type=_positive_int, default=30,
+    campaign = {name: _default(CampaignConfig, name)
+                for name in ("learn", "validate", "impacts", "zone_impacts", "seed")}
+    c.add_argument("--learn", type=_positive_int, default=campaign["learn"],
+                   help=f"learning closings (default {campaign['learn']})")
+    c.add_argument("--validate", type=_positive_int, default=campaign["validate"],
+                   help=f"impact-free validation closings (default {campaign['validate']})")
+    c.add_argument("--impacts", type=_positive_int, default=campaign["impacts"],
                    help="impacts of each kind, stiff and soft, in the cruise and in the crush zone "
-                        "(default 30)")
-    c.add_argument("--zone-impacts", dest="zone_impacts", type=_non_negative_int, default=10,
-                   help="impacts of each kind in the ramp and start zones (default 10)")
+                        f"(default {campaign['impacts']})")
+    c.add_argument("--zone-impacts", dest="zone_impacts", type=_non_negative_int,
+                   default=campaign["zone_impacts"],
+                   help=f"impacts of each kind in the ramp and start zones "
+                        f"(default {campaign['zone_impacts']})")
     c.add_argument("--no-zones", dest="zones", action="store_false",
                    help="leave out the crush, ramp and start zones (the paper's campaign only)")
     c.add_argument("--no-figures", dest="figures", action="store_false",
                    help="leave out Figs. 7-9 and the example CSVs (runs.csv and summary.md only)")
-    c.add_argument("--seed", type=int, default=2026, help="campaign seed (default 2026)")
+    c.add_argument("--seed", type=int, default=campaign["seed"],
+                   help=f"campaign seed (default {campaign['seed']})")
     c.add_argument("--crossover", type=float, default=None,
                    help="redesign the speed controller for this crossover [rad/s] "
                         f"(default: the FMU's gains, {DESIGN_CROSSOVER:g} rad/s)")
@@ -353,7 +371,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--plant", type=Path, metavar="FILE",
                    help="GatePlant parameters from the [plant] table of a TOML file, e.g. a profile "
                         "written by feekf envelope")
-    _executor_options(c, Path("results/campaign"), "fmpy")
+    _executor_options(c, Path("results/campaign"), "native")
     c.set_defaults(run=cmd_campaign)
 
     w = verbs.add_parser("sweep", help="sweep controller gains / detector settings against detection time")
@@ -376,8 +394,10 @@ def parser() -> argparse.ArgumentParser:
                                           "the force limits, and a suggested closing profile")
     e.add_argument("--plant", type=Path, metavar="FILE",
                    help="the gate: GatePlant parameters from the [plant] table of a TOML file")
-    e.add_argument("--seeds", type=_positive_int, help="closed-loop runs per speed (default 2)")
-    e.add_argument("--refine", type=int, help="bisection steps after the speed grid (default 3)")
+    e.add_argument("--seeds", type=_positive_int, help="closed-loop runs per speed (default "
+                   f"{_default(EnvelopeConfig, 'seeds')})")
+    e.add_argument("--refine", type=_non_negative_int, help="bisection steps after the speed grid "
+                   f"(default {_default(EnvelopeConfig, 'refine')})")
     e.add_argument("--workers", type=_positive_int, help="worker processes (default: CPU count)")
     e.add_argument("--output", type=Path, default=Path("results/envelope"), help="results folder")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -398,14 +418,18 @@ def parser() -> argparse.ArgumentParser:
     k.set_defaults(run=cmd_calibrate)
 
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
+    reliability = {name: _default(ReliabilityConfig, name)
+                   for name in ("chains", "free", "impacts", "seed")}
     r.add_argument("--chains", type=_positive_int,
-                   help="installations (default 10); with --conditions, replicates of every "
-                        "condition and method (default 1)")
-    r.add_argument("--free", type=_positive_int, default=100,
-                   help="impact-free closings per installation, signature updating (default 100)")
-    r.add_argument("--impacts", type=_positive_int, default=20,
-                   help="stiff and soft impacts per installation (default 20)")
-    r.add_argument("--seed", type=int, default=7, help="campaign seed (default 7)")
+                   help=f"installations (default {reliability['chains']}); with --conditions, "
+                        "replicates of every condition and method (default 1)")
+    r.add_argument("--free", type=_positive_int, default=reliability["free"],
+                   help="impact-free closings per installation, signature updating "
+                        f"(default {reliability['free']})")
+    r.add_argument("--impacts", type=_positive_int, default=reliability["impacts"],
+                   help=f"stiff and soft impacts per installation (default {reliability['impacts']})")
+    r.add_argument("--seed", type=int, default=reliability["seed"],
+                   help=f"campaign seed (default {reliability['seed']})")
     r.add_argument("--conditions", default="none", metavar="none|all|NAME,...",
                    help="step changes of the world after learning on the default plant "
                         "(system.reliability.CONDITIONS, docs/reliability.md); none (default): "
