@@ -16,7 +16,6 @@ or ``python -m feekf_fmu.build [DIST_DIR]``.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import sys
 import tempfile
@@ -105,11 +104,10 @@ def build_detector_fmu(dist_dir: Path) -> Path:
         write_model_description(Path(built))
         # the binary becomes the shim that loads libpython itself (feekf_fmu/shim.py)
         install_shim(Path(built))
-        fd, tmp_target = tempfile.mkstemp(prefix=f".{MODEL_NAME}_", suffix=".fmu",
-                                          dir=dist_dir)
-        os.close(fd)
-        shutil.copyfile(built, tmp_target)
-        os.replace(tmp_target, target)
+        from system.atomic import atomic_path  # mode 0666 & ~umask, not mkstemp's 0600
+
+        with atomic_path(target, ".fmu") as tmp_target:
+            shutil.copyfile(built, tmp_target)
     return target
 
 

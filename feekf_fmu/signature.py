@@ -39,6 +39,28 @@ from . import methods as _methods
 
 FORMAT_NAME = "feekf-signature"
 FORMAT_VERSION = 3  # 2: the force method and Q_F; 3: indexed by travel, values net of offsets
+#: The file name learn mode writes without a signature_file, in a new temporary folder
+#: (:func:`temporary_signature_path`; FEEKF_SIGNATURE_NAME of the native build).
+TEMPORARY_NAME = "feekf_signature.json"
+
+
+def temporary_signature_path() -> str:
+    """A new private folder ``$TMPDIR/feekf-XXXXXX`` (:func:`tempfile.mkdtemp`) and the path of
+    :data:`TEMPORARY_NAME` in it: where learn mode writes without a signature_file."""
+    return os.path.join(tempfile.mkdtemp(prefix="feekf-"), TEMPORARY_NAME)
+
+
+def _create_exclusive(folder: str, prefix: str, suffix: str) -> tuple[int, str]:
+    """A new file in `folder` opened for writing (O_EXCL, as mkstemp) with mode 0666 less the
+    umask, applied by the system (0644 under the usual 022), not mkstemp's 0600."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        name = os.path.join(folder, f"{prefix}{os.urandom(6).hex()}{suffix}")
+        try:
+            return os.open(name, flags, 0o666), name
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name in {folder}")
 SIGNALS = _methods.NAMES  # one signature per detection method (feekf_fmu.methods)
 
 __all__ = ["RunningStats", "Debouncer", "SignatureSet", "SignatureError",
@@ -268,11 +290,12 @@ class SignatureSet:
                 "signals": {name: self.stats[name].to_dict() for name in SIGNALS}}
 
     def save(self, path: str) -> None:
-        """Write atomically (temporary file in the same folder, then os.replace)."""
+        """Write atomically (temporary file in the same folder, then os.replace), with mode
+        0666 less the umask."""
         path = os.path.abspath(path)
         folder = os.path.dirname(path)
         os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".sig_", suffix=".tmp", dir=folder)
+        fd, tmp = _create_exclusive(folder, ".sig_", ".tmp")
         try:
             with os.fdopen(fd, "w") as f:
                 json.dump(self.to_json_dict(), f, separators=(",", ":"),

@@ -22,7 +22,8 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 from feekf_fmu import params as _p
 from feekf_fmu.detector import Detector, threshold_curves
-from feekf_fmu.signature import SIGNALS, SignatureError, SignatureSet
+from feekf_fmu.signature import (SIGNALS, SignatureError, SignatureSet,
+                                 temporary_signature_path)
 from feekf_fmu.variables import DETECTOR_OUTPUTS, THRESHOLD_OUTPUTS, VARIABLES
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -221,10 +222,23 @@ class FeekfDetector(Fmi2Slave):
     enter_initialization_mode = _guarded(_none)(Fmi2Slave.enter_initialization_mode)
 
     def _signature_path(self) -> str:
+        """The signature file's absolute path. Without one (signature_file "", the default),
+        learn and relearn modes write a new temporary file, logged, as the native build
+        (fmu_src/FeekfDetectorNative/signature_file.h): a host running the FMU with its
+        defaults (``fmpy simulate``) writes nothing into its working directory."""
         path = str(self.signature_file)
-        if not path:
-            self._fail("parameter signature_file is empty")
-        return os.path.abspath(path)
+        if path:
+            return os.path.abspath(path)
+        if self.mode not in (_p.MODE_LEARN, _p.MODE_RELEARN):
+            self._fail(f"parameter signature_file is empty: mode={self.mode} reads a learned "
+                       "signature; give its path")
+        try:
+            path = temporary_signature_path()
+        except OSError as e:
+            self._fail(f"cannot create a temporary folder for the signature file: {e}")
+        self.log(f"learn mode without signature_file: the signature goes to {path!r}",
+                 Fmi2Status.ok)
+        return path
 
     @_guarded(_none)
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):

@@ -104,8 +104,9 @@ VARIABLES = [
      "0 learn, 1 detect, 2 detect and update the signature, 3 relearn (maintenance: this "
      "closing starts a new signature, then learn)", _p.MODE_LEARN),
     ("signature_file", "String", PARAMETER, None,
-     "Signature file (JSON); relative paths are relative to the working directory",
-     "feekf_signature.json"),
+     "Signature file (JSON); relative paths are relative to the working directory; empty: "
+     "learn and relearn modes write a new temporary file, logged (detect modes need a file)",
+     ""),
     # --- outputs ---
     ("c_hat", "Real", OUTPUT, "N.s/m", "FEEKF estimate of the global viscous coefficient c",
      _p.C0),

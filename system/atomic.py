@@ -7,14 +7,22 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 from pathlib import Path
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def _create(folder: Path, prefix: str, suffix: str) -> Path:
+    """A new empty file in `folder` (O_EXCL, as mkstemp), with mode 0666 less the umask, which
+    the system applies (0644 under the usual 022): mkstemp's 0600 would leave every FMU and
+    CSV readable by its owner only, and reading the umask to chmod afterwards races threads."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL
+    for _ in range(100):
+        path = folder / f"{prefix}{os.urandom(6).hex()}{suffix}"
+        try:
+            os.close(os.open(path, flags, 0o666))
+            return path
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name in {folder}")
 
 
 @contextlib.contextmanager
@@ -28,12 +36,9 @@ def atomic_path(target: str | Path, suffix: str = ".tmp"):
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
-    os.close(fd)
-    tmp = Path(name)
+    tmp = _create(target.parent, f".{target.name}.", suffix)
     try:
         yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)

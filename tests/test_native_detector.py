@@ -236,7 +236,8 @@ def test_bad_signature_file_in_detect_mode_fails_initialisation_naming_file_and_
 
 @pytest.mark.parametrize("parameters, problem", [
     ({"mode": 5}, "mode=5"), ({"forgetting": 0.0}, "forgetting"), ({"debounce": 0}, "debounce"),
-    ({"J": -1.0}, "J="), ({"Q_c": -1.0}, "Q needs"), ({"signature_file": ""}, "empty")])
+    ({"J": -1.0}, "J="), ({"Q_c": -1.0}, "Q needs"),
+    ({"signature_file": "", "mode": params.MODE_DETECT}, "signature_file is empty: mode=1")])
 def test_invalid_parameters_fail_initialisation(native_fmu, parameters, problem):
     with DetectorHost(native_fmu, "badp") as host:
         with pytest.raises(FmuError, match=problem):
@@ -316,17 +317,6 @@ def test_two_instances_in_one_process_are_independent(native_fmu, closings, lear
     finally:
         a.close()
         b.close()
-
-
-def test_fmpy_simulate_with_the_defaults_learns_into_the_working_directory(native_fmu, tmp_path,
-                                                                           monkeypatch):
-    from fmpy import simulate_fmu
-
-    monkeypatch.chdir(tmp_path)
-    result = simulate_fmu(str(native_fmu))
-    assert result["time"][-1] == pytest.approx(20.0)
-    saved = json.loads((tmp_path / "feekf_signature.json").read_text())
-    assert saved["n_closings"] == 1 and saved["format"] == "feekf-signature"
 
 
 def test_a_closing_longer_than_the_buffers_is_processed_but_not_learned(native_fmu, tmp_path):

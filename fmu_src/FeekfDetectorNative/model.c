@@ -207,8 +207,15 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
              "force_band_max=%.17g at least 1 and finite", m->spread_time_constant,
              m->force_band_max);
     m->spread_gain = fmin(1.0, m->Ts / m->spread_time_constant);
-    if (!m->signature_file[0]) FAIL("parameter signature_file is empty");
-    if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
+    if (!m->signature_file[0]) { /* the default: learn into a temporary file (signature_file.h) */
+        if (m->mode != FEEKF_MODE_LEARN && m->mode != FEEKF_MODE_RELEARN)
+            FAIL("parameter signature_file is empty: mode=%d reads a learned signature; give "
+                 "its path", m->mode);
+        if (!signature_temporary_path(m->sig_path, sizeof m->sig_path))
+            FAIL("cannot create a temporary folder for the signature file: %s", strerror(errno));
+        fmu_log(inst, fmi2OK, "learn mode without signature_file: the signature goes to '%s'",
+                m->sig_path);
+    } else if (!absolute_path(m->signature_file, m->sig_path, sizeof m->sig_path))
         FAIL("signature file '%s': path too long or working directory unknown",
              m->signature_file);
 

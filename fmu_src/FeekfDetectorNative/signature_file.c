@@ -9,6 +9,7 @@
 #include <string.h>
 #include <sys/stat.h>
 #ifndef _WIN32
+#include <fcntl.h>
 #include <unistd.h>
 #endif
 
@@ -638,8 +639,14 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     }
     FILE *f = NULL;
 #ifndef _WIN32
-    snprintf(tmp, sizeof tmp, "%s/.sig_XXXXXX", folder);
-    int fd = mkstemp(tmp);
+    /* O_EXCL as mkstemp, but mode 0666 & ~umask (applied by the kernel), not 0600 */
+    static unsigned counter;
+    int fd = -1;
+    for (int attempt = 0; fd < 0 && attempt < 100; attempt++) {
+        snprintf(tmp, sizeof tmp, "%s/.sig_%ld_%u", folder, (long)getpid(), counter++);
+        fd = open(tmp, O_WRONLY | O_CREAT | O_EXCL, 0666);
+        if (fd < 0 && errno != EEXIST) break;
+    }
     if (fd >= 0) f = fdopen(fd, "w");
 #else
     snprintf(tmp, sizeof tmp, "%s.tmp", path);
@@ -695,6 +702,33 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     if (bad || rename(tmp, path) != 0) {
         set_error(error, error_size, "cannot write signature file '%s': %s", path, strerror(errno));
         remove(tmp);
+        return 0;
+    }
+    return 1;
+}
+
+int signature_temporary_path(char *out, size_t size) {
+    const char *base = getenv("TMPDIR");
+#ifdef _WIN32
+    if (!base || !base[0]) base = getenv("TEMP");
+    if (!base || !base[0]) base = ".";
+    static unsigned counter;
+    char folder[FEEKF_PATH_MAX];
+    int n = snprintf(folder, sizeof folder, "%s\\feekf-%u", base, counter++);
+    if (n < 0 || n >= (int)sizeof folder || (mkdir(folder) != 0 && errno != EEXIST)) return 0;
+#else
+    if (!base || !base[0]) base = "/tmp";
+    char folder[FEEKF_PATH_MAX];
+    int n = snprintf(folder, sizeof folder, "%s/feekf-XXXXXX", base);
+    if (n < 0 || n >= (int)sizeof folder) {
+        errno = ENAMETOOLONG;
+        return 0;
+    }
+    if (!mkdtemp(folder)) return 0;
+#endif
+    n = snprintf(out, size, "%s/%s", folder, FEEKF_SIGNATURE_NAME);
+    if (n < 0 || n >= (int)size) {
+        errno = ENAMETOOLONG;
         return 0;
     }
     return 1;

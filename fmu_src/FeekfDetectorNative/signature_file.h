@@ -32,9 +32,19 @@ typedef struct {
 int signature_load(const char *path, const SignatureParameters *expected, ModelData *m,
                    char *error, size_t error_size);
 
-/* Writes m->sig_* atomically: a temporary file in the same folder, fsync, rename. */
+/* Writes m->sig_* atomically: a temporary file in the same folder, fsync, rename. The file is
+ * created with mode 0666 less the process's umask (0644 under the usual 022), as any file a
+ * program writes, not mkstemp's 0600. */
 int signature_save(const char *path, const SignatureParameters *p, const ModelData *m,
                    char *error, size_t error_size);
+
+/* The file a learn or relearn mode without signature_file (the default, "") writes:
+ * FEEKF_SIGNATURE_NAME in a new private folder $TMPDIR/feekf-XXXXXX (mkdtemp; /tmp without
+ * TMPDIR), so that a host running the FMU with its defaults (fmpy simulate) writes nothing into
+ * its working directory. feekf_fmu.slave.FeekfDetector._signature_path does the same. Returns 0
+ * (errno set) if the folder cannot be created or the path does not fit in `size`. */
+#define FEEKF_SIGNATURE_NAME "feekf_signature.json"
+int signature_temporary_path(char *out, size_t size);
 
 /* The signature cache of this process: the last signature read or written, by absolute path,
  * with the identity of its file as this process last read or wrote it (device, inode, size,
