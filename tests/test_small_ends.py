@@ -184,3 +184,17 @@ def test_the_fmus_and_signature_files_have_the_usual_permissions(plant_fmu, dete
         assert path.stat().st_mode & 0o777 == 0o640
     finally:
         os.umask(saved)
+
+
+# ------------------------------------------------------------------------------ the examples
+
+def test_the_bandwidth_sweep_file_is_the_crossover_sweep_beside_it():
+    """docs/sweep.md: `feekf sweep examples/bandwidth_sweep.toml` is "the same, declared in
+    TOML" as `feekf sweep --crossover 5 10 20 40 60`: the same points, seeds and counts."""
+    import dataclasses
+
+    from system.sweep import SweepConfig, load_sweep
+
+    declared = load_sweep(ROOT / "examples" / "bandwidth_sweep.toml")
+    command = dataclasses.replace(SweepConfig(), crossover=(5.0, 10.0, 20.0, 40.0, 60.0))
+    assert declared == command
