@@ -198,3 +198,26 @@ def test_the_bandwidth_sweep_file_is_the_crossover_sweep_beside_it():
     declared = load_sweep(ROOT / "examples" / "bandwidth_sweep.toml")
     command = dataclasses.replace(SweepConfig(), crossover=(5.0, 10.0, 20.0, 40.0, 60.0))
     assert declared == command
+
+
+def test_every_feekf_command_of_the_readme_parses_and_names_existing_files():
+    """README: every `feekf ...` line of its bash blocks is a valid command line, and every
+    examples/ file it names exists (the commands themselves are run by hand: docs/ says how
+    long each takes)."""
+    import re
+    import shlex
+
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```bash\n(.*?)```", readme, re.S)
+    lines = [line.split("#")[0].split("&&")[-1].strip() for block in blocks
+             for line in block.splitlines()]
+    commands = [shlex.split(line) for line in lines if line.startswith("feekf ")]
+    assert len(commands) > 15
+    for words in commands:
+        cli.parser().parse_args(words[1:])  # SystemExit(2) on a bad option
+        for word in words:
+            if word.startswith("examples/"):
+                assert (ROOT / word).exists(), word
+    first = blocks[0].splitlines()
+    assert first[0].startswith("python -m pip install -e . && feekf campaign ")
+    assert first[1].startswith('python -m pip install -e ".[test]" && python -m pytest ')
