@@ -407,7 +407,8 @@ def parser() -> argparse.ArgumentParser:
                                            "real gate (docs/calibration.md)")
     k.add_argument("recordings", nargs="+", type=Path,
                    help="CSV files, one impact-free closing each: time [s], i_m [A], "
-                        "omega_m [rad/s], a_l [m/s2], optionally x [m]")
+                        "omega_m [rad/s], a_l [m/s2], optionally x [m]; or the CSV of feekf "
+                        "simulate --impact none (i_meas, omega_meas, a_meas, x_leaf)")
     k.add_argument("--fit", type=_names, required=True, metavar="NAME,NAME,...",
                    help="GatePlant parameters to fit, e.g. m_leaf,mu_roll,Kp,sigma_current")
     k.add_argument("--plant", type=Path, metavar="FILE",
