@@ -44,10 +44,19 @@ FORMAT_VERSION = 3  # 2: the force method and Q_F; 3: indexed by travel, values 
 TEMPORARY_NAME = "feekf_signature.json"
 
 
+_TEMPORARY = {}  # temporary folder ($TMPDIR) -> the folder made in it by this process
+
+
 def temporary_signature_path() -> str:
-    """A new private folder ``$TMPDIR/feekf-XXXXXX`` (:func:`tempfile.mkdtemp`) and the path of
-    :data:`TEMPORARY_NAME` in it: where learn mode writes without a signature_file."""
-    return os.path.join(tempfile.mkdtemp(prefix="feekf-"), TEMPORARY_NAME)
+    """The path of :data:`TEMPORARY_NAME` in a private folder ``$TMPDIR/feekf-XXXXXX``
+    (:func:`tempfile.mkdtemp`), made once per process and temporary folder (again if it has
+    gone): where learn mode writes without a signature_file, as the native build
+    (``signature_temporary_path`` in fmu_src/FeekfDetectorNative/signature_file.h)."""
+    base = tempfile.gettempdir()
+    folder = _TEMPORARY.get(base)
+    if folder is None or not os.path.isdir(folder):
+        folder = _TEMPORARY[base] = tempfile.mkdtemp(prefix="feekf-")
+    return os.path.join(folder, TEMPORARY_NAME)
 
 
 def _create_exclusive(folder: str, prefix: str, suffix: str) -> tuple[int, str]:

@@ -223,8 +223,8 @@ class FeekfDetector(Fmi2Slave):
 
     def _signature_path(self) -> str:
         """The signature file's absolute path. Without one (signature_file "", the default),
-        learn and relearn modes write a new temporary file, logged, as the native build
-        (fmu_src/FeekfDetectorNative/signature_file.h): a host running the FMU with its
+        learn and relearn modes write a temporary file, logged, as the native build
+        (:func:`feekf_fmu.signature.temporary_signature_path`): a host running the FMU with its
         defaults (``fmpy simulate``) writes nothing into its working directory."""
         path = str(self.signature_file)
         if path:

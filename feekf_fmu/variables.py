@@ -105,7 +105,7 @@ VARIABLES = [
      "closing starts a new signature, then learn)", _p.MODE_LEARN),
     ("signature_file", "String", PARAMETER, None,
      "Signature file (JSON); relative paths are relative to the working directory; empty: "
-     "learn and relearn modes write a new temporary file, logged (detect modes need a file)",
+     "learn and relearn modes write a temporary file, logged (detect modes need a file)",
      ""),
     # --- outputs ---
     ("c_hat", "Real", OUTPUT, "N.s/m", "FEEKF estimate of the global viscous coefficient c",

@@ -142,6 +142,14 @@ def test_fmpy_simulate_with_the_defaults_learns_into_a_temporary_file(build, els
     assert saved["n_closings"] == 1 and saved["format"] == "feekf-signature"
     assert written.stat().st_mode & 0o777 == usual_mode()
     assert any(f"the signature goes to '{written}'" in m for m in messages), messages
+    if build == "native":  # one loaded library, two closings: one file, as the working
+        from system.detector_host import DetectorHost  # directory's was
+
+        with DetectorHost(fmu, "twice") as host:
+            for _ in range(2):
+                host.run_closing([0.0] * 300, [0.0] * 300, [0.0] * 300, mode=params.MODE_LEARN)
+        [again] = set(tmp.glob("feekf-*/feekf_signature.json")) - {written}
+        assert json.loads(again.read_text())["n_closings"] == 2
 
 
 @pytest.mark.parametrize("build", ["native", "python"])

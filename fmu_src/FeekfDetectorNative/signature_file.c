@@ -707,33 +707,6 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     return 1;
 }
 
-int signature_temporary_path(char *out, size_t size) {
-    const char *base = getenv("TMPDIR");
-#ifdef _WIN32
-    if (!base || !base[0]) base = getenv("TEMP");
-    if (!base || !base[0]) base = ".";
-    static unsigned counter;
-    char folder[FEEKF_PATH_MAX];
-    int n = snprintf(folder, sizeof folder, "%s\\feekf-%u", base, counter++);
-    if (n < 0 || n >= (int)sizeof folder || (mkdir(folder) != 0 && errno != EEXIST)) return 0;
-#else
-    if (!base || !base[0]) base = "/tmp";
-    char folder[FEEKF_PATH_MAX];
-    int n = snprintf(folder, sizeof folder, "%s/feekf-XXXXXX", base);
-    if (n < 0 || n >= (int)sizeof folder) {
-        errno = ENAMETOOLONG;
-        return 0;
-    }
-    if (!mkdtemp(folder)) return 0;
-#endif
-    n = snprintf(out, size, "%s/%s", folder, FEEKF_SIGNATURE_NAME);
-    if (n < 0 || n >= (int)size) {
-        errno = ENAMETOOLONG;
-        return 0;
-    }
-    return 1;
-}
-
 /* ------------------------------------------------------------------- the signature cache */
 
 /* A file as stat sees it; exists 0 for a missing file. */
@@ -947,3 +920,54 @@ __attribute__((destructor)) static void flush_at_unload(void) {
     UNLOCK();
 }
 #endif
+
+/* The folder of signature_temporary_path: made once per process and temporary folder ($TMPDIR),
+ * again if it has gone. */
+static char temporary_base[FEEKF_PATH_MAX], temporary_folder[FEEKF_PATH_MAX];
+
+static int make_temporary_folder(const char *base) {
+    struct stat st;
+    if (temporary_folder[0] && strcmp(base, temporary_base) == 0 &&
+        stat(temporary_folder, &st) == 0 && S_ISDIR(st.st_mode))
+        return 1;
+    char folder[FEEKF_PATH_MAX];
+#ifdef _WIN32
+    static unsigned counter;
+    int n = snprintf(folder, sizeof folder, "%s\\feekf-%u", base, counter++);
+    if (n < 0 || n >= (int)sizeof folder) {
+        errno = ENAMETOOLONG;
+        return 0;
+    }
+    if (mkdir(folder) != 0 && errno != EEXIST) return 0;
+#else
+    int n = snprintf(folder, sizeof folder, "%s/feekf-XXXXXX", base);
+    if (n < 0 || n >= (int)sizeof folder) {
+        errno = ENAMETOOLONG;
+        return 0;
+    }
+    if (!mkdtemp(folder)) return 0;
+#endif
+    snprintf(temporary_base, sizeof temporary_base, "%s", base);
+    snprintf(temporary_folder, sizeof temporary_folder, "%s", folder);
+    return 1;
+}
+
+int signature_temporary_path(char *out, size_t size) {
+    const char *base = getenv("TMPDIR");
+#ifdef _WIN32
+    if (!base || !base[0]) base = getenv("TEMP");
+    if (!base || !base[0]) base = ".";
+#else
+    if (!base || !base[0]) base = "/tmp";
+#endif
+    LOCK();
+    int ok = make_temporary_folder(base);
+    int n = ok ? snprintf(out, size, "%s/%s", temporary_folder, FEEKF_SIGNATURE_NAME) : 0;
+    UNLOCK();
+    if (!ok) return 0;
+    if (n < 0 || n >= (int)size) {
+        errno = ENAMETOOLONG;
+        return 0;
+    }
+    return 1;
+}
