@@ -44,18 +44,29 @@ FORMAT_VERSION = 3  # 2: the force method and Q_F; 3: indexed by travel, values 
 TEMPORARY_NAME = "feekf_signature.json"
 
 
-_TEMPORARY = {}  # temporary folder ($TMPDIR) -> the folder made in it by this process
-
-
 def temporary_signature_path() -> str:
-    """The path of :data:`TEMPORARY_NAME` in a private folder ``$TMPDIR/feekf-XXXXXX``
-    (:func:`tempfile.mkdtemp`), made once per process and temporary folder (again if it has
-    gone): where learn mode writes without a signature_file, as the native build
-    (``signature_temporary_path`` in fmu_src/FeekfDetectorNative/signature_file.h)."""
-    base = tempfile.gettempdir()
-    folder = _TEMPORARY.get(base)
-    if folder is None or not os.path.isdir(folder):
-        folder = _TEMPORARY[base] = tempfile.mkdtemp(prefix="feekf-")
+    """The path of :data:`TEMPORARY_NAME` in the private folder ``$TMPDIR/feekf-<uid>``
+    (:func:`tempfile.gettempdir`; made 0700, refused unless it is this user's and closed to
+    others): where learn mode writes without a signature_file, as the native build
+    (``signature_temporary_path`` in fmu_src/FeekfDetectorNative/signature_file.h).
+
+    Raises
+    ------
+    OSError
+        The folder cannot be made, or is a link, another user's or open to others.
+    """
+    import stat
+
+    uid = getattr(os, "getuid", None)
+    folder = os.path.join(tempfile.gettempdir(), f"feekf-{uid()}" if uid else "feekf")
+    try:
+        os.mkdir(folder, 0o700)
+    except FileExistsError:
+        pass
+    if uid:
+        st = os.lstat(folder)
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != uid() or st.st_mode & 0o077:
+            raise PermissionError(f"{folder} is not a private folder of this user")
     return os.path.join(folder, TEMPORARY_NAME)
 
 

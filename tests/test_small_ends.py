@@ -142,14 +142,24 @@ def test_fmpy_simulate_with_the_defaults_learns_into_a_temporary_file(build, els
     assert saved["n_closings"] == 1 and saved["format"] == "feekf-signature"
     assert written.stat().st_mode & 0o777 == usual_mode()
     assert any(f"the signature goes to '{written}'" in m for m in messages), messages
-    if build == "native":  # one loaded library, two closings: one file, as the working
-        from system.detector_host import DetectorHost  # directory's was
+    if build == "native":  # every instance of this user learns into the same file, as into
+        from system.detector_host import DetectorHost  # the working directory's before
 
         with DetectorHost(fmu, "twice") as host:
             for _ in range(2):
                 host.run_closing([0.0] * 300, [0.0] * 300, [0.0] * 300, mode=params.MODE_LEARN)
-        [again] = set(tmp.glob("feekf-*/feekf_signature.json")) - {written}
-        assert json.loads(again.read_text())["n_closings"] == 2
+        assert list(tmp.glob("feekf-*/feekf_signature.json")) == [written]
+        assert json.loads(written.read_text())["n_closings"] == 3
+
+
+def test_the_temporary_folder_is_refused_if_others_may_enter_it(elsewhere):
+    from feekf_fmu.signature import temporary_signature_path
+
+    folder = Path(temporary_signature_path()).parent
+    assert folder.stat().st_mode & 0o777 == 0o700
+    folder.chmod(0o777)
+    with pytest.raises(PermissionError, match="not a private folder"):
+        temporary_signature_path()
 
 
 @pytest.mark.parametrize("build", ["native", "python"])

@@ -921,35 +921,33 @@ __attribute__((destructor)) static void flush_at_unload(void) {
 }
 #endif
 
-/* The folder of signature_temporary_path: made once per process and temporary folder ($TMPDIR),
- * again if it has gone. */
-static char temporary_base[FEEKF_PATH_MAX], temporary_folder[FEEKF_PATH_MAX];
-
-static int make_temporary_folder(const char *base) {
-    struct stat st;
-    if (temporary_folder[0] && strcmp(base, temporary_base) == 0 &&
-        stat(temporary_folder, &st) == 0 && S_ISDIR(st.st_mode))
-        return 1;
-    char folder[FEEKF_PATH_MAX];
+/* The folder of signature_temporary_path, $TMPDIR/feekf-<uid>: the same path in every process
+ * and instance of a user (an FMU's state, which holds the path, serialises to the same bytes in
+ * two instances), made private (0700) and refused unless it is a folder of this user that no one
+ * else may enter, so that no other user can plant the file or a link to another. */
+static int make_temporary_folder(const char *base, char *folder, size_t size) {
 #ifdef _WIN32
-    static unsigned counter;
-    int n = snprintf(folder, sizeof folder, "%s\\feekf-%u", base, counter++);
-    if (n < 0 || n >= (int)sizeof folder) {
+    int n = snprintf(folder, size, "%s\\feekf", base);
+    if (n < 0 || n >= (int)size) {
         errno = ENAMETOOLONG;
         return 0;
     }
-    if (mkdir(folder) != 0 && errno != EEXIST) return 0;
+    return mkdir(folder) == 0 || errno == EEXIST;
 #else
-    int n = snprintf(folder, sizeof folder, "%s/feekf-XXXXXX", base);
-    if (n < 0 || n >= (int)sizeof folder) {
+    int n = snprintf(folder, size, "%s/feekf-%ld", base, (long)getuid());
+    if (n < 0 || n >= (int)size) {
         errno = ENAMETOOLONG;
         return 0;
     }
-    if (!mkdtemp(folder)) return 0;
-#endif
-    snprintf(temporary_base, sizeof temporary_base, "%s", base);
-    snprintf(temporary_folder, sizeof temporary_folder, "%s", folder);
+    if (mkdir(folder, 0700) != 0 && errno != EEXIST) return 0;
+    struct stat st;
+    if (lstat(folder, &st) != 0) return 0;
+    if (!S_ISDIR(st.st_mode) || st.st_uid != getuid() || (st.st_mode & 077)) {
+        errno = EPERM; /* a link, another user's folder, or one others may write to */
+        return 0;
+    }
     return 1;
+#endif
 }
 
 int signature_temporary_path(char *out, size_t size) {
@@ -960,11 +958,9 @@ int signature_temporary_path(char *out, size_t size) {
 #else
     if (!base || !base[0]) base = "/tmp";
 #endif
-    LOCK();
-    int ok = make_temporary_folder(base);
-    int n = ok ? snprintf(out, size, "%s/%s", temporary_folder, FEEKF_SIGNATURE_NAME) : 0;
-    UNLOCK();
-    if (!ok) return 0;
+    char folder[FEEKF_PATH_MAX];
+    if (!make_temporary_folder(base, folder, sizeof folder)) return 0;
+    int n = snprintf(out, size, "%s/%s", folder, FEEKF_SIGNATURE_NAME);
     if (n < 0 || n >= (int)size) {
         errno = ENAMETOOLONG;
         return 0;

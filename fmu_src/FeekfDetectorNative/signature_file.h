@@ -39,12 +39,12 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
                    char *error, size_t error_size);
 
 /* The file a learn or relearn mode without signature_file (the default, "") writes:
- * FEEKF_SIGNATURE_NAME in a private folder $TMPDIR/feekf-XXXXXX (mkdtemp; /tmp without TMPDIR),
- * made once per process and TMPDIR (again if it has gone), so that a host running the FMU with
- * its defaults (fmpy simulate) writes nothing into its working directory, and a host cycling
- * instances in one process learns into one file, as it did into the working directory's.
- * feekf_fmu.signature.temporary_signature_path does the same. Returns 0 (errno set) if the
- * folder cannot be created or the path does not fit in `size`. */
+ * FEEKF_SIGNATURE_NAME in the private folder $TMPDIR/feekf-<uid> (/tmp without TMPDIR; made
+ * 0700, refused if it is not this user's), so that a host running the FMU with its defaults
+ * (fmpy simulate) writes nothing into its working directory; the defaults learn into one file
+ * per user, as they did into the working directory's. feekf_fmu.signature.
+ * temporary_signature_path does the same. Returns 0 (errno set) if the folder cannot be made or
+ * is not this user's, or the path does not fit in `size`. */
 #define FEEKF_SIGNATURE_NAME "feekf_signature.json"
 int signature_temporary_path(char *out, size_t size);
 
