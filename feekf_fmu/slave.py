@@ -229,6 +229,7 @@ class FeekfDetector(Fmi2Slave):
         path = str(self.signature_file)
         if path:
             return os.path.abspath(path)
+        self._sig_fresh = True  # a new signature every run: the file may be another run's
         if self.mode not in (_p.MODE_LEARN, _p.MODE_RELEARN):
             self._fail(f"parameter signature_file is empty: mode={self.mode} reads a learned "
                        "signature; give its path")
@@ -266,6 +267,7 @@ class FeekfDetector(Fmi2Slave):
             probe = Detector(**kw)      # also validates Q and R
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")
+        self._sig_fresh = False
         path = self._signature_path()
         sig = thresholds = None
         k_factors = {name: getattr(self, f"k_{name}") for name in SIGNALS}
@@ -284,7 +286,7 @@ class FeekfDetector(Fmi2Slave):
             except OSError:
                 key = None  # SignatureSet.load reports the missing file below
             sig, thresholds = _DETECT_CACHE.get(key, (None, None))
-        if sig is None and self.mode != _p.MODE_RELEARN:
+        if sig is None and self.mode != _p.MODE_RELEARN and not self._sig_fresh:
             try:
                 sig = _SIGNATURES.read(path, self.mode != _p.MODE_LEARN, probe.learned_with,
                                        self.forgetting, self.mode != _p.MODE_DETECT)

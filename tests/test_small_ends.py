@@ -142,14 +142,14 @@ def test_fmpy_simulate_with_the_defaults_learns_into_a_temporary_file(build, els
     assert saved["n_closings"] == 1 and saved["format"] == "feekf-signature"
     assert written.stat().st_mode & 0o777 == usual_mode()
     assert any(f"the signature goes to '{written}'" in m for m in messages), messages
-    if build == "native":  # every instance of this user learns into the same file, as into
-        from system.detector_host import DetectorHost  # the working directory's before
-
-        with DetectorHost(fmu, "twice") as host:
-            for _ in range(2):
-                host.run_closing([0.0] * 300, [0.0] * 300, [0.0] * 300, mode=params.MODE_LEARN)
-        assert list(tmp.glob("feekf-*/feekf_signature.json")) == [written]
-        assert json.loads(written.read_text())["n_closings"] == 3
+    # every run of this user writes the same file, each a new signature: one learned with other
+    # parameters (as by another run) is replaced, not refused
+    result = simulate_fmu(str(fmu), stop_time=0.5, start_values={"K_t": 0.9})
+    assert list(tmp.glob("feekf-*/feekf_signature.json")) == [written]
+    saved = json.loads(written.read_text())
+    assert saved["n_closings"] == 1 and saved["parameters"]["K_t"] == 0.9
+    simulate_fmu(str(fmu), stop_time=0.5)
+    assert json.loads(written.read_text())["parameters"]["K_t"] != 0.9
 
 
 def test_the_temporary_folder_is_refused_if_others_may_enter_it(elsewhere):

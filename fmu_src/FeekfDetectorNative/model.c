@@ -207,7 +207,9 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
              "force_band_max=%.17g at least 1 and finite", m->spread_time_constant,
              m->force_band_max);
     m->spread_gain = fmin(1.0, m->Ts / m->spread_time_constant);
-    if (!m->signature_file[0]) { /* the default: learn into a temporary file (signature_file.h) */
+    /* the default: learn into a temporary file (signature_file.h), a new signature every run */
+    int fresh = !m->signature_file[0];
+    if (fresh) {
         if (m->mode != FEEKF_MODE_LEARN && m->mode != FEEKF_MODE_RELEARN)
             FAIL("parameter signature_file is empty: mode=%d reads a learned signature; give "
                  "its path", m->mode);
@@ -231,7 +233,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     char error[1024];
     int found = 0;
     /* a relearn starts a new signature: the file's is not read */
-    if (m->mode != FEEKF_MODE_RELEARN &&
+    if (m->mode != FEEKF_MODE_RELEARN && !fresh &&
         !signature_read(m->sig_path, m->mode != FEEKF_MODE_LEARN, &expected, m, &found, error,
                         sizeof error))
         FAIL("%s (mode=%d)", error, m->mode);

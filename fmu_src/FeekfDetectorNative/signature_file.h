@@ -41,8 +41,9 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
 /* The file a learn or relearn mode without signature_file (the default, "") writes:
  * FEEKF_SIGNATURE_NAME in the private folder $TMPDIR/feekf-<uid> (/tmp without TMPDIR; made
  * 0700, refused if it is not this user's), so that a host running the FMU with its defaults
- * (fmpy simulate) writes nothing into its working directory; the defaults learn into one file
- * per user, as they did into the working directory's. feekf_fmu.signature.
+ * (fmpy simulate) writes nothing into its working directory. Each such run starts a new
+ * signature (the file may hold another run's, learned with other parameters) and replaces the
+ * file. feekf_fmu.signature.
  * temporary_signature_path does the same. Returns 0 (errno set) if the folder cannot be made or
  * is not this user's, or the path does not fit in `size`. */
 #define FEEKF_SIGNATURE_NAME "feekf_signature.json"
