@@ -27,8 +27,10 @@ from system.envelope import CRUISE, EnvelopeConfig, run_envelope  # noqa: E402
 
 
 #: The reduced envelope of --quick: the cruise and 50 mm before closed, a grid of 3 speeds refined
-#: once, 1 seed per speed (a quarter of the default's closings: a signature is learned per speed).
-QUICK = {"points": (CRUISE, 0.05), "speeds": (0.02, 0.065, 0.22), "refine": 1, "seeds": 1}
+#: once, 1 seed per speed (a quarter of the default's closings: a signature is learned per speed),
+#: its profiles not run through the campaign's closed-loop set.
+QUICK = {"points": (CRUISE, 0.05), "speeds": (0.02, 0.065, 0.22), "refine": 1, "seeds": 1,
+         "verify": False}  # the block holds the table only; tests/test_envelope.py checks profiles
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -311,6 +311,15 @@ DETECT_PHASES = ("validate", *IMPACT_PHASES, "en12453")
 CHUNK = 8  # closings per task of the parallel phase
 
 
+class LearningRefused(RuntimeError):
+    """Learning wrote no signature file: the detector refused every closing it could have
+    written (each one flagged or faulty), or failed; `reason` is what it logged last."""
+
+    def __init__(self, signature: Path, logged):
+        self.reason = str(logged)
+        super().__init__(f"learning wrote no signature file {signature}; the detector logged: {logged}")
+
+
 def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: bool = False,
                     traces=None) -> list[dict]:
     """Runs the learning closings one after the other; the detector writes `signature`.
@@ -320,8 +329,7 @@ def learn_signature(system: GateSystem, runs: dict, signature: Path, progress: b
     rows = [{"phase": "learn", **closing_metrics(scenario, simulate(system, scenario, values, traces))}
             for scenario, values in tqdm(runs["learn"], desc="learn", disable=not progress)]
     if not signature.exists():
-        raise RuntimeError(f"learning wrote no signature file {signature}; the detector logged: "
-                           f"{system.detector.last_error() or system.detector.messages[-3:]}")
+        raise LearningRefused(signature, system.detector.last_error() or system.detector.messages[-3:])
     return rows
 
 

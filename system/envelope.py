@@ -51,7 +51,7 @@ from feekf_fmu.params import Mode
 from system.atomic import atomic_path, write_rows
 from system.batch import EngineError
 from system import en12453
-from system.campaign import closing_metrics
+from system.campaign import LearningRefused, closing_metrics
 from system.en12453 import F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE
 from system.plant import DEFAULTS, IMPACT_KINDS
 from system.scenario import DETECTORS, Scenario
@@ -360,7 +360,13 @@ def verify_profile(config: EnvelopeConfig, plant: dict, stop: str, obstacles: li
     workdir = Path(folder) / f"verify-{stop}-{os.getpid()}"
     workdir.mkdir(parents=True, exist_ok=True)
     campaign = verification_config(config, plant, stop, obstacles)
-    rows = [r for r in run_in_process(campaign, system, workdir) if r["phase"] == "en12453"]
+    try:
+        rows = [r for r in run_in_process(campaign, system, workdir) if r["phase"] == "en12453"]
+    except LearningRefused as error:  # every learning closing flagged: nothing to run on
+        v_land = {**DEFAULTS, **plant}["v_creep"]
+        reason = (f"its impact-free closings are flagged ({error.reason}): the leaf meets its end "
+                  f"stop at the creep speed, {v_land:.3f} m/s")
+        return {obstacle: [("learning", reason)] for obstacle in obstacles}
     stroke = {**DEFAULTS, **plant}["stroke"]
     failures = {obstacle: [] for obstacle in obstacles}
     groups: dict[tuple, list[dict]] = {}
