@@ -253,7 +253,7 @@ PARAMETERS: tuple[Variable, ...] = (
        "friction, and in motion the friction falls from that to the Coulomb friction as "
        "exp(-(v/v_stribeck)^2) (Stribeck); a leaf slower than v_coulomb sticks again when the "
        "net force is below the breakaway. 0: no stick state, the tanh-smoothed Coulomb law alone",
-       "issue 27: 1.2-1.5 times the Coulomb friction, the range of lubricated machine contacts "
+       "1.2-1.5 times the Coulomb friction, the range of lubricated machine contacts "
        "(Armstrong-Helouvry et al., Automatica 30(7), 1994)"),
     _p("v_stribeck", "m/s", 2.0e-3,
        "Stribeck speed: the friction's excess over Coulomb decays as exp(-(v/v_stribeck)^2)",
@@ -297,7 +297,7 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("cd_along", "1", 0.06,
        "Force coefficient of the wind along the travel, on leaf_area (the leaf's edges, frame "
        "and skin friction)",
-       "chosen for 29 N along the travel at 10 m/s with the guides' share (issue 27: about 30 N)"),
+       "chosen for 29 N along the travel at 10 m/s with the guides' share (about 30 N, the order of a clad leaf's)"),
     # --- the closing profile, appended so that earlier value references stay ----------------
     _p("creep_distance", "m", 0.0,
        "Distance before the closed position from which the leaf creeps at v_creep: the ramp-down "

@@ -1,4 +1,4 @@
-"""GatePlant's real drive limits (issue 27, docs/plant.md "The drive's limits"), each against its
+"""GatePlant's real drive limits (docs/plant.md "The drive's limits"), each against its
 law on the real FMU through fmpy: static friction with breakaway and a stick state, the end stops,
 the supply's voltage limit with the back-EMF, the holding brake, the wind from physics; and the
 plant before them, bit for bit, when they are set to their neutral values."""
@@ -313,7 +313,7 @@ def test_the_brake_holds_up_to_its_torque_over_tau(host, fraction, moves):
 
 def test_the_wind_law_gives_about_30_n_at_10_m_s_and_120_n_at_20_m_s():
     """Along the travel: the direct part cd_along A q plus the normal load cd_normal A q on the
-    guides times mu_roll (q = 0.5 rho U^2, rho = 1.25 kg/m3, A = 6 m2): issue 27's figures."""
+    guides times mu_roll (q = 0.5 rho U^2, rho = 1.25 kg/m3, A = 6 m2): about 30 and 120 N."""
     for speed, expected in ((10.0, 30.0), (20.0, 120.0)):
         along, normal = plant.wind_load(speed)
         assert along + P["mu_roll"] * normal == pytest.approx(expected, rel=0.05)
