@@ -141,7 +141,7 @@ class CampaignConfig:
         if self.phase_margin is not None and self.crossover is None:
             raise ValueError("a phase_margin needs a crossover to design the speed controller for")
         for stop in self.en12453_stops:
-            if stop not in (*DETECTORS, "contact"):
+            if stop not in EN12453_STOPS:
                 raise ValueError(f"en12453_stops: {stop!r} is not one of {', '.join(DETECTORS)}, contact")
         for kind in self.en12453_impacts:
             if kind not in IMPACT_KINDS:
@@ -279,14 +279,29 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
                           after_contact=config.after_contact, plant=plant), detect_values)
                 for seed, x in zip(_seeds(seed_ss, n), xs)]
     positions = [*config.en12453_mid_travel, *(stroke - d for d in config.en12453_distances)]
-    cases = [(k, x, m) for k in config.en12453_impacts for x in positions
-             for m in config.en12453_stops for _ in range(config.en12453_repetitions)]
     runs["en12453"] = [
-        (Scenario(impact=kind, x_obstacle=round(x, 4), seed=seed, stop_on=method,
+        (Scenario(impact=kind, x_obstacle=round(x, 4), stop_on=method,
+                  seed=_case_seed(en_ss, kind, round(x, 4), method, repetition),
                   duration=duration + T_END, after_contact=T_END + 0.05, plant=plant),
          detect_values)
-        for (kind, x, method), seed in zip(cases, _seeds(en_ss, len(cases)))]
+        for kind in config.en12453_impacts for x in positions for method in config.en12453_stops
+        for repetition in range(config.en12453_repetitions)]
     return runs
+
+
+#: The stop methods a closed-loop run may wire, in a fixed order: their index keys its seed.
+EN12453_STOPS = (*DETECTORS, "contact")
+
+
+def _case_seed(root: np.random.SeedSequence, kind: str, x: float, method: str,
+               repetition: int) -> int:
+    """The seed of one closed-loop run, from what the run is (obstacle, position to 0.1 mm, stop
+    method, repetition) rather than its place in the list: a campaign that runs a subset of the
+    cases (one stop method, one obstacle: the envelope's check of a profile) runs each of them on
+    the seed the whole campaign gives it."""
+    key = (IMPACT_KINDS.index(kind), int(round(x * 1e4)), EN12453_STOPS.index(method), repetition)
+    case = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, *key))
+    return int(case.generate_state(1)[0] & 0x7FFFFFFF)
 
 
 def zone_range(zone: str, plant: dict | None = None) -> tuple[float, float]:

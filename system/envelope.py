@@ -335,15 +335,16 @@ def check_profile_geometry(plant: dict) -> list[str]:
 def verification_config(config: EnvelopeConfig, plant: dict, stop: str,
                         obstacles: list) -> "CampaignConfig":
     """The campaign that checks a suggested profile: its closed-loop set (mid-travel, EN 12445's
-    points and the closing edge's, three runs each) with the stop on `stop`, for `obstacles`, on
-    seeds fresh to the envelope's, after learning the profile's signatures."""
+    points and the closing edge's, three runs each) with the stop on `stop`, for `obstacles`,
+    after learning the profile's signatures; on seeds fresh to the envelope's search, and the
+    very runs that ``feekf campaign --plant PROFILE`` makes for that stop and those obstacles
+    (the campaign's default seed: its closed-loop seeds follow each run, not its place)."""
     from system.campaign import CampaignConfig
 
-    seed = _seeds(f"verify/{stop}", config.seed, 1)[0]
     stroke = {**DEFAULTS, **plant}["stroke"]
     return CampaignConfig(learn=config.learn, validate=0, impacts=0, zone_impacts=0, zones=True,
                           en12453_mid_travel=(round(stroke / 2, 4),),
-                          seed=seed, workers=1, figures=False, plant=plant,
+                          workers=1, figures=False, plant=plant,
                           detector=dict(config.detector), en12453_stops=(stop,),
                           en12453_impacts=tuple(obstacles))
 

@@ -203,3 +203,19 @@ def test_a_bad_plant_file_gives_one_line_naming_the_key(tmp_path, verb):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "v_maxx" in lines[0], result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_a_profiles_check_runs_the_very_closed_loop_runs_of_feekf_campaign_plant(tmp_path):
+    """The check of a profile runs, for its stop method and obstacles, the same scenarios (seed
+    included) that `feekf campaign --plant PROFILE` runs, after the same learning closings: what
+    the file claims is what the user's campaign shows."""
+    from system.campaign import plan
+    from system.envelope import verification_config
+
+    plant = {"v_max": 0.065, "v_creep": 0.02, "creep_distance": 0.52}
+    check = verification_config(EnvelopeConfig(), plant, "force", ["soft"])
+    campaign = CampaignConfig(plant=plant)
+    ours, theirs = plan(check, tmp_path / "s.json"), plan(campaign, tmp_path / "s.json")
+    assert [s for s, _ in ours["learn"]] == [s for s, _ in theirs["learn"]]
+    user = [s for s, _ in theirs["en12453"] if s.stop_on == "force" and s.impact == "soft"]
+    assert [s for s, _ in ours["en12453"]] == user and len(user) == 6 * 3
