@@ -184,13 +184,20 @@ def _signature(system: GateSystem, folder: Path, config: EnvelopeConfig, plant: 
 
 def evaluate(system: GateSystem, folder: Path, config: EnvelopeConfig, point, obstacle: str,
              stop: str, speed: float) -> dict:
-    """The closed-loop runs of one speed: the worst F_d, t_d and F_e over the seeds."""
+    """The closed-loop runs of one speed: the worst F_d, t_d and F_e over the seeds. A profile
+    whose learning closings are all flagged (the detector refuses them: nothing is learned) has no
+    threshold to stop on: the speed does not comply, its figures NaN."""
     plant, x, duration = profile(config, point, speed)
     if stop == IDEAL:  # no detector in the loop: nothing to learn, nothing learned (an impact)
         values = {**config.detector, "mode": Mode.LEARN,
                   "signature_file": str(folder / f"{os.getpid()}-ideal.json")}
     else:
         signature = _signature(system, folder, config, plant, duration)
+        if not signature.exists():  # every learning closing was flagged: no threshold to stop on
+            nan = float("nan")
+            return {"point": point, "obstacle": obstacle, "stop": stop, "speed": speed,
+                    "v_contact": nan, "F_peak": nan, "t_release": nan, "F_end": nan,
+                    "compliant": False}
         values = {**config.detector, "mode": Mode.DETECT, "signature_file": str(signature)}
     rows = []
     for seed in _seeds(f"{point}/{obstacle}", config.seed, config.seeds):

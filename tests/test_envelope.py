@@ -83,19 +83,22 @@ def test_a_written_profile_passes_feekf_campaign_at_every_point_it_claims(plant_
                                                                          engine_library, tmp_path):
     """The envelope plans a profile on three of its points, checks it on the campaign's whole
     closed-loop set and writes it; `feekf campaign --plant` then gives "passes" at every point,
-    the 20 and 5 mm ones included, for the obstacles the file claims."""
+    the 20 and 5 mm ones included, for the obstacle the file claims."""
     import csv
     import subprocess
     import sys
 
     from system import en12453
 
-    config = EnvelopeConfig(stops=("force",), obstacles=("soft",), points=(CRUISE, 0.3, 0.02),
-                            speeds=(0.05, 0.1, 0.2), refine=0, seeds=1, workers=1)
+    # a stiff body: the profile creeps at about 0.02 m/s, slow enough for the leaf to land on its
+    # end stop unflagged (a soft body's fastest compliant creep, 0.2 m/s, meets the end stop so
+    # hard that every learning closing is flagged, and no profile is written)
+    config = EnvelopeConfig(stops=("force",), obstacles=("stiff",), points=(CRUISE, 0.5, 0.02),
+                            speeds=(0.02, 0.03, 0.065), refine=0, seeds=1, workers=1)
     run_envelope(config, tmp_path / "envelope", plant_fmu, native_fmu, progress=False)
     profile = tmp_path / "envelope" / "profile_force.toml"
     text = profile.read_text()
-    assert "within the limits for soft obstacles" in text and "Checked before it was written" in text
+    assert "within the limits for stiff obstacles" in text and "Checked before it was written" in text
     plant = tomllib.loads(text)["plant"]
     assert check_profile_geometry(plant) == []
     out = tmp_path / "campaign"
@@ -105,7 +108,7 @@ def test_a_written_profile_passes_feekf_campaign_at_every_point_it_claims(plant_
                              "--output", str(out)], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-2000:]
     rows = [r for r in csv.DictReader(open(out / "runs.csv"))
-            if r["phase"] == "en12453" and r["impact"] == "soft" and r["stop_on"] == "force"]
+            if r["phase"] == "en12453" and r["impact"] == "stiff" and r["stop_on"] == "force"]
     points = {}
     for r in rows:
         points.setdefault(float(r["x_obstacle"]), []).append(
@@ -117,7 +120,7 @@ def test_a_written_profile_passes_feekf_campaign_at_every_point_it_claims(plant_
         assert len(contacts) == 3 and point.mean.passes and point.worst.passes, (x, point)
     report = (out / "summary.md").read_text()
     verdicts = [line.split("|")[-3].strip() for line in report.splitlines()
-                if line.startswith("| soft |") and "| Force |" in line and "00 N |" in line]
+                if line.startswith("| stiff |") and "| Force |" in line and "00 N |" in line]
     assert verdicts == ["passes"] * 6
 
 
