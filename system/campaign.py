@@ -566,12 +566,49 @@ def _zone_table(rows: list[dict], plant: dict) -> list[str]:
     return lines
 
 
-def _point_label(gap: float) -> str:
-    """The closed-loop point of a gap [m] as a reader says it."""
-    if en12453.zone(gap) is en12453.IMPACT_ZONE:
-        return "mid-travel"
-    procedure = any(abs(gap - d) < 1e-6 for d in en12453.MEASURING_POINTS)
-    return f"{'EN 12445' if procedure else 'extra'} {gap * 1e3:.0f} mm"
+@dataclass(frozen=True)
+class ClosedLoopPoint:
+    """The closed-loop runs of one point, obstacle and stop method.
+
+    Attributes
+    ----------
+    impact, stop : str
+        The obstacle and the stop method.
+    x, gap : float
+        The obstacle's position and the gap at contact, ``stroke - x`` [m].
+    runs, contacts : list of dict
+        Every run's row (:func:`closing_metrics`), and those that reached the body.
+    result : system.en12453.PointResult or None
+        EN 12445's verdict on the contacts; None if no run reached the body.
+    """
+
+    impact: str
+    stop: str
+    x: float
+    gap: float
+    runs: list
+    contacts: list
+    result: en12453.PointResult | None
+
+    @property
+    def false_stops(self) -> int:
+        """Runs stopped before they reached the body."""
+        return len(self.runs) - len(self.contacts)
+
+
+def closed_loop_points(en: list[dict], stroke: float) -> list[ClosedLoopPoint]:
+    """The closed-loop rows `en` grouped by point, obstacle and stop method and judged by
+    system.en12453 (the contacts' mean and worst), in the rows' order of first appearance."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in en:
+        groups.setdefault((r["impact"], r["x_obstacle"], r["stop_on"]), []).append(r)
+    points = []
+    for (impact, x, stop), runs in groups.items():
+        gap = max(stroke - x, 0.0)
+        contacts = [r for r in runs if "F_peak" in r]
+        result = en12453.assess_point(gap, contacts) if contacts else None
+        points.append(ClosedLoopPoint(impact, stop, x, gap, runs, contacts, result))
+    return points
 
 
 def en12453_table(en: list[dict], plant: dict) -> list[str]:
@@ -586,36 +623,30 @@ def en12453_table(en: list[dict], plant: dict) -> list[str]:
              "| detected after [ms]: mean (worst) | F_d [N]: mean (worst) | t_d [s]: mean (worst) "
              "| F_e [N]: mean (worst) | verdict on the mean | worst run |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    stroke = plant.get("stroke", DEFAULTS["stroke"])
-    groups: dict[tuple, list[dict]] = {}
-    for r in en:
-        groups.setdefault((r["impact"], r["x_obstacle"], r["stop_on"]), []).append(r)
-    order = sorted(groups, key=lambda k: (k[0] != "stiff", k[1], TABLE_ORDER.index(k[2])))
-    for kind, x, method in order:
-        runs = groups[kind, x, method]
-        gap = max(stroke - x, 0.0)
+    points = closed_loop_points(en, plant.get("stroke", DEFAULTS["stroke"]))
+    for point in sorted(points, key=lambda p: (p.impact != "stiff", p.x, TABLE_ORDER.index(p.stop))):
+        kind, method, gap, contacts, false_stops = (point.impact, point.stop, point.gap,
+                                                    point.contacts, point.false_stops)
         zone = en12453.zone(gap)
-        contacts = [r for r in runs if "F_peak" in r]
-        head = (f"| {kind} | {_point_label(gap)} | {x:.3f} | {zone.name}: {zone.F_d_max:.0f} N | "
-                f"{METHOD_NAMES[method]} | {len(runs)}")
-        false_stops = len(runs) - len(contacts)
-        if not contacts:
+        head = (f"| {kind} | {en12453.point_label(gap)} | {point.x:.3f} | {zone.name}: "
+                f"{zone.F_d_max:.0f} N | {METHOD_NAMES[method]} | {len(point.runs)}")
+        if point.result is None:
             lines.append(f"{head} | - | - | - | - | - | no contact: {false_stops} false "
                          f"stop{'s' if false_stops > 1 else ''} | - |")
             continue
-        point = en12453.assess_point(gap, contacts)
+        result = point.result
         acts = [r[f"activation_ms_{method}"] for r in contacts]
         blind = sum(1 for a in acts if a != a)
         seen = [a for a in acts if a == a]
         detected = ("blind" if not seen else f"{np.mean(seen):.0f} ({max(seen):.0f})"
                     + (f", blind in {blind}" if blind else ""))
-        t_d = (f"{point.mean.t_d:.3f} ({point.worst.t_d:.3f})" if point.worst.t_d == point.worst.t_d
-               else "never below 150 N" if point.mean.t_d != point.mean.t_d
-               else f"{point.mean.t_d:.3f} (never below 150 N)")
-        verdict = str(point.mean) + (f"; {false_stops} false stop{'s' if false_stops > 1 else ''}"
+        t_d = (f"{result.mean.t_d:.3f} ({result.worst.t_d:.3f})" if result.worst.t_d == result.worst.t_d
+               else "never below 150 N" if result.mean.t_d != result.mean.t_d
+               else f"{result.mean.t_d:.3f} (never below 150 N)")
+        verdict = str(result.mean) + (f"; {false_stops} false stop{'s' if false_stops > 1 else ''}"
                                      if false_stops else "")
         lines.append(f"{head} | {min(r['v_contact'] for r in contacts):.3f} | {detected} | "
-                     f"{point.mean.F_d:.0f} ({point.worst.F_d:.0f}) | {t_d} | "
-                     f"{point.mean.F_e:.0f} ({point.worst.F_e:.0f}) | {verdict} | "
-                     f"{'passes' if point.worst.passes else 'fails'} |")
+                     f"{result.mean.F_d:.0f} ({result.worst.F_d:.0f}) | {t_d} | "
+                     f"{result.mean.F_e:.0f} ({result.worst.F_e:.0f}) | {verdict} | "
+                     f"{'passes' if result.worst.passes else 'fails'} |")
     return lines

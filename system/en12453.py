@@ -236,6 +236,15 @@ def assess_point(gap: float, contacts: list[dict]) -> PointResult:
                        worst=judge(gap, _worst(F_d), _worst(t_d), _worst(F_e)), n=len(contacts))
 
 
+def point_label(gap: float) -> str:
+    """A closed-loop point as a reader says it: "mid-travel" (the impact zone), "EN 12445 300 mm"
+    (a measuring point) or "extra 20 mm" (a point beyond the procedure), from its gap [m]."""
+    if zone(gap) is IMPACT_ZONE:
+        return "mid-travel"
+    procedure = any(abs(gap - d) < _GAP_TOLERANCE for d in MEASURING_POINTS)
+    return f"{'EN 12445' if procedure else 'extra'} {gap * 1e3:.0f} mm"
+
+
 def limits_markdown() -> str:
     """The limits as one paragraph of a report."""
     zones = "; ".join(f"{z.name} ({z.gaps}) F_d <= {z.F_d_max:.0f} N" for z in ZONES)

@@ -362,7 +362,7 @@ def verify_profile(config: EnvelopeConfig, plant: dict, stop: str, obstacles: li
     fail (``{obstacle: [(point label, verdict), ...]}``, empty lists where all pass). A point
     fails if the mean of its runs or any single run breaks a limit, or a run never reaches the
     body (a false stop). A task of system.executor."""
-    from system.campaign import _point_label, run_in_process
+    from system.campaign import closed_loop_points, run_in_process
 
     system = worker_system(fmus)
     workdir = Path(folder) / f"verify-{stop}-{os.getpid()}"
@@ -375,22 +375,18 @@ def verify_profile(config: EnvelopeConfig, plant: dict, stop: str, obstacles: li
         reason = (f"its impact-free closings are flagged ({error.reason}): the leaf meets its end "
                   f"stop at the creep speed, {v_land:.3f} m/s")
         return {obstacle: [("learning", reason)] for obstacle in obstacles}
-    stroke = {**DEFAULTS, **plant}["stroke"]
     failures = {obstacle: [] for obstacle in obstacles}
-    groups: dict[tuple, list[dict]] = {}
-    for r in rows:
-        groups.setdefault((r["impact"], r["x_obstacle"]), []).append(r)
-    for (obstacle, x), runs in sorted(groups.items()):
-        gap = max(stroke - x, 0.0)
-        contacts = [r for r in runs if "F_peak" in r]
-        if len(contacts) < len(runs):
-            failures[obstacle].append((_point_label(gap), f"{len(runs) - len(contacts)} false stops"))
+    for point in sorted(closed_loop_points(rows, {**DEFAULTS, **plant}["stroke"]),
+                        key=lambda p: (p.impact, p.x)):
+        label = en12453.point_label(point.gap)
+        if point.false_stops:
+            failures[point.impact].append((label, f"{point.false_stops} false stops"))
             continue
-        point = en12453.assess_point(gap, contacts)
-        if not (point.mean.passes and point.worst.passes):
-            verdict = point.mean if not point.mean.passes else point.worst
-            failures[obstacle].append((_point_label(gap), ", ".join(verdict.failures())
-                                       + ("" if verdict is point.mean else " (worst run)")))
+        result = point.result
+        if not (result.mean.passes and result.worst.passes):
+            verdict = result.mean if not result.mean.passes else result.worst
+            failures[point.impact].append((label, ", ".join(verdict.failures())
+                                           + ("" if verdict is result.mean else " (worst run)")))
     return failures
 
 
