@@ -31,7 +31,7 @@ import numpy as np
 from feekf_fmu.params import Mode
 from system.atomic import write_rows
 from system import en12453
-from system.en12453 import F_END, F_RELEASE, T_END, T_RELEASE, force_figures
+from system.en12453 import T_END, force_figures
 from system.plant import DEFAULTS, IMPACT_KINDS, closing_time
 from feekf_fmu.methods import LABELS
 from system.scenario import DETECTORS, Scenario
@@ -54,6 +54,11 @@ TABLE_ORDER = (*PAPER["stiff"], *(m for m in DETECTORS if m not in PAPER["stiff"
 CRUSH_ZONE = (0.001, 0.05)   # m before closed: the gap between leaf and post a body is crushed in
 START_ZONE = (0.001, 0.05)   # m from open: the ramp-up, down to a leaf pinned at its first mm
 ZONES = ("crush", "ramp", "start")
+
+#: The ideal stop: the plant's stop input raised at the first sample with a contact force.
+IDEAL_STOP = "contact"
+#: The stop methods a closed-loop run may wire, in a fixed order: their index keys its seed.
+EN12453_STOPS = (*DETECTORS, IDEAL_STOP)
 
 @dataclass(frozen=True)
 class CampaignConfig:
@@ -142,7 +147,7 @@ class CampaignConfig:
             raise ValueError("a phase_margin needs a crossover to design the speed controller for")
         for stop in self.en12453_stops:
             if stop not in EN12453_STOPS:
-                raise ValueError(f"en12453_stops: {stop!r} is not one of {', '.join(DETECTORS)}, contact")
+                raise ValueError(f"en12453_stops: {stop!r} is not one of {', '.join(EN12453_STOPS)}")
         for kind in self.en12453_impacts:
             if kind not in IMPACT_KINDS:
                 raise ValueError(f"en12453_impacts: {kind!r} is not one of {', '.join(IMPACT_KINDS)}")
@@ -289,8 +294,6 @@ def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenar
     return runs
 
 
-#: The stop methods a closed-loop run may wire, in a fixed order: their index keys its seed.
-EN12453_STOPS = (*DETECTORS, "contact")
 
 
 def _case_seed(root: np.random.SeedSequence, kind: str, x: float, method: str,

@@ -51,16 +51,16 @@ from feekf_fmu.params import Mode
 from system.atomic import atomic_path, write_rows
 from system.batch import EngineError
 from system import en12453
-from system.campaign import LearningRefused, closing_metrics
+from system.campaign import (EN12453_STOPS, IDEAL_STOP, CampaignConfig, LearningRefused,
+                             closed_loop_points, closing_metrics, run_in_process)
 from system.en12453 import F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_END, T_RELEASE
 from system.plant import DEFAULTS, IMPACT_KINDS
-from system.scenario import DETECTORS, Scenario
+from system.scenario import Scenario
 from system.executor import make_executor, run_in_order, ship_fmus, worker_system
 from system.simulation import GateSystem
 
-#: The ideal stop: the plant's stop input raised at the first sample with a contact force.
-IDEAL = "contact"
-STOPS = (*DETECTORS, IDEAL)
+IDEAL = IDEAL_STOP  # system.campaign's: the stop at the first sample of contact
+STOPS = EN12453_STOPS
 OBSTACLES = IMPACT_KINDS
 CRUISE = "cruise"
 SIGNATURE_AFTER_CONTACT = 3.0  # s of signature learned past the obstacle's position
@@ -340,13 +340,12 @@ def check_profile_geometry(plant: dict) -> list[str]:
 
 
 def verification_config(config: EnvelopeConfig, plant: dict, stop: str,
-                        obstacles: list) -> "CampaignConfig":
+                        obstacles: list) -> CampaignConfig:
     """The campaign that checks a suggested profile: its closed-loop set (mid-travel, EN 12445's
     points and the closing edge's, three runs each) with the stop on `stop`, for `obstacles`,
     after learning the profile's signatures; on seeds fresh to the envelope's search, and the
     very runs that ``feekf campaign --plant PROFILE`` makes for that stop and those obstacles
     (the campaign's default seed: its closed-loop seeds follow each run, not its place)."""
-    from system.campaign import CampaignConfig
 
     stroke = {**DEFAULTS, **plant}["stroke"]
     return CampaignConfig(learn=config.learn, validate=0, impacts=0, zone_impacts=0, zones=True,
@@ -362,8 +361,6 @@ def verify_profile(config: EnvelopeConfig, plant: dict, stop: str, obstacles: li
     fail (``{obstacle: [(point label, verdict), ...]}``, empty lists where all pass). A point
     fails if the mean of its runs or any single run breaks a limit, or a run never reaches the
     body (a false stop). A task of system.executor."""
-    from system.campaign import closed_loop_points, run_in_process
-
     system = worker_system(fmus)
     workdir = Path(folder) / f"verify-{stop}-{os.getpid()}"
     workdir.mkdir(parents=True, exist_ok=True)

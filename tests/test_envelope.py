@@ -7,14 +7,12 @@ import tomllib
 
 import pytest
 
-from system.en12453 import F_DYNAMIC_CRUSH, F_DYNAMIC_IMPACT, F_END, T_RELEASE
-from system.campaign import (CampaignConfig,
-                             run_in_process)
+from system.en12453 import F_DYNAMIC_IMPACT
+from system.campaign import CampaignConfig
 from system.envelope import (CREEP_MARGIN, CRUISE, EnvelopeConfig, bracket, check_profile_geometry,
                              plan_profiles, profile_toml, run_envelope, suggested_profile,
                              worst_over_seeds)
 from system.plant import equivalent_mass, DEFAULTS
-from system.simulation import GateSystem
 
 
 # ------------------------------------------------------------------------------- the search

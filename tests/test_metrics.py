@@ -14,7 +14,8 @@ import re
 import numpy as np
 import pytest
 
-from system.campaign import CampaignConfig, F_RELEASE, T_END, closing_metrics, summarise
+from system.campaign import CampaignConfig, closing_metrics, summarise
+from system.en12453 import F_RELEASE, T_END
 from system.scenario import Scenario
 from system.simulation import FLAGS
 
@@ -160,7 +161,8 @@ def en12453_row(F_peak: float, t_release: float, F_end: float, activation: float
 
 def en12453_cells(rows: list[dict], x_obstacle: float = 2.95) -> list[str]:
     report = summarise(rows, CampaignConfig(), 1.0)
-    line = next(line for line in report.splitlines() if line.startswith(f"| soft | ") and f"| {x_obstacle:.3f} |" in line)
+    line = next(line for line in report.splitlines()
+                if line.startswith("| soft | ") and f"| {x_obstacle:.3f} |" in line)
     return [c.strip() for c in line.strip("|").split("|")]
 
 

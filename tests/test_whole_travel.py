@@ -8,7 +8,8 @@ and in the first samples of motion they cannot flag, and a drive that keeps push
 import pytest
 
 from feekf_fmu import params
-from system.campaign import F_END, F_RELEASE, T_END, T_RELEASE, closing_metrics
+from system.campaign import closing_metrics
+from system.en12453 import F_END, F_RELEASE, T_END, T_RELEASE
 from system.plant import DEFAULTS
 from system.scenario import Scenario
 from system.simulation import GateSystem
