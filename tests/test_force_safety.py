@@ -152,7 +152,7 @@ def test_the_calm_row_of_the_push_table_is_the_campaign_s_figure(push_table):
 #: (2932 is left out: in the 0.5 Hz gusts it alarms in the cruise before its contact, as 2-5 of 20
 #: such closings do, docs/detector.md "Which settings survive a changing world".)
 SEEDS = (2931, 2933, 2934)
-HEADWIND = {"F_external": -200.0}          # the reliability campaign's wind_-200N
+HEADWIND = {"F_external": -200.0}          # the reliability campaign's stress_headwind_200N
 GUSTS = condition("gusts_100N").plant      # 50 N rms at 0.1 Hz, the leaf's admittance included
 FAST_GUSTS = condition("gusts_100N_0.5Hz").plant
 
