@@ -445,6 +445,11 @@ class Detector:
                     self.gust_level += self.spread_gain * (z2 - self.gust_level)
         if factor != 1.0 and thr_F == thr_F and mean_F == mean_F:
             thr_F = mean_F + factor * (thr_F - mean_F)
+        # A leaf standing still with its drive cut (the closed position, the limit switch) holds
+        # the weather on its brake and end stop, not on the drive: the drive sees none of the
+        # offset there, and removing it would read a tailwind as a body pressing on the leaf.
+        if not drive_on and -self.v_still < v < self.v_still:
+            dF = 0.0
         net = (c - dF / v if moving and v > 0.0 else c, T_m - dF * self.tau, dec, F - dF)
         # --- this closing's per-index statistics (Welford); bins skipped in travel take this
         # sample's value ---

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from system.atomic import atomic_path
-from feekf_fmu.params import TS
+from feekf_fmu.params import DWELL_DURATION, TS
 from system.plant import DEFAULTS
 from system.fmu_host import FmuHost
 from system.scenario import DETECTORS, STOP_AT_CONTACT, Scenario
@@ -34,7 +34,12 @@ DETECTOR_RECORDED = ("c_hat", "F_hat", "F_offset", "force_band_factor", "gust_le
 FLAGS = {method: f"impact_{method}" for method in DETECTORS}  # the detector's flag outputs
 #: whether each threshold_<method> column is the signature's threshold (else it reads 0)
 ARMED = {method: f"armed_{method}" for method in DETECTORS}
-CLOSED_MARGIN = 0.1  # s simulated after the gate reports closed
+#: Simulated after an impact-free closing reports closed [s]: the detector's whole standstill
+#: index (feekf_fmu.params.DWELL_DURATION) and a margin, so that a learning closing gives every
+#: method a threshold over the whole dwell. A leaf stalled against a body mid-travel is indexed by
+#: that dwell; where learning had stopped at 0.1 s it had no threshold, and a method watching at
+#: standstill (v_min = 0, the paper rig) was blind from then on.
+CLOSED_MARGIN = DWELL_DURATION + 0.1
 
 
 def detector_ratio(detector_period: float, step: float) -> int:

@@ -613,6 +613,9 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     }
     const double thr_F_band = factor != 1.0 && thr_F == thr_F && mean_F == mean_F
                                   ? mean_F + factor * (thr_F - mean_F) : thr_F;
+    /* a leaf standing still with its drive cut holds the weather on its brake and end stop:
+     * the drive sees none of the offset there (detector.py) */
+    if (!drive_on && -m->v_still < v && v < m->v_still) dF = 0.0;
     double net[N_SIGNALS];
     net[SIG_FEEKF] = moving && v > 0.0 ? c - dF / v : c;
     net[SIG_MOTOR] = T_m - dF * m->tau;

@@ -1,0 +1,52 @@
+"""Standstill is learned: an impact-free closing goes on at the closed position for the detector's
+whole dwell index, so a signature gives every method a threshold wherever a leaf can stand still
+after moving (a body that stalls the leaf mid-travel is indexed by that same dwell)."""
+
+import json
+
+import pytest
+
+from feekf_fmu import params
+from feekf_fmu.detector import index_parts, threshold_curves
+from feekf_fmu.methods import METHODS
+from feekf_fmu.signature import SignatureSet
+
+
+@pytest.fixture(scope="module")
+def learned(native_signature):
+    stored = json.loads(native_signature.read_text())
+    signature = SignatureSet.load(str(native_signature), stored["parameters"], 1.0)
+    k_factors = {method.name: method.k for method in METHODS}
+    curves = threshold_curves(signature, k_factors, params.STD_WINDOW, params.N_MIN)
+    return signature, curves
+
+
+def test_every_method_has_a_threshold_over_the_whole_dwell(learned):
+    signature, curves = learned
+    _, dwell_start, dwell_end = index_parts(signature.learned_with)
+    assert dwell_end - dwell_start == params.DWELL_SAMPLES
+    for method in (m.name for m in METHODS):
+        dwell = curves[method][dwell_start:dwell_end]
+        unarmed = [k for k, thr in enumerate(dwell) if thr != thr]
+        assert not unarmed, (f"{method}: no threshold at {len(unarmed)} of {len(dwell)} dwell "
+                             f"samples, from {unarmed[0] * params.TS:.3f} s of standstill on")
+
+
+
+@pytest.mark.parametrize("condition_name", ["tailwind_20mps", "stress_push_200N", "headwind_20mps"])
+def test_no_flag_while_the_leaf_stands_closed_in_the_weather(condition_name, native_signature,
+                                                            plant_fmu, native_fmu, engine_library):
+    """The weather the offset followed in travel is held by the brake and the end stop once the
+    leaf stands closed with its drive cut: the force method (the one to wire; the others are not
+    weather-proof, docs/reliability.md) must not read it as a body there,
+    over the whole watched standstill (a tailwind flagged 80 ms after closing, before the rule)."""
+    from system.reliability import condition
+    from system.scenario import Scenario
+    from system.simulation import CLOSED_MARGIN, FLAGS, GateSystem
+
+    with GateSystem(plant_fmu, native_fmu, engine="native") as system:
+        run = system.run(Scenario(impact="none", seed=42, plant=condition(condition_name).plant),
+                         {"mode": params.MODE_DETECT, "signature_file": str(native_signature)})
+    standing = run["time"] >= run["time"][-1] - CLOSED_MARGIN + 0.1
+    assert abs(run["v_true"][standing]).max() < params.V_STILL, "the leaf is not standing closed"
+    assert not run[FLAGS["force"]].any(), f"force flagged an impact-free closing in {condition_name}"
