@@ -19,8 +19,12 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # for the annotations only: each function imports it where it designs
+    import control as ct
 
 from system.plant import (DEFAULTS, DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN, equivalent_mass,
                           transmission_ratio)

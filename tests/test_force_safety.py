@@ -15,7 +15,6 @@ Through the real FMUs (native detector, fmpy master), on the session's ``native_
 Both builds blank the same samples: a tailwind closing with a contact in the crawl, through the
 pythonfmu and the native detector, sample for sample.
 """
-import math
 import shutil
 
 import numpy as np

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from system import plant
-from system.reliability import (CONDITIONS, METHODS, ReliabilityConfig, chain_plan, condition_plan,
+from system.reliability import (CONDITIONS, ReliabilityConfig, chain_plan, condition_plan,
                                 run_reliability, upper_bound)
 
 
