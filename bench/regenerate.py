@@ -5,6 +5,7 @@
                                                    # folder; exit 1 naming each block that differs
     python bench/regenerate.py --check --quick     # the CI subset (.ci/run): about 260 s of CPU
     python bench/regenerate.py --quick             # regenerate that subset, with the same commands
+    python bench/regenerate.py --native            # regenerate all, the check commands where given
     python bench/regenerate.py --only paper_rig campaign_en12453 [--check]
     python bench/regenerate.py --list              # the table: block, kind, command, check command
     python bench/regenerate.py --prose-report      # numbers with a unit the prose types by hand
@@ -435,6 +436,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", "--ci", action="store_true", dest="quick",
                         help="only the CI subset (marked 'yes' by --list)")
     parser.add_argument("--only", nargs="+", metavar="NAME", help="only these blocks")
+    parser.add_argument("--native", action="store_true",
+                        help="regenerate with each block's check command where it has one (the "
+                             "native engine and detector: the same figures, in a fraction of the "
+                             "time); the provenance line records the command that ran")
     parser.add_argument("--list", action="store_true", help="print the table and exit")
     parser.add_argument("--prose-report", action="store_true",
                         help="print the numbers with a unit typed in the prose, per page")
@@ -464,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
             if not args.no_build:
                 build(log)
             status = regenerate(names, args.check, args.timeout, log, keep=args.keep,
-                                fast=args.check or args.quick)
+                                fast=args.check or args.quick or args.native)
         finally:
             if log:
                 log.close()
