@@ -1,18 +1,15 @@
 """Fitting GatePlant parameters to recorded closings of a real gate: ``feekf calibrate``.
 
-A recording is one impact-free closing from rest, as a CSV file with a header row of column
-names (docs/calibration.md, "Recordings")::
+A recording is one impact-free closing from rest, as a CSV log of :mod:`system.logs` (the
+columns, their units, the names of ``feekf simulate``'s CSV and the ``--columns`` mapping are
+there, shared with ``feekf replay``). A closing with a contact force (``F_contact > 0``) is
+refused by :func:`read_recording`, or cut before the contact on request (the CLI does).
 
-    time [s], i_m [A], omega_m [rad/s], a_l [m/s2], x [m]
-
-``time`` from the start of the closing, ``i_m`` the motor current the drive reports, ``omega_m``
-the motor speed, ``a_l`` the leaf's acceleration, positive while closing, and optionally ``x`` the
-leaf's travel from the open position. The unit in brackets may be left out; when it is given it
-must be the SI unit above (a file in mA or rpm is refused, not converted).
-
-The CSV of ``feekf simulate`` is a recording too: its GatePlant output names (:data:`ALIASES`,
-``i_meas``, ``omega_meas``, ``a_meas``, ``x_leaf``) stand for the columns above when the file has
-no column of that name, and a closing of it with a contact force (``F_contact > 0``) is refused.
+Checks: before the fit, :func:`system.logs.check_log` holds each recording against physics (time
+step, start from rest, speed, acceleration and current scales); after it, each signal's residual
+must be within :data:`NOISE_FACTOR` of the noise the fitted plant leaves on it, and no fitted
+value may sit on its bound (:data:`ON_BOUND`). A failing check raises :class:`CalibrationError`
+with one line naming the likely mistake; ``accept_poor_fit`` keeps the result, its report marked.
 
 Method: the plant FMU simulates each recorded closing noise-free and without per-closing
 variation, and :func:`scipy.optimize.least_squares` moves the chosen parameters within their
@@ -29,33 +26,29 @@ white residuals; the residuals of a closed loop are coloured, so they are lower 
 
 from __future__ import annotations
 
-import csv
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from system import plant
+from system.logs import (ALIASES, COLUMNS, CONTACT, MAX_START, MIN_SAMPLES, REQUIRED, Log,  # noqa: F401
+                         LogError, check_log, read_log)
 
-#: Recorded columns: name -> (unit, GatePlant output the simulation gives for it).
-COLUMNS = {"time": ("s", None), "i_m": ("A", "i_meas"), "omega_m": ("rad/s", "omega_meas"),
-           "a_l": ("m/s2", "a_meas"), "x": ("m", "x_leaf")}
-REQUIRED = ("time", "i_m", "omega_m", "a_l")
-#: The GatePlant output names of a ``feekf simulate`` CSV -> the recorded column they stand for.
-ALIASES = {output: name for name, (_, output) in COLUMNS.items() if output}
-#: A column of a simulated closing that a recording must not have above 0: it was not impact-free.
-CONTACT = "F_contact"
 #: Noise parameters estimated from the residual of their signal (method of moments).
 NOISE = {"sigma_current": "i_m", "sigma_speed": "omega_m", "sigma_accel": "a_l"}
-MIN_SAMPLES = 100  # a closing shorter than 0.1 s at 1 ms says nothing about the drive
-MAX_START = 1.0    # s: a later first sample is a clock that does not count from the closing
 #: The least squares simulate without per-closing draw, random source or resolver quantisation: a
 #: smooth objective (the quantisation of the recording stays in its residual, as noise).
 FIT_SETTINGS = {"noise_enabled": False, "mass_variation": 0.0, "friction_variation": 0.0,
                 "resolver_bits": 0}
-_HEADER = re.compile(r"^\s*([A-Za-z_]\w*)\s*(?:\[\s*([^\]]*?)\s*\])?\s*$")
+#: After the fit, each signal's residual rms (recorded - fitted, noise-free) may be at most this
+#: many times the rms the fitted plant's own random sources leave on it: "a few times" its noise.
+#: A sound fit gives about 1; speed in rpm gives thousands.
+NOISE_FACTOR = 3.0
+#: A fitted value closer to a bound than this fraction of the bounds' span sits on the bound: the
+#: data pushed it out of the plausible range.
+ON_BOUND = 1e-3
 
 
 #: The round trip's hidden gate (tests/test_calibrate.py, bench/calibrate_round_trip.py): a
@@ -66,20 +59,13 @@ HIDDEN = {"m_leaf": 700.0, "mu_roll": 0.02, "Kp": 0.15, "sigma_current": 0.08}
 KNOWN = {"mass_variation": 0.0, "friction_variation": 0.0}
 
 
-class CalibrationError(ValueError):
-    """A recording or a fit request is invalid; the message is one line naming the problem."""
+class CalibrationError(LogError):
+    """A recording or a fit request is invalid, or a check failed; the message is one line
+    naming the problem."""
 
 
-@dataclass(frozen=True)
-class Recording:
-    """One recorded closing: the columns of :data:`COLUMNS` present in the file, SI units."""
-
-    path: Path
-    signals: dict
-
-    @property
-    def time(self) -> np.ndarray:
-        return self.signals["time"]
+#: One recorded closing (:class:`system.logs.Log`): the columns present in the file, SI units.
+Recording = Log
 
 
 @dataclass
@@ -101,6 +87,11 @@ class CalibrationResult:
     recordings : list of Recording
     cost, nfev : float, int
         Final least-squares cost and function evaluations.
+    noise_rms : dict
+        Signal -> RMS the fitted plant's random sources leave on it [unit of the signal], what
+        the residual is checked against.
+    failed_checks : list of str
+        The checks that failed and were accepted (``accept_poor_fit``); empty on a sound fit.
     """
 
     values: dict
@@ -111,6 +102,8 @@ class CalibrationResult:
     recordings: list = field(repr=False)
     cost: float = 0.0
     nfev: int = 0
+    noise_rms: dict = field(default_factory=dict)
+    failed_checks: list = field(default_factory=list)
 
     def plant_toml(self) -> str:
         """A scenario TOML ``[plant]`` table of the fitted plant, uncertainties as comments."""
@@ -118,6 +111,8 @@ class CalibrationResult:
                  f"{len(self.recordings)} recorded closing(s): "
                  + ", ".join(r.path.name for r in self.recordings),
                  "# Uncertainties: 1 sigma from the Jacobian, white residuals assumed (a lower bound).",
+                 *([f"# POOR FIT, written by --accept-poor-fit: {len(self.failed_checks)} check(s) "
+                    "failed (report.md)"] if self.failed_checks else []),
                  "[plant]"]
         for name, value in self.plant.items():
             v = plant.variable(name)
@@ -138,17 +133,28 @@ class CalibrationResult:
             low, high = plant.PLAUSIBLE.get(name, (float("nan"), float("nan")))
             lines.append(f"| `{name}` | {value:.6g} | {self.sigma[name]:.3g} | "
                          f"{plant.variable(name).unit or '-'} | {low:.6g} to {high:.6g} |")
-        lines += ["", "| signal | residual RMS (recorded - fitted, noise-free) | unit |",
-                  "|---|---|---|"]
+        lines += ["", "| signal | residual RMS (recorded - fitted, noise-free) | fitted plant's "
+                  "noise RMS | unit |", "|---|---|---|---|"]
         for name, rms in self.residual_rms.items():
-            lines.append(f"| `{name}` | {rms:.4g} | {COLUMNS[name][0]} |")
+            level = self.noise_rms.get(name)
+            lines.append(f"| `{name}` | {rms:.4g} | {'-' if level is None else f'{level:.4g}'} | "
+                         f"{COLUMNS[name][0]} |")
+        notes = [note for rec in self.recordings for note in rec.notes]
+        if notes:
+            lines += ["", "Recordings used:", "", *(f"- {note}" for note in notes)]
+        if self.failed_checks:
+            lines[0:0] = ["**POOR FIT, written by --accept-poor-fit.** These checks failed:", "",
+                          *(f"- {line}" for line in self.failed_checks), ""]
         return "\n".join(lines) + "\n"
 
 
 # ---------------------------------------------------------------------------- recordings
 
-def read_recording(path: str | Path) -> Recording:
-    """Reads one recorded closing (CSV, header row of column names with optional [unit]).
+def read_recording(path: str | Path, columns: dict | None = None,
+                   contact: str = "refuse") -> Recording:
+    """Reads one recorded closing (:func:`system.logs.read_log`, the columns of
+    docs/replay.md); by default a closing with a contact (``F_contact > 0``) is refused, with
+    ``contact="cut"`` its samples before the contact are kept.
 
     Raises
     ------
@@ -156,72 +162,10 @@ def read_recording(path: str | Path) -> Recording:
         One line naming the file and the problem: missing file or column, wrong unit, a value
         that is not a finite number, too few samples, time not increasing.
     """
-    path = Path(path)
     try:
-        with open(path, newline="") as f:
-            rows = list(csv.reader(f))
-    except FileNotFoundError:
-        raise CalibrationError(f"{path}: no such recording") from None
-    except (OSError, UnicodeDecodeError, csv.Error) as error:
-        raise CalibrationError(f"{path}: not a readable CSV file: {error}") from None
-    if not rows:
-        raise CalibrationError(f"{path}: empty file; expected a header row "
-                               f"{', '.join(f'{n} [{COLUMNS[n][0]}]' for n in REQUIRED)}")
-    index, aliased, contact = {}, {}, None
-    for j, text in enumerate(rows[0]):
-        match = _HEADER.match(text)
-        if match and match.group(1) == CONTACT:
-            contact = j
-        if not match or match.group(1) not in (*COLUMNS, *ALIASES):
-            continue  # other columns are allowed and ignored
-        name, unit = ALIASES.get(match.group(1), match.group(1)), match.group(2)
-        if unit is not None and unit != COLUMNS[name][0]:
-            raise CalibrationError(f"{path}: column {match.group(1)} is in [{unit}]; it must be "
-                                   f"in [{COLUMNS[name][0]}] (SI, see docs/calibration.md)")
-        (aliased if match.group(1) in ALIASES else index)[name] = j
-    index = {name: index.get(name, aliased.get(name)) for name in COLUMNS
-             if name in index or name in aliased}  # a recorded column's own name first
-    missing = [n for n in REQUIRED if n not in index]
-    if missing:
-        raise CalibrationError(f"{path}: missing column(s) {', '.join(missing)}; the header must "
-                               f"name {', '.join(REQUIRED)} (and optionally x)")
-    data = rows[1:]
-    if len(data) < MIN_SAMPLES:
-        raise CalibrationError(f"{path}: {len(data)} samples; a recording needs at least "
-                               f"{MIN_SAMPLES}")
-    signals = {}
-    for name, j in index.items():
-        try:
-            column = np.array([float(row[j]) for row in data])
-        except (ValueError, IndexError):
-            line = next(k for k, row in enumerate(data, 2) if not _is_number(row, j))
-            raise CalibrationError(f"{path}: line {line}: column {name} is not a number") from None
-        if not np.all(np.isfinite(column)):
-            line = int(np.flatnonzero(~np.isfinite(column))[0]) + 2
-            raise CalibrationError(f"{path}: line {line}: column {name} is not finite")
-        signals[name] = column
-    if contact is not None and any(_is_number(row, contact) and float(row[contact]) > 0
-                                   for row in data):
-        line = next(k for k, row in enumerate(data, 2)
-                    if _is_number(row, contact) and float(row[contact]) > 0)
-        raise CalibrationError(f"{path}: line {line}: {CONTACT} > 0; a recording must be an "
-                               "impact-free closing (feekf simulate --impact none)")
-    t = signals["time"]
-    if not np.all(np.diff(t) > 0):
-        line = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
-        raise CalibrationError(f"{path}: line {line}: time does not increase")
-    if not 0 <= t[0] <= MAX_START:
-        raise CalibrationError(f"{path}: time starts at {t[0]} s; it must count from the start of "
-                               f"the closing (first sample within 0 to {MAX_START:g} s)")
-    return Recording(path, signals)
-
-
-def _is_number(row, j) -> bool:
-    try:
-        float(row[j])
-        return True
-    except (ValueError, IndexError):
-        return False
+        return read_log(path, columns, contact)
+    except LogError as error:
+        raise CalibrationError(str(error)) from None
 
 
 def write_recording(path: str | Path, result: np.ndarray) -> Path:
@@ -266,8 +210,25 @@ def _bounds(names, bounds) -> tuple[np.ndarray, np.ndarray]:
     return np.array(low), np.array(high)
 
 
+def check_recordings(recordings, base: dict | None = None) -> list[str]:
+    """The failed physical checks of every recording (:func:`system.logs.check_log`) against
+    the plant of `base` (its [plant] table over the defaults), one line each."""
+    return [line for rec in recordings for line in check_log(rec, base)]
+
+
+def refuse_failed_checks(problems: list[str], accept_poor_fit: bool) -> list[str]:
+    """`problems` to keep in the report, or the first raised as the one line of the error."""
+    if problems and not accept_poor_fit:
+        more = len(problems) - 1
+        raise CalibrationError(problems[0] + (f" (and {more} more failed check(s); "
+                                              "--accept-poor-fit writes the fit anyway)"
+                                              if more else ""))
+    return problems
+
+
 def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | None = None,
-              plant_fmu: str | Path | None = None) -> CalibrationResult:
+              plant_fmu: str | Path | None = None,
+              accept_poor_fit: bool = False) -> CalibrationResult:
     """Fits GatePlant parameters to recorded closings.
 
     Parameters
@@ -284,6 +245,11 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
         them (or from the defaults), clipped into the bounds.
     plant_fmu : path, optional
         GatePlant.fmu (default: dist/GatePlant.fmu, built if missing).
+    accept_poor_fit : bool
+        Keep a result whose checks failed (the recordings' physical checks, the residuals
+        against the noise, a value on its bound), each failure listed in
+        :attr:`CalibrationResult.failed_checks` and marked in the report; by default the first
+        failure raises.
 
     Returns
     -------
@@ -292,7 +258,8 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
     Raises
     ------
     CalibrationError
-        A bad recording, an unknown or non-Real parameter, bounds that do not hold the range.
+        A bad recording, an unknown or non-Real parameter, bounds that do not hold the range, a
+        failed check (one line naming the likely mistake).
     """
     from scipy.optimize import least_squares
 
@@ -314,6 +281,7 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
             raise CalibrationError(f"{name} is not a GatePlant parameter (docs/plant.md)") from None
         if v.causality != "parameter" or v.type != "Real":
             raise CalibrationError(f"{name} is not a Real GatePlant parameter; it cannot be fitted")
+    failed = refuse_failed_checks(check_recordings(recs, base), accept_poor_fit)
     noise = [p for p in params if p in NOISE]
     fitted_names = [p for p in params if p not in NOISE]
     start_values = _start_values(base, params)
@@ -391,11 +359,36 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
             (lower,), (upper,) = _bounds([name], bounds)
             values[name] = float(np.clip(estimate, lower, upper))
             sigma[name] = estimate / math.sqrt(2 * residual[column].size)
+            if not lower < estimate < upper:
+                failed.append(f"{name}: its estimate {estimate:.4g} is outside its bounds "
+                              f"{lower:g} to {upper:g}: the recorded {column} is not the plant's "
+                              "signal plus noise (check its unit)")
+        # what the fitted plant's own random sources leave on each signal: its noise
+        noisy = simulate(values)
+        noise_rms = {name: float(np.sqrt(np.mean(np.concatenate(
+            [on_recording(o, rec, name) - on_recording(c, rec, name)
+             for rec, o, c in zip(recs, noisy, clean)]) ** 2)))
+            for name in signals if name in NOISE.values()}
     rms = {name: float(np.sqrt(np.mean(r ** 2))) for name, r in residual.items()}
+    for name, level in noise_rms.items():
+        if not rms[name] <= NOISE_FACTOR * level:
+            failed.append(f"the residual rms of {name}, {rms[name]:.4g} {COLUMNS[name][0]}, is "
+                          f"{rms[name] / level:.3g} times the {level:.4g} {COLUMNS[name][0]} the "
+                          f"fitted plant's noise leaves on it (at most {NOISE_FACTOR:g}): the plant "
+                          f"cannot follow the recorded {name} (a unit, a sign, another gate?)")
+    for name, low_, high_ in zip(fitted_names, low, high):
+        edge = ON_BOUND * (high_ - low_)
+        if not low_ + edge < values[name] < high_ - edge:
+            side = "lower" if values[name] <= low_ + edge else "upper"
+            failed.append(f"{name} = {values[name]:.6g} sits on its {side} bound (plausible "
+                          f"{low_:g} to {high_:g}): the recordings push it out of a plausible "
+                          "gate (check their units and signs)")
+    refuse_failed_checks(failed, accept_poor_fit)
     fitted = {n: values[n] for n in params}
     plant_values = {**base, **fitted}
     return CalibrationResult(values=fitted, sigma={n: sigma[n] for n in params}, plant=plant_values,
-                             residual_rms=rms, fitted=clean, recordings=recs, cost=cost, nfev=nfev)
+                             residual_rms=rms, fitted=clean, recordings=recs, cost=cost, nfev=nfev,
+                             noise_rms=noise_rms, failed_checks=failed)
 
 
 def _start_values(base: dict, names) -> dict:

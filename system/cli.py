@@ -19,6 +19,7 @@ from system import ssp  # noqa: F401 - registers the SSP's builder
 from system.batch import ENGINES
 from system.build import DIST, BuildError, build_all
 from system.calibrate import CalibrationError
+from system.logs import LogError
 from system.plant import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
 from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
@@ -181,17 +182,30 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from system.calibrate import calibrate, read_recording, write_outputs
+    from system.calibrate import (calibrate, check_recordings, read_recording,
+                                  refuse_failed_checks, write_outputs)
 
     base = read_plant_table(args.plant) if args.plant else {}
-    recordings = [read_recording(path) for path in args.recordings]  # bad files before a build
+    # bad files and data before a build; a closing with a contact is fitted up to the contact
+    recordings = [read_recording(path, args.columns, contact="cut") for path in args.recordings]
+    refuse_failed_checks(check_recordings(recordings, base), args.accept_poor_fit)
     fmus = ensure_fmus(args.dist)
-    result = calibrate(recordings, args.fit, base=base, plant_fmu=fmus["plant"])
+    result = calibrate(recordings, args.fit, base=base, plant_fmu=fmus["plant"],
+                       accept_poor_fit=args.accept_poor_fit)
     paths = write_outputs(result, args.output)
     print(result.report())
     for path in paths.values():
         print(path)
     return 0
+
+
+def _columns(text: str) -> dict:
+    from system.logs import LogError, parse_columns
+
+    try:
+        return parse_columns(text)
+    except LogError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("--columns: ")) from None
 
 
 def _names(text: str) -> list[str]:
@@ -305,6 +319,15 @@ def _executor_options(verb: argparse.ArgumentParser, output: Path, engine: str) 
     verb.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _columns_option(verb: argparse.ArgumentParser) -> None:
+    """--columns, the one mapping of logged columns of calibrate and replay (system.logs)."""
+    verb.add_argument("--columns", type=_columns, default={}, metavar="NAME=HEADER,...",
+                      help="the header of each log column that is not named as such, e.g. "
+                           "i_m=I_motor,omega_m=speed (names: time, i_m, omega_m, a_l, x, "
+                           "F_contact; feekf simulate's i_meas, omega_meas, a_meas, x_leaf are "
+                           "read without it)")
+
+
 def _default(config, name: str):
     """The default of field `name` of the dataclass `config` (e.g. EnvelopeConfig.refine): the
     help texts and the option defaults come from the configuration, not a copy of it."""
@@ -416,6 +439,11 @@ def parser() -> argparse.ArgumentParser:
                         "FMU's defaults)")
     k.add_argument("--output", type=Path, default=Path("results/calibrate"),
                    help="folder of fitted.toml, report.md and fit.png (default results/calibrate)")
+    _columns_option(k)
+    k.add_argument("--accept-poor-fit", dest="accept_poor_fit", action="store_true",
+                   help="write the fit even if a check fails (the recordings' physics, the "
+                        "residuals against the noise, a value on its bound), marked as such in "
+                        "report.md and fitted.toml (docs/replay.md, \"The checks\")")
     k.set_defaults(run=cmd_calibrate)
 
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
@@ -447,7 +475,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.run(args)
-    except (CliError, ScenarioError, SweepError, CalibrationError, BuildError, FmuError,
+    except (CliError, ScenarioError, SweepError, CalibrationError, LogError, BuildError, FmuError,
             RuntimeError) as error:
         print(f"feekf {args.verb}: error: {error}", file=sys.stderr)
         return 1
