@@ -1,10 +1,10 @@
-"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | calibrate | reliability``.
+"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | calibrate | replay | reliability``.
 
 Each verb mirrors a Python function: :func:`system.build.build_all`,
 :meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign`,
 :func:`system.sweep.run_sweep`, :func:`system.envelope.run_envelope`,
-:func:`system.calibrate.calibrate` and
-:func:`system.reliability.run_reliability`.
+:func:`system.calibrate.calibrate`, :func:`system.replay.learn` / :func:`system.replay.detect`
+and :func:`system.reliability.run_reliability`.
 Errors print one line and exit with status 1 (bad options: status 2, from argparse).
 """
 
@@ -19,7 +19,7 @@ from system import ssp  # noqa: F401 - registers the SSP's builder
 from system.batch import ENGINES
 from system.build import DIST, BuildError, build_all
 from system.calibrate import CalibrationError
-from system.logs import LogError
+from system.logs import LogError, check_log
 from system.plant import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
 from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
@@ -199,6 +199,42 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_replay(args) -> int:
+    from feekf_fmu.params import TS
+    from system.replay import (ReplayError, detect, learn, read_labels, read_logs,
+                               write_detect_outputs)
+
+    preset = load_scenario(args.preset) if args.preset else Scenario()
+    detector = dict(preset.detector)
+    plant_values = {**preset.plant, **(read_plant_table(args.plant) if args.plant else {})}
+    labels = read_labels(args.labels) if getattr(args, "labels", None) else {}
+    # bad files, labels and data before a build
+    logs = read_logs(args.logs, detector.get("Ts", TS), args.columns, args.resample)
+    problems = []
+    for log in logs:
+        contact = labels.get(log.path.name, log.contact)
+        part = log if contact is None else log.until(contact, "")
+        problems += check_log(part, plant_values)
+    if problems and not args.accept_poor_data:
+        more = len(problems) - 1
+        raise ReplayError(problems[0] + (f" (and {more} more failed check(s))" if more else ""))
+    fmus = ensure_fmus(args.dist)
+    fmu = fmus["detector" if args.detector == "python" else "detector-native"]
+    for line in problems:
+        print(f"accepted by --accept-poor-data: {line}")
+    if args.action == "learn":
+        report = learn(fmu, logs, args.signature, detector)
+        print(report.table())
+        print(report.signature)
+        return 0
+    report = detect(fmu, logs, args.signature, detector, labels)
+    paths = write_detect_outputs(report, args.output, figures=args.figures)
+    print(report.report())
+    for path in paths.values():
+        print(path)
+    return 0
+
+
 def _columns(text: str) -> dict:
     from system.logs import LogError, parse_columns
 
@@ -343,7 +379,7 @@ def parser() -> argparse.ArgumentParser:
 
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
-    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,calibrate,reliability}")
+    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,calibrate,replay,reliability}")
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
     b.add_argument("fmu", nargs="*", help="any of plant, detector, detector-native, ssp, "
@@ -445,6 +481,45 @@ def parser() -> argparse.ArgumentParser:
                         "residuals against the noise, a value on its bound), marked as such in "
                         "report.md and fitted.toml (docs/replay.md, \"The checks\")")
     k.set_defaults(run=cmd_calibrate)
+
+    q = verbs.add_parser("replay", help="run the detector FMU over recorded closings: learn a "
+                                        "signature, or detect (docs/replay.md)")
+    q.add_argument("action", choices=("learn", "detect"),
+                   help="learn: a new signature from impact-free closings; detect: every "
+                        "method's flags on each log, with --labels latencies, misses and false "
+                        "alarms")
+    q.add_argument("logs", nargs="+", type=Path,
+                   help="CSV logs, one closing each: time [s], i_m [A], omega_m [rad/s], "
+                        "a_l [m/s2]; or the CSV of feekf simulate as it is")
+    q.add_argument("--signature", type=Path, required=True,
+                   help="the signature file: written by learn (replaced), read by detect")
+    q.add_argument("--labels", type=Path, metavar="FILE",
+                   help="detect: a CSV of log,t_contact rows, the first contact of each log [s] "
+                        "or none (an impact-free closing)")
+    q.add_argument("--detector", choices=("native", "python"), default="native",
+                   help="detector build: the native C one (default) or the pythonfmu one; both "
+                        "give the same flags")
+    q.add_argument("--preset", type=Path, metavar="FILE",
+                   help="the detector's parameters from the [detector] table of a scenario file "
+                        "(e.g. examples/paper_rig.toml; its Ts is the period the logs must have), "
+                        "and the plant parameters the checks use from its [plant] table")
+    q.add_argument("--plant", type=Path, metavar="FILE",
+                   help="the plant parameters the checks use, from a [plant] table (e.g. "
+                        "fitted.toml of feekf calibrate), over --preset's")
+    q.add_argument("--resample", nargs="?", const="hold", choices=("hold", "linear"),
+                   help="put a log off the detector's grid of Ts onto it: hold (default: the "
+                        "last logged sample at each instant, as a drive's held reports) or "
+                        "linear; without it such a log is refused")
+    _columns_option(q)
+    q.add_argument("--accept-poor-data", dest="accept_poor_data", action="store_true",
+                   help="replay a log whose physical checks fail (docs/replay.md, \"The "
+                        "checks\"), each failure printed")
+    q.add_argument("--output", type=Path, default=Path("results/replay"),
+                   help="detect: folder of report.md, detections.csv and a figure per log "
+                        "(default results/replay)")
+    q.add_argument("--no-figures", dest="figures", action="store_false",
+                   help="detect: leave out the figures")
+    q.set_defaults(run=cmd_replay)
 
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
     reliability = {name: _default(ReliabilityConfig, name)
