@@ -114,6 +114,12 @@ class CalibrationResult:
                  *([f"# POOR FIT, written by --accept-poor-fit: {len(self.failed_checks)} check(s) "
                     "failed (report.md)"] if self.failed_checks else []),
                  "[plant]"]
+        from system.scenario import Scenario
+
+        stroke = self.plant.get("stroke", plant.DEFAULTS["stroke"])
+        if not Scenario.x_obstacle <= stroke:  # the scenario's default obstacle is off this travel
+            lines[-1:-1] = ["[scenario]", f"x_obstacle = {round(stroke / 2, 4)!r}  # m, within "
+                            "this gate's stroke (the default lies beyond it)", ""]
         for name, value in self.plant.items():
             v = plant.variable(name)
             text = str(value).lower() if v.type == "Boolean" else repr(value)
@@ -375,7 +381,8 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
             failed.append(f"the residual rms of {name}, {rms[name]:.4g} {COLUMNS[name][0]}, is "
                           f"{rms[name] / level:.3g} times the {level:.4g} {COLUMNS[name][0]} the "
                           f"fitted plant's noise leaves on it (at most {NOISE_FACTOR:g}): the plant "
-                          f"cannot follow the recorded {name} (a unit, a sign, another gate?)")
+                          f"cannot follow the recorded {name}: a unit, a sign, or a fixed "
+                          "parameter (--plant) that is not this gate's, such as its stroke")
     for name, low_, high_ in zip(fitted_names, low, high):
         edge = ON_BOUND * (high_ - low_)
         if not low_ + edge < values[name] < high_ - edge:

@@ -76,19 +76,37 @@ def cmd_simulate(args) -> int:
     else:
         # Without a signature the detector only estimates c (learn mode writing nowhere useful).
         detector_values = {"mode": Mode.LEARN, "signature_file": str((args.output / "signature.json").resolve())}
-    with GateSystem(fmus["plant"], fmus["detector"]) as system:
-        result = system.run(scenario, detector_values)
-    stem = args.output / args.name
-    csv = write_csv(stem.with_suffix(".csv"), result)
-    png = plot_closing(result, stem.with_suffix(".png"),
-                       title=f"{scenario.impact} closing, seed {scenario.seed}")
-    contact = first_contact_time(result)
-    print(f"simulated {result['time'][-1]:.3f} s; final position {result['x_leaf'][-1]:.4f} m; "
-          f"peak contact force {result['F_contact'].max():.0f} N"
-          + (f" from t = {contact:.3f} s" if contact == contact else ""))
-    print(csv)
-    print(png)
+    detector = fmus["detector-native" if args.engine == "native" else "detector"]
+    # --seeds: one closing per seed, NAME<seed>.csv each, the FMUs loaded once (a set of logs)
+    seeds = args.seeds or [scenario.seed]
+    with GateSystem(fmus["plant"], detector, engine=args.engine) as system:
+        for seed in seeds:
+            closing = scenario.replace(seed=seed)
+            result = system.run(closing, detector_values)
+            stem = args.output / (f"{args.name}{seed}" if args.seeds else args.name)
+            csv = write_csv(stem.with_suffix(".csv"), result)
+            contact = first_contact_time(result)
+            print(f"simulated {result['time'][-1]:.3f} s; final position "
+                  f"{result['x_leaf'][-1]:.4f} m; peak contact force "
+                  f"{result['F_contact'].max():.0f} N"
+                  + (f" from t = {contact:.3f} s" if contact == contact else ""))
+            print(csv)
+            if args.figure:
+                print(plot_closing(result, stem.with_suffix(".png"),
+                                   title=f"{closing.impact} closing, seed {closing.seed}"))
     return 0
+
+
+def _seed_range(text: str) -> list[int]:
+    """FIRST-LAST -> [FIRST, ..., LAST]."""
+    first, sep, last = text.partition("-")
+    try:
+        seeds = list(range(int(first), int(last) + 1)) if sep else [int(first)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected FIRST-LAST (whole numbers), got {text!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"{text!r}: LAST is before FIRST")
+    return seeds
 
 
 def cmd_campaign(args) -> int:
@@ -397,6 +415,14 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--signature", help="signature file for the detector (detect mode)")
     s.add_argument("--output", type=Path, default=Path("results/simulate"), help="output folder")
     s.add_argument("--name", default="closing", help="file name stem of the CSV and PNG")
+    s.add_argument("--seeds", type=_seed_range, metavar="FIRST-LAST",
+                   help="one closing per seed instead of --seed, written as NAME<seed>.csv: a set "
+                        "of logs (docs/replay.md)")
+    s.add_argument("--engine", choices=ENGINES, default="fmpy",
+                   help="master loop: fmpy with the pythonfmu detector (default) or native, the "
+                        "same loop in C with the native detector (the same rows, faster)")
+    s.add_argument("--no-figure", dest="figure", action="store_false",
+                   help="leave out the PNG of each closing")
     s.set_defaults(run=cmd_simulate)
 
     c = verbs.add_parser("campaign", help="learn, validate and run the impact campaign")
