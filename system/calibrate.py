@@ -350,6 +350,13 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
             except np.linalg.LinAlgError:
                 spread = np.full(n_fit, math.inf)
             sigma.update(zip(fitted_names, (float(s) for s in spread)))
+            for name, low_, high_ in zip(fitted_names, low, high):
+                edge = ON_BOUND * (high_ - low_)
+                if not low_ + edge < values[name] < high_ - edge:
+                    side = "lower" if values[name] <= low_ + edge else "upper"
+                    failed.append(f"{name} = {values[name]:.6g} sits on its {side} bound "
+                                  f"(plausible {low_:g} to {high_:g}): the recordings push it out "
+                                  "of a plausible gate (check their units and signs)")
         clean = simulate(values, FIT_SETTINGS)
         residual = {name: np.concatenate([on_recording(result, rec, name) - rec.signals[name]
                                           for rec, result in zip(recs, clean)])
@@ -383,13 +390,6 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
                           f"fitted plant's noise leaves on it (at most {NOISE_FACTOR:g}): the plant "
                           f"cannot follow the recorded {name}: a unit, a sign, or a fixed "
                           "parameter (--plant) that is not this gate's, such as its stroke")
-    for name, low_, high_ in zip(fitted_names, low, high):
-        edge = ON_BOUND * (high_ - low_)
-        if not low_ + edge < values[name] < high_ - edge:
-            side = "lower" if values[name] <= low_ + edge else "upper"
-            failed.append(f"{name} = {values[name]:.6g} sits on its {side} bound (plausible "
-                          f"{low_:g} to {high_:g}): the recordings push it out of a plausible "
-                          "gate (check their units and signs)")
     refuse_failed_checks(failed, accept_poor_fit)
     fitted = {n: values[n] for n in params}
     plant_values = {**base, **fitted}

@@ -166,3 +166,128 @@ def test_cli_campaign_takes_a_scenario_file(tmp_path):
     assert result.returncode == 1
     assert "[plant] sensor_period must be a number" in result.stderr
     assert result.stderr.strip().count("\n") == 0
+
+
+# ---------------------------------------------------------------- data the fit cannot trust
+
+def _mistake(recording: Path, folder: Path, name: str, change) -> Path:
+    """`recording` (a fixture's closing, SI headers) with `change` applied to its signals, written
+    under the same SI headers: a mistake in the data that no header check can see."""
+    log = read_recording(recording)
+    signals = change({n: s.copy() for n, s in log.signals.items()})
+    names = [n for n in ("time", "i_m", "omega_m", "a_l") if n in signals]
+    header = ",".join(f"{n} [{unit}]" for n, unit in
+                      zip(names, ("s", "A", "rad/s", "m/s2")))
+    rows = np.stack([signals[n] for n in names], axis=1).tolist()
+    path = folder / f"{name}.csv"
+    path.write_text(header + "\n" + "".join(",".join(map(repr, r)) + "\n" for r in rows))
+    return path
+
+
+def _from_rest_cut(s):
+    keep = s["time"] >= 1.0
+    return {n: (v[keep] - v[keep][0] if n == "time" else v[keep]) for n, v in s.items()}
+
+
+#: The mistakes of data that fitted without complaint before the checks: the change, and what
+#: the one line of the refusal must say.
+MISTAKES = [
+    ("rpm", lambda s: {**s, "omega_m": s["omega_m"] * 60 / (2 * np.pi)}, "is omega_m in rpm?"),
+    ("milliampere", lambda s: {**s, "i_m": s["i_m"] * 1e3}, "is i_m in mA?"),
+    ("milliseconds", lambda s: {**s, "time": s["time"] * 1e3}, "time step 1 s (is time in ms?)"),
+    ("backwards", lambda s: {**s, "a_l": -s["a_l"]}, "is the accelerometer mounted backwards?"),
+    ("in_g", lambda s: {**s, "a_l": s["a_l"] / 9.80665}, "is a_l in g?"),
+    ("not_from_rest", _from_rest_cut, "a closing must start from rest"),
+]
+
+
+@pytest.mark.parametrize("name, change, message", MISTAKES, ids=[m[0] for m in MISTAKES])
+def test_each_mistake_in_the_data_exits_non_zero_naming_it(recordings, plant_fmu, tmp_path,
+                                                           capsys, name, change, message):
+    """Through the CLI, in this process: exit 1, one line naming the mistake, no fitted.toml,
+    and no FMU built (the checks run before the build)."""
+    from system import cli
+
+    path = _mistake(recordings[0], tmp_path, name, change)
+    out = tmp_path / "out"
+    code = cli.main(["--dist", str(tmp_path / "dist"), "calibrate", str(path), "--fit", "m_leaf",
+                     "--output", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and message in err and "\n" not in err, err
+    assert str(path) in err
+    assert not (out / "fitted.toml").exists() and not (tmp_path / "dist").exists()
+
+
+def test_the_sound_recordings_pass_every_check(recordings):
+    from system.calibrate import check_recordings
+
+    assert check_recordings([read_recording(p) for p in recordings], KNOWN) == []
+
+
+def test_a_poor_fit_accepted_is_marked_in_the_report(recordings, plant_fmu, tmp_path):
+    """Speed in rpm, fitted anyway: the speed check and the ω residual (thousands of times the
+    noise) both listed, and the files say POOR FIT."""
+    path = _mistake(recordings[0], tmp_path, "rpm", MISTAKES[0][1])
+    with pytest.raises(CalibrationError, match="is omega_m in rpm"):
+        calibrate([path], ["m_leaf"], base=KNOWN, plant_fmu=plant_fmu)
+    fit = calibrate([path], ["m_leaf"], base=KNOWN, plant_fmu=plant_fmu, accept_poor_fit=True)
+    assert any("is omega_m in rpm" in line for line in fit.failed_checks)
+    assert any(line.startswith("the residual rms of omega_m") for line in fit.failed_checks)
+    paths = write_outputs(fit, tmp_path / "out")
+    assert paths["report"].read_text().startswith("**POOR FIT, written by --accept-poor-fit.**")
+    assert "# POOR FIT" in paths["toml"].read_text()
+
+
+def test_a_value_pushed_onto_its_bound_is_refused(recordings, plant_fmu):
+    """The hidden 700 kg leaf fitted within 300 to 500 kg: the fit ends on the upper bound."""
+    with pytest.raises(CalibrationError, match=r"m_leaf = 500 sits on its upper bound"):
+        calibrate(recordings, ["m_leaf"], bounds={"m_leaf": (300.0, 500.0)}, base=KNOWN,
+                  plant_fmu=plant_fmu)
+
+
+def test_a_byte_order_mark_is_read_as_such(recordings, tmp_path):
+    text = recordings[0].read_text()
+    bom = tmp_path / "excel.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    with_bom, plain = read_recording(bom), read_recording(recordings[0])
+    assert set(with_bom.signals) == set(plain.signals)
+    for name in plain.signals:
+        assert np.array_equal(with_bom.signals[name], plain.signals[name])
+
+
+def test_columns_are_mapped_by_one_option(recordings, tmp_path):
+    from system.logs import LogError, parse_columns
+
+    text = recordings[0].read_text().replace("i_m [A]", "I_motor [A]", 1)
+    path = tmp_path / "mapped.csv"
+    path.write_text(text)
+    with pytest.raises(CalibrationError, match="missing column.*i_m.*--columns"):
+        read_recording(path)
+    mapped = read_recording(path, parse_columns("i_m=I_motor"))
+    assert np.array_equal(mapped.signals["i_m"], read_recording(recordings[0]).signals["i_m"])
+    with pytest.raises(CalibrationError, match="--columns i_m=I_m: the header has no column I_m"):
+        read_recording(path, {"i_m": "I_m"})
+    with pytest.raises(LogError, match="current is not a log column"):
+        parse_columns("current=I_motor")
+
+
+def test_simulate_then_calibrate_runs_as_written(plant_fmu, detector_fmu, native_fmu,
+                                                 engine_library, tmp_path, capsys, monkeypatch):
+    """`feekf simulate` (a stiff impact, the default) then `feekf calibrate
+    results/simulate/closing.csv --fit m_leaf`: the fit uses the closing up to its contact."""
+    import shutil
+
+    from system import cli
+
+    dist = tmp_path / "dist"
+    dist.mkdir()
+    for fmu in (plant_fmu, detector_fmu, native_fmu, engine_library):
+        shutil.copy(fmu, dist / fmu.name)
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["--dist", str(dist), "simulate", "--engine", "native", "--no-figure"]) == 0
+    assert cli.main(["--dist", str(dist), "calibrate", "results/simulate/closing.csv",
+                     "--fit", "m_leaf"]) == 0, capsys.readouterr().err
+    report = (tmp_path / "results" / "calibrate" / "report.md").read_text()
+    assert "closing.csv: the samples before its first contact (F_contact > 0)" in report
+    fitted = load_scenario(tmp_path / "results" / "calibrate" / "fitted.toml")
+    assert fitted.plant["m_leaf"] == pytest.approx(620.0, rel=0.05)
