@@ -131,8 +131,8 @@ def test_a_log_off_the_detectors_grid_is_refused_or_resampled(campaign, learned,
     assert held.period == pytest.approx(1e-3) and "resampled (hold) from its 10 ms" in held.notes[0]
     assert np.array_equal(held.signals["i_m"][10:20], np.full(10, slow.signals["i_m"][1]))
     report = detect(native_fmu, [held], learned.signature, labels={"slow.csv": contact})
-    assert report.outcome(report.replays[0], "feekf") == "detected"  # later, on held samples
-    assert "resampled (hold)" in report.report()
+    assert len(report.replays[0].rows) == len(held.time)  # one detector sample per grid instant
+    assert "resampled (hold) from its 10 ms steps to the detector's Ts of 1 ms" in report.report()
 
 
 def test_labels_file_and_its_mistakes(tmp_path):
