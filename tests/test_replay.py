@@ -154,24 +154,44 @@ def dist(tmp_path, plant_fmu, detector_fmu, native_fmu, engine_library) -> Path:
     return folder
 
 
-def test_docs_replay_commands_run_as_written(campaign, dist, tmp_path, capsys, monkeypatch):
-    """The commands of docs/replay.md's example, on the campaign's logs in their places."""
-    work = tmp_path / "work"
-    (work / "logs").mkdir(parents=True)
-    for phase, name in (("learn", "free"), ("validate", "free"), ("stiff", "hit")):
-        for n, (path, _) in enumerate(campaign["logs"][phase]):
-            offset = CONFIG.learn if phase == "validate" else 0
-            shutil.copy(path, work / "logs" / f"{name}{n + offset:02d}.csv")
-    contact = campaign["logs"]["stiff"][0][1]
-    monkeypatch.chdir(work)
+def _fenced(text: str, language: str) -> list[str]:
+    """The contents of the fenced blocks of `language` in a Markdown text."""
+    import re
+
+    return re.findall(rf"^```{language}\n(.*?)^```", text, flags=re.S | re.M)
+
+
+def test_docs_replay_example_runs_as_written(dist, tmp_path, capsys, monkeypatch):
+    """docs/replay.md's workflow: every command of its sh blocks, in a fresh folder holding
+    examples/, through the CLI in this process (globs expanded as a shell does); its labels.csv
+    block is the file, and the contact time it gives is the one feekf simulate printed."""
+    import glob
+    import shlex
+
     text = (ROOT / "docs" / "replay.md").read_text()
-    commands = [line.strip()[2:].replace("\\", "").split() for line in text.splitlines()
-                if line.strip().startswith("$ feekf replay")]
-    assert len(commands) >= 2
-    (work / "labels.csv").write_text(f"log,t_contact\nhit00.csv,{contact!r}\nfree15.csv,none\n")
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    monkeypatch.chdir(tmp_path)
+    labels, = _fenced(text, "csv")
+    (tmp_path / "labels.csv").write_text(labels)
+    commands = [shlex.split(line) for block in _fenced(text, "sh") for line in block.splitlines()
+                if line.strip() and not line.lstrip().startswith("#")]
+    assert [c[:2] for c in commands][-3:] == [["feekf", "calibrate"], ["feekf", "replay"],
+                                               ["feekf", "replay"]]
+    printed = ""
     for command in commands:
-        assert command[0] == "feekf"
-        assert cli.main(["--dist", str(dist), *command[1:]]) == 0, capsys.readouterr().err
-    out = capsys.readouterr().out
-    assert "15 of 15 closing(s) learned" in out
-    assert "| FEEKF |" in out and (work / "results" / "replay" / "hit00.png").exists()
+        assert command[0] == "feekf", command
+        args = [hit for arg in command[1:]
+                for hit in (sorted(glob.glob(arg)) if "*" in arg else [arg])]
+        assert cli.main(["--dist", str(dist), *args]) == 0, (command, capsys.readouterr().err)
+        out = capsys.readouterr().out
+        printed += out
+        if "--name" in args and args[args.index("--name") + 1] == "hit":
+            contact = float(out.split("from t = ")[1].split(" s")[0])
+            assert f"hit.csv,{contact:.3f}" in labels  # the doc's label is the simulated contact
+    assert "15 of 15 closing(s) learned" in printed
+    report = (tmp_path / "results" / "replay" / "report.md").read_text()
+    feekf = next(line for line in report.splitlines() if line.startswith("| FEEKF |"))
+    assert feekf.endswith("| 0/1 | 0 | 0/1 |"), feekf  # detected, no false alarm
+    assert (tmp_path / "results" / "replay" / "hit.png").exists()
+    fitted = (tmp_path / "results" / "calibrate" / "fitted.toml").read_text()
+    assert "POOR FIT" not in fitted and "m_leaf = 8" in fitted  # the 800 kg leaf, found again
