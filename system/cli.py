@@ -491,9 +491,9 @@ def parser() -> argparse.ArgumentParser:
     k = verbs.add_parser("calibrate", help="fit GatePlant parameters to recorded closings of a "
                                            "real gate (docs/calibration.md)")
     k.add_argument("recordings", nargs="+", type=Path,
-                   help="CSV files, one impact-free closing each: time [s], i_m [A], "
+                   help="CSV files, one impact-free closing from rest each: time [s], i_m [A], "
                         "omega_m [rad/s], a_l [m/s2], optionally x [m]; or the CSV of feekf "
-                        "simulate --impact none (i_meas, omega_meas, a_meas, x_leaf)")
+                        "simulate as it is (fitted up to its first contact, if any)")
     k.add_argument("--fit", type=_names, required=True, metavar="NAME,NAME,...",
                    help="GatePlant parameters to fit, e.g. m_leaf,mu_roll,Kp,sigma_current")
     k.add_argument("--plant", type=Path, metavar="FILE",

@@ -195,3 +195,25 @@ def test_docs_replay_example_runs_as_written(dist, tmp_path, capsys, monkeypatch
     assert (tmp_path / "results" / "replay" / "hit.png").exists()
     fitted = (tmp_path / "results" / "calibrate" / "fitted.toml").read_text()
     assert "POOR FIT" not in fitted and "m_leaf = 8" in fitted  # the 800 kg leaf, found again
+
+
+def test_replay_refuses_a_log_that_fails_a_check_unless_told(campaign, dist, tmp_path, capsys):
+    """A backwards accelerometer: one line naming it, before any build; --accept-poor-data
+    replays it, the failure printed."""
+    path, _ = campaign["logs"]["validate"][0]
+    text = path.read_text().splitlines()
+    names = text[0].replace('"', "").split(",")
+    j = names.index("a_meas")
+    rows = [line.split(",") for line in text[1:]]
+    for row in rows:
+        row[j] = repr(-float(row[j]))
+    bad = tmp_path / "backwards.csv"
+    bad.write_text("\n".join([text[0], *(",".join(r) for r in rows)]) + "\n")
+    args = ["replay", "learn", str(bad), "--signature", str(tmp_path / "sig.json")]
+    assert cli.main(["--dist", str(tmp_path / "nowhere"), *args]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "is the accelerometer mounted backwards?" in err and "\n" not in err, err
+    assert not (tmp_path / "nowhere").exists()
+    assert cli.main(["--dist", str(dist), *args, "--accept-poor-data"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("accepted by --accept-poor-data: ") and "backwards" in out
