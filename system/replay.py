@@ -157,6 +157,8 @@ class _Detector:
         h = self.host
         h.start(values, start_time=float(log.time[0]))
         Ts = float(h.get("Ts"))
+        if not on_grid(log, Ts):  # a log read for another Ts than these parameters give
+            raise ReplayError(period_problem(log, Ts))
         t0 = float(log.time[0])
         inputs = np.stack([log.signals[n] for n in INPUTS], axis=1).tolist()
         rows = np.empty((len(inputs), len(self.columns)))

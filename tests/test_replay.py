@@ -108,9 +108,9 @@ def test_labels_count_a_miss_and_a_false_alarm(campaign, learned, native_fmu):
     assert {r["outcome"] for r in rows if r["log"] == free.name} == {"missed"}
 
 
-def test_learning_refuses_a_closing_a_method_flags(campaign, native_fmu, tmp_path):
-    paths = [p for p, _ in campaign["logs"]["learn"]] + [campaign["logs"]["stiff"][0][0]]
-    report = learn(native_fmu, read_logs(paths), tmp_path / "sig.json")
+def test_learning_refuses_a_closing_a_method_flags(campaign, learned, native_fmu, tmp_path):
+    logs = [r.log for r in learned.replays] + read_logs([campaign["logs"]["stiff"][0][0]])
+    report = learn(native_fmu, logs, tmp_path / "sig.json")
     assert [r.merged for r in report.replays] == [True] * CONFIG.learn + [False]
     assert report.n_closings == CONFIG.learn
     assert "| stiff00.csv | no | flagged by " in report.table()
