@@ -1,10 +1,10 @@
-"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | calibrate | reliability``.
+"""The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | calibrate | replay | reliability``.
 
 Each verb mirrors a Python function: :func:`system.build.build_all`,
 :meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign`,
 :func:`system.sweep.run_sweep`, :func:`system.envelope.run_envelope`,
-:func:`system.calibrate.calibrate` and
-:func:`system.reliability.run_reliability`.
+:func:`system.calibrate.calibrate`, :func:`system.replay.learn` / :func:`system.replay.detect`
+and :func:`system.reliability.run_reliability`.
 Errors print one line and exit with status 1 (bad options: status 2, from argparse).
 """
 
@@ -19,6 +19,7 @@ from system import ssp  # noqa: F401 - registers the SSP's builder
 from system.batch import ENGINES
 from system.build import DIST, BuildError, build_all
 from system.calibrate import CalibrationError
+from system.logs import LogError, check_log
 from system.plant import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
 from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
@@ -75,19 +76,37 @@ def cmd_simulate(args) -> int:
     else:
         # Without a signature the detector only estimates c (learn mode writing nowhere useful).
         detector_values = {"mode": Mode.LEARN, "signature_file": str((args.output / "signature.json").resolve())}
-    with GateSystem(fmus["plant"], fmus["detector"]) as system:
-        result = system.run(scenario, detector_values)
-    stem = args.output / args.name
-    csv = write_csv(stem.with_suffix(".csv"), result)
-    png = plot_closing(result, stem.with_suffix(".png"),
-                       title=f"{scenario.impact} closing, seed {scenario.seed}")
-    contact = first_contact_time(result)
-    print(f"simulated {result['time'][-1]:.3f} s; final position {result['x_leaf'][-1]:.4f} m; "
-          f"peak contact force {result['F_contact'].max():.0f} N"
-          + (f" from t = {contact:.3f} s" if contact == contact else ""))
-    print(csv)
-    print(png)
+    detector = fmus["detector-native" if args.engine == "native" else "detector"]
+    # --seeds: one closing per seed, NAME<seed>.csv each, the FMUs loaded once (a set of logs)
+    seeds = args.seeds or [scenario.seed]
+    with GateSystem(fmus["plant"], detector, engine=args.engine) as system:
+        for seed in seeds:
+            closing = scenario.replace(seed=seed)
+            result = system.run(closing, detector_values)
+            stem = args.output / (f"{args.name}{seed}" if args.seeds else args.name)
+            csv = write_csv(stem.with_suffix(".csv"), result)
+            contact = first_contact_time(result)
+            print(f"simulated {result['time'][-1]:.3f} s; final position "
+                  f"{result['x_leaf'][-1]:.4f} m; peak contact force "
+                  f"{result['F_contact'].max():.0f} N"
+                  + (f" from t = {contact:.3f} s" if contact == contact else ""))
+            print(csv)
+            if args.figure:
+                print(plot_closing(result, stem.with_suffix(".png"),
+                                   title=f"{closing.impact} closing, seed {closing.seed}"))
     return 0
+
+
+def _seed_range(text: str) -> list[int]:
+    """FIRST-LAST -> [FIRST, ..., LAST]."""
+    first, sep, last = text.partition("-")
+    try:
+        seeds = list(range(int(first), int(last) + 1)) if sep else [int(first)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected FIRST-LAST (whole numbers), got {text!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"{text!r}: LAST is before FIRST")
+    return seeds
 
 
 def cmd_campaign(args) -> int:
@@ -181,17 +200,66 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from system.calibrate import calibrate, read_recording, write_outputs
+    from system.calibrate import (calibrate, check_recordings, read_recording,
+                                  refuse_failed_checks, write_outputs)
 
     base = read_plant_table(args.plant) if args.plant else {}
-    recordings = [read_recording(path) for path in args.recordings]  # bad files before a build
+    # bad files and data before a build; a closing with a contact is fitted up to the contact
+    recordings = [read_recording(path, args.columns, contact="cut") for path in args.recordings]
+    refuse_failed_checks(check_recordings(recordings, base), args.accept_poor_fit)
     fmus = ensure_fmus(args.dist)
-    result = calibrate(recordings, args.fit, base=base, plant_fmu=fmus["plant"])
+    result = calibrate(recordings, args.fit, base=base, plant_fmu=fmus["plant"],
+                       accept_poor_fit=args.accept_poor_fit)
     paths = write_outputs(result, args.output)
     print(result.report())
     for path in paths.values():
         print(path)
     return 0
+
+
+def cmd_replay(args) -> int:
+    from feekf_fmu.params import TS
+    from system.replay import (ReplayError, detect, learn, read_labels, read_logs,
+                               write_detect_outputs)
+
+    preset = load_scenario(args.preset) if args.preset else Scenario()
+    detector = dict(preset.detector)
+    plant_values = {**preset.plant, **(read_plant_table(args.plant) if args.plant else {})}
+    labels = read_labels(args.labels) if getattr(args, "labels", None) else {}
+    # bad files, labels and data before a build
+    logs = read_logs(args.logs, detector.get("Ts", TS), args.columns, args.resample)
+    problems = []
+    for log in logs:
+        contact = labels.get(log.path.name, log.contact)
+        part = log if contact is None else log.until(contact, "")
+        problems += check_log(part, plant_values)
+    if problems and not args.accept_poor_data:
+        more = len(problems) - 1
+        raise ReplayError(problems[0] + (f" (and {more} more failed check(s))" if more else ""))
+    fmus = ensure_fmus(args.dist)
+    fmu = fmus["detector" if args.detector == "python" else "detector-native"]
+    for line in problems:
+        print(f"accepted by --accept-poor-data: {line}")
+    if args.action == "learn":
+        report = learn(fmu, logs, args.signature, detector)
+        print(report.table())
+        print(report.signature)
+        return 0
+    report = detect(fmu, logs, args.signature, detector, labels)
+    paths = write_detect_outputs(report, args.output, figures=args.figures)
+    print(report.report())
+    for path in paths.values():
+        print(path)
+    return 0
+
+
+def _columns(text: str) -> dict:
+    from system.logs import LogError, parse_columns
+
+    try:
+        return parse_columns(text)
+    except LogError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("--columns: ")) from None
 
 
 def _names(text: str) -> list[str]:
@@ -305,6 +373,15 @@ def _executor_options(verb: argparse.ArgumentParser, output: Path, engine: str) 
     verb.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _columns_option(verb: argparse.ArgumentParser) -> None:
+    """--columns, the one mapping of logged columns of calibrate and replay (system.logs)."""
+    verb.add_argument("--columns", type=_columns, default={}, metavar="NAME=HEADER,...",
+                      help="the header of each log column that is not named as such, e.g. "
+                           "i_m=I_motor,omega_m=speed (names: time, i_m, omega_m, a_l, x, "
+                           "F_contact; feekf simulate's i_meas, omega_meas, a_meas, x_leaf are "
+                           "read without it)")
+
+
 def _default(config, name: str):
     """The default of field `name` of the dataclass `config` (e.g. EnvelopeConfig.refine): the
     help texts and the option defaults come from the configuration, not a copy of it."""
@@ -320,7 +397,7 @@ def parser() -> argparse.ArgumentParser:
 
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
-    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,calibrate,reliability}")
+    verbs = top.add_subparsers(dest="verb", required=True, metavar="{build,simulate,campaign,sweep,envelope,calibrate,replay,reliability}")
 
     b = verbs.add_parser("build", help="build the FMUs into dist/")
     b.add_argument("fmu", nargs="*", help="any of plant, detector, detector-native, ssp, "
@@ -338,6 +415,14 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--signature", help="signature file for the detector (detect mode)")
     s.add_argument("--output", type=Path, default=Path("results/simulate"), help="output folder")
     s.add_argument("--name", default="closing", help="file name stem of the CSV and PNG")
+    s.add_argument("--seeds", type=_seed_range, metavar="FIRST-LAST",
+                   help="one closing per seed instead of --seed, written as NAME<seed>.csv: a set "
+                        "of logs (docs/replay.md)")
+    s.add_argument("--engine", choices=ENGINES, default="fmpy",
+                   help="master loop: fmpy with the pythonfmu detector (default) or native, the "
+                        "same loop in C with the native detector (the same rows, faster)")
+    s.add_argument("--no-figure", dest="figure", action="store_false",
+                   help="leave out the PNG of each closing")
     s.set_defaults(run=cmd_simulate)
 
     c = verbs.add_parser("campaign", help="learn, validate and run the impact campaign")
@@ -406,9 +491,9 @@ def parser() -> argparse.ArgumentParser:
     k = verbs.add_parser("calibrate", help="fit GatePlant parameters to recorded closings of a "
                                            "real gate (docs/calibration.md)")
     k.add_argument("recordings", nargs="+", type=Path,
-                   help="CSV files, one impact-free closing each: time [s], i_m [A], "
+                   help="CSV files, one impact-free closing from rest each: time [s], i_m [A], "
                         "omega_m [rad/s], a_l [m/s2], optionally x [m]; or the CSV of feekf "
-                        "simulate --impact none (i_meas, omega_meas, a_meas, x_leaf)")
+                        "simulate as it is (fitted up to its first contact, if any)")
     k.add_argument("--fit", type=_names, required=True, metavar="NAME,NAME,...",
                    help="GatePlant parameters to fit, e.g. m_leaf,mu_roll,Kp,sigma_current")
     k.add_argument("--plant", type=Path, metavar="FILE",
@@ -416,7 +501,51 @@ def parser() -> argparse.ArgumentParser:
                         "FMU's defaults)")
     k.add_argument("--output", type=Path, default=Path("results/calibrate"),
                    help="folder of fitted.toml, report.md and fit.png (default results/calibrate)")
+    _columns_option(k)
+    k.add_argument("--accept-poor-fit", dest="accept_poor_fit", action="store_true",
+                   help="write the fit even if a check fails (the recordings' physics, the "
+                        "residuals against the noise, a value on its bound), marked as such in "
+                        "report.md and fitted.toml (docs/replay.md, \"The checks\")")
     k.set_defaults(run=cmd_calibrate)
+
+    q = verbs.add_parser("replay", help="run the detector FMU over recorded closings: learn a "
+                                        "signature, or detect (docs/replay.md)")
+    q.add_argument("action", choices=("learn", "detect"),
+                   help="learn: a new signature from impact-free closings; detect: every "
+                        "method's flags on each log, with --labels latencies, misses and false "
+                        "alarms")
+    q.add_argument("logs", nargs="+", type=Path,
+                   help="CSV logs, one closing each: time [s], i_m [A], omega_m [rad/s], "
+                        "a_l [m/s2]; or the CSV of feekf simulate as it is")
+    q.add_argument("--signature", type=Path, required=True,
+                   help="the signature file: written by learn (replaced), read by detect")
+    q.add_argument("--labels", type=Path, metavar="FILE",
+                   help="detect: a CSV of log,t_contact rows, the first contact of each log [s] "
+                        "or none (an impact-free closing)")
+    q.add_argument("--detector", choices=("native", "python"), default="native",
+                   help="detector build: the native C one (default) or the pythonfmu one; both "
+                        "give the same flags")
+    q.add_argument("--preset", type=Path, metavar="FILE",
+                   help="the detector's parameters from the [detector] table of a scenario file "
+                        "(e.g. examples/paper_rig.toml; its Ts is the period the logs must have), "
+                        "and the plant parameters the checks use from its [plant] table")
+    q.add_argument("--plant", type=Path, metavar="FILE",
+                   help="the plant parameters the checks use, from a [plant] table (e.g. "
+                        "fitted.toml of feekf calibrate), over --preset's")
+    q.add_argument("--resample", nargs="?", const="hold", choices=("hold", "linear"),
+                   help="put a log off the detector's grid of Ts onto it: hold (default: the "
+                        "last logged sample at each instant, as a drive's held reports) or "
+                        "linear; without it such a log is refused")
+    _columns_option(q)
+    q.add_argument("--accept-poor-data", dest="accept_poor_data", action="store_true",
+                   help="replay a log whose physical checks fail (docs/replay.md, \"The "
+                        "checks\"), each failure printed")
+    q.add_argument("--output", type=Path, default=Path("results/replay"),
+                   help="detect: folder of report.md, detections.csv and a figure per log "
+                        "(default results/replay)")
+    q.add_argument("--no-figures", dest="figures", action="store_false",
+                   help="detect: leave out the figures")
+    q.set_defaults(run=cmd_replay)
 
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
     reliability = {name: _default(ReliabilityConfig, name)
@@ -447,7 +576,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.run(args)
-    except (CliError, ScenarioError, SweepError, CalibrationError, BuildError, FmuError,
+    except (CliError, ScenarioError, SweepError, CalibrationError, LogError, BuildError, FmuError,
             RuntimeError) as error:
         print(f"feekf {args.verb}: error: {error}", file=sys.stderr)
         return 1
