@@ -4,6 +4,7 @@ the supply's voltage limit with the back-EMF, the holding brake, the wind from p
 plant before them, bit for bit, when they are set to their neutral values."""
 
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -73,7 +74,9 @@ PLANT_BEFORE_LIMITS = "485e9374a6ad537c80aa47b5e34ca95389c07a01"
 def plant_before(tmp_path_factory) -> Path:
     """GatePlant.fmu built from the sources of PLANT_BEFORE_LIMITS (git archive into a temporary
     folder, its own build_fmu.py) on this machine and compiler: the old plant itself, not a
-    recording of it, so the comparison holds on any platform the suite runs on."""
+    recording of it, so the comparison holds on any platform the suite runs on. It is built in
+    this process's environment: the speed controller's gains are designed at build time with
+    numpy/scipy, whose BLAS kernel (e.g. OPENBLAS_CORETYPE) can move their last bits."""
     git = shutil.which("git")
     if git is None:
         pytest.skip("git is not installed: the plant before the limits cannot be rebuilt")
@@ -88,7 +91,7 @@ def plant_before(tmp_path_factory) -> Path:
     dist = tmp_path_factory.mktemp("plant_before_dist")
     subprocess.run([sys.executable, "-c", "import sys; from pathlib import Path; "
                     "from system.build import build_plant; build_plant(Path(sys.argv[1]))",
-                    str(dist)], cwd=src, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(src)},
+                    str(dist)], cwd=src, env={**os.environ, "PYTHONPATH": str(src)},
                    check=True, capture_output=True)
     return dist / "GatePlant.fmu"
 
