@@ -210,14 +210,31 @@ def evaluate(system: GateSystem, folder: Path, config: EnvelopeConfig, point, ob
             **worst_over_seeds(point, rows)}
 
 
+def _largest(values) -> float:
+    """The largest of `values`, NaN if any is NaN (Python's max keeps or drops a NaN by its place
+    in the sequence)."""
+    values = [float(v) for v in values]
+    return math.nan if any(v != v for v in values) else max(values)
+
+
 def worst_over_seeds(point, rows: list[dict]) -> dict:
-    """The worst figures of one speed's closed-loop runs (`rows`, each with v_contact, F_peak,
-    t_release, F_end) and whether they comply at `point`: a run never released (t_release NaN)
-    makes the worst NaN, which never complies."""
+    """The worst figures of one speed's closed-loop runs and whether they comply at `point`.
+
+    The contract: the speed complies only if every run does. A run never released (t_release
+    NaN), or with any other figure NaN, makes that worst figure NaN, which never complies,
+    whichever seed it is and however many seeds there are.
+
+    Parameters
+    ----------
+    point : str or float
+        ``CRUISE`` or the gap before the closed position [m].
+    rows : list of dict
+        One per seed: v_contact [m/s], F_peak [N], t_release [s], F_end [N].
+    """
     worst = {"v_contact": min(r["v_contact"] for r in rows),
-             "F_peak": max(r["F_peak"] for r in rows),
-             "t_release": max((r["t_release"] for r in rows), key=lambda t: math.inf if t != t else t),
-             "F_end": max(r["F_end"] for r in rows)}
+             "F_peak": _largest(r["F_peak"] for r in rows),
+             "t_release": _largest(r["t_release"] for r in rows),
+             "F_end": _largest(r["F_end"] for r in rows)}
     gap = en12453.IMPACT_ZONE_GAP if point == CRUISE else point
     worst["compliant"] = en12453.judge(gap, worst["F_peak"], worst["t_release"], worst["F_end"]).passes
     return worst
@@ -299,12 +316,15 @@ def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str,
     parameters, those obstacles); (None, []) if no obstacle does."""
     crush_points = [p for p in config.points if p != CRUISE]
     covered, cruise, crush = [], [], []
+    limits = {}  # point -> the slowest of the covered obstacles' largest compliant speeds [m/s]
     for obstacle in (config.obstacles if obstacles is None else obstacles):
         speeds = {p: largest_compliant(rows, p, obstacle, stop)[0] for p in config.points}
         if all(v == v for v in speeds.values()):
             covered.append(obstacle)
             cruise.append(speeds.get(CRUISE, math.inf))
             crush += [speeds[p] for p in crush_points]
+            for p, v in speeds.items():
+                limits[p] = min(limits.get(p, math.inf), v)
     if not covered:
         return None, []
     plant = dict(config.plant)
@@ -313,7 +333,35 @@ def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str,
     if crush:
         v_crush = min(min(crush), v_max)
         plant.update(v_creep=v_crush, creep_distance=max(crush_points) + CREEP_MARGIN)
+    problems = check_profile_speeds(plant, limits)
+    if problems:  # a planning error, not the gate's: nothing past this point would notice it
+        raise RuntimeError(f"the profile planned for {stop} is too fast: " + "; ".join(problems))
     return plant, covered
+
+
+def reference_speed(plant: dict, point) -> float:
+    """The speed of the plant's profile, past its ramp-up, at `point` [m/s]: ``min(v_max,
+    max(sqrt(2 a_decel (d - creep_distance)), v_creep))`` at d [m] before the closed position,
+    v_max at ``CRUISE`` (mid-travel)."""
+    p = {**DEFAULTS, **plant}
+    if point == CRUISE:
+        return float(p["v_max"])
+    ramp_to_go = max(point - p["creep_distance"], 0.0)
+    return float(min(p["v_max"], max(math.sqrt(2 * p["a_decel"] * ramp_to_go), p["v_creep"])))
+
+
+def check_profile_speeds(plant: dict, limits: dict) -> list[str]:
+    """What makes a closing profile faster than its envelope: at every point of `limits` (point
+    -> the largest compliant contact speed there [m/s]) the profile's :func:`reference_speed`
+    must not exceed it. Returns the problems, each one sentence; empty if there are none."""
+    problems = []
+    for point, v_limit in limits.items():
+        v = reference_speed(plant, point)
+        if v > v_limit * (1 + 1e-9):
+            where = "at cruise" if point == CRUISE else f"{point * 1e3:.0f} mm before closed"
+            problems.append(f"{where} it runs at {v:.3f} m/s, above the {v_limit:.3f} m/s that "
+                            "complies there")
+    return problems
 
 
 def check_profile_geometry(plant: dict) -> list[str]:

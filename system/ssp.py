@@ -163,8 +163,12 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
     scenario : Scenario, optional
         Plant and detector start values to bind (default: ``Scenario()``).
     detector_values : dict, optional
-        Extra detector bindings, e.g. ``{"mode": 1, "signature_file": "/abs/sig.json"}``
-        (default: learn mode, so the archive runs without a signature file).
+        Extra detector bindings, e.g. ``{"mode": 1, "signature_file": "/abs/sig.json"}``.
+
+    The detector's bindings, each parameter from the first source that sets it: `detector_values`,
+    then the scenario's ``[detector]`` table, then learn mode (so that an archive bound to
+    neither runs without a signature file); as :meth:`system.simulation.GateSystem.run` merges
+    them. A parameter none of them sets is not bound (the FMU's start value).
     stop_on : one of :data:`METHODS` (feekf_fmu.methods), or None
         Which flag is connected to the plant's stop input; None leaves the loop open.
     """
@@ -176,7 +180,9 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
     if not detector_fmu.exists():
         build_detector_native(dist)
     scenario = scenario or Scenario()
-    values = {"mode": Mode.LEARN} if detector_values is None else dict(detector_values)
+    values = dict(detector_values or {})
+    if "mode" not in values and "mode" not in scenario.detector:
+        values["mode"] = Mode.LEARN  # the default beneath the scenario's table, not over it
     ssd = generate_ssd(plant_fmu, detector_fmu, scenario, values,
                        stop_time if stop_time is not None else scenario.duration, stop_on)
     target = Path(target) if target else dist / f"{SYSTEM_NAME}.ssp"
