@@ -245,7 +245,13 @@ def _seeds(sequence: np.random.SeedSequence, n: int) -> list[int]:
 
 
 def plan(config: CampaignConfig, signature: Path) -> dict[str, list[tuple[Scenario, dict]]]:
-    """Every run of the campaign, as (scenario, detector start values), from the seed alone."""
+    """Every run of the campaign, as (scenario, detector start values), from the seed alone.
+
+    The contract on overlapping sources: every key of ``config.detector`` reaches every run,
+    but each phase's own ``mode`` and ``signature_file`` (learn mode into `signature`, then
+    detect mode on it) come last, so a table that sets them cannot make learning detect or write
+    elsewhere; the plant is :attr:`CampaignConfig.plant_values` (designed gains and given ones
+    are refused together)."""
     plant = config.plant_values
     root = np.random.SeedSequence(config.seed)
     # the cruise kinds' seeds: stiff and soft where they always were, a further kind's after the

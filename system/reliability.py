@@ -240,6 +240,9 @@ def chain_writes(n: int) -> list[dict]:
 
 
 def _plant(chain: dict, closing: int) -> dict:
+    """The GatePlant parameters of closing `closing` of a drifting installation: its own leaf
+    mass and cruise speed, and the friction terms (rolling, leaf and motor viscous) of the
+    defaults scaled by its level times ``1 + drift_per_closing * closing``."""
     f = chain["friction_level"] * (1 + chain["drift_per_closing"] * closing)
     return {"m_leaf": chain["m_leaf"], "v_max": chain["v_max"], "mu_roll": DEFAULTS["mu_roll"] * f,
             "b_leaf": DEFAULTS["b_leaf"] * f, "b_motor": DEFAULTS["b_motor"] * f}

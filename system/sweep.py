@@ -104,6 +104,10 @@ class SweepConfig:
     def campaign(self, point: dict) -> CampaignConfig:
         """The campaign of one point (controller designed here, with python-control).
 
+        The contract on overlapping sources: a point's settings reach its campaign unchanged,
+        every list an axis of the product; a setting that two sections would give (the gains by
+        [controller] and by [plant]) is refused by :meth:`points`, never resolved by an order.
+
         The signatures are learned again at every point, so a plant parameter that changes what
         they learn (the speed profile, the mass, the friction) is always matched by its signature.
         """

@@ -198,3 +198,77 @@ def test_the_contract_of_en12453_limits_at_the_points_tested():
         gap = en12453.IMPACT_ZONE_GAP if point == CRUISE else point
         limit = en12453.zone(gap).F_d_max
         assert limit == (en12453.F_DYNAMIC_IMPACT if point == CRUISE else en12453.F_DYNAMIC_CRUSH)
+
+
+# ------------------------------------------------- campaign and sweep: overlapping sources
+
+def test_the_campaigns_phases_set_mode_and_signature_file_over_a_user_detector_table(tmp_path):
+    """A [detector] table that sets mode and signature_file (a copy-pasted scenario) must not
+    make learning detect, nor write the user's file: each phase's own values come last, every
+    other key of the table reaches every run."""
+    from feekf_fmu.params import Mode
+    from system.campaign import CampaignConfig, plan
+
+    user = {"mode": Mode.DETECT, "signature_file": "/elsewhere/theirs.json", "k_feekf": 5.5,
+            "debounce": 7}
+    signature = tmp_path / "sig.json"
+    runs = plan(CampaignConfig(learn=3, validate=2, impacts=1, detector=user), signature)
+    assert runs["learn"] and runs["validate"]
+    for phase, pairs in runs.items():
+        for scenario, values in pairs:
+            merged = {**scenario.detector, **values}  # as GateSystem.run merges them
+            assert merged["mode"] == (Mode.LEARN if phase == "learn" else Mode.DETECT), phase
+            assert merged["signature_file"] == str(signature), phase
+            assert merged["k_feekf"] == 5.5 and merged["debounce"] == 7, phase
+
+
+def test_a_sweep_point_wins_over_nothing_else_and_meets_no_second_source():
+    """A sweep point's settings reach its campaign unchanged, and a setting given by two
+    sources of a sweep (the gains by [controller] and by [plant]) is refused, not resolved."""
+    from system.sweep import SweepConfig, SweepError, point_id
+
+    sweep = SweepConfig(Kp=(10.0, 20.0), Ki=(30.0, 40.0), detector={"k_feekf": (5.0, 6.0)},
+                        plant={"v_max": (0.1, 0.2)}, learn=3, validate=1, impacts=1, en12453=())
+    points = sweep.points()
+    assert len(points) == 2 ** 4  # each list an axis of the product, Kp and Ki too
+    ids = set()
+    for point in points:
+        campaign = sweep.campaign(point)
+        assert campaign.plant_values == {"v_max": point["plant.v_max"], "Kp": point["Kp"],
+                                         "Ki": point["Ki"]}
+        assert campaign.detector == {"k_feekf": point["detector.k_feekf"]}
+        ids.add(point_id(sweep, point))
+    assert len(ids) == len(points)  # every setting is in a point's name: no reuse across them
+    for bad in (SweepConfig(Kp=(1.0,), Ki=(1.0,), plant={"Kp": (2.0,)}),
+                SweepConfig(crossover=(10.0,), plant={"Ki": (2.0,)}),
+                SweepConfig(crossover=(10.0,), Kp=(1.0,), Ki=(1.0,))):
+        with pytest.raises(SweepError):
+            bad.points()
+
+
+def test_a_campaign_refuses_designed_and_given_gains_together():
+    from system.campaign import CampaignConfig
+
+    with pytest.raises(ValueError, match="not both"):
+        CampaignConfig(crossover=10.0, plant={"Kp": 1.0})
+    designed = CampaignConfig(crossover=10.0, plant={"v_max": 0.15})
+    assert designed.plant_values["v_max"] == 0.15 and "Kp" in designed.plant_values
+
+
+def test_reliability_chains_take_their_installation_over_the_defaults_and_nothing_else():
+    """A drifting installation's plant: its own mass, speed and friction at each closing, the
+    friction drifting from its level by the chain's rate; the same seed, the same chains."""
+    from system.reliability import ReliabilityConfig, _plant, chain_plan
+
+    config = ReliabilityConfig(chains=3, learn=2, free=3, impacts=1, seed=11)
+    chains = chain_plan(config)
+    assert chains == chain_plan(config)
+    assert len({c["m_leaf"] for c in chains}) == 3
+    for chain in chains:
+        for closing in (0, 4):
+            plant = _plant(chain, closing)
+            f = chain["friction_level"] * (1 + chain["drift_per_closing"] * closing)
+            assert plant["m_leaf"] == chain["m_leaf"] and plant["v_max"] == chain["v_max"]
+            for key in ("mu_roll", "b_leaf", "b_motor"):
+                assert plant[key] == pytest.approx(DEFAULTS[key] * f, rel=1e-12), key
+            assert config.v_range[0] <= plant["v_max"] <= config.v_range[1]
