@@ -238,6 +238,11 @@ static void check(int status, const char *prefix, const char *what) {
     if (status > fmi2Warning) die("%s%s failed (status %d)", prefix, what, status);
 }
 
+/* As check, for a call on one variable: names the call, then the variable. */
+static void check_on(int status, const char *prefix, const char *call, const char *name) {
+    if (status > fmi2Warning) die("%s%s %s failed (status %d)", prefix, call, name, status);
+}
+
 static int set_reals(Fmu *f, const unsigned vr[], size_t n, const double x[]) {
     return f->version == 2 ? (int)f->fmi2SetReal(f->c, vr, n, x)
                            : (int)f->fmi3SetFloat64(f->c, vr, n, x, n);
@@ -245,10 +250,13 @@ static int set_reals(Fmu *f, const unsigned vr[], size_t n, const double x[]) {
 
 static void set_value(Fmu *f, const Variable *v, const char *text) {
     int status;
+    const char *call;
     if (!strcmp(v->type, "Real")) {
         double x = strtod(text, NULL);
         status = set_reals(f, &v->vr, 1, &x);
+        call = f->version == 2 ? "SetReal" : "SetFloat64";
     } else if (!strcmp(v->type, "Integer")) {
+        call = f->version == 2 ? "SetInteger" : "SetInt32";
         int x = (int)strtol(text, NULL, 10);
         if (f->version == 2) status = f->fmi2SetInteger(f->c, &v->vr, 1, &x);
         else {
@@ -256,6 +264,7 @@ static void set_value(Fmu *f, const Variable *v, const char *text) {
             status = f->fmi3SetInt32(f->c, &v->vr, 1, &y, 1);
         }
     } else if (!strcmp(v->type, "Boolean")) {
+        call = "SetBoolean";
         int x = !strcmp(text, "true") || !strcmp(text, "1") || !strcmp(text, "True");
         if (f->version == 2) status = f->fmi2SetBoolean(f->c, &v->vr, 1, &x);
         else {
@@ -263,42 +272,51 @@ static void set_value(Fmu *f, const Variable *v, const char *text) {
             status = f->fmi3SetBoolean(f->c, &v->vr, 1, &y, 1);
         }
     } else {
+        call = "SetString";
         status = f->version == 2 ? (int)f->fmi2SetString(f->c, &v->vr, 1, &text)
                                  : (int)f->fmi3SetString(f->c, &v->vr, 1, &text, 1);
     }
-    check(status, "", v->name);
+    check_on(status, f->prefix, call, v->name);
 }
 
+/* One row of outputs at time t: every value is got first, then the row is printed whole, so a
+ * failed get leaves no partial row on stdout (the message names the call and the variable). */
 static void print_row(Fmu *f, double t, Variable **out, int n_out) {
-    printf("%.17g", t);
-    for (int i = 0; i < n_out; i++) {
+    static char line[LINE_MAX_BYTES];
+    size_t used = (size_t)snprintf(line, sizeof line, "%.17g", t);
+    const char *P = f->prefix;
+    for (int i = 0; i < n_out && used < sizeof line; i++) {
         const Variable *v = out[i];
+        char *at = line + used;
+        const size_t room = sizeof line - used;
         if (!strcmp(v->type, "Real")) {
             double x;
-            check(f->version == 2 ? (int)f->fmi2GetReal(f->c, &v->vr, 1, &x)
-                                  : (int)f->fmi3GetFloat64(f->c, &v->vr, 1, &x, 1), "", v->name);
-            printf(",%.17g", x);
+            check_on(f->version == 2 ? (int)f->fmi2GetReal(f->c, &v->vr, 1, &x)
+                                     : (int)f->fmi3GetFloat64(f->c, &v->vr, 1, &x, 1), P,
+                     f->version == 2 ? "GetReal" : "GetFloat64", v->name);
+            used += (size_t)snprintf(at, room, ",%.17g", x);
         } else if (!strcmp(v->type, "Integer")) {
             int x;
-            if (f->version == 2) check(f->fmi2GetInteger(f->c, &v->vr, 1, &x), "", v->name);
+            if (f->version == 2) check_on(f->fmi2GetInteger(f->c, &v->vr, 1, &x), P, "GetInteger", v->name);
             else {
                 fmi3Int32 y;
-                check(f->fmi3GetInt32(f->c, &v->vr, 1, &y, 1), "", v->name);
+                check_on(f->fmi3GetInt32(f->c, &v->vr, 1, &y, 1), P, "GetInt32", v->name);
                 x = y;
             }
-            printf(",%d", x);
+            used += (size_t)snprintf(at, room, ",%d", x);
         } else {
             int x;
-            if (f->version == 2) check(f->fmi2GetBoolean(f->c, &v->vr, 1, &x), "", v->name);
+            if (f->version == 2) check_on(f->fmi2GetBoolean(f->c, &v->vr, 1, &x), P, "GetBoolean", v->name);
             else {
                 fmi3Boolean y;
-                check(f->fmi3GetBoolean(f->c, &v->vr, 1, &y, 1), "", v->name);
+                check_on(f->fmi3GetBoolean(f->c, &v->vr, 1, &y, 1), P, "GetBoolean", v->name);
                 x = y;
             }
-            printf(",%d", x ? 1 : 0);
+            used += (size_t)snprintf(at, room, ",%d", x ? 1 : 0);
         }
     }
-    printf("\n");
+    if (used >= sizeof line) die("a row of outputs is longer than %d bytes", LINE_MAX_BYTES);
+    printf("%s\n", line);
 }
 
 static int do_step(Fmu *f, double t, double h) {
