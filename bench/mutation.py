@@ -1,0 +1,165 @@
+"""Mutation testing of the Python safety path with mutmut: how many planted bugs the tests kill.
+
+    python bench/mutation.py                          # the modules of MODULES, ~1-2 min each
+    python bench/mutation.py --modules system/en12453.py
+    python bench/mutation.py --no-record              # print the table, leave docs/ alone
+
+mutmut (``pip install '.[mutation]'``) mutates one function at a time (a comparison flipped, a
+constant changed, a string emptied, ...) and runs the tests that reach it; a mutant the tests
+pass is a *survivor*. For each module of :data:`MODULES` this script copies the repository's
+files (``git ls-files``) to a temporary folder, writes a ``[tool.mutmut]`` section that mutates
+that module only and runs its targeted tests (the table's, chosen to need no FMU where the
+module allows: a whole-suite run per mutant is hours), runs ``mutmut run`` there on one worker
+and reads ``mutmut results``. The score is the killed mutants over all mutants less those
+:data:`EQUIVALENT` lists (a mutant no test can tell from the original, with the reason); every
+other survivor is listed. It writes ``docs/generated/mutation_score.md`` (included by
+docs/testing.md), dated: the score moves with the tests and with mutmut's operators.
+
+The project's own ``[tool.mutmut]`` (pyproject.toml) is the full configuration, for a run of
+``mutmut run`` from the repository's root over every module of the safety path with their whole
+tests (hours on two cores; not in CI).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from system.docs import measured_on, write_generated  # noqa: E402
+
+#: module -> the pytest arguments of its targeted tests (FMU-free where the module allows)
+MODULES = {
+    "system/en12453.py": ["tests/test_en12453.py", "tests/test_en12453_edges.py",
+                          "tests/test_study_contracts.py", "-k", "not ssp"],
+}
+
+#: Surviving mutants no test can tell from the original: mutmut's name -> why.
+EQUIVALENT = {
+    "system.en12453.x_force_figures__mutmut_25":
+        'float("NAN") is NaN as float("nan") is: the same value.',
+    "system.en12453.x__mean__mutmut_3":
+        "without the NaN guard np.mean of figures with a NaN is NaN all the same; the guard only "
+        "says so.",
+    "system.en12453.x_point_label__mutmut_9":
+        "< or <= the tolerance: no double gap is exactly 1e-6 from a measuring point (their "
+        "differences are multiples of the points' ulps, and 1e-6 is none).",
+}
+
+ALSO_COPY = ["fmu_src", "tools", "build_fmu.py", "examples", "docs", "bench"]
+
+
+def _copy_repository(target: Path) -> None:
+    """The files git knows of (committed or not, but not ignored) into `target`."""
+    names = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO,
+                           capture_output=True, text=True, check=True).stdout.splitlines()
+    for name in names:
+        source = REPO / name
+        if source.is_file():
+            destination = target / name
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, destination)
+
+
+def _configure(folder: Path, module: str, tests: list[str]) -> None:
+    """Replaces the copy's [tool.mutmut] by one that mutates `module` and runs `tests`."""
+    def toml_list(values):
+        return "[" + ", ".join(f'"{v}"' for v in values) + "]"
+
+    pyproject = folder / "pyproject.toml"
+    # the section runs to the next table header, a line that starts with "["
+    text = re.sub(r"\n\[tool\.mutmut\]\n(?:(?!\[)[^\n]*\n)*", "\n", pyproject.read_text())
+    pyproject.write_text(text + "\n[tool.mutmut]\n"
+                         f"source_paths = {toml_list(['system', 'feekf_fmu'])}\n"
+                         f"only_mutate = {toml_list([module])}\n"
+                         f"also_copy = {toml_list(ALSO_COPY)}\n"
+                         f"pytest_add_cli_args_test_selection = {toml_list(tests)}\n"
+                         'pytest_add_cli_args = ["-p", "no:cacheprovider", "-q"]\n')
+
+
+def run_module(module: str, tests: list[str]) -> dict:
+    """mutmut on `module` with `tests`: {status: [mutant names]}, and the wall time [s]."""
+    with tempfile.TemporaryDirectory(prefix="feekf-mutation-") as folder:
+        folder = Path(folder)
+        _copy_repository(folder)
+        _configure(folder, module, tests)
+        # the copy's modules, never the repository's: mutmut puts its mutants first on sys.path
+        # and removes the working folder, not a PYTHONPATH entry naming the repository
+        kept = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
+                if p and Path(p).resolve() != REPO]
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(kept)}
+        started = time.perf_counter()
+        run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", "1"],
+                             cwd=folder, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - started
+        listing = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"],
+                                 cwd=folder, env=env, capture_output=True, text=True)
+        if listing.returncode != 0 or run.returncode not in (0, 1):
+            sys.exit(f"mutmut failed on {module}: {(run.stderr or listing.stderr).strip()[-400:]}")
+        results: dict[str, list[str]] = {}
+        for line in listing.stdout.splitlines():
+            name, _, status = line.strip().rpartition(": ")
+            if name:
+                results.setdefault(status, []).append(name)
+        diffs = {}
+        for name in (n for s, names in results.items() if s != "killed" for n in names):
+            shown = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=folder,
+                                   env=env, capture_output=True, text=True).stdout
+            diffs[name] = [l for l in shown.splitlines() if re.match(r"^[-+][^-+]", l)]
+    return {"results": results, "wall": wall, "diffs": diffs}
+
+
+def table(runs: dict) -> str:
+    lines = ["| module | mutants | killed | equivalent | survived | no test reached | score |",
+             "|---|---|---|---|---|---|---|"]
+    survivors = []
+    for module, run in runs.items():
+        r = run["results"]
+        total = sum(len(v) for v in r.values())
+        killed = len(r.get("killed", [])) + len(r.get("timeout", []))
+        alive = [n for s, names in r.items() if s not in ("killed", "timeout") for n in names]
+        equivalent = [n for n in alive if n in EQUIVALENT]
+        untested = [n for n in r.get("no tests", []) if n not in EQUIVALENT]
+        survived = [n for n in alive if n not in EQUIVALENT and n not in untested]
+        score = killed / max(total - len(equivalent), 1)
+        lines.append(f"| `{module}` | {total} | {killed} | {len(equivalent)} | {len(survived)} | "
+                     f"{len(untested)} | {score:.1%} |")
+        for name in alive:
+            why = EQUIVALENT.get(name, "**not killed**: add a test")
+            change = " / ".join(f"`{d.strip()}`" for d in run["diffs"].get(name, [])[:2])
+            survivors.append(f"* `{name.split('.', 2)[-1]}` ({change}): {why}")
+    wall = sum(run["wall"] for run in runs.values())
+    lines += ["", f"mutmut on one worker, {wall:.0f} s in all. {measured_on()}", ""]
+    lines += (["Surviving mutants, triaged:", ""] + survivors) if survivors else \
+        ["No mutant survives."]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--modules", nargs="+", default=list(MODULES),
+                        help="modules of MODULES to mutate (default: all of them)")
+    parser.add_argument("--no-record", action="store_true",
+                        help="print the table only, do not write docs/generated/")
+    args = parser.parse_args()
+    unknown = [m for m in args.modules if m not in MODULES]
+    if unknown:
+        sys.exit(f"no targeted tests for {', '.join(unknown)}: add them to MODULES in "
+                 "bench/mutation.py")
+    runs = {module: run_module(module, MODULES[module]) for module in args.modules}
+    text = table(runs)
+    print(text)
+    if not args.no_record:
+        write_generated("mutation_score", text)
+
+
+if __name__ == "__main__":
+    main()
