@@ -36,10 +36,15 @@ sys.path.insert(0, str(REPO))
 
 from system.docs import measured_on, write_generated  # noqa: E402
 
-#: module -> the pytest arguments of its targeted tests (FMU-free where the module allows)
+#: module -> (the pytest arguments of its targeted tests, FMU-free; whether only the lines those
+#: tests cover are mutated: a module whose rest runs FMUs, reached by the whole suite only)
 MODULES = {
-    "system/en12453.py": ["tests/test_en12453.py", "tests/test_en12453_edges.py",
-                          "tests/test_study_contracts.py", "-k", "not ssp"],
+    "system/en12453.py": (["tests/test_en12453.py", "tests/test_en12453_edges.py",
+                           "tests/test_study_contracts.py", "-k", "not ssp"], False),
+    "system/envelope.py": (["tests/test_envelope.py", "tests/test_envelope_edges.py",
+                            "tests/test_study_contracts.py", "-k",
+                            "not ssp and not written_profile and not ideal_stop and not bad_plant "
+                            "and not very_closed_loop"], True),
 }
 
 #: Surviving mutants no test can tell from the original: mutmut's name -> why.
@@ -69,8 +74,9 @@ def _copy_repository(target: Path) -> None:
             shutil.copy2(source, destination)
 
 
-def _configure(folder: Path, module: str, tests: list[str]) -> None:
-    """Replaces the copy's [tool.mutmut] by one that mutates `module` and runs `tests`."""
+def _configure(folder: Path, module: str, tests: list[str], covered_only: bool) -> None:
+    """Replaces the copy's [tool.mutmut] by one that mutates `module` (only the lines `tests`
+    cover if `covered_only`) and runs `tests`."""
     def toml_list(values):
         return "[" + ", ".join(f'"{v}"' for v in values) + "]"
 
@@ -82,15 +88,16 @@ def _configure(folder: Path, module: str, tests: list[str]) -> None:
                          f"only_mutate = {toml_list([module])}\n"
                          f"also_copy = {toml_list(ALSO_COPY)}\n"
                          f"pytest_add_cli_args_test_selection = {toml_list(tests)}\n"
-                         'pytest_add_cli_args = ["-p", "no:cacheprovider", "-q"]\n')
+                         'pytest_add_cli_args = ["-p", "no:cacheprovider", "-q"]\n'
+                         f"mutate_only_covered_lines = {'true' if covered_only else 'false'}\n")
 
 
-def run_module(module: str, tests: list[str]) -> dict:
+def run_module(module: str, tests: list[str], covered_only: bool) -> dict:
     """mutmut on `module` with `tests`: {status: [mutant names]}, and the wall time [s]."""
     with tempfile.TemporaryDirectory(prefix="feekf-mutation-") as folder:
         folder = Path(folder)
         _copy_repository(folder)
-        _configure(folder, module, tests)
+        _configure(folder, module, tests, covered_only)
         # the copy's modules, never the repository's: mutmut puts its mutants first on sys.path
         # and removes the working folder, not a PYTHONPATH entry naming the repository
         kept = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
@@ -114,7 +121,7 @@ def run_module(module: str, tests: list[str]) -> dict:
             shown = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=folder,
                                    env=env, capture_output=True, text=True).stdout
             diffs[name] = [l for l in shown.splitlines() if re.match(r"^[-+][^-+]", l)]
-    return {"results": results, "wall": wall, "diffs": diffs}
+    return {"results": results, "wall": wall, "diffs": diffs, "covered_only": covered_only}
 
 
 def table(runs: dict) -> str:
@@ -130,7 +137,8 @@ def table(runs: dict) -> str:
         untested = [n for n in r.get("no tests", []) if n not in EQUIVALENT]
         survived = [n for n in alive if n not in EQUIVALENT and n not in untested]
         score = killed / max(total - len(equivalent), 1)
-        lines.append(f"| `{module}` | {total} | {killed} | {len(equivalent)} | {len(survived)} | "
+        reach = " (lines its tests cover)" if run["covered_only"] else ""
+        lines.append(f"| `{module}`{reach} | {total} | {killed} | {len(equivalent)} | {len(survived)} | "
                      f"{len(untested)} | {score:.1%} |")
         for name in alive:
             why = EQUIVALENT.get(name, "**not killed**: add a test")
@@ -154,7 +162,7 @@ def main() -> None:
     if unknown:
         sys.exit(f"no targeted tests for {', '.join(unknown)}: add them to MODULES in "
                  "bench/mutation.py")
-    runs = {module: run_module(module, MODULES[module]) for module in args.modules}
+    runs = {module: run_module(module, *MODULES[module]) for module in args.modules}
     text = table(runs)
     print(text)
     if not args.no_record:

@@ -316,17 +316,15 @@ def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str,
     parameters, those obstacles); (None, []) if no obstacle does."""
     crush_points = [p for p in config.points if p != CRUISE]
     covered, cruise, crush = [], [], []
-    limits = {}  # point -> the slowest of the covered obstacles' largest compliant speeds [m/s]
     for obstacle in (config.obstacles if obstacles is None else obstacles):
         speeds = {p: largest_compliant(rows, p, obstacle, stop)[0] for p in config.points}
         if all(v == v for v in speeds.values()):
             covered.append(obstacle)
             cruise.append(speeds.get(CRUISE, math.inf))
             crush += [speeds[p] for p in crush_points]
-            for p, v in speeds.items():
-                limits[p] = min(limits.get(p, math.inf), v)
     if not covered:
         return None, []
+    limits = envelope_limits(config, rows, stop, covered)
     plant = dict(config.plant)
     v_max = min(cruise) if math.isfinite(min(cruise)) else plant.get("v_max", DEFAULTS["v_max"])
     plant["v_max"] = v_max
@@ -337,6 +335,13 @@ def suggested_profile(config: EnvelopeConfig, rows: list[dict], stop: str,
     if problems:  # a planning error, not the gate's: nothing past this point would notice it
         raise RuntimeError(f"the profile planned for {stop} is too fast: " + "; ".join(problems))
     return plant, covered
+
+
+def envelope_limits(config: EnvelopeConfig, rows: list[dict], stop: str, obstacles) -> dict:
+    """Per point of the config, the slowest over `obstacles` of their largest compliant speeds
+    [m/s] (:func:`largest_compliant`): what a profile for all of them may not exceed there."""
+    return {p: min(largest_compliant(rows, p, o, stop)[0] for o in obstacles)
+            for p in config.points}
 
 
 def reference_speed(plant: dict, point) -> float:
