@@ -57,6 +57,24 @@ EQUIVALENT = {
     "system.en12453.x_point_label__mutmut_9":
         "< or <= the tolerance: no double gap is exactly 1e-6 from a measuring point (their "
         "differences are multiples of the points' ulps, and 1e-6 is none).",
+    "system.envelope.x_largest_compliant__mutmut_32":
+        "> or >= the largest passing speed: a speed is tried once per point, obstacle and stop, "
+        "so no failing row has the passing speed.",
+    "system.envelope.x_suggested_profile__mutmut_31":
+        "the guard against a too fast plan, given no limits: the planner's plan is within them "
+        "at every point (tested point by point), so the guard never fires; "
+        "check_profile_speeds itself is tested directly.",
+    "system.envelope.x_suggested_profile__mutmut_68":
+        "the same guard removed: unreachable while the plan is right, as above.",
+    "system.envelope.x_check_profile_speeds__mutmut_7":
+        "> or >= the limit times 1 + 1e-9: no profile speed is that product to the last bit.",
+    "system.envelope.x_plan_profiles__mutmut_34":
+        "the separator of two geometry problems: the second (a creep faster than the cruise) "
+        "is one the planner never makes (its creep is at most its cruise speed).",
+    "system.envelope.x_plan_profiles__mutmut_57":
+        "suggested_profile of no obstacles is (None, []), what the short cut gives.",
+    "system.envelope.x_run_envelope__mutmut_1":
+        "the progress bar's default: what is shown while it runs, no figure or file.",
 }
 
 ALSO_COPY = ["fmu_src", "tools", "build_fmu.py", "examples", "docs", "bench"]

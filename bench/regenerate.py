@@ -145,6 +145,9 @@ BLOCKS: dict[str, Block] = {
     "sensor_faults": Block(FAULTS, DETERMINISTIC),
     "sensor_fault_scan": Block(FAULTS, DETERMINISTIC),
     "speed_slew": Block("python bench/measure_speed_slew.py", DETERMINISTIC),
+    # dated scores of the tests themselves (docs/testing.md): slow, and they move with the tools
+    "mutation_score": Block("python bench/mutation.py", TIMING),
+    "c_faults": Block("python bench/c_faults.py", TIMING),
 }
 
 #: The blocks made from the sources, not by a script: refreshed by every run (update_docs) and
