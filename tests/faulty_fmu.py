@@ -1,11 +1,12 @@
 """A faulty FMU for the FMI callers' error-path tests: a real FMU whose binary is wrapped.
 
-:func:`make_faulty` compiles a forwarder from the FMI 2.0 function types of the repo's own
-headers (fmu_src/include/fmi2FunctionTypes.h): every function of the standard, each calling the
-real binary's (dlopen'd beside it), but the one named at compile time (``-DFAIL_CALL``), which
-returns fmi2Error (NULL for fmi2Instantiate) on its ``-DFAIL_NTH``-th call. Every call made after
-that one, but fmi2FreeInstance (the cleanup any caller may do), is counted and reported on
-stderr, so a test can assert that the caller stopped. Nothing of the real FMU is changed.
+:func:`make_faulty` compiles a forwarder from the function types of the repo's own headers
+(fmu_src/include/fmi2FunctionTypes.h or fmi3FunctionTypes.h): every function of the standard,
+each calling the real binary's (dlopen'd beside it), but the one named at compile time
+(``-DFAIL_CALL``), which returns Error (NULL for an instantiation) on its ``-DFAIL_NTH``-th call.
+Every call made after that one, but the freeing of the instance (the cleanup any caller may do),
+is counted and reported on stderr, so a test can assert that the caller stopped. Nothing of the
+real FMU is changed.
 """
 from __future__ import annotations
 
@@ -17,17 +18,22 @@ from pathlib import Path
 
 from system.codegen import REPO, find_compiler
 
-HEADER = REPO / "fmu_src" / "include" / "fmi2FunctionTypes.h"
+INCLUDE = REPO / "fmu_src" / "include"
 #: calls a caller may make after a failure: the cleanup
-CLEANUP = ("fmi2FreeInstance",)
+CLEANUP = ("fmi2FreeInstance", "fmi3FreeInstance")
+#: what a failed call returns, by return type
+FAILURE = {"fmi2Status": "fmi2Error", "fmi2Component": "NULL", "fmi3Status": "fmi3Error",
+           "fmi3Instance": "NULL"}
 
 
-def fmi2_functions() -> list[tuple[str, str, list[tuple[str, str]]]]:
-    """(return type, name, [(parameter declaration, argument name)]) of every FMI 2.0 function,
-    read from the typedefs of fmi2FunctionTypes.h."""
-    text = re.sub(r"/\*.*?\*/", "", HEADER.read_text(), flags=re.S)
+def fmi_functions(version: int = 2) -> list[tuple[str, str, list[tuple[str, str]]]]:
+    """(return type, name, [(parameter declaration, argument name)]) of every FMI 2.0 or 3.0
+    function, read from the typedefs of fmi2FunctionTypes.h or fmi3FunctionTypes.h."""
+    header = INCLUDE / f"fmi{version}FunctionTypes.h"
+    text = re.sub(r"/\*.*?\*/", "", header.read_text(), flags=re.S)
     out = []
-    for m in re.finditer(r"typedef\s+([\w\s\*]+?)\s*\b(fmi2\w+)TYPE\s*\(([^)]*)\)\s*;", text):
+    for m in re.finditer(rf"typedef\s+([\w\s\*]+?)\s*\b(fmi{version}\w+)TYPE\s*\(([^)]*)\)\s*;",
+                         text):
         returns, name, params = m.group(1).strip(), m.group(2), " ".join(m.group(3).split())
         args = []
         if params != "void":
@@ -43,10 +49,10 @@ def fmi2_functions() -> list[tuple[str, str, list[tuple[str, str]]]]:
     return out
 
 
-def forwarder_source() -> str:
+def forwarder_source(version: int = 2) -> str:
     not_cleanup = " && ".join('strcmp(name, "%s")' % c for c in CLEANUP)
     lines = ["#define _GNU_SOURCE", "#include <dlfcn.h>", "#include <stdio.h>",
-             "#include <string.h>", '#include "fmi2FunctionTypes.h"',
+             "#include <string.h>", f'#include "fmi{version}FunctionTypes.h"',
              '#define EXPORT __attribute__((visibility("default")))',
              "static void *real_library(void) {",
              "    static void *h;",
@@ -66,10 +72,10 @@ def forwarder_source() -> str:
              '        failed = 1;',
              '        fprintf(stderr, "planted fault: %s fails (call %d)\\n", name, FAIL_NTH);',
              "        return 1;", "    }", "    return 0;", "}"]
-    for returns, name, args in fmi2_functions():
+    for returns, name, args in fmi_functions(version):
         params = ", ".join(p for p, _ in args) or "void"
         call = ", ".join(a for _, a in args)
-        failure = {"fmi2Status": "fmi2Error", "fmi2Component": "NULL"}.get(returns)
+        failure = FAILURE.get(returns)
         lines += [f"EXPORT {returns} {name}({params}) {{",
                   f"    static {name}TYPE *real;",
                   f'    if (!real) *(void **)&real = dlsym(real_library(), "{name}");']
@@ -86,19 +92,20 @@ def forwarder_source() -> str:
 
 
 def make_faulty(fmu: Path, folder: Path, call: str, nth: int = 1) -> Path:
-    """A copy of FMI 2.0 `fmu` in `folder` whose `call` fails on its `nth` call; its path."""
+    """A copy of `fmu` (FMI 2.0 or 3.0, as `call` names) in `folder` whose `call` fails on its
+    `nth` call; its path."""
+    version = int(call[3])
     folder.mkdir(parents=True, exist_ok=True)
     unzipped = folder / "unzipped"
     if unzipped.exists():
         shutil.rmtree(unzipped)
     with zipfile.ZipFile(fmu) as zf:
         zf.extractall(unzipped)
-    binaries = unzipped / "binaries" / "linux64"
-    (binary,) = binaries.glob("*.so")
+    (binary,) = (unzipped / "binaries").glob("*/*.so")
     real = folder / f"real-{binary.name}"  # outside the FMU: the path is compiled in
     shutil.copy2(binary, real)
     source = folder / "forwarder.c"
-    source.write_text(forwarder_source())
+    source.write_text(forwarder_source(version))
     subprocess.run([find_compiler(), "-std=c99", "-O1", "-fPIC", "-shared", "-w",
                     "-I", str(REPO / "fmu_src" / "include"),
                     f'-DREAL_LIBRARY="{real}"', f'-DFAIL_CALL="{call}"', f"-DFAIL_NTH={nth}",
