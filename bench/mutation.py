@@ -161,7 +161,7 @@ def table(runs: dict) -> str:
         for name in alive:
             why = EQUIVALENT.get(name, "**not killed**: add a test")
             change = " / ".join(f"`{d.strip()}`" for d in run["diffs"].get(name, [])[:2])
-            survivors.append(f"* `{name.split('.', 2)[-1]}` ({change}): {why}")
+            survivors.append(f"* `{name.removeprefix('system.')}` ({change}): {why}")
     wall = sum(run["wall"] for run in runs.values())
     lines += ["", f"mutmut on one worker, {wall:.0f} s in all. {measured_on()}", ""]
     lines += (["Surviving mutants, triaged:", ""] + survivors) if survivors else \
