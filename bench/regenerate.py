@@ -352,6 +352,25 @@ def defaults() -> set[tuple[float, str]]:
     return out
 
 
+#: Standard gravity [m/s2], the plant's (GRAVITY in fmu_src/GatePlant/model.c).
+G = 9.80665
+
+
+def rig_constants() -> set[tuple[float, str]]:
+    """(value, unit) of the forces and currents that follow from the plant's defaults alone, as
+    the docs round them: the Coulomb level mu_roll m g and the breakaway breakaway_ratio times it
+    [N, whole], and the drive current one newton of world force shifts at cruise, for the +-200 N
+    stress case [A, 2 decimals]."""
+    from system.plant import PARAMETERS
+
+    p = {v.name: v.start for v in PARAMETERS}
+    coulomb = p["mu_roll"] * p["m_leaf"] * G
+    tau = p["r_pinion"] / p["gear_ratio"]
+    shift = 200.0 * tau / (p["efficiency"] * p["K_t"])
+    return {(float(round(coulomb)), "N"), (float(round(p["breakaway_ratio"] * coulomb)), "N"),
+            (round(shift, 2), "A"), (-round(shift, 2), "A")}
+
+
 def _is_constant(value: float, unit: str, allowed: set) -> bool:
     """Whether `value` [unit] is one of the `allowed` (value, unit), in any prefix of the unit."""
     si, base = _si(value, unit)
@@ -386,7 +405,7 @@ def offenders(path: Path, allowed: set | None = None) -> list[tuple[int, str]]:
     """(line, figure) of the numbers with a unit in the prose of `path` that no generated block of
     the same page holds and that are no allow-listed constant (the paper's figures, EN 12453's
     limits, a parameter default)."""
-    allowed = (STANDARD | defaults()) if allowed is None else allowed
+    allowed = (STANDARD | defaults() | rig_constants()) if allowed is None else allowed
     text = path.read_text()
     tokens = set()
     pairs = set()
