@@ -323,9 +323,10 @@ _TOKEN = re.compile(rf"(?<![\w.])(?:{_NUMBER})(?![\d])")
 
 #: The paper's figures (Tables 1 and 2: mean ± std [ms]).
 PAPER_FIGURES = {("34", "3"), ("22", "3"), ("186", "20"), ("66", "15"), ("386", "6"), ("193", "8")}
-#: EN 12453's limits, as the docs quote them.
+#: EN 12453's limits and EN 12445's measuring points and instrument rate, as the docs quote them.
 STANDARD = {(400.0, "N"), (1400.0, "N"), (150.0, "N"), (0.75, "s"), (25.0, "N"), (5.0, "s"),
-            (500.0, "mm"), (300.0, "mm"), (50.0, "mm"), (0.5, "m"), (0.3, "m"), (0.05, "m")}
+            (500.0, "mm"), (300.0, "mm"), (50.0, "mm"), (0.5, "m"), (0.3, "m"), (0.05, "m"),
+            (200.0, "Hz")}
 _SCALE = {"ms": ("s", 1e-3), "µs": ("s", 1e-6), "us": ("s", 1e-6), "ns": ("s", 1e-9),
           "mm": ("m", 1e-3), "km": ("m", 1e3), "mA": ("A", 1e-3), "min": ("s", 60.0)}
 
