@@ -372,6 +372,23 @@ def rig_constants() -> set[tuple[float, str]]:
             (round(shift, 2), "A"), (-round(shift, 2), "A")}
 
 
+def condition_inputs() -> set[tuple[float, str]]:
+    """(value, unit) of the plant settings of `feekf reliability --conditions`'s step changes
+    (system.reliability.CONDITIONS: the stress pushes, the gusts, the drag zone, the winds, the
+    changed speed and mass), with the plant table's units: inputs of a study, not its results."""
+    from system.plant import PARAMETERS
+    from system.reliability import CONDITIONS
+
+    units = {v.name: v.unit for v in PARAMETERS}
+    out = set()
+    for c in CONDITIONS:
+        for name, value in c.plant.items():
+            if units.get(name) and units[name] != "1":
+                out.add((round(float(value), 12), units[name]))
+                out.add((round(abs(float(value)), 12), units[name]))
+    return out
+
+
 def _is_constant(value: float, unit: str, allowed: set) -> bool:
     """Whether `value` [unit] is one of the `allowed` (value, unit), in any prefix of the unit."""
     si, base = _si(value, unit)
@@ -406,7 +423,8 @@ def offenders(path: Path, allowed: set | None = None) -> list[tuple[int, str]]:
     """(line, figure) of the numbers with a unit in the prose of `path` that no generated block of
     the same page holds and that are no allow-listed constant (the paper's figures, EN 12453's
     limits, a parameter default)."""
-    allowed = (STANDARD | defaults() | rig_constants()) if allowed is None else allowed
+    allowed = (STANDARD | defaults() | rig_constants() | condition_inputs()) if allowed is None \
+        else allowed
     text = path.read_text()
     tokens = set()
     pairs = set()
