@@ -316,7 +316,7 @@ _NUMBER = r"\d{1,3}(?:[ \u202f\u00a0]\d{3})+(?!\d)|\d+(?:\.\d+)?"
 _UNIT = "|".join(re.escape(u) for u in UNITS)
 #: A figure: a number (or a range, or a mean ± std) followed by a unit.
 FIGURE = re.compile(
-    rf"(?<![\w.])(?P<a>{_NUMBER})(?:(?:\s?(?P<sep>±|-|–|/)\s?|\s(?P<to>to)\s)(?P<b>{_NUMBER}))?"
+    rf"(?<![\w.])(?<![eE][-+])(?P<a>{_NUMBER})(?:(?:\s?(?P<sep>±|-|–|/)\s?|\s(?P<to>to)\s)(?P<b>{_NUMBER}))?"
     rf"\s?(?P<unit>{_UNIT})"
     r"(?![\w/])")
 _TOKEN = re.compile(rf"(?<![\w.])(?:{_NUMBER})(?![\d])")
