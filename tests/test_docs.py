@@ -59,10 +59,6 @@ def _prose_offenders() -> dict[str, list]:
     return {page.name: regenerate.offenders(page) for page in regenerate.prose_pages()}
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "195 figures typed by hand when this test was written (README 6, benchmarks 56, calibration 7, "
-    "campaign 37, detector 27, envelope 7, plant 2, reliability 19, sweep 4, toolchains 30), "
-    "before the prose is rewritten to link to its blocks: python bench/regenerate.py --prose-report"))
 def test_every_figure_of_the_prose_comes_from_a_generated_block_of_its_page():
     """A number with a unit (ms, s, N, mm, m/s, %, µs, MB, ...) in README.md or docs/*.md, outside
     the generated blocks, must be one a generated block of the same page holds, or a constant:
@@ -72,3 +68,52 @@ def test_every_figure_of_the_prose_comes_from_a_generated_block_of_its_page():
     found = {page: figures for page, figures in _prose_offenders().items() if figures}
     assert not found, "; ".join(f"{page}: {len(figures)} (e.g. line {figures[0][0]}: "
                                 f"{figures[0][1]!r})" for page, figures in found.items())
+
+
+def _offenders_of(tmp_path, text: str, allowed=None) -> list[str]:
+    page = tmp_path / "page.md"
+    page.write_text(text)
+    return [figure for _, figure in _regenerate().offenders(page, allowed)]
+
+
+def test_the_prose_check_flags_a_figure_no_block_of_the_page_holds(tmp_path):
+    block = "<!-- generated: x -->\n| stiff | 12 ± 1 | 37 |\n<!-- end generated -->\n"
+    assert _offenders_of(tmp_path, "The worst is 38 ms.\n" + block) == ["38 ms"]
+    assert _offenders_of(tmp_path, "The worst is 37 ms.\n" + block) == []
+    assert _offenders_of(tmp_path, "FEEKF: 12 ± 2 ms.\n" + block) == ["12 ± 2 ms"]
+    assert _offenders_of(tmp_path, "FEEKF: 12 ± 1 ms.\n" + block) == []
+    # figures inside a block, a code fence or an HTML comment are no prose
+    assert _offenders_of(tmp_path, "```\n41 ms\n```\n<!-- 41 ms -->\n" + block) == []
+
+
+def test_the_prose_check_allows_the_standard_the_paper_and_the_defaults_only(tmp_path):
+    assert _offenders_of(tmp_path, "F_d within 1400 N, F_e 25 N; the paper's 34 ± 3 ms.\n") == []
+    assert _offenders_of(tmp_path, "v_max is 0.2 m/s, x_obstacle 1.5 m, 1500 mm.\n") == []
+    assert _offenders_of(tmp_path, "v_max is 0.21 m/s.\n") == ["0.21 m/s"]
+    # an exponent is no figure: 9.84e-13 s is not "13 s"
+    assert _offenders_of(tmp_path, "a last step of 9.84e-13 s\n") == []
+
+
+def test_the_rig_constants_follow_from_the_plant_defaults():
+    """The Coulomb level mu_roll m g and the breakaway the docs quote on defaults (91 and 119 N)."""
+    from system.plant import PARAMETERS
+
+    p = {v.name: v.start for v in PARAMETERS}
+    coulomb = p["mu_roll"] * p["m_leaf"] * 9.80665
+    constants = _regenerate().rig_constants()
+    assert (float(round(coulomb)), "N") in constants
+    assert (float(round(p["breakaway_ratio"] * coulomb)), "N") in constants
+
+
+def test_the_fmi3_time_references_quoted_in_toolchains_are_the_tables_counts():
+    """FMI 3's `time` takes the value reference after the table's last (system.codegen), so the
+    figures docs/toolchains.md quotes are the numbers of variables of the two tables."""
+    import re
+
+    from feekf_fmu.variables import VARIABLES as DETECTOR
+    from system.plant import VARIABLES as PLANT
+
+    text = " ".join((DOCS / "toolchains.md").read_text().split())
+    m = re.search(r"number of table variables \((\d+) for the plant, (\d+) for the detector", text)
+    assert m, "docs/toolchains.md no longer quotes the FMI 3 time value references"
+    assert (int(m[1]), int(m[2])) == (len(PLANT), len(DETECTOR))
