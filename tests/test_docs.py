@@ -117,3 +117,16 @@ def test_the_fmi3_time_references_quoted_in_toolchains_are_the_tables_counts():
     m = re.search(r"number of table variables \((\d+) for the plant, (\d+) for the detector", text)
     assert m, "docs/toolchains.md no longer quotes the FMI 3 time value references"
     assert (int(m[1]), int(m[2])) == (len(PLANT), len(DETECTOR))
+
+
+def test_the_readme_opens_in_twelve_lines_and_cites_the_paper_by_its_title():
+    """The opening a safety engineer reads first: what it is, the two commands and the
+    recommendation with its limits, before the first section; the paper by title and authors,
+    no path outside the repository."""
+    readme = (DOCS.parent / "README.md").read_text()
+    opening = readme.split("\n## ", 1)[0].rstrip("\n").splitlines()
+    assert len(opening) <= 12, len(opening)
+    text = " ".join(" ".join(opening).split())
+    assert "A friction estimation approach to fault detection in electromechanical systems" in text
+    assert "Ermidoro" in text and "Wire the stop to `force`" in text
+    assert "/work/" not in readme
