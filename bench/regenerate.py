@@ -423,7 +423,8 @@ def prose_figures(text: str):
 def offenders(path: Path, allowed: set | None = None) -> list[tuple[int, str]]:
     """(line, figure) of the numbers with a unit in the prose of `path` that no generated block of
     the same page holds and that are no allow-listed constant (the paper's figures, EN 12453's
-    limits, a parameter default)."""
+    limits, a parameter default, a force or current that follows from the plant's defaults
+    alone, an input of the reliability conditions)."""
     allowed = (STANDARD | defaults() | rig_constants() | condition_inputs()) if allowed is None \
         else allowed
     text = path.read_text()

@@ -62,7 +62,9 @@ def _prose_offenders() -> dict[str, list]:
 def test_every_figure_of_the_prose_comes_from_a_generated_block_of_its_page():
     """A number with a unit (ms, s, N, mm, m/s, %, µs, MB, ...) in README.md or docs/*.md, outside
     the generated blocks, must be one a generated block of the same page holds, or a constant:
-    the paper's figures, EN 12453's limits, a parameter default of the plant or the detector. A
+    the paper's figures, EN 12453's limits, a parameter default of the plant or the detector, a
+    force or current that follows from the plant's defaults alone, an input of the reliability
+    conditions (system.reliability.CONDITIONS). A
     figure typed by hand goes stale at the next rerun; ``python bench/regenerate.py
     --prose-report`` lists them per file."""
     found = {page: figures for page, figures in _prose_offenders().items() if figures}
