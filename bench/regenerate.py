@@ -320,16 +320,17 @@ _NUMBER = r"\d{1,3}(?:[ \u202f\u00a0]\d{3})+(?!\d)|\d+(?:\.\d+)?"
 _UNIT = "|".join(re.escape(u) for u in UNITS)
 #: A figure: a number (or a range, or a mean ± std) followed by a unit.
 FIGURE = re.compile(
-    rf"(?<![\w.])(?P<a>{_NUMBER})(?:(?:\s?(?P<sep>±|-|–|/)\s?|\s(?P<to>to)\s)(?P<b>{_NUMBER}))?"
+    rf"(?<![\w.])(?<![eE][-+])(?P<a>{_NUMBER})(?:(?:\s?(?P<sep>±|-|–|/)\s?|\s(?P<to>to)\s)(?P<b>{_NUMBER}))?"
     rf"\s?(?P<unit>{_UNIT})"
     r"(?![\w/])")
 _TOKEN = re.compile(rf"(?<![\w.])(?:{_NUMBER})(?![\d])")
 
 #: The paper's figures (Tables 1 and 2: mean ± std [ms]).
 PAPER_FIGURES = {("34", "3"), ("22", "3"), ("186", "20"), ("66", "15"), ("386", "6"), ("193", "8")}
-#: EN 12453's limits, as the docs quote them.
+#: EN 12453's limits and EN 12445's measuring points and instrument rate, as the docs quote them.
 STANDARD = {(400.0, "N"), (1400.0, "N"), (150.0, "N"), (0.75, "s"), (25.0, "N"), (5.0, "s"),
-            (500.0, "mm"), (300.0, "mm"), (50.0, "mm"), (0.5, "m"), (0.3, "m"), (0.05, "m")}
+            (500.0, "mm"), (300.0, "mm"), (50.0, "mm"), (0.5, "m"), (0.3, "m"), (0.05, "m"),
+            (200.0, "Hz")}
 _SCALE = {"ms": ("s", 1e-3), "µs": ("s", 1e-6), "us": ("s", 1e-6), "ns": ("s", 1e-9),
           "mm": ("m", 1e-3), "km": ("m", 1e3), "mA": ("A", 1e-3), "min": ("s", 60.0)}
 
@@ -353,6 +354,42 @@ def defaults() -> set[tuple[float, str]]:
     for unit, start in rows:
         if isinstance(start, (int, float)) and not isinstance(start, bool) and unit:
             out.add((round(float(start), 12), unit))
+    return out
+
+
+#: Standard gravity [m/s2], the plant's (GRAVITY in fmu_src/GatePlant/model.c).
+G = 9.80665
+
+
+def rig_constants() -> set[tuple[float, str]]:
+    """(value, unit) of the forces and currents that follow from the plant's defaults alone, as
+    the docs round them: the Coulomb level mu_roll m g and the breakaway breakaway_ratio times it
+    [N, whole], and the drive current one newton of world force shifts at cruise, for the +-200 N
+    stress case [A, 2 decimals]."""
+    from system.plant import PARAMETERS
+
+    p = {v.name: v.start for v in PARAMETERS}
+    coulomb = p["mu_roll"] * p["m_leaf"] * G
+    tau = p["r_pinion"] / p["gear_ratio"]
+    shift = 200.0 * tau / (p["efficiency"] * p["K_t"])
+    return {(float(round(coulomb)), "N"), (float(round(p["breakaway_ratio"] * coulomb)), "N"),
+            (round(shift, 2), "A"), (-round(shift, 2), "A")}
+
+
+def condition_inputs() -> set[tuple[float, str]]:
+    """(value, unit) of the plant settings of `feekf reliability --conditions`'s step changes
+    (system.reliability.CONDITIONS: the stress pushes, the gusts, the drag zone, the winds, the
+    changed speed and mass), with the plant table's units: inputs of a study, not its results."""
+    from system.plant import PARAMETERS
+    from system.reliability import CONDITIONS
+
+    units = {v.name: v.unit for v in PARAMETERS}
+    out = set()
+    for c in CONDITIONS:
+        for name, value in c.plant.items():
+            if units.get(name) and units[name] != "1":
+                out.add((round(float(value), 12), units[name]))
+                out.add((round(abs(float(value)), 12), units[name]))
     return out
 
 
@@ -389,8 +426,10 @@ def prose_figures(text: str):
 def offenders(path: Path, allowed: set | None = None) -> list[tuple[int, str]]:
     """(line, figure) of the numbers with a unit in the prose of `path` that no generated block of
     the same page holds and that are no allow-listed constant (the paper's figures, EN 12453's
-    limits, a parameter default)."""
-    allowed = (STANDARD | defaults()) if allowed is None else allowed
+    limits, a parameter default, a force or current that follows from the plant's defaults
+    alone, an input of the reliability conditions)."""
+    allowed = (STANDARD | defaults() | rig_constants() | condition_inputs()) if allowed is None \
+        else allowed
     text = path.read_text()
     tokens = set()
     pairs = set()
