@@ -19,7 +19,7 @@ In one run, on FMUs built here:
   CLI), and the CPU time of its parts on the native engine, one after the other (the start-up,
   the learning's recordings and replay, the detect-mode closings' C loops, starts, metrics and
   the rest, the figures, the files): the least wall time two idle cores allow; and the
-  campaign that the native engine's 5 s target was set on (ISSUE_CAMPAIGN), on the native engine, with
+  campaign that the native engine's 5 s target was set on (TARGET_CAMPAIGN), on the native engine, with
   every campaign's closings, simulated time and simulated steps per wall second
   (``--campaign-only`` runs this part alone);
 * with ``--against REV`` only: ``feekf campaign --engine native`` end to end on the tree of a
@@ -130,7 +130,7 @@ class Timed:
 #: closings, 2 953 s simulated (the campaign table of commit 87de2b5), before the zones of the
 #: travel and the EN 12453 cases at the closing edge joined the default campaign. Today's code
 #: runs it with these settings, and 8 closed-loop runs more (the fourth method's).
-ISSUE_CAMPAIGN = {"zones": False, "en12453_before_closed": (0.5, 0.3, 0.05), "en12453_repetitions": 1}
+TARGET_CAMPAIGN = {"zones": False, "en12453_before_closed": (0.5, 0.3, 0.05), "en12453_repetitions": 1}
 
 
 def campaign_wall(plant: Path, detector: Path, engine: str, figures: bool = True,
@@ -429,7 +429,7 @@ def campaign_table(dist: Path, plant: Path, native: Path, python: Path, header: 
              ("native engine", native, "native", True, CAMPAIGN_REPEATS),
              ("native engine, `--no-figures`", native, "native", False, CAMPAIGN_REPEATS)]
     if with_default:
-        cases.insert(0, ("fmpy + pythonfmu detector (the README's default)", python, "fmpy",
+        cases.insert(0, ("fmpy + pythonfmu detector (the reference, --engine fmpy)", python, "fmpy",
                          True, 1))
     campaigns = {}
     for name, detector, engine, figures, repeats in cases:
@@ -466,7 +466,7 @@ def campaign_table(dist: Path, plant: Path, native: Path, python: Path, header: 
               f"the learning's replay, the parallel phase / {cores}, the files) | {floor:.2f} |",
               f"| the same without the figures (`--no-figures`) | {bare:.2f} |"]
     campaign = campaigns["native engine"]
-    then = campaign_wall(plant, native, "native", True, CAMPAIGN_REPEATS, ISSUE_CAMPAIGN)
+    then = campaign_wall(plant, native, "native", True, CAMPAIGN_REPEATS, TARGET_CAMPAIGN)
     print(f"the campaign of the 5 s target's day, native engine: {then.wall:.1f} s wall, "
           f"{then.cpu:.1f} s CPU", flush=True)
     lines += ["", "| native engine, figures included | closings | simulated [s] | wall [s] | "
