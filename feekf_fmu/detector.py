@@ -87,6 +87,62 @@ def threshold_curves(signature: SignatureSet, k_factors: dict, std_window: int,
     return curves
 
 
+def signature_curves(signature: SignatureSet, k_factors: dict, std_window: int, n_min: int,
+                     drift_total_max: float = _p.DRIFT_TOTAL_MAX,
+                     thresholds: Optional[dict] = None) -> dict:
+    """The curves a closing compares with, the learned signature bounded by the commissioned one
+    (docs/learning.md).
+
+    Parameters
+    ----------
+    signature : SignatureSet
+        The signature in use, with its commissioned curves.
+    k_factors, std_window, n_min
+        As :func:`threshold_curves`.
+    drift_total_max : float
+        Largest move of the learned mean or threshold from the commissioned one at an index, in
+        commissioned bands (threshold - mean) [1].
+    thresholds : dict, optional
+        ``threshold_curves(signature, ...)`` computed beforehand.
+
+    Returns
+    -------
+    dict
+        ``thresholds`` and ``means`` (per method, NaN where none; the commissioned ones where the
+        bound is passed), ``bands`` (the commissioned band per index, NaN where the commissioned
+        signature has no threshold; empty while it is not armed), ``pinned`` (per method, whether
+        the bound is passed at each index) and ``service`` (passed anywhere).
+    """
+    if thresholds is None:
+        thresholds = threshold_curves(signature, k_factors, std_window, n_min)
+    thresholds = {name: list(curve) for name, curve in thresholds.items()}
+    means = {name: signature.stats[name].mean_curve() for name in SIGNALS}
+    com = signature.commissioned
+    same = signature.commissioned_is_learned()
+    if same:
+        com_thresholds, com_means = thresholds, means
+    else:
+        com_thresholds = threshold_curves(com, k_factors, std_window, n_min)
+        com_means = {name: com.stats[name].mean_curve() for name in SIGNALS}
+    bands, pinned, service = {}, {}, False
+    for name in SIGNALS:
+        thr_c, mean_c = com_thresholds[name], com_means[name]
+        band = [t - m for t, m in zip(thr_c, mean_c)]  # NaN where there is no threshold
+        pin = [False] * len(band)
+        if not same:
+            thr, mean = thresholds[name], means[name]
+            for k, b in enumerate(band):
+                if b == b:  # a commissioned threshold: the learned one has it too
+                    bound = drift_total_max * b
+                    if abs(mean[k] - mean_c[k]) > bound or thr[k] - thr_c[k] > bound:
+                        pin[k] = True
+                        thr[k], mean[k] = thr_c[k], mean_c[k]
+            service = service or any(pin)
+        bands[name], pinned[name] = band, pin
+    return {"thresholds": thresholds, "means": means, "bands": bands, "pinned": pinned,
+            "service": service}
+
+
 class Detector:
     """Impact detector for one closing.
 
@@ -152,6 +208,23 @@ class Detector:
         signature's std, while the leaf moves at v_min or more [s].
     force_band_max : float
         Largest factor on the force band (threshold - mean), the spread's square root [1].
+    adapt : bool
+        Detect and update (mode 2): :meth:`merge_into_signature` merges per method, bounded by
+        the commissioned signature (docs/learning.md); else (learn modes) the whole clean closing
+        into the learned and the commissioned curves.
+    merge_residual_max : float
+        In mode 2 a method whose residual (e - mean)/(threshold - mean) stays at or above this on
+        ``debounce`` consecutive samples does not learn the closing [1].
+    drift_step_max : float
+        In mode 2 a closing moves the learned mean at an index by at most this many commissioned
+        bands (threshold - mean) [1].
+    drift_total_max : float
+        Where the learned mean or threshold is more than this many commissioned bands from the
+        commissioned one, the commissioned threshold applies, the index is not adapted, and
+        ``service`` is raised [1].
+    curves : dict, optional
+        ``signature_curves(signature, ...)`` computed beforehand for these settings (overrides
+        ``thresholds``).
     """
 
     def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
@@ -174,7 +247,11 @@ class Detector:
                  offset_speed_floor: float = _p.OFFSET_SPEED_FLOOR,
                  offset_max: float = _p.OFFSET_MAX,
                  spread_time_constant: float = _p.SPREAD_TIME_CONSTANT,
-                 force_band_max: float = _p.FORCE_BAND_MAX, **k_factors: float):
+                 force_band_max: float = _p.FORCE_BAND_MAX, adapt: bool = False,
+                 merge_residual_max: float = _p.MERGE_RESIDUAL_MAX,
+                 drift_step_max: float = _p.DRIFT_STEP_MAX,
+                 drift_total_max: float = _p.DRIFT_TOTAL_MAX, curves: Optional[dict] = None,
+                 **k_factors: float):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
         self.force_kf = ForceKF(K_t, tau, J, Ts, (Q_F, Q[1], Q[2]), R, use_accelerometer)
         self.K_t = float(K_t)
@@ -229,14 +306,34 @@ class Detector:
         self.signature = signature
         self.n_closings = signature.n_closings
         self.armed = signature.n_closings >= self.n_min
-        if thresholds is None:
-            thresholds = threshold_curves(signature, self.k_factors, std_window, self.n_min)
-        self._thr_list = tuple(thresholds[n] for n in SIGNALS)
-        self._mean_F = signature.stats["force"].mean_curve()  # what the offset is measured from
+        for name, value in (("merge_residual_max", merge_residual_max),
+                            ("drift_step_max", drift_step_max),
+                            ("drift_total_max", drift_total_max)):
+            if not value >= 0.0:  # inf allowed: the bound switched off
+                raise ValueError(f"{name}={value!r} must be >= 0")
+        self.adapt = bool(adapt)
+        self.merge_residual_max = float(merge_residual_max)
+        self.drift_step_max = float(drift_step_max)
+        self.drift_total_max = float(drift_total_max)
+        if curves is None:
+            curves = signature_curves(signature, self.k_factors, std_window, self.n_min,
+                                      self.drift_total_max, thresholds)
+        self._curves = curves
+        self.service = bool(curves["service"])
+        self._thr_list = tuple(curves["thresholds"][n] for n in SIGNALS)
+        self._mean_list = tuple(curves["means"][n] for n in SIGNALS)
+        self._mean_F = self._mean_list[_FORCE]  # what the offset is measured from
         self.deb = {name: Debouncer(debounce) for name in SIGNALS}
+        # mode 2: consecutive samples of each method at or above merge_residual_max of its band,
+        # and whether that lasted debounce samples (the method then does not learn the closing)
+        self._near_count = [0] * len(SIGNALS)
+        self._near = [False] * len(SIGNALS)
+        self._debounce = int(debounce)
         self._deb_list = tuple(self.deb[n] for n in SIGNALS)
-        # this closing per index, net of the offset: samples, their mean and M2 (Welford)
+        # this closing per index, net of the offset: samples, their mean and M2 (Welford), and
+        # whether a sample there came after the offset estimate's window (mode 2 learns only those)
         self._cnt = []
+        self._settled = []
         self.buf = {name: [] for name in SIGNALS}
         self.buf_M2 = {name: [] for name in SIGNALS}
         self._buf_list = tuple(self.buf[n] for n in SIGNALS)
@@ -454,21 +551,29 @@ class Detector:
         # --- this closing's per-index statistics (Welford); bins skipped in travel take this
         # sample's value ---
         cnt = self._cnt
+        settled_list = self._settled
         if idx >= len(cnt):
             grow = idx + 1 - len(cnt)
             cnt.extend([0] * grow)
+            settled_list.extend([False] * grow)
             for mu, M2 in zip(self._buf_list, self._var_list):
                 mu.extend([0.0] * grow)
                 M2.extend([0.0] * grow)
+        settled = self._moved and (not window or self._offset_n > window)
         if fill_from >= 0:
             base = self._travel_base
             for i in range(base + fill_from, idx):
                 if not cnt[i]:
                     cnt[i] = 1
+                    settled_list[i] = settled
                     for mu, e in zip(self._buf_list, net):
                         mu[i] = e
         n = cnt[idx] + 1
         cnt[idx] = n
+        if settled:
+            settled_list[idx] = True
+        if self.adapt:
+            self._track_residuals(idx, net, thr_F, moving, blank)
         thresholds = [_NAN, _NAN, _NAN, _NAN]
         for j, e, mu, M2, thr_j, deb in zip(_METHOD_INDICES, net, self._buf_list,
                                             self._var_list, self._thr_list, self._deb_list):
@@ -510,6 +615,34 @@ class Detector:
          self.threshold_force) = thresholds
         return None
 
+    def _track_residuals(self, idx, net, thr_F, moving, blank) -> None:
+        """Mode 2: counts each method's samples at or above merge_residual_max of its band, where
+        it compares with its signature's threshold as the flag does (speed mask, blanking; the
+        force method once the leaf moved, the FEEKF once armed); any other sample resets."""
+        window = self.offset_window
+        for j in _METHOD_INDICES:
+            if self._near[j]:
+                continue
+            if j == _FORCE:
+                if blank:
+                    continue  # not looked at: neither counts nor resets, as the flag's debounce
+                thr = thr_F
+                watched = self._moved or not window
+            else:
+                curve = self._thr_list[j]
+                thr = curve[idx] if idx < len(curve) else _NAN
+                watched = moving and (j != _FEEKF or self.armed)
+            means = self._mean_list[j]
+            mean = means[idx] if idx < len(means) else _NAN
+            near = (watched and thr == thr and mean == mean and thr > mean
+                    and (net[j] - mean) / (thr - mean) >= self.merge_residual_max)
+            if near:
+                self._near_count[j] += 1
+                if self._near_count[j] >= self._debounce:
+                    self._near[j] = True
+            else:
+                self._near_count[j] = 0
+
     def _fault(self, k, i_m, omega_m, a_l, t, why=None) -> Optional[str]:
         first = not self.sensor_fault
         self.sensor_fault = True
@@ -542,10 +675,51 @@ class Detector:
         return means, variances
 
     def merge_into_signature(self) -> bool:
-        """Add this closing to the signature if it is clean; returns whether it was."""
-        if not self.closing_is_clean():
+        """Add this closing to the signature; returns whether it was (into any method's curves).
+
+        Learn modes (``adapt`` false), and detect and update while the commissioned signature
+        holds fewer than n_min closings: a clean closing (no flag, no fault) enters the learned
+        and the commissioned curves whole. Detect and update (docs/learning.md): per method, a
+        method with no flag whose residual did not stay at merge_residual_max of its band learns
+        the closing's indices that came after the offset estimate's window, that have a
+        commissioned band and are not pinned (``drift_total_max`` passed), each index's move of
+        the mean limited to ``drift_step_max`` bands; the commissioned curves do not move."""
+        com = self.signature.commissioned
+        if not self.adapt or com is None or com.n_closings < self.n_min:
+            if not self.closing_is_clean():
+                return False
+            self.signature.add_closing(*self.closing_statistics())
+            self.n_closings = self.signature.n_closings
+            return True
+        if self.k == 0 or self.sensor_fault:
             return False
-        self.signature.add_closing(*self.closing_statistics())
+        learners = [j for j in _METHOD_INDICES
+                    if not self._deb_list[j].flag and not self._near[j]]
+        if not learners:
+            return False
+        means, variances = self.closing_statistics()
+        lam = self.signature.forgetting
+        settled = self._settled
+        for j, name in enumerate(SIGNALS):
+            x_list = means[name]
+            if j not in learners:
+                means[name] = [_NAN] * len(x_list)
+                continue
+            st = self.signature.stats[name]
+            band, pinned = self._curves["bands"][name], self._curves["pinned"][name]
+            out = []
+            for k, x in enumerate(x_list):
+                b = band[k] if k < len(band) else _NAN
+                if x != x or b != b or not settled[k] or pinned[k]:
+                    out.append(_NAN)
+                    continue
+                # the mean moves by (x - m) / w: x limited to m +- step * w
+                m = st.mean[k]
+                lim = self.drift_step_max * b * (lam * st.W[k] + 1.0)
+                hi, lo = m + lim, m - lim
+                out.append(hi if x > hi else (lo if x < lo else x))
+            means[name] = out
+        self.signature.add_closing(means, variances, commission=False)
         self.n_closings = self.signature.n_closings
         return True
 
@@ -555,7 +729,7 @@ class Detector:
                                           for name in SIGNALS),
                 "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
                 "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank", "spread",
-                "force_band_factor", "_F_slow", "gust_level")
+                "force_band_factor", "_F_slow", "gust_level", "service")
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}
@@ -565,6 +739,8 @@ class Detector:
         s["buf"] = {n: list(b) for n, b in self.buf.items()}
         s["buf_M2"] = {n: list(b) for n, b in self.buf_M2.items()}
         s["cnt"] = list(self._cnt)
+        s["settled"] = list(self._settled)
+        s["near"] = [list(self._near_count), list(self._near)]
         s["sig_n"] = self.signature.n_closings
         s["gate"] = None if self._gate is None else list(self._gate)
         return s
@@ -584,4 +760,6 @@ class Detector:
         for n, values in s["buf_M2"].items():
             self.buf_M2[n][:] = values
         self._cnt[:] = s["cnt"]
+        self._settled[:] = s["settled"]
+        self._near_count[:], self._near[:] = s["near"]
         self._gate = None if s.get("gate") is None else list(s["gate"])

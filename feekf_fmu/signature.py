@@ -38,7 +38,8 @@ from typing import Dict, List, Optional, Sequence
 from . import methods as _methods
 
 FORMAT_NAME = "feekf-signature"
-FORMAT_VERSION = 3  # 2: the force method and Q_F; 3: indexed by travel, values net of offsets
+FORMAT_VERSION = 4  # 2: the force method and Q_F; 3: indexed by travel, values net of offsets;
+#                    4: the commissioned curves beside the learned ones
 #: The file name learn mode writes without a signature_file, in a new temporary folder
 #: (:func:`temporary_signature_path`; FEEKF_SIGNATURE_NAME of the native build).
 TEMPORARY_NAME = "feekf_signature.json"
@@ -231,6 +232,15 @@ class RunningStats:
     @classmethod
     def from_dict(cls, d: dict, forgetting: float) -> "RunningStats":
         rs = cls(forgetting)
+        if not isinstance(d, dict):
+            raise ValueError("a signal is not an object")
+        for key in cls.COLUMNS:
+            if key not in d:
+                raise ValueError(f"a signal has no {key}")
+            if not isinstance(d[key], list):
+                raise ValueError(f"{key} is not a list")
+            if not all(_is_number(v) for v in d[key]):
+                raise ValueError(f"{key} holds a value that is not a number")
         cols = [d[key] for key in cls.COLUMNS]
         n = len(cols[0])
         if any(len(col) != n for col in cols):
@@ -286,19 +296,43 @@ class SignatureSet:
         Forgetting factor of the running statistics.
     """
 
-    def __init__(self, learned_with: dict, forgetting: float = 1.0):
+    def __init__(self, learned_with: dict, forgetting: float = 1.0, commissioned: bool = True):
         self.learned_with = dict(learned_with)
         self.forgetting = float(forgetting)
         self.n_closings = 0
         self.stats = {name: RunningStats(forgetting) for name in SIGNALS}
+        #: the commissioned signature: the closings learned in learn modes (0 and 3) only, against
+        #: which detect-and-update's drift is bounded (docs/learning.md); None inside it
+        self.commissioned: Optional[SignatureSet] = (
+            SignatureSet(learned_with, forgetting, commissioned=False) if commissioned else None)
 
     def add_closing(self, traces: Dict[str, Sequence[float]],
-                    within: Optional[Dict[str, Sequence[float]]] = None) -> None:
+                    within: Optional[Dict[str, Sequence[float]]] = None,
+                    commission: bool = True) -> None:
         """Merge one impact-free closing: ``traces[name]`` (and optionally ``within[name]``,
-        the variance within each index) per signal."""
+        the variance within each index) per signal; NaN where a signal's curve is not to move.
+        `commission`: a learn mode's closing, merged into the commissioned curves too; else
+        (detect and update) the commissioned curves only grow to the same length, unchanged."""
         for name in SIGNALS:
             self.stats[name].add_closing(traces[name], None if within is None else within[name])
         self.n_closings += 1
+        com = self.commissioned
+        if com is not None:
+            if commission:
+                com.add_closing(traces, within)
+            else:  # the same length as the learned curves, nothing merged (NaN: not visited)
+                n = len(self.stats[SIGNALS[0]])
+                for name in SIGNALS:
+                    st = com.stats[name]
+                    if len(st) < n:
+                        st.add_closing([_NAN] * n)
+
+    def commissioned_is_learned(self) -> bool:
+        """Whether the learned curves are the commissioned ones (no adaptation since)."""
+        com = self.commissioned
+        return com is None or (com.n_closings == self.n_closings and all(
+            getattr(com.stats[n], key) == getattr(self.stats[n], key)
+            for n in SIGNALS for key in RunningStats.COLUMNS))
 
     # -- file I/O ----------------------------------------------------------------
     def to_json_dict(self) -> dict:
@@ -307,7 +341,10 @@ class SignatureSet:
                 "created_by": f"feekf_fmu {__version__}",
                 "parameters": self.learned_with, "forgetting": self.forgetting,
                 "n_closings": self.n_closings,
-                "signals": {name: self.stats[name].to_dict() for name in SIGNALS}}
+                "signals": {name: self.stats[name].to_dict() for name in SIGNALS},
+                "commissioned": {"n_closings": self.commissioned.n_closings,
+                                 "signals": {name: self.commissioned.stats[name].to_dict()
+                                             for name in SIGNALS}}}
 
     def save(self, path: str) -> None:
         """Write atomically (temporary file in the same folder, then os.replace), with mode
@@ -363,18 +400,28 @@ class SignatureSet:
                 f"signature file {path!r} was learned with other parameters: "
                 + "; ".join(bad))
         sig = cls(expected, forgetting)
-        try:
-            sig.n_closings = int(d["n_closings"])
-            for name in SIGNALS:
-                sig.stats[name] = RunningStats.from_dict(d["signals"][name], forgetting)
+        com = sig.commissioned
+        try:  # the learned curves, then the commissioned ones, each checked in full
+            for into, record, where in ((sig, d, ""), (com, d.get("commissioned"),
+                                                       "commissioned ")):
+                if not isinstance(record, dict):
+                    raise ValueError(f"{where}record missing or not an object")
+                into.n_closings = _closings_count(record.get("n_closings"), where)
+                signals = record.get("signals")
+                if not isinstance(signals, dict):
+                    raise ValueError(f"no {where}signals object")
+                for name in SIGNALS:
+                    if name not in signals:
+                        raise ValueError(f"no {where}signal {name}")
+                    into.stats[name] = RunningStats.from_dict(signals[name], forgetting)
+                lengths = {len(into.stats[n]) for n in SIGNALS}
+                if len(lengths) != 1:
+                    raise ValueError(f"{where}signals of different lengths")
         except (KeyError, TypeError, ValueError) as e:
-            raise SignatureError(f"signature file {path!r} is corrupt: {e!r}") from None
-        if sig.n_closings < 0:
-            raise SignatureError(f"signature file {path!r} is corrupt: n_closings < 0")
-        lengths = {len(sig.stats[n]) for n in SIGNALS}
-        if len(lengths) != 1:
-            raise SignatureError(
-                f"signature file {path!r} is corrupt: signals of different lengths")
+            raise SignatureError(f"signature file {path!r} is corrupt: {e}") from None
+        if len(sig.stats[SIGNALS[0]]) != len(com.stats[SIGNALS[0]]):
+            raise SignatureError(f"signature file {path!r} is corrupt: commissioned and learned "
+                                 "signals of different lengths")
         return sig
 
 
@@ -397,7 +444,24 @@ def _close(a, b, rel_tol) -> bool:
     if isinstance(b, (list, tuple)):
         return (isinstance(a, (list, tuple)) and len(a) == len(b)
                 and all(_close(x, y, rel_tol) for x, y in zip(a, b)))
-    try:
-        return math.isclose(float(a), float(b), rel_tol=rel_tol, abs_tol=0.0)
-    except (TypeError, ValueError):
-        return a == b
+    if isinstance(b, (int, float)):  # a number is expected: only a number matches
+        return _is_number(a) and math.isclose(float(a), float(b), rel_tol=rel_tol, abs_tol=0.0)
+    return a == b
+
+
+def _is_number(v) -> bool:
+    """A JSON number (NaN and the infinities included: the statistics' check names them), not a
+    Boolean, a string or a list: what the native reader takes as a number."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _closings_count(value, where: str = "") -> int:
+    """A record's n_closings: a finite number from 0 to 2e9, truncated (both builds)."""
+    if not _is_number(value):
+        raise ValueError(f"{where}n_closings missing or not a number")
+    if not (math.isfinite(value) and value <= 2e9):
+        raise ValueError(f"{where}n_closings is not an integer")
+    n = int(value)
+    if n < 0:
+        raise ValueError(f"{where}n_closings < 0")
+    return n

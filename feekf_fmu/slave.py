@@ -21,7 +21,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from feekf_fmu import params as _p
-from feekf_fmu.detector import Detector, threshold_curves
+from feekf_fmu.detector import Detector, signature_curves
 from feekf_fmu.signature import (SIGNALS, SignatureError, SignatureSet,
                                  temporary_signature_path)
 from feekf_fmu.variables import DETECTOR_OUTPUTS, THRESHOLD_OUTPUTS, VARIABLES
@@ -65,11 +65,12 @@ class _SignatureCache:
     def copy(sig: SignatureSet, forgetting: float) -> SignatureSet:
         """A copy of `sig` with the forgetting factor `forgetting`, as read from its file."""
         out = SignatureSet(sig.learned_with, forgetting)
-        out.n_closings = sig.n_closings
-        for name, stats in sig.stats.items():
-            mine = out.stats[name]
-            for key in stats.COLUMNS:
-                setattr(mine, key, list(getattr(stats, key)))
+        for into, source in ((out, sig), (out.commissioned, sig.commissioned)):
+            into.n_closings = source.n_closings
+            for name, stats in source.stats.items():
+                mine = into.stats[name]
+                for key in stats.COLUMNS:
+                    setattr(mine, key, list(getattr(stats, key)))
         return out
 
     def read(self, path: str, must_exist: bool, learned_with: dict, forgetting: float,
@@ -275,7 +276,11 @@ class FeekfDetector(Fmi2Slave):
             self._fail(f"parameter signature_write_every={self.signature_write_every} must be "
                        ">= 1")
         key = None
-        settings = (self.forgetting, tuple(k_factors.values()), self.std_window, self.n_min)
+        for name in ("merge_residual_max", "drift_step_max", "drift_total_max"):
+            if not getattr(self, name) >= 0.0:
+                self._fail(f"parameter {name}={getattr(self, name)!r} must be >= 0")
+        settings = (self.forgetting, tuple(k_factors.values()), self.std_window, self.n_min,
+                    self.drift_total_max)
         cached = _SIGNATURES.sig is not None and _SIGNATURES.path == path and \
             _SIGNATURES.id == _SIGNATURES.identity(path)
         if self.mode == _p.MODE_DETECT and not cached:
@@ -296,7 +301,8 @@ class FeekfDetector(Fmi2Slave):
                 if _SIGNATURES.sig is sig:  # the curves of the cached signature, kept with it
                     thresholds = _SIGNATURES.thresholds.get(settings)
                 if thresholds is None:
-                    thresholds = threshold_curves(sig, k_factors, self.std_window, self.n_min)
+                    thresholds = signature_curves(sig, k_factors, self.std_window, self.n_min,
+                                                  self.drift_total_max)
                 if _SIGNATURES.sig is sig:
                     _SIGNATURES.thresholds[settings] = thresholds
                 elif key is not None:
@@ -314,15 +320,27 @@ class FeekfDetector(Fmi2Slave):
                                  c_max=self.c_max, F_max=self.F_max,
                                  F_drive_min=self.F_drive_min, cut_blanking=self.cut_blanking,
                                  std_window=self.std_window,
-                                 thresholds=thresholds, offset_window=self.offset_window,
+                                 curves=thresholds, offset_window=self.offset_window,
                                  offset_distance=self.offset_distance,
                                  offset_speed_floor=self.offset_speed_floor,
                                  offset_max=self.offset_max,
                                  spread_time_constant=self.spread_time_constant,
-                                 force_band_max=self.force_band_max, **kw)
+                                 force_band_max=self.force_band_max,
+                                 adapt=self.mode == _p.MODE_DETECT_AND_UPDATE,
+                                 merge_residual_max=self.merge_residual_max,
+                                 drift_step_max=self.drift_step_max,
+                                 drift_total_max=self.drift_total_max, **kw)
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")
         self._sig_path = path
+        if self._det.service:
+            pinned = self._det._curves["pinned"]
+            where = ", ".join(f"{name} at {sum(pinned[name])}" for name in SIGNALS
+                              if any(pinned[name]))
+            self.log(f"signature {path!r} has drifted more than drift_total_max="
+                     f"{self.drift_total_max:g} bands from its commissioned curves ({where} "
+                     f"indices): service; the commissioned threshold applies there and is not "
+                     f"adapted; relearn (mode 3)", Fmi2Status.warning)
         self._copy_outputs()
 
     def _samples_in_step(self, current_time, step_size):
@@ -409,7 +427,11 @@ class FeekfDetector(Fmi2Slave):
                 if det.k == 0:
                     self.log("no sample processed: signature not updated", Fmi2Status.ok)
                 else:
-                    why = ("a sensor fault" if det.sensor_fault else "an impact")
+                    adapting = (det.adapt and det.signature.commissioned is not None
+                                and det.signature.commissioned.n_closings >= det.n_min)
+                    why = ("a sensor fault" if det.sensor_fault else
+                           "no method that may learn it (each flagged it or came within "
+                           "merge_residual_max of its threshold)" if adapting else "an impact")
                     self.log(f"closing with {why}: signature {self._sig_path!r} not updated",
                              Fmi2Status.warning)
                 # it still ends a chain: closings merged before it are written as due

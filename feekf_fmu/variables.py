@@ -147,6 +147,22 @@ VARIABLES = [
      "Learn and detect-and-update modes: the signature file is written when this many merged "
      "closings are pending (1: after every one); the closings in between stay in this "
      "process's memory, where the next closing on the same file reads them", 1),
+    # --- appended: what detect and update may learn (docs/learning.md) ---
+    ("merge_residual_max", "Real", PARAMETER, "1",
+     "Detect and update (mode 2): a method whose residual (signal - mean)/(threshold - mean) stays "
+     "at or above this on debounce consecutive samples of a closing does not learn it (nor does "
+     "a method that flagged it)", _p.MERGE_RESIDUAL_MAX),
+    ("drift_step_max", "Real", PARAMETER, "1",
+     "Detect and update (mode 2): largest move of the learned mean at an index per closing, in "
+     "bands (threshold - mean) of the commissioned signature there", _p.DRIFT_STEP_MAX),
+    ("drift_total_max", "Real", PARAMETER, "1",
+     "Where the learned mean or threshold is more than this many commissioned bands from the "
+     "commissioned one, the commissioned threshold applies, the index is not adapted and "
+     "service is raised", _p.DRIFT_TOTAL_MAX),
+    ("service", "Boolean", OUTPUT, None,
+     "The learned signature has drifted beyond drift_total_max from the commissioned one "
+     "somewhere: the commissioned threshold applies there and it is not adapted; a maintainer "
+     "relearns (mode 3)", False),
 ]
 
 #: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,

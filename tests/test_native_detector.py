@@ -291,9 +291,11 @@ def test_state_restore_and_serialisation_replay_identically(native_fmu, closings
         assert np.array_equal(np.array(run(k0), float), np.array(first, float), equal_nan=True)
         host.slave.freeFMUstate(state)
         host.slave.freeFMUstate(restored)
-        # the flat ModelData: 8 arrays of 30 000 indices per method (the signature's five
-        # columns, the thresholds, the closing's means and M2) and the closing's counts
-        size = 8 * 30_000 * 8 * len(SIGNALS) + 30_000 * 4
+        # the flat ModelData: 15 arrays of 30 000 doubles per method (the learned and the
+        # commissioned signature's five columns each, the mean in use, the thresholds, the
+        # commissioned band, the closing's means and M2), one of bytes (pinned), and the
+        # closing's counts and settled flags
+        size = (15 * 8 + 1) * 30_000 * len(SIGNALS) + 30_000 * (4 + 1)
         assert size < len(blob) < 1.05 * size
 
 

@@ -27,7 +27,8 @@ import pytest
 
 from feekf_fmu import params
 from feekf_fmu.detector import Detector
-from feekf_fmu.signature import SIGNALS, RunningStats, SignatureError, SignatureSet
+from feekf_fmu.signature import (FORMAT_VERSION, SIGNALS, RunningStats, SignatureError,
+                                 SignatureSet)
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
 from short_closings import SYNTHETIC_K, host_fixture, learn, short_closings, short_hit
@@ -123,7 +124,7 @@ CORRUPTIONS = {
     "format_version 1": (lambda t: _mutate(t, lambda d: d.update(format_version=1)),
                          "has format_version 1"),  # a file of the three-method release
     "format_version 2": (lambda t: _mutate(t, lambda d: d.update(format_version=2)),
-                         "has format_version 2, expected 3"),  # time-indexed, the last release
+                         f"has format_version 2, expected {FORMAT_VERSION}"),  # time-indexed
     "no parameters": (lambda t: _mutate(t, lambda d: d.pop("parameters")),
                       "has no parameters record"),
     "signals missing": (lambda t: _mutate(t, lambda d: d.pop("signals")), "is corrupt"),

@@ -23,16 +23,21 @@ static size_t used(int64_t count, size_t size, size_t capacity) {
     (FmuBuffer){offsetof(ModelData, field), sizeof m->field, 1,                               \
                 used(count, sizeof m->field[0], sizeof m->field / sizeof m->field[0])}
 
+/* The rows of the arrays `first` to `last` (contiguous in ModelData, of one row type). */
+#define SPAN(first, last, count)                                                              \
+    (FmuBuffer){offsetof(ModelData, first), sizeof m->first[0],                               \
+                (offsetof(ModelData, last) + sizeof m->last - offsetof(ModelData, first)) /   \
+                    sizeof m->first[0],                                                       \
+                used(count, sizeof m->first[0][0], sizeof m->first[0] / sizeof m->first[0][0])}
+
 size_t model_buffers(const ModelData *m, FmuBuffer *out) {
     size_t n = 0;
-    out[n++] = ROWS(sig_W, m->sig_len);
-    out[n++] = ROWS(sig_V2, m->sig_len);
-    out[n++] = ROWS(sig_mean, m->sig_len);
-    out[n++] = ROWS(sig_S, m->sig_len);
-    out[n++] = ROWS(sig_within, m->sig_len);
-    out[n++] = ROWS(thr, m->thr_len);
+    out[n++] = SPAN(sig_W, mean_use, m->sig_len); /* learned, commissioned, mean in use */
+    out[n++] = SPAN(thr, band_com, m->thr_len);
+    out[n++] = ROWS(pinned, m->thr_len);
     out[n++] = ROW(buf_n, m->buf_len);
     out[n++] = ROWS(buf, m->buf_len);
     out[n++] = ROWS(buf_M2, m->buf_len);
+    out[n++] = ROW(buf_settled, m->buf_len);
     return n;
 }

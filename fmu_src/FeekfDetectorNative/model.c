@@ -36,35 +36,31 @@ double model_time(const ModelData *m) { return (double)m->k * m->Ts; }
 
 /* ----------------------------------------------------------------------- threshold curves */
 
-static double stats_var(const ModelData *m, int s, int32_t k) {
-    double w = m->sig_W[s][k];
+/* RunningStats.var of a signature's columns (the learned or the commissioned ones). */
+static double stats_var(const double *W, const double *V2, const double *S, const double *U,
+                        int32_t k) {
+    double w = W[k];
     if (w <= 0.0) return NAN;
-    double denom = w - m->sig_V2[s][k] / w;
+    double denom = w - V2[k] / w;
     if (denom <= 1e-12) return NAN;
-    double S = m->sig_S[s][k];
-    return (S < 0.0 ? 0.0 : S) / denom + m->sig_within[s][k];
+    double Sk = S[k];
+    return (Sk < 0.0 ? 0.0 : Sk) / denom + U[k];
 }
 
-/* feekf_fmu.detector.threshold_curves: mean + k*pooled_std, NaN where fewer than n_min
- * closings reached the sample; no curve at all while the signature holds fewer than n_min. */
-static int compute_thresholds(FmuInstance *inst, ModelData *m) {
+typedef double Rows[FEEKF_MAX_SAMPLES];
+
+/* feekf_fmu.detector.threshold_curves of one signature's columns into out[s][0, n): mean +
+ * k*pooled_std, NaN where fewer than n_min closings reached the sample (the caller checks the
+ * signature's own count). var, acc, cnt: scratch of n, n + 1 and n + 1 entries. */
+static void threshold_rows(const ModelData *m, const Rows *W, const Rows *V2, const Rows *mean,
+                           const Rows *S, const Rows *U, int32_t n, Rows *out, double *var,
+                           double *acc, int32_t *cnt) {
     double k_factor[N_SIGNALS];
     k_factor[SIG_FEEKF] = m->k_feekf, k_factor[SIG_MOTOR] = m->k_motor;
     k_factor[SIG_INERTIAL] = m->k_inertial, k_factor[SIG_FORCE] = m->k_force;
-    int32_t n = m->sig_len;
-    m->thr_len = 0;
-    if (m->sig_n_closings < m->n_min || n == 0) return 1;
-    double *var = malloc(sizeof(double) * (size_t)n);
-    double *acc = malloc(sizeof(double) * ((size_t)n + 1));
-    int32_t *cnt = malloc(sizeof(int32_t) * ((size_t)n + 1));
-    if (!var || !acc || !cnt) {
-        free(var), free(acc), free(cnt);
-        fmu_log(inst, fmi2Error, "out of memory computing the threshold curves");
-        return 0;
-    }
     int window = m->std_window;
     for (int s = 0; s < N_SIGNALS; s++) {
-        for (int32_t k = 0; k < n; k++) var[k] = stats_var(m, s, k);
+        for (int32_t k = 0; k < n; k++) var[k] = stats_var(W[s], V2[s], S[s], U[s], k);
         acc[0] = 0.0;
         cnt[0] = 0;
         for (int32_t k = 0; k < n; k++) {
@@ -90,14 +86,81 @@ static int compute_thresholds(FmuInstance *inst, ModelData *m) {
                 int64_t hi = k + window + 1 < part_hi ? k + window + 1 : part_hi;
                 sd = sqrt((acc[hi] - acc[lo]) / (double)(cnt[hi] - cnt[lo]));
             }
-            double thr = sd == sd ? m->sig_mean[s][k] + k_factor[s] * sd : NAN;
-            double w = m->sig_W[s][k];
-            double n_eff = m->sig_V2[s][k] > 0.0 ? w * w / m->sig_V2[s][k] : 0.0;
-            m->thr[s][k] = n_eff >= m->n_min - 1e-9 ? thr : NAN;
+            double thr = sd == sd ? mean[s][k] + k_factor[s] * sd : NAN;
+            double w = W[s][k];
+            double n_eff = V2[s][k] > 0.0 ? w * w / V2[s][k] : 0.0;
+            out[s][k] = n_eff >= m->n_min - 1e-9 ? thr : NAN;
         }
     }
-    free(var), free(acc), free(cnt);
+}
+
+/* Whether the learned columns are the commissioned ones (no adaptation since). */
+static int commissioned_is_learned(const ModelData *m) {
+    if (m->com_n_closings != m->sig_n_closings) return 0;
+    const size_t bytes = sizeof(double) * (size_t)m->sig_len;
+    for (int s = 0; s < N_SIGNALS; s++)
+        if (memcmp(m->sig_W[s], m->com_W[s], bytes) || memcmp(m->sig_V2[s], m->com_V2[s], bytes) ||
+            memcmp(m->sig_mean[s], m->com_mean[s], bytes) ||
+            memcmp(m->sig_S[s], m->com_S[s], bytes) ||
+            memcmp(m->sig_within[s], m->com_within[s], bytes))
+            return 0;
+    return 1;
+}
+
+/* feekf_fmu.detector.signature_curves: the learned thresholds and means, the commissioned band,
+ * and where the learned mean or threshold is more than drift_total_max bands from the
+ * commissioned one, the commissioned threshold and mean (pinned; service raised). No threshold
+ * curve at all while the signature holds fewer than n_min closings. */
+static int compute_thresholds(FmuInstance *inst, ModelData *m) {
+    int32_t n = m->sig_len;
+    m->thr_len = 0;
+    m->service = 0;
+    for (int s = 0; s < N_SIGNALS; s++)
+        for (int32_t k = 0; k < n; k++)
+            m->mean_use[s][k] = m->sig_W[s][k] > 0.0 ? m->sig_mean[s][k] : NAN;
+    if (m->sig_n_closings < m->n_min || n == 0) return 1;
+    double *var = malloc(sizeof(double) * (size_t)n);
+    double *acc = malloc(sizeof(double) * ((size_t)n + 1));
+    int32_t *cnt = malloc(sizeof(int32_t) * ((size_t)n + 1));
+    if (!var || !acc || !cnt) {
+        free(var), free(acc), free(cnt);
+        fmu_log(inst, fmi2Error, "out of memory computing the threshold curves");
+        return 0;
+    }
+    threshold_rows(m, m->sig_W, m->sig_V2, m->sig_mean, m->sig_S, m->sig_within, n, m->thr, var,
+                   acc, cnt);
     m->thr_len = n;
+    if (commissioned_is_learned(m)) {
+        for (int s = 0; s < N_SIGNALS; s++)
+            for (int32_t k = 0; k < n; k++) {
+                m->band_com[s][k] = m->thr[s][k] - m->mean_use[s][k];
+                m->pinned[s][k] = 0;
+            }
+    } else if (m->com_n_closings < m->n_min) { /* commissioning unfinished: no band */
+        for (int s = 0; s < N_SIGNALS; s++)
+            for (int32_t k = 0; k < n; k++) m->band_com[s][k] = NAN, m->pinned[s][k] = 0;
+    } else {
+        /* the commissioned thresholds into band_com, then each index against them */
+        threshold_rows(m, m->com_W, m->com_V2, m->com_mean, m->com_S, m->com_within, n,
+                       m->band_com, var, acc, cnt);
+        for (int s = 0; s < N_SIGNALS; s++)
+            for (int32_t k = 0; k < n; k++) {
+                const double thr_c = m->band_com[s][k];
+                const double mean_c = m->com_W[s][k] > 0.0 ? m->com_mean[s][k] : NAN;
+                const double b = thr_c - mean_c;
+                m->pinned[s][k] = 0;
+                if (b == b) {
+                    const double bound = m->drift_total_max * b;
+                    if (fabs(m->mean_use[s][k] - mean_c) > bound || m->thr[s][k] - thr_c > bound) {
+                        m->pinned[s][k] = 1;
+                        m->thr[s][k] = thr_c, m->mean_use[s][k] = mean_c;
+                        m->service = 1;
+                    }
+                }
+                m->band_com[s][k] = b;
+            }
+    }
+    free(var), free(acc), free(cnt);
     return 1;
 }
 
@@ -116,6 +179,8 @@ static void set_threshold_outputs(ModelData *m, const double thr[N_SIGNALS]) {
 }
 
 /* ------------------------------------------------------------------------ initialization */
+
+static const char *const signal_names[N_SIGNALS] = FEEKF_SIGNAL_NAMES;
 
 #define FAIL(...)                                 \
     do {                                          \
@@ -223,8 +288,14 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
 
     if (m->signature_write_every < 1)
         FAIL("parameter signature_write_every=%d must be >= 1", m->signature_write_every);
+    if (!(m->merge_residual_max >= 0.0))
+        FAIL("parameter merge_residual_max=%.17g must be >= 0", m->merge_residual_max);
+    if (!(m->drift_step_max >= 0.0))
+        FAIL("parameter drift_step_max=%.17g must be >= 0", m->drift_step_max);
+    if (!(m->drift_total_max >= 0.0))
+        FAIL("parameter drift_total_max=%.17g must be >= 0", m->drift_total_max);
 
-    m->sig_n_closings = 0;
+    m->sig_n_closings = m->com_n_closings = 0;
     m->sig_len = 0;
     /* through the process's signature cache (signature_file.h): a file read or written before
      * is not parsed again, and closings not yet written are read from memory */
@@ -248,6 +319,23 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         signature_keep_thresholds(m);
     }
     m->armed = m->sig_n_closings >= m->n_min;
+    if (m->service) {
+        char where[160] = "";
+        for (int s = 0; s < N_SIGNALS; s++) {
+            int32_t count = 0;
+            for (int32_t k = 0; k < m->thr_len; k++) count += m->pinned[s][k];
+            size_t len = strlen(where);
+            if (count)
+                snprintf(where + len, sizeof where - len, "%s%s at %ld", len ? ", " : "",
+                         signal_names[s], (long)count);
+        }
+        fmu_log(inst, fmi2Warning,
+                "signature '%s' has drifted more than drift_total_max=%g bands from its "
+                "commissioned curves (%s indices): service; the commissioned threshold applies "
+                "there and is not adapted; relearn (mode 3)",
+                m->sig_path, m->drift_total_max, where);
+    }
+    for (int s = 0; s < N_SIGNALS; s++) m->near_count[s] = m->near[s] = 0;
 
     /* FeekfEKF: x0 = (C0, 0, 0), P0 = diag(P0_C, P0_OMEGA_DOT, P0_OMEGA); ForceKF: F0, P0_F */
     m->ekf = (KinematicFilter){FEEKF_C0, 0.0, 0.0, FEEKF_P0_C, 0.0, 0.0, FEEKF_P0_OMEGA_DOT, 0.0,
@@ -412,7 +500,7 @@ static int filter_update(const ModelData *m, KinematicFilter *f, double z_omega_
  * fill_from take this sample's value; the sample enters its index (Welford). Returns 0 past the
  * buffer (the closing is then not learned). */
 static int buffer_sample(FmuInstance *inst, ModelData *m, int64_t fill_from, int64_t idx,
-                         const double e[N_SIGNALS]) {
+                         const double e[N_SIGNALS], int settled) {
     if (idx >= FEEKF_MAX_SAMPLES) {
         if (!m->overflow)
             fmu_log(inst, fmi2Warning,
@@ -424,6 +512,7 @@ static int buffer_sample(FmuInstance *inst, ModelData *m, int64_t fill_from, int
     }
     for (int64_t i = m->buf_len; i <= idx; i++) {
         m->buf_n[i] = 0;
+        m->buf_settled[i] = 0;
         for (int s = 0; s < N_SIGNALS; s++) m->buf[s][i] = m->buf_M2[s][i] = 0.0;
     }
     if (idx >= m->buf_len) m->buf_len = (int32_t)idx + 1;
@@ -432,10 +521,12 @@ static int buffer_sample(FmuInstance *inst, ModelData *m, int64_t fill_from, int
         for (int64_t i = base + fill_from; i < idx; i++)
             if (!m->buf_n[i]) {
                 m->buf_n[i] = 1;
+                m->buf_settled[i] = (unsigned char)settled;
                 for (int s = 0; s < N_SIGNALS; s++) m->buf[s][i] = e[s];
             }
     }
     const int32_t n = ++m->buf_n[idx];
+    if (settled) m->buf_settled[idx] = 1;
     for (int s = 0; s < N_SIGNALS; s++) {
         double d = e[s] - m->buf[s][idx];
         double mb = m->buf[s][idx] + d / (double)n;
@@ -468,6 +559,35 @@ static int debounce(ModelData *m, int s, int over) {
         m->deb_count[s] = 0;
     }
     return 0;
+}
+
+/* Detector._track_residuals (mode 2): each method's samples in a row at merge_residual_max of
+ * its band or more, where it compares with its signature's threshold as the flag does; once
+ * they reach debounce the method does not learn the closing. */
+static void track_residuals(ModelData *m, int64_t idx, const double net[N_SIGNALS], double thr_F,
+                            int moving, int blank) {
+    const int in_thr = idx < m->thr_len, in_sig = idx < m->sig_len;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        if (m->near[s]) continue;
+        double thr;
+        int watched;
+        if (s == SIG_FORCE) {
+            if (blank) continue; /* not looked at: neither counts nor resets */
+            thr = thr_F;
+            watched = m->moved || !m->offset_window;
+        } else {
+            thr = in_thr ? m->thr[s][idx] : NAN;
+            watched = moving && (s != SIG_FEEKF || m->armed);
+        }
+        const double mean = in_sig ? m->mean_use[s][idx] : NAN;
+        const int near = watched && thr == thr && mean == mean && thr > mean &&
+                         (net[s] - mean) / (thr - mean) >= m->merge_residual_max;
+        if (near) {
+            if (++m->near_count[s] >= m->debounce) m->near[s] = 1;
+        } else {
+            m->near_count[s] = 0;
+        }
+    }
 }
 
 static void detector_step(FmuInstance *inst, ModelData *m, double t) {
@@ -563,8 +683,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
      * residual once the leaf moves, removed from every method through the model */
     const int in_thr = idx < m->thr_len, in_sig = idx < m->sig_len;
     const double thr_F = in_thr ? m->thr[SIG_FORCE][idx] : NAN;
-    const double mean_F =
-        in_sig && m->sig_W[SIG_FORCE][idx] > 0.0 ? m->sig_mean[SIG_FORCE][idx] : NAN;
+    const double mean_F = in_sig ? m->mean_use[SIG_FORCE][idx] : NAN;
     double dF = m->F_offset;
     if (m->offset_window && m->moved && mean_F == mean_F) {
         int64_t n = ++m->offset_n;
@@ -621,7 +740,11 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     net[SIG_MOTOR] = T_m - dF * m->tau;
     net[SIG_INERTIAL] = dec;
     net[SIG_FORCE] = F - dF;
-    if (!m->overflow) buffer_sample(inst, m, fill_from, idx, net);
+    /* mode 2 learns only indices with a sample after the offset estimate's window */
+    const int settled = m->moved && (!m->offset_window || m->offset_n > m->offset_window);
+    if (!m->overflow) buffer_sample(inst, m, fill_from, idx, net, settled);
+    if (m->mode == FEEKF_MODE_DETECT_AND_UPDATE)
+        track_residuals(m, idx, net, thr_F_band, moving, blank);
     /* each method: comparison with mean + k*std at this index, debounce */
     double thr[N_SIGNALS];
     for (int s = 0; s < N_SIGNALS; s++) {
@@ -685,37 +808,64 @@ fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
 
 /* ------------------------------------------------------------------------------ terminate */
 
-/* RunningStats.add_closing for every signal (the index being filled finished first), then
- * n_closings + 1. */
-static void merge_closing(ModelData *m) {
-    double lam = m->forgetting, lam2 = lam * lam;
+/* Welford/West update of one index of a signature's columns with the closing's x, v (x NaN: the
+ * index keeps its statistics; past the old length a new index starts, weight 0 for NaN). */
+static void merge_index(double *W, double *V2, double *mean, double *S, double *U, int32_t k,
+                        int32_t n_old, double x, double v, double lam) {
+    if (k >= n_old) {
+        int ok = x == x;
+        W[k] = ok ? 1.0 : 0.0, V2[k] = ok ? 1.0 : 0.0, mean[k] = ok ? x : 0.0;
+        S[k] = 0.0, U[k] = ok ? v : 0.0;
+        return;
+    }
+    if (x != x) return;
+    double w = lam * W[k] + 1.0;
+    W[k] = w;
+    V2[k] = lam * lam * V2[k] + 1.0;
+    double mk = mean[k];
+    double d = x - mk;
+    mk += d / w;
+    mean[k] = mk;
+    S[k] = lam * S[k] + d * (x - mk);
+    U[k] += (v - U[k]) / w;
+}
+
+/* Detector.merge_into_signature (the index being filled finished first): in the learn modes
+ * (adapt 0) every signal into the learned and the commissioned columns; in detect and update
+ * (adapt 1) the methods that may learn it (learner), only at indices with a sample after the
+ * offset's window, a commissioned band and not pinned, the mean's move limited to
+ * drift_step_max bands; the commissioned columns then only grow to the same length (their
+ * entries past sig_len are zero). Then n_closings + 1. */
+static void merge_closing(ModelData *m, int adapt, const int learner[N_SIGNALS]) {
+    double lam = m->forgetting;
     int32_t n_old = m->sig_len, n_new = m->buf_len;
     for (int s = 0; s < N_SIGNALS; s++) {
-        double *W = m->sig_W[s], *V2 = m->sig_V2[s], *mean = m->sig_mean[s], *S = m->sig_S[s];
-        double *U = m->sig_within[s];
         for (int32_t k = 0; k < n_new; k++) {
             const int32_t n = m->buf_n[k];
             double x = n ? m->buf[s][k] : NAN, v = n ? m->buf_M2[s][k] / (double)n : NAN;
-            if (k >= n_old) {
-                int ok = x == x;
-                W[k] = ok ? 1.0 : 0.0, V2[k] = ok ? 1.0 : 0.0, mean[k] = ok ? x : 0.0;
-                S[k] = 0.0, U[k] = ok ? v : 0.0;
-                continue;
+            if (!adapt) {
+                merge_index(m->com_W[s], m->com_V2[s], m->com_mean[s], m->com_S[s],
+                            m->com_within[s], k, n_old, x, v, lam);
+            } else if (!learner[s]) {
+                x = NAN;
+            } else {
+                const double b = k < m->thr_len ? m->band_com[s][k] : NAN;
+                if (x != x || b != b || !m->buf_settled[k] || m->pinned[s][k]) {
+                    x = NAN;
+                } else { /* the mean moves by (x - m) / w: x limited to m +- step * w */
+                    const double mk = m->sig_mean[s][k];
+                    const double lim = m->drift_step_max * b * (lam * m->sig_W[s][k] + 1.0);
+                    const double hi = mk + lim, lo = mk - lim;
+                    x = x > hi ? hi : (x < lo ? lo : x);
+                }
             }
-            if (x != x) continue;
-            double w = lam * W[k] + 1.0;
-            W[k] = w;
-            V2[k] = lam2 * V2[k] + 1.0;
-            double mk = mean[k];
-            double d = x - mk;
-            mk += d / w;
-            mean[k] = mk;
-            S[k] = lam * S[k] + d * (x - mk);
-            U[k] += (v - U[k]) / w;
+            merge_index(m->sig_W[s], m->sig_V2[s], m->sig_mean[s], m->sig_S[s],
+                        m->sig_within[s], k, n_old, x, v, lam);
         }
     }
     if (n_new > n_old) m->sig_len = n_new;
     m->sig_n_closings++;
+    if (!adapt) m->com_n_closings++;
 }
 
 fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
@@ -724,14 +874,21 @@ fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
     char error[1024];
     int written = 0;
     int impact = m->impact_feekf || m->impact_motor || m->impact_inertial || m->impact_force;
-    if (m->k == 0 || m->sensor_fault || impact || m->overflow) {
+    /* detect and update on a commissioned signature merges per method (merge_closing) */
+    const int adapt = m->mode == FEEKF_MODE_DETECT_AND_UPDATE && m->com_n_closings >= m->n_min;
+    int learner[N_SIGNALS], learners = 0;
+    for (int s = 0; s < N_SIGNALS; s++)
+        learners += learner[s] = !m->deb_flag[s] && !m->near[s];
+    if (m->k == 0 || m->sensor_fault || (adapt ? !learners : impact) || m->overflow) {
         if (m->k == 0)
             fmu_log(inst, fmi2OK, "no sample processed: signature not updated");
         else
             fmu_log(inst, fmi2Warning, "closing with %s: signature '%s' not updated",
                     m->sensor_fault ? "a sensor fault"
-                    : impact        ? "an impact"
-                                    : "more samples than the native build buffers",
+                    : m->overflow   ? "more samples than the native build buffers"
+                    : adapt         ? "no method that may learn it (each flagged it or came "
+                                      "within merge_residual_max of its threshold)"
+                                    : "an impact",
                     m->sig_path);
         /* it still ends a chain: closings merged before it are written as due */
         if (!signature_flush(m->sig_path, m->signature_write_every, &written, error,
@@ -740,7 +897,7 @@ fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
         if (written) fmu_log(inst, fmi2OK, "signature '%s' written", m->sig_path);
         return fmi2OK;
     }
-    merge_closing(m);
+    merge_closing(m, adapt, learner);
     m->n_closings = m->sig_n_closings;
     SignatureParameters p;
     learned_with(m, &p);

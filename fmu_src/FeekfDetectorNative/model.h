@@ -11,7 +11,7 @@
  * The struct is flat (no pointers), so the FMU state is a plain copy. A closing's buffered
  * signals, the signature statistics and the threshold curves are fixed-size arrays of
  * FEEKF_MAX_SAMPLES indices: the start's time-indexed samples and then one per travel bin, so a
- * 14.1 m travel at the default 0.5 mm bins. That makes ModelData about 7.7 MB; fmi2GetFMUstate copies it
+ * 14.1 m travel at the default 0.5 mm bins. That makes ModelData about 14.5 MB; fmi2GetFMUstate copies it
  * (about 1.5 ms), fmi2Reset clears only their entries below the fill counters (buffers.c). A
  * longer closing is processed (estimate, flags) but never learned.
  */
@@ -88,6 +88,9 @@ typedef struct {
     int mode;
     char signature_file[FEEKF_PATH_MAX];
     int signature_write_every;  /* merged closings kept in memory before the file is written */
+    double merge_residual_max;  /* detect and update: the fraction of the band that bars learning */
+    double drift_step_max;      /* detect and update: move of the mean per closing [bands] */
+    double drift_total_max;     /* beyond it the commissioned threshold applies [bands] */
     /* outputs */
     double c_hat;
     double F_hat;
@@ -113,6 +116,7 @@ typedef struct {
     int armed_motor;
     int armed_inertial;
     int armed_force;
+    int service;                /* drift_total_max passed somewhere (docs/learning.md) */
 
     /* ---- internal state ---- */
     /* time: k * Ts since the start time, k the samples processed (the step rule of fmu.h) */
@@ -147,25 +151,46 @@ typedef struct {
     double spread;               /* the closing's mean squared force residual in signature stds */
     double spread_gain;          /* Ts / spread_time_constant, at most 1 */
     double F_slow;               /* the offset's own low-pass, NAN before it starts */
-    /* signature in use: per-sample weighted running statistics of each signal */
+    /* signature in use: per-sample weighted running statistics of each signal, and the
+     * commissioned signature (the learn modes' closings) in the same columns and length */
     int sig_n_closings;
+    int com_n_closings;
     int32_t sig_len;
     int64_t sig_generation;      /* which signature of the process's cache sig_* is, 0: none */
+    /* threshold curves mean + k*std, NaN where not armed; thr_len 0 when not armed (the
+     * outputs never carry the NaN: threshold_* reads FEEKF_THRESHOLD_UNARMED, armed_* 0) */
+    int32_t thr_len;
+    /* sig_W to mean_use: contiguous rows of doubles below sig_len (one buffer, buffers.c) */
     double sig_W[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_V2[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_mean[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_S[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double sig_within[N_SIGNALS][FEEKF_MAX_SAMPLES]; /* mean variance within the index */
-    /* threshold curves mean + k*std, NaN where not armed; thr_len 0 when not armed (the
-     * outputs never carry the NaN: threshold_* reads FEEKF_THRESHOLD_UNARMED, armed_* 0) */
-    int32_t thr_len;
+    double com_W[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double com_V2[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double com_mean[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double com_S[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double com_within[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    /* the curves in use (feekf_fmu.detector.signature_curves): the mean per index, NaN where
+     * none (the commissioned one where drift_total_max is passed); then, below thr_len, the
+     * thresholds, the commissioned band threshold - mean (NaN where none) and whether
+     * drift_total_max is passed there */
+    double mean_use[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double thr[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    double band_com[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    unsigned char pinned[N_SIGNALS][FEEKF_MAX_SAMPLES];
     /* this closing's signals net of the offset, per index: the samples there (buf_n), their
      * mean (buf) and M2 (Welford): c(k|k), T_m, -a_l, F_r(k|k); indices below buf_len */
     int32_t buf_len;
     int32_t buf_n[FEEKF_MAX_SAMPLES];
     double buf[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double buf_M2[N_SIGNALS][FEEKF_MAX_SAMPLES];
+    /* whether a sample at the index came after the offset estimate's window (mode 2 learns only
+     * those), and per method the samples in a row at merge_residual_max of the band or more and
+     * whether they reached debounce (the method does not learn the closing) */
+    unsigned char buf_settled[FEEKF_MAX_SAMPLES];
+    int near_count[N_SIGNALS];
+    int near[N_SIGNALS];
 } ModelData;
 
 #endif

@@ -222,6 +222,11 @@ static void clear_statistics(ModelData *m, long from, long to) {
         memset(m->sig_mean[s] + from, 0, bytes);
         memset(m->sig_S[s] + from, 0, bytes);
         memset(m->sig_within[s] + from, 0, bytes);
+        memset(m->com_W[s] + from, 0, bytes);
+        memset(m->com_V2[s] + from, 0, bytes);
+        memset(m->com_mean[s] + from, 0, bytes);
+        memset(m->com_S[s] + from, 0, bytes);
+        memset(m->com_within[s] + from, 0, bytes);
     }
 }
 
@@ -246,7 +251,7 @@ static long number_array(Json *j, double *out, long max) {
 
 /* The top-level members we read, as positions in the text. */
 typedef struct {
-    const char *format, *format_version, *parameters, *n_closings, *signals;
+    const char *format, *format_version, *parameters, *n_closings, *signals, *commissioned;
 } Top;
 
 static int top_member(Json *j, const char *key, void *ctx) {
@@ -256,6 +261,7 @@ static int top_member(Json *j, const char *key, void *ctx) {
     else if (!strcmp(key, "parameters")) t->parameters = j->p;
     else if (!strcmp(key, "n_closings")) t->n_closings = j->p;
     else if (!strcmp(key, "signals")) t->signals = j->p;
+    else if (!strcmp(key, "commissioned")) t->commissioned = j->p;
     return 1;
 }
 
@@ -309,7 +315,7 @@ static int param_member(Json *j, const char *key, void *ctx) {
 }
 
 static int close_enough(double a, double b) {
-    return fabs(a - b) <= REL_TOL * fmax(fabs(a), fabs(b));
+    return isfinite(a) && fabs(a - b) <= REL_TOL * fmax(fabs(a), fabs(b));
 }
 
 /* Appends "name=value (expected ...)" for a mismatched parameter; 1 if it matched. */
@@ -349,6 +355,8 @@ static int check_list(const char *name, const Param *p, const double *want, long
 
 typedef struct {
     ModelData *m;
+    int commissioned;     /* reading the commissioned record's signals into com_* */
+    const char *where;    /* "" or "commissioned ", as the messages name the record */
     const char *path;
     char *error;
     size_t error_size;
@@ -369,18 +377,22 @@ static int column_member(Json *j, const char *key, void *ctx) {
     ModelData *m = sc->m;
     double *targets[N_COLUMNS] = {m->sig_W[cc->s], m->sig_V2[cc->s], m->sig_mean[cc->s],
                                   m->sig_S[cc->s], m->sig_within[cc->s]};
+    if (sc->commissioned)
+        targets[0] = m->com_W[cc->s], targets[1] = m->com_V2[cc->s],
+        targets[2] = m->com_mean[cc->s], targets[3] = m->com_S[cc->s],
+        targets[4] = m->com_within[cc->s];
     for (int c = 0; c < N_COLUMNS; c++) {
         if (strcmp(key, COLUMNS[c])) continue;
         if (kind_at(j) != V_ARRAY) {
-            set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: %s.%s is not a list",
-                      sc->path, SIGNALS[cc->s], key);
+            set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: %s%s.%s is not a list",
+                      sc->path, sc->where, SIGNALS[cc->s], key);
             return sc->ok = 0;
         }
         long n = number_array(j, targets[c], FEEKF_MAX_SAMPLES);
         if (n == -1) {
             set_error(sc->error, sc->error_size,
-                      "signature file '%s' is corrupt: %s.%s holds a value that is not a number",
-                      sc->path, SIGNALS[cc->s], key);
+                      "signature file '%s' is corrupt: %s%s.%s holds a value that is not a number",
+                      sc->path, sc->where, SIGNALS[cc->s], key);
             return sc->ok = 0;
         }
         if (n == -2) {
@@ -400,16 +412,16 @@ static int signal_member(Json *j, const char *key, void *ctx) {
     for (int s = 0; s < N_SIGNALS; s++) {
         if (strcmp(key, SIGNALS[s])) continue;
         if (kind_at(j) != V_OBJECT) {
-            set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: signal %s is not an object",
-                      sc->path, key);
+            set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: %ssignal %s is not an object",
+                      sc->path, sc->where, key);
             return sc->ok = 0;
         }
         ColumnsCtx cc = {sc, s, {0}};
         if (!members(j, column_member, &cc)) return 0;
         for (int c = 0; c < N_COLUMNS; c++)
             if (!cc.found[c]) {
-                set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: signal %s has no %s",
-                          sc->path, key, COLUMNS[c]);
+                set_error(sc->error, sc->error_size, "signature file '%s' is corrupt: %ssignal %s has no %s",
+                          sc->path, sc->where, key, COLUMNS[c]);
                 return sc->ok = 0;
             }
         sc->found[s] = 1;
@@ -451,6 +463,7 @@ static char *read_file(const char *path, size_t *size, char *error, size_t error
 int signature_load(const char *path, const SignatureParameters *expected, ModelData *m,
                    char *error, size_t error_size) {
     size_t size = 0;
+    long longest = 0; /* the longest column read: entries past sig_len are cleared */
     char *text = read_file(path, &size, error, error_size);
     if (!text) return 0;
     Json j = {text, text + size, text, ""};
@@ -510,54 +523,81 @@ int signature_load(const char *path, const SignatureParameters *expected, ModelD
     if (bad[0])
         REFUSE("signature file '%s' was learned with other parameters: %s",
                path, bad);
-    if (!top_is(&j, top.n_closings, V_NUMBER))
-        REFUSE("signature file '%s' is corrupt: n_closings missing or not a number", path);
-    double n_closings = number_at(&j);
-    if (!isfinite(n_closings) || n_closings > 2e9)
-        REFUSE("signature file '%s' is corrupt: n_closings is not an integer", path);
-    if (!top_is(&j, top.signals, V_OBJECT))
-        REFUSE("signature file '%s' is corrupt: no signals object", path);
-    SignalsCtx sc;
-    memset(&sc, 0, sizeof sc);
-    sc.m = m, sc.path = path, sc.error = error, sc.error_size = error_size, sc.ok = 1;
-    members(&j, signal_member, &sc);
-    if (!sc.ok) goto fail;
-    for (int s = 0; s < N_SIGNALS; s++)
-        if (!sc.found[s])
-            REFUSE("signature file '%s' is corrupt: no signal %s", path, SIGNALS[s]);
-    for (int s = 0; s < N_SIGNALS; s++) {
-        long n = sc.length[s][0];
-        for (int c = 1; c < N_COLUMNS; c++)
-            if (sc.length[s][c] != n)
-                REFUSE("signature file '%s' is corrupt: arrays W, V2, mean, S, within of %s have different lengths",
-                       path, SIGNALS[s]);
-        for (long k = 0; k < n; k++) {
-            if (!isfinite(m->sig_W[s][k]) || !isfinite(m->sig_V2[s][k]) ||
-                !isfinite(m->sig_mean[s][k]) || !isfinite(m->sig_S[s][k]) ||
-                !isfinite(m->sig_within[s][k]))
-                REFUSE("signature file '%s' is corrupt: non-finite value in the statistics of %s",
-                       path, SIGNALS[s]);
-            if (m->sig_W[s][k] < 0.0 || m->sig_V2[s][k] < 0.0 || m->sig_within[s][k] < 0.0)
-                REFUSE("signature file '%s' is corrupt: negative weight or variance in the statistics of %s",
-                       path, SIGNALS[s]);
+    int n_closings[2];
+    long length[2];
+    const char *records[2] = {text, top.commissioned};
+    for (int r = 0; r < 2; r++) { /* the learned record (the top level), then the commissioned */
+        const char *where = r ? "commissioned " : "";
+        if (r && !top_is(&j, top.commissioned, V_OBJECT))
+            REFUSE("signature file '%s' is corrupt: commissioned record missing or not an object",
+                   path);
+        Top rec = top;
+        if (r) {
+            memset(&rec, 0, sizeof rec);
+            j.p = records[r];
+            members(&j, top_member, &rec);
         }
+        if (!top_is(&j, rec.n_closings, V_NUMBER))
+            REFUSE("signature file '%s' is corrupt: %sn_closings missing or not a number", path,
+                   where);
+        double count = number_at(&j);
+        if (!isfinite(count) || count > 2e9)
+            REFUSE("signature file '%s' is corrupt: %sn_closings is not an integer", path, where);
+        n_closings[r] = (int)count; /* Python's int(): truncation */
+        if (n_closings[r] < 0)
+            REFUSE("signature file '%s' is corrupt: %sn_closings < 0", path, where);
+        if (!top_is(&j, rec.signals, V_OBJECT))
+            REFUSE("signature file '%s' is corrupt: no %ssignals object", path, where);
+        SignalsCtx sc;
+        memset(&sc, 0, sizeof sc);
+        sc.m = m, sc.commissioned = r, sc.where = where, sc.path = path, sc.error = error;
+        sc.error_size = error_size, sc.ok = 1;
+        members(&j, signal_member, &sc);
+        if (!sc.ok) goto fail;
+        for (int s = 0; s < N_SIGNALS; s++)
+            if (!sc.found[s])
+                REFUSE("signature file '%s' is corrupt: no %ssignal %s", path, where, SIGNALS[s]);
+        for (int s = 0; s < N_SIGNALS; s++) {
+            long n = sc.length[s][0];
+            for (int c = 1; c < N_COLUMNS; c++)
+                if (sc.length[s][c] != n)
+                    REFUSE("signature file '%s' is corrupt: arrays W, V2, mean, S, within of %s%s "
+                           "have different lengths", path, where, SIGNALS[s]);
+            const double *W = r ? m->com_W[s] : m->sig_W[s], *V2 = r ? m->com_V2[s] : m->sig_V2[s];
+            const double *mean = r ? m->com_mean[s] : m->sig_mean[s];
+            const double *S = r ? m->com_S[s] : m->sig_S[s];
+            const double *U = r ? m->com_within[s] : m->sig_within[s];
+            for (long k = 0; k < n; k++) {
+                if (!isfinite(W[k]) || !isfinite(V2[k]) || !isfinite(mean[k]) || !isfinite(S[k]) ||
+                    !isfinite(U[k]))
+                    REFUSE("signature file '%s' is corrupt: non-finite value in the statistics of "
+                           "%s%s", path, where, SIGNALS[s]);
+                if (W[k] < 0.0 || V2[k] < 0.0 || U[k] < 0.0)
+                    REFUSE("signature file '%s' is corrupt: negative weight or variance in the "
+                           "statistics of %s%s", path, where, SIGNALS[s]);
+            }
+        }
+        /* every signal as long as the first: all of them, the force method's included */
+        for (int s = 1; s < N_SIGNALS; s++)
+            if (sc.length[s][0] != sc.length[0][0])
+                REFUSE("signature file '%s' is corrupt: %ssignals of different lengths", path,
+                       where);
+        length[r] = sc.length[0][0];
+        for (int s = 0; s < N_SIGNALS; s++)
+            for (int c = 0; c < N_COLUMNS; c++)
+                longest = sc.length[s][c] > longest ? sc.length[s][c] : longest;
     }
-    int n_closings_int = (int)n_closings; /* Python's int(): truncation */
-    if (n_closings_int < 0)
-        REFUSE("signature file '%s' is corrupt: n_closings < 0", path);
-    if (sc.length[1][0] != sc.length[0][0] || sc.length[2][0] != sc.length[0][0])
-        REFUSE("signature file '%s' is corrupt: signals of different lengths", path);
-    m->sig_n_closings = n_closings_int;
-    m->sig_len = (int32_t)sc.length[0][0];
-    long longest = 0;
-    for (int s = 0; s < N_SIGNALS; s++)
-        for (int c = 0; c < N_COLUMNS; c++)
-            longest = sc.length[s][c] > longest ? sc.length[s][c] : longest;
+    if (length[0] != length[1])
+        REFUSE("signature file '%s' is corrupt: commissioned and learned signals of different "
+               "lengths", path);
+    m->sig_n_closings = n_closings[0];
+    m->com_n_closings = n_closings[1];
+    m->sig_len = (int32_t)length[0];
     clear_statistics(m, m->sig_len, longest);
     free(text);
     return 1;
 fail:
-    m->sig_n_closings = 0;
+    m->sig_n_closings = m->com_n_closings = 0;
     m->sig_len = 0;
     clear_statistics(m, 0, FEEKF_MAX_SAMPLES); /* how far a refused file was read is unknown */
     free(text);
@@ -621,7 +661,8 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     for (int s = 0; s < N_SIGNALS; s++)
         for (int32_t k = 0; k < m->sig_len; k++)
             if (!isfinite(m->sig_W[s][k] + m->sig_V2[s][k] + m->sig_mean[s][k] + m->sig_S[s][k] +
-                          m->sig_within[s][k])) {
+                          m->sig_within[s][k] + m->com_W[s][k] + m->com_V2[s][k] +
+                          m->com_mean[s][k] + m->com_S[s][k] + m->com_within[s][k])) {
                 set_error(error, error_size,
                           "cannot write signature file '%s': non-finite statistics of %s at sample %ld",
                           path, SIGNALS[s], (long)k);
@@ -679,14 +720,23 @@ int signature_save(const char *path, const SignatureParameters *p, const ModelDa
     }
     fprintf(f, "},\"forgetting\":");
     write_number(f, m->forgetting);
-    fprintf(f, ",\"n_closings\":%d,\"signals\":{", m->sig_n_closings);
-    for (int s = 0; s < N_SIGNALS; s++) {
-        fprintf(f, "%s\"%s\":{", s ? "," : "", SIGNALS[s]);
-        const double *columns[N_COLUMNS] = {m->sig_W[s], m->sig_V2[s], m->sig_mean[s],
-                                            m->sig_S[s], m->sig_within[s]};
-        for (int c = 0; c < N_COLUMNS; c++) {
-            fprintf(f, "%s\"%s\":", c ? "," : "", COLUMNS[c]);
-            write_array(f, columns[c], m->sig_len);
+    /* the learned record at the top level, then the commissioned one in its own object */
+    for (int r = 0; r < 2; r++) {
+        fprintf(f, r ? ",\"commissioned\":{\"n_closings\":%d,\"signals\":{"
+                     : ",\"n_closings\":%d,\"signals\":{",
+                r ? m->com_n_closings : m->sig_n_closings);
+        for (int s = 0; s < N_SIGNALS; s++) {
+            fprintf(f, "%s\"%s\":{", s ? "," : "", SIGNALS[s]);
+            const double *columns[N_COLUMNS] = {m->sig_W[s], m->sig_V2[s], m->sig_mean[s],
+                                                m->sig_S[s], m->sig_within[s]};
+            if (r)
+                columns[0] = m->com_W[s], columns[1] = m->com_V2[s], columns[2] = m->com_mean[s],
+                columns[3] = m->com_S[s], columns[4] = m->com_within[s];
+            for (int c = 0; c < N_COLUMNS; c++) {
+                fprintf(f, "%s\"%s\":", c ? "," : "", COLUMNS[c]);
+                write_array(f, columns[c], m->sig_len);
+            }
+            fputc('}', f);
         }
         fputc('}', f);
     }
@@ -781,6 +831,7 @@ static pthread_mutex_t cache_lock = PTHREAD_MUTEX_INITIALIZER;
 
 static void copy_signature(ModelData *to, const ModelData *from) {
     to->sig_n_closings = from->sig_n_closings;
+    to->com_n_closings = from->com_n_closings;
     to->sig_len = from->sig_len;
     size_t bytes = sizeof(double) * (size_t)from->sig_len;
     for (int s = 0; s < N_SIGNALS; s++) {
@@ -789,6 +840,11 @@ static void copy_signature(ModelData *to, const ModelData *from) {
         memcpy(to->sig_mean[s], from->sig_mean[s], bytes);
         memcpy(to->sig_S[s], from->sig_S[s], bytes);
         memcpy(to->sig_within[s], from->sig_within[s], bytes);
+        memcpy(to->com_W[s], from->com_W[s], bytes);
+        memcpy(to->com_V2[s], from->com_V2[s], bytes);
+        memcpy(to->com_mean[s], from->com_mean[s], bytes);
+        memcpy(to->com_S[s], from->com_S[s], bytes);
+        memcpy(to->com_within[s], from->com_within[s], bytes);
     }
 }
 
@@ -883,8 +939,14 @@ int signature_flush(const char *path, int write_every, int *written, char *error
 /* Copies the curves of `from` into `to` (thr_len and the rows below it). */
 static void copy_curves(ModelData *to, const ModelData *from) {
     to->thr_len = from->thr_len;
-    for (int s = 0; s < N_SIGNALS; s++)
-        memcpy(to->thr[s], from->thr[s], sizeof(double) * (size_t)from->thr_len);
+    to->service = from->service;
+    const size_t bytes = sizeof(double) * (size_t)from->thr_len;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        memcpy(to->thr[s], from->thr[s], bytes);
+        memcpy(to->band_com[s], from->band_com[s], bytes);
+        memcpy(to->pinned[s], from->pinned[s], (size_t)from->thr_len);
+        memcpy(to->mean_use[s], from->mean_use[s], sizeof(double) * (size_t)from->sig_len);
+    }
 }
 
 static int holds_signature_of(const ModelData *m) {
