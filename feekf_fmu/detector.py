@@ -331,9 +331,10 @@ class Detector:
         self._debounce = int(debounce)
         self._deb_list = tuple(self.deb[n] for n in SIGNALS)
         # this closing per index, net of the offset: samples, their mean and M2 (Welford), and
-        # whether a sample there came after the offset estimate's window (mode 2 learns only those)
+        # per method whether it watched a sample there once the offset estimate had its window
+        # (mode 2 learns only those: an index a method never watches cannot move its threshold)
         self._cnt = []
-        self._settled = []
+        self._watched = tuple([] for _ in SIGNALS)
         self.buf = {name: [] for name in SIGNALS}
         self.buf_M2 = {name: [] for name in SIGNALS}
         self._buf_list = tuple(self.buf[n] for n in SIGNALS)
@@ -551,29 +552,34 @@ class Detector:
         # --- this closing's per-index statistics (Welford); bins skipped in travel take this
         # sample's value ---
         cnt = self._cnt
-        settled_list = self._settled
+        watched_lists = self._watched
         if idx >= len(cnt):
             grow = idx + 1 - len(cnt)
             cnt.extend([0] * grow)
-            settled_list.extend([False] * grow)
-            for mu, M2 in zip(self._buf_list, self._var_list):
+            for mu, M2, wl in zip(self._buf_list, self._var_list, watched_lists):
                 mu.extend([0.0] * grow)
                 M2.extend([0.0] * grow)
+                wl.extend([False] * grow)
+        # which methods watch this sample, for learning: as their flags do (the speed mask, the
+        # blanking, the FEEKF once armed), once the offset estimate has its window
         settled = self._moved and (not window or self._offset_n > window)
+        watched = (settled and moving and self.armed, settled and moving, settled and moving,
+                   settled and not blank)
         if fill_from >= 0:
             base = self._travel_base
             for i in range(base + fill_from, idx):
                 if not cnt[i]:
                     cnt[i] = 1
-                    settled_list[i] = settled
-                    for mu, e in zip(self._buf_list, net):
+                    for mu, e, wl, w in zip(self._buf_list, net, watched_lists, watched):
                         mu[i] = e
+                        wl[i] = w
         n = cnt[idx] + 1
         cnt[idx] = n
-        if settled:
-            settled_list[idx] = True
+        for wl, w in zip(watched_lists, watched):
+            if w:
+                wl[idx] = True
         if self.adapt:
-            self._track_residuals(idx, net, thr_F, moving, blank)
+            self._track_residuals(idx, net, thr_F, watched, blank)
         thresholds = [_NAN, _NAN, _NAN, _NAN]
         for j, e, mu, M2, thr_j, deb in zip(_METHOD_INDICES, net, self._buf_list,
                                             self._var_list, self._thr_list, self._deb_list):
@@ -615,27 +621,24 @@ class Detector:
          self.threshold_force) = thresholds
         return None
 
-    def _track_residuals(self, idx, net, thr_F, moving, blank) -> None:
-        """Mode 2: counts each method's samples at or above merge_residual_max of its band, where
-        it compares with its signature's threshold as the flag does (speed mask, blanking; the
-        force method once the leaf moved, the FEEKF once armed); any other sample resets."""
-        window = self.offset_window
+    def _track_residuals(self, idx, net, thr_F, watched, blank) -> None:
+        """Mode 2: counts each method's samples at or above merge_residual_max of its band where
+        it watches (``watched``, as for learning); any other sample resets the count, but for the
+        force method's blanked samples, which neither count nor reset (as its flag's debounce)."""
         for j in _METHOD_INDICES:
             if self._near[j]:
                 continue
             if j == _FORCE:
                 if blank:
-                    continue  # not looked at: neither counts nor resets, as the flag's debounce
+                    continue
                 thr = thr_F
-                watched = self._moved or not window
             else:
                 curve = self._thr_list[j]
                 thr = curve[idx] if idx < len(curve) else _NAN
-                watched = moving and (j != _FEEKF or self.armed)
             means = self._mean_list[j]
             mean = means[idx] if idx < len(means) else _NAN
-            near = (watched and thr == thr and mean == mean and thr > mean
-                    and (net[j] - mean) / (thr - mean) >= self.merge_residual_max)
+            near = (watched[j] and thr == thr and mean == mean and thr > mean
+                    and abs(net[j] - mean) / (thr - mean) >= self.merge_residual_max)
             if near:
                 self._near_count[j] += 1
                 if self._near_count[j] >= self._debounce:
@@ -699,8 +702,8 @@ class Detector:
             return False
         means, variances = self.closing_statistics()
         lam = self.signature.forgetting
-        settled = self._settled
         for j, name in enumerate(SIGNALS):
+            settled = self._watched[j]
             x_list = means[name]
             if j not in learners:
                 means[name] = [_NAN] * len(x_list)
@@ -739,7 +742,7 @@ class Detector:
         s["buf"] = {n: list(b) for n, b in self.buf.items()}
         s["buf_M2"] = {n: list(b) for n, b in self.buf_M2.items()}
         s["cnt"] = list(self._cnt)
-        s["settled"] = list(self._settled)
+        s["watched"] = [list(w) for w in self._watched]
         s["near"] = [list(self._near_count), list(self._near)]
         s["sig_n"] = self.signature.n_closings
         s["gate"] = None if self._gate is None else list(self._gate)
@@ -760,6 +763,7 @@ class Detector:
         for n, values in s["buf_M2"].items():
             self.buf_M2[n][:] = values
         self._cnt[:] = s["cnt"]
-        self._settled[:] = s["settled"]
+        for mine, theirs in zip(self._watched, s["watched"]):
+            mine[:] = theirs
         self._near_count[:], self._near[:] = s["near"]
         self._gate = None if s.get("gate") is None else list(s["gate"])

@@ -171,7 +171,7 @@ GUST_LEVEL_FULL = 1.0       # gust level from which a closing counts as gusty in
 
 # --- what detect-and-update may learn (docs/learning.md) -----------------------------------------
 # Mode 2 merges a closing into a method's curves only where that method raised no flag and its
-# residual (e - mean) / (threshold - mean) never stayed at or above MERGE_RESIDUAL_MAX on `debounce`
+# residual |e - mean| / (threshold - mean) never stayed at or above MERGE_RESIDUAL_MAX on `debounce`
 # consecutive samples (the flag's own rule at a fraction of the band), and only from the samples
 # taken after the closing's offset estimate has its window (the closing's uniform weather is then
 # removed). Position by position, against the commissioned signature (the closings of the learn
@@ -181,9 +181,9 @@ GUST_LEVEL_FULL = 1.0       # gust level from which a closing counts as gusty in
 #   commissioned one, the commissioned threshold (and mean) apply, that index is not adapted any
 #   more, and the output `service` is raised: a maintainer relearns (mode 3).
 # Their physical justification (the plant's weather and wear models, measured): docs/learning.md.
-MERGE_RESIDUAL_MAX = 0.5   # [1] of the band
+MERGE_RESIDUAL_MAX = 0.7   # [1] of the band
 DRIFT_STEP_MAX = 0.05      # [1] of the commissioned band, per closing
-DRIFT_TOTAL_MAX = 1.0      # [1] of the commissioned band
+DRIFT_TOTAL_MAX = 1.5      # [1] of the commissioned band
 
 # --- sensor plausibility limits (beyond them a sample is a sensor fault) ---------------
 I_ABS_MAX = 1.0e3          # motor current [A]

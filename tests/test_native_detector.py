@@ -295,7 +295,7 @@ def test_state_restore_and_serialisation_replay_identically(native_fmu, closings
         # commissioned signature's five columns each, the mean in use, the thresholds, the
         # commissioned band, the closing's means and M2), one of bytes (pinned), and the
         # closing's counts and settled flags
-        size = (15 * 8 + 1) * 30_000 * len(SIGNALS) + 30_000 * (4 + 1)
+        size = (15 * 8 + 2) * 30_000 * len(SIGNALS) + 30_000 * 4
         assert size < len(blob) < 1.05 * size
 
 

@@ -38,6 +38,6 @@ size_t model_buffers(const ModelData *m, FmuBuffer *out) {
     out[n++] = ROW(buf_n, m->buf_len);
     out[n++] = ROWS(buf, m->buf_len);
     out[n++] = ROWS(buf_M2, m->buf_len);
-    out[n++] = ROW(buf_settled, m->buf_len);
+    out[n++] = ROWS(buf_watched, m->buf_len);
     return n;
 }

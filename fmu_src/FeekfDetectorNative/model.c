@@ -500,7 +500,7 @@ static int filter_update(const ModelData *m, KinematicFilter *f, double z_omega_
  * fill_from take this sample's value; the sample enters its index (Welford). Returns 0 past the
  * buffer (the closing is then not learned). */
 static int buffer_sample(FmuInstance *inst, ModelData *m, int64_t fill_from, int64_t idx,
-                         const double e[N_SIGNALS], int settled) {
+                         const double e[N_SIGNALS], const int watched[N_SIGNALS]) {
     if (idx >= FEEKF_MAX_SAMPLES) {
         if (!m->overflow)
             fmu_log(inst, fmi2Warning,
@@ -512,8 +512,8 @@ static int buffer_sample(FmuInstance *inst, ModelData *m, int64_t fill_from, int
     }
     for (int64_t i = m->buf_len; i <= idx; i++) {
         m->buf_n[i] = 0;
-        m->buf_settled[i] = 0;
         for (int s = 0; s < N_SIGNALS; s++) m->buf[s][i] = m->buf_M2[s][i] = 0.0;
+        for (int s = 0; s < N_SIGNALS; s++) m->buf_watched[s][i] = 0;
     }
     if (idx >= m->buf_len) m->buf_len = (int32_t)idx + 1;
     if (fill_from >= 0) {
@@ -521,12 +521,13 @@ static int buffer_sample(FmuInstance *inst, ModelData *m, int64_t fill_from, int
         for (int64_t i = base + fill_from; i < idx; i++)
             if (!m->buf_n[i]) {
                 m->buf_n[i] = 1;
-                m->buf_settled[i] = (unsigned char)settled;
-                for (int s = 0; s < N_SIGNALS; s++) m->buf[s][i] = e[s];
+                for (int s = 0; s < N_SIGNALS; s++)
+                    m->buf[s][i] = e[s], m->buf_watched[s][i] = (unsigned char)watched[s];
             }
     }
     const int32_t n = ++m->buf_n[idx];
-    if (settled) m->buf_settled[idx] = 1;
+    for (int s = 0; s < N_SIGNALS; s++)
+        if (watched[s]) m->buf_watched[s][idx] = 1;
     for (int s = 0; s < N_SIGNALS; s++) {
         double d = e[s] - m->buf[s][idx];
         double mb = m->buf[s][idx] + d / (double)n;
@@ -565,23 +566,20 @@ static int debounce(ModelData *m, int s, int over) {
  * its band or more, where it compares with its signature's threshold as the flag does; once
  * they reach debounce the method does not learn the closing. */
 static void track_residuals(ModelData *m, int64_t idx, const double net[N_SIGNALS], double thr_F,
-                            int moving, int blank) {
+                            const int watched[N_SIGNALS], int blank) {
     const int in_thr = idx < m->thr_len, in_sig = idx < m->sig_len;
     for (int s = 0; s < N_SIGNALS; s++) {
         if (m->near[s]) continue;
         double thr;
-        int watched;
         if (s == SIG_FORCE) {
             if (blank) continue; /* not looked at: neither counts nor resets */
             thr = thr_F;
-            watched = m->moved || !m->offset_window;
         } else {
             thr = in_thr ? m->thr[s][idx] : NAN;
-            watched = moving && (s != SIG_FEEKF || m->armed);
         }
         const double mean = in_sig ? m->mean_use[s][idx] : NAN;
-        const int near = watched && thr == thr && mean == mean && thr > mean &&
-                         (net[s] - mean) / (thr - mean) >= m->merge_residual_max;
+        const int near = watched[s] && thr == thr && mean == mean && thr > mean &&
+                         fabs(net[s] - mean) / (thr - mean) >= m->merge_residual_max;
         if (near) {
             if (++m->near_count[s] >= m->debounce) m->near[s] = 1;
         } else {
@@ -740,11 +738,17 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     net[SIG_MOTOR] = T_m - dF * m->tau;
     net[SIG_INERTIAL] = dec;
     net[SIG_FORCE] = F - dF;
-    /* mode 2 learns only indices with a sample after the offset estimate's window */
+    /* which methods watch this sample, for learning: as their flags do (the speed mask, the
+     * blanking, the FEEKF once armed), once the offset estimate has its window */
     const int settled = m->moved && (!m->offset_window || m->offset_n > m->offset_window);
-    if (!m->overflow) buffer_sample(inst, m, fill_from, idx, net, settled);
+    int watched[N_SIGNALS];
+    watched[SIG_FEEKF] = settled && moving && m->armed;
+    watched[SIG_MOTOR] = settled && moving;
+    watched[SIG_INERTIAL] = settled && moving;
+    watched[SIG_FORCE] = settled && !blank;
+    if (!m->overflow) buffer_sample(inst, m, fill_from, idx, net, watched);
     if (m->mode == FEEKF_MODE_DETECT_AND_UPDATE)
-        track_residuals(m, idx, net, thr_F_band, moving, blank);
+        track_residuals(m, idx, net, thr_F_band, watched, blank);
     /* each method: comparison with mean + k*std at this index, debounce */
     double thr[N_SIGNALS];
     for (int s = 0; s < N_SIGNALS; s++) {
@@ -850,7 +854,7 @@ static void merge_closing(ModelData *m, int adapt, const int learner[N_SIGNALS])
                 x = NAN;
             } else {
                 const double b = k < m->thr_len ? m->band_com[s][k] : NAN;
-                if (x != x || b != b || !m->buf_settled[k] || m->pinned[s][k]) {
+                if (x != x || b != b || !m->buf_watched[s][k] || m->pinned[s][k]) {
                     x = NAN;
                 } else { /* the mean moves by (x - m) / w: x limited to m +- step * w */
                     const double mk = m->sig_mean[s][k];

@@ -185,10 +185,10 @@ typedef struct {
     int32_t buf_n[FEEKF_MAX_SAMPLES];
     double buf[N_SIGNALS][FEEKF_MAX_SAMPLES];
     double buf_M2[N_SIGNALS][FEEKF_MAX_SAMPLES];
-    /* whether a sample at the index came after the offset estimate's window (mode 2 learns only
-     * those), and per method the samples in a row at merge_residual_max of the band or more and
-     * whether they reached debounce (the method does not learn the closing) */
-    unsigned char buf_settled[FEEKF_MAX_SAMPLES];
+    /* per method whether it watched a sample at the index once the offset estimate had its
+     * window (mode 2 learns only those), and the samples in a row at merge_residual_max of the
+     * band or more and whether they reached debounce (the method does not learn the closing) */
+    unsigned char buf_watched[N_SIGNALS][FEEKF_MAX_SAMPLES];
     int near_count[N_SIGNALS];
     int near[N_SIGNALS];
 } ModelData;
