@@ -1,0 +1,157 @@
+"""A signature that learns only weather: detect and update (mode 2) merges per method, bounded by
+the commissioned signature (docs/learning.md), in both builds alike.
+
+GatePlant closings on the native engine; the two builds compared on short synthetic closings.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from feekf_fmu import params
+from feekf_fmu.detector import Detector, signature_curves
+from feekf_fmu.signature import SIGNALS, SignatureSet
+from system.detector_host import DetectorHost
+from system.scenario import Scenario
+from system.simulation import GateSystem
+from short_closings import short_closings
+
+DRAG_ZONE = (1.0, 1.5)  # [m], the plant's drag zone
+S0 = params.START_SAMPLES + params.DWELL_SAMPLES
+
+
+def zone_indices():
+    return range(S0 + int(DRAG_ZONE[0] / params.SIGNATURE_RESOLUTION),
+                 S0 + int(DRAG_ZONE[1] / params.SIGNATURE_RESOLUTION))
+
+
+def curves(path, **values):
+    sig = SignatureSet.load(str(path), Detector().learned_with, 1.0)
+    return sig, signature_curves(sig, Detector().k_factors, params.STD_WINDOW, params.N_MIN,
+                                 values.get("drift_total_max", params.DRIFT_TOTAL_MAX))
+
+
+@pytest.fixture
+def system(plant_fmu, native_fmu, engine_library):
+    with GateSystem(plant_fmu, native_fmu, engine="native") as s:
+        yield s
+
+
+@pytest.fixture
+def commissioned(native_signature, tmp_path):
+    """A copy of the session's commissioned signature (n_min calm closings, mode 0)."""
+    path = tmp_path / "signature.json"
+    shutil.copy(native_signature, path)
+    return path
+
+
+def grow_drag(system, path, step, n, **values):
+    """Mode 2 closings with the stop on `force` and a drag growing by `step` N each; stops at the
+    first force flag. Returns one (drag, flags, service at the start, force threshold rise in the
+    zone in commissioned bands, n_closings) per closing."""
+    _, start = curves(path, **values)
+    thr_c, band = start["thresholds"]["force"], start["bands"]["force"]
+    rows = []
+    for j in range(n):
+        drag = step * (j + 1)
+        r = system.run(Scenario(impact="none", seed=1000 + j, stop_on="force",
+                                plant={"drag_force": drag, "drag_start": DRAG_ZONE[0],
+                                       "drag_end": DRAG_ZONE[1]}),
+                       {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(path),
+                        **values})
+        flags = {m for m in SIGNALS if r[f"impact_{m}"].any()}
+        service = bool(system.detector.get("service"))
+        _, now = curves(path, **values)
+        thr = now["thresholds"]["force"]
+        rise = max((thr[i] - thr_c[i]) / band[i] for i in zone_indices())
+        rows.append((drag, flags, service, rise, system.detector.get("n_closings")))
+        if "force" in flags:
+            break
+    return rows
+
+
+def test_a_slowly_growing_drag_is_flagged_before_the_threshold_passes_the_bound(system, commissioned):
+    rows = grow_drag(system, commissioned, 5.0, 60)
+    drag, flags, service, rise, _ = rows[-1]
+    assert "force" in flags or service, rows
+    assert all(r[3] <= params.DRIFT_TOTAL_MAX for r in rows), rows
+    assert drag <= 150.0, rows  # about 1.5 bands of the cruise's 90 N
+
+
+def test_a_closing_flagged_only_by_an_unwired_method_still_merges_into_force(system, commissioned):
+    rows = grow_drag(system, commissioned, 5.0, 60)
+    unwired_only = [(r, prev) for prev, r in zip(rows, rows[1:])
+                    if r[1] and "force" not in r[1]]
+    assert unwired_only, rows
+    # n_closings counts the closings that some method learned; the force method's own count at
+    # a cruise index grows with each of them
+    sig, _ = curves(commissioned)
+    i = S0 + int(0.5 / params.SIGNATURE_RESOLUTION)
+    learned = sig.stats["force"].W[i] - sig.commissioned.stats["force"].W[i]
+    assert learned >= len(unwired_only), (learned, rows)
+
+
+def test_the_total_bound_raises_service_and_pins_the_commissioned_threshold(system, commissioned):
+    values = {"drift_total_max": 0.2}  # a tight bound: reached before the drag is flagged
+    rows = grow_drag(system, commissioned, 5.0, 30, **values)
+    assert any(r[2] for r in rows), rows
+    sig, c = curves(commissioned, **values)
+    pinned = [i for i, p in enumerate(c["pinned"]["force"]) if p]
+    assert pinned
+    _, com = curves(commissioned, drift_total_max=float("inf"))
+    for i in pinned:  # the commissioned threshold applies there
+        assert c["thresholds"]["force"][i] < com["thresholds"]["force"][i] or \
+            c["thresholds"]["force"][i] == pytest.approx(c["bands"]["force"][i]
+                                                         + sig.commissioned.stats["force"].mean[i])
+
+
+def test_without_the_total_bound_no_service(system, commissioned):
+    rows = grow_drag(system, commissioned, 5.0, 30, drift_total_max=float("inf"))
+    assert not any(r[2] for r in rows), rows
+
+
+@pytest.mark.parametrize("step, within", [(params.DRIFT_STEP_MAX, True), (float("inf"), False)])
+def test_each_closing_moves_the_mean_by_at_most_the_step_bound(system, commissioned, step, within):
+    """With forgetting 0.3 a closing weighs about as much as the whole signature: a 60 N drag
+    would move the mean by most of it, the step bound holds it to drift_step_max bands."""
+    values = {"forgetting": 0.3, "drift_step_max": step, "merge_residual_max": 10.0}
+    before, c = curves(commissioned)
+    system.run(Scenario(impact="none", seed=2000, plant={"drag_force": 60.0,
+                                                          "drag_start": DRAG_ZONE[0],
+                                                          "drag_end": DRAG_ZONE[1]}),
+               {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(commissioned),
+                **values})
+    after = SignatureSet.load(str(commissioned), Detector().learned_with, 0.3)
+    moves = [abs(after.stats["force"].mean[i] - before.stats["force"].mean[i]) / c["bands"]["force"][i]
+             for i in zone_indices()]
+    assert (max(moves) <= params.DRIFT_STEP_MAX * (1 + 1e-9)) == within, max(moves)
+
+
+def test_both_builds_adapt_alike(detector_fmu, native_fmu, tmp_path):
+    """Learn n_min short closings, then detect and update on closings with a step force (a
+    resistance the signature must not absorb whole): both builds write the same file."""
+    learn = short_closings(params.N_MIN, 40)
+    update = short_closings(4, 41, obstacle="step", t_step=1.5, F_step=60.0)
+    files = {}
+    for build, fmu in (("python", detector_fmu), ("native", native_fmu)):
+        path = tmp_path / f"{build}.json"
+        with DetectorHost(fmu, build) as host:
+            for j in range(params.N_MIN):
+                host.run_closing(*learn.closing(j), mode=params.MODE_LEARN, signature_file=str(path))
+            for j in range(4):
+                host.run_closing(*update.closing(j), mode=params.MODE_DETECT_AND_UPDATE,
+                                 signature_file=str(path), drift_total_max=0.3)
+            host.start(mode=params.MODE_DETECT, signature_file=str(path), drift_total_max=0.3)
+            files[build] = (json.loads(path.read_text()), host.get("service"))
+    (py, py_service), (na, na_service) = files["python"], files["native"]
+    assert py["n_closings"] == na["n_closings"] > params.N_MIN
+    assert py_service == na_service
+    for record in ("signals", "commissioned"):
+        a = py[record] if record == "signals" else py[record]["signals"]
+        b = na[record] if record == "signals" else na[record]["signals"]
+        for name in SIGNALS:
+            for column, values in a[name].items():
+                assert values == pytest.approx(b[name][column], rel=1e-9, abs=1e-9), (record, name, column)
+    assert py["signals"] != py["commissioned"]["signals"]
