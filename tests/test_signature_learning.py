@@ -33,26 +33,32 @@ def curves(path, **values):
                                  values.get("drift_total_max", params.DRIFT_TOTAL_MAX))
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def system(plant_fmu, native_fmu, engine_library):
     with GateSystem(plant_fmu, native_fmu, engine="native") as s:
         yield s
 
 
-@pytest.fixture
-def commissioned(native_signature, tmp_path):
+def commission(native_signature, folder):
     """A copy of the session's commissioned signature (n_min calm closings, mode 0)."""
-    path = tmp_path / "signature.json"
+    path = folder / "signature.json"
     shutil.copy(native_signature, path)
     return path
 
 
-def grow_drag(system, path, step, n, **values):
+@pytest.fixture
+def commissioned(native_signature, tmp_path):
+    return commission(native_signature, tmp_path)
+
+
+def grow_drag(system, path, step, n, track=False, **values):
     """Mode 2 closings with the stop on `force` and a drag growing by `step` N each; stops at the
-    first force flag. Returns one (drag, flags, service at the start, force threshold rise in the
-    zone in commissioned bands, n_closings) per closing."""
-    _, start = curves(path, **values)
-    thr_c, band = start["thresholds"]["force"], start["bands"]["force"]
+    first force flag. Returns one row per closing: drag [N], the methods that flagged, service
+    at its start, n_closings after it, and with `track` the largest rise of the force threshold
+    in the zone over the commissioned one after it [commissioned bands] and where [index]."""
+    if track:
+        _, start = curves(path, **values)
+        thr_c, band = start["thresholds"]["force"], start["bands"]["force"]
     rows = []
     for j in range(n):
         drag = step * (j + 1)
@@ -61,58 +67,109 @@ def grow_drag(system, path, step, n, **values):
                                        "drag_end": DRAG_ZONE[1]}),
                        {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(path),
                         **values})
-        flags = {m for m in SIGNALS if r[f"impact_{m}"].any()}
-        service = bool(system.detector.get("service"))
-        _, now = curves(path, **values)
-        thr = now["thresholds"]["force"]
-        rise = max((thr[i] - thr_c[i]) / band[i] for i in zone_indices())
-        rows.append((drag, flags, service, rise, system.detector.get("n_closings")))
-        if "force" in flags:
+        row = {"drag": drag, "flags": {m for m in SIGNALS if r[f"impact_{m}"].any()},
+               "service": bool(system.detector.get("service")),
+               "n_closings": system.detector.get("n_closings")}
+        if track:
+            _, now = curves(path, **values)
+            thr = now["thresholds"]["force"]
+            row["rise"], row["at"] = max(((thr[i] - thr_c[i]) / band[i], i) for i in zone_indices())
+        rows.append(row)
+        if "force" in row["flags"]:
             break
     return rows
 
 
-def test_a_slowly_growing_drag_is_flagged_before_the_threshold_passes_the_bound(system, commissioned):
-    rows = grow_drag(system, commissioned, 5.0, 60)
-    drag, flags, service, rise, _ = rows[-1]
-    assert "force" in flags or service, rows
-    assert all(r[3] <= params.DRIFT_TOTAL_MAX for r in rows), rows
-    assert drag <= 150.0, rows  # about 1.5 bands of the cruise's 90 N
+@pytest.fixture(scope="module")
+def drag_chain(system, native_signature, tmp_path_factory):
+    """A drag growing 5 N per closing over the drag zone, on defaults (the chain and its file)."""
+    path = commission(native_signature, tmp_path_factory.mktemp("drag_chain"))
+    return grow_drag(system, path, 5.0, 60, track=True), path
 
 
-def test_a_closing_flagged_only_by_an_unwired_method_still_merges_into_force(system, commissioned):
-    rows = grow_drag(system, commissioned, 5.0, 60)
-    unwired_only = [(r, prev) for prev, r in zip(rows, rows[1:])
-                    if r[1] and "force" not in r[1]]
+def test_a_slowly_growing_drag_is_flagged_before_the_threshold_passes_the_bound(drag_chain):
+    rows, _ = drag_chain
+    assert "force" in rows[-1]["flags"] or rows[-1]["service"], rows
+    assert all(r["rise"] <= params.DRIFT_TOTAL_MAX for r in rows), rows
+    assert rows[-1]["drag"] <= 150.0, rows  # about 1.5 bands of the cruise's 90 N
+
+
+def test_a_closing_flagged_only_by_an_unwired_method_still_merges_into_force(drag_chain):
+    rows, path = drag_chain
+    unwired_only = [r for r in rows if r["flags"] and "force" not in r["flags"]]
     assert unwired_only, rows
-    # n_closings counts the closings that some method learned; the force method's own count at
-    # a cruise index grows with each of them
-    sig, _ = curves(commissioned)
+    # the force method's own count at a cruise index outside the zone: one per closing it learned
+    sig, _ = curves(path)
     i = S0 + int(0.5 / params.SIGNATURE_RESOLUTION)
     learned = sig.stats["force"].W[i] - sig.commissioned.stats["force"].W[i]
     assert learned >= len(unwired_only), (learned, rows)
 
 
+@pytest.mark.parametrize("drag", [0.0, 1.0])
+def test_a_soft_body_where_the_drag_was_learned_is_stopped_within_en12453(system, drag_chain,
+                                                                        tmp_path, drag):
+    """After the chain, a soft body at the drag zone's place of the largest rise of the
+    threshold, in detect mode with the stop on force: with the drag gone (the threshold raised,
+    nothing left to push it over) and with the last drag still there."""
+    from system.en12453 import T_END, force_figures, judge
+    from system.simulation import first_contact_time
+
+    rows, learned = drag_chain
+    path = tmp_path / "signature.json"
+    shutil.copy(learned, path)
+    at = max(rows, key=lambda r: r["rise"])["at"]
+    x = round((at - S0) * params.SIGNATURE_RESOLUTION + 0.002, 4)
+    plant = {"drag_force": drag * rows[-1]["drag"], "drag_start": DRAG_ZONE[0],
+             "drag_end": DRAG_ZONE[1]}
+    r = system.run(Scenario(impact="soft", x_obstacle=x, seed=3000, stop_on="force",
+                            duration=20.0 + T_END, after_contact=T_END + 0.05, plant=plant),
+                   {"mode": params.MODE_DETECT, "signature_file": str(path)})
+    contact = first_contact_time(r)
+    assert contact == contact and r["impact_force"].any()
+    figures = force_figures(r["time"], r["F_contact"], contact)
+    verdict = judge(3.0 - x, figures["F_peak"], figures["t_release"], figures["F_end"])
+    assert verdict.passes, (x, figures, str(verdict))
+
+
 def test_the_total_bound_raises_service_and_pins_the_commissioned_threshold(system, commissioned):
     values = {"drift_total_max": 0.2}  # a tight bound: reached before the drag is flagged
     rows = grow_drag(system, commissioned, 5.0, 30, **values)
-    assert any(r[2] for r in rows), rows
+    assert any(r["service"] for r in rows), rows
     sig, c = curves(commissioned, **values)
     pinned = [i for i, p in enumerate(c["pinned"]["force"]) if p]
     assert pinned
-    _, com = curves(commissioned, drift_total_max=float("inf"))
-    for i in pinned:  # the commissioned threshold applies there
-        assert c["thresholds"]["force"][i] < com["thresholds"]["force"][i] or \
-            c["thresholds"]["force"][i] == pytest.approx(c["bands"]["force"][i]
-                                                         + sig.commissioned.stats["force"].mean[i])
+    com = sig.commissioned.stats["force"]
+    for i in pinned:  # the commissioned threshold and mean apply there
+        assert c["means"]["force"][i] == com.mean[i]
+        assert c["thresholds"]["force"][i] == pytest.approx(com.mean[i] + c["bands"]["force"][i],
+                                                           rel=1e-12)
 
 
 def test_without_the_total_bound_no_service(system, commissioned):
-    rows = grow_drag(system, commissioned, 5.0, 30, drift_total_max=float("inf"))
-    assert not any(r[2] for r in rows), rows
+    rows = grow_drag(system, commissioned, 5.0, 30, drift_total_max=1e9)
+    assert not any(r["service"] for r in rows), rows
 
 
-@pytest.mark.parametrize("step, within", [(params.DRIFT_STEP_MAX, True), (float("inf"), False)])
+@pytest.mark.parametrize("residual_max, learned", [(params.MERGE_RESIDUAL_MAX, False),
+                                                    (1e9, True)])
+def test_a_method_near_its_threshold_does_not_learn_the_closing(system, commissioned,
+                                                                residual_max, learned):
+    """A 70 N drag appearing at once, most of the force band at the zone's entry and not
+    flagged there: the force method does not learn it (its residual stays at
+    merge_residual_max), but for the rule."""
+    before, _ = curves(commissioned)
+    r = system.run(Scenario(impact="none", seed=2100, stop_on="force",
+                            plant={"drag_force": 70.0, "drag_start": DRAG_ZONE[0],
+                                   "drag_end": DRAG_ZONE[1]}),
+                   {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(commissioned),
+                    "merge_residual_max": residual_max})
+    assert not r["impact_force"].any()
+    after, _ = curves(commissioned)
+    i = S0 + int(0.5 / params.SIGNATURE_RESOLUTION)
+    assert (after.stats["force"].W[i] > before.stats["force"].W[i]) == learned
+
+
+@pytest.mark.parametrize("step, within", [(params.DRIFT_STEP_MAX, True), (1e9, False)])
 def test_each_closing_moves_the_mean_by_at_most_the_step_bound(system, commissioned, step, within):
     """With forgetting 0.3 a closing weighs about as much as the whole signature: a 60 N drag
     would move the mean by most of it, the step bound holds it to drift_step_max bands."""
