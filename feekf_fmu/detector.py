@@ -22,6 +22,12 @@ watches from the first sample to a leaf pinned at standstill, and wherever its s
 threshold (before arming, past the samples the signature reaches) the absolute limit ``F_max``
 on F_r stands in for it.
 
+In detect and update (mode 2) a closing is learned per method, only where that method watched it
+and stayed away from its threshold, and within bounds on the learned curves' drift from the
+commissioned ones (:func:`signature_curves`, :meth:`Detector.merge_into_signature`,
+docs/learning.md); where the total bound is passed the commissioned threshold applies and
+``service`` is raised.
+
 A sample with a non-finite or absurd input is a sensor fault: the estimate is held (no
 EKF step), debounce counters are reset, no impact is raised from it, and the closing is
 marked faulty (it never enters the signature).

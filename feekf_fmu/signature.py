@@ -25,6 +25,10 @@ and ``lam**j`` for the closing ``j`` closings ago::
     var  = S / (W - V2 / W) + U        (the first term unbiased for reliability weights;
                                         = S / (n - 1) when lam = 1)
 
+A :class:`SignatureSet` holds these statistics twice, in the same layout: the learned curves,
+which the detector compares with, and the commissioned ones, the closings of the learn modes only,
+against which detect and update's drift is bounded (docs/learning.md). The file keeps both.
+
 Pure Python (lists of float): the FMU runs it without numpy.
 """
 from __future__ import annotations

@@ -186,25 +186,34 @@ def test_each_closing_moves_the_mean_by_at_most_the_step_bound(system, commissio
     assert (max(moves) <= params.DRIFT_STEP_MAX * (1 + 1e-9)) == within, max(moves)
 
 
+RECORD = ["threshold_force", "threshold_motor", "F_offset", "F_hat", "c_hat"]
+
+
 def test_both_builds_adapt_alike(detector_fmu, native_fmu, tmp_path):
     """Learn n_min short closings, then detect and update on closings with a step force (a
-    resistance the signature must not absorb whole): both builds write the same file."""
+    resistance the signature must not absorb whole), with a total bound tight enough to be
+    reached: both builds write the same file, raise service alike, and then detect on it with
+    the same thresholds sample for sample."""
     learn = short_closings(params.N_MIN, 40)
-    update = short_closings(4, 41, obstacle="step", t_step=1.5, F_step=60.0)
-    files = {}
+    update = short_closings(6, 41, obstacle="step", t_step=1.5, F_step=25.0)
+    probe = short_closings(1, 42, obstacle="step", t_step=1.5, F_step=60.0)
+    bound = {"drift_total_max": 0.1}
+    files, runs = {}, {}
     for build, fmu in (("python", detector_fmu), ("native", native_fmu)):
         path = tmp_path / f"{build}.json"
         with DetectorHost(fmu, build) as host:
             for j in range(params.N_MIN):
                 host.run_closing(*learn.closing(j), mode=params.MODE_LEARN, signature_file=str(path))
-            for j in range(4):
+            for j in range(6):
                 host.run_closing(*update.closing(j), mode=params.MODE_DETECT_AND_UPDATE,
-                                 signature_file=str(path), drift_total_max=0.3)
-            host.start(mode=params.MODE_DETECT, signature_file=str(path), drift_total_max=0.3)
-            files[build] = (json.loads(path.read_text()), host.get("service"))
-    (py, py_service), (na, na_service) = files["python"], files["native"]
+                                 signature_file=str(path), **bound)
+            runs[build] = host.run_closing(*probe.closing(0), record=RECORD,
+                                           mode=params.MODE_DETECT, signature_file=str(path),
+                                           **bound)
+            files[build] = json.loads(path.read_text())
+    py, na = files["python"], files["native"]
     assert py["n_closings"] == na["n_closings"] > params.N_MIN
-    assert py_service == na_service
+    assert runs["python"]["service"] and runs["native"]["service"]
     for record in ("signals", "commissioned"):
         a = py[record] if record == "signals" else py[record]["signals"]
         b = na[record] if record == "signals" else na[record]["signals"]
@@ -212,3 +221,5 @@ def test_both_builds_adapt_alike(detector_fmu, native_fmu, tmp_path):
             for column, values in a[name].items():
                 assert values == pytest.approx(b[name][column], rel=1e-9, abs=1e-9), (record, name, column)
     assert py["signals"] != py["commissioned"]["signals"]
+    for name in RECORD:
+        assert runs["python"][name] == pytest.approx(runs["native"][name], rel=1e-9, abs=1e-9), name

@@ -9,7 +9,9 @@
  *   signals c(k|k), T_m = K_t*i_m, -a_l, F_r(k|k) net of it accumulated per index and compared
  *   with mean + k*std of their signature at that index, masked below v_min (all but the force
  *   method, which is blanked while the drive is cut instead), debounced, latched.
- * fmi2Terminate merges a clean closing into the signature (modes 0 and 2) and rewrites the
+ * fmi2Terminate merges a clean closing into the learned and the commissioned signature (modes 0
+ * and 3), or in mode 2 per method into the learned one within the bounds of docs/learning.md
+ * (merge_closing), and rewrites the
  * file atomically every signature_write_every merged closings (1: every one); the process's
  * signature cache (signature_file.h) holds the closings merged in between. The signature file
  * is feekf_fmu.signature's JSON format, read and written by

@@ -1,10 +1,14 @@
 /* The signature file of feekf_fmu.signature.SignatureSet, read and written in C.
  *
- * JSON: {"format": "feekf-signature", "format_version": 3, "created_by": ...,
+ * JSON: {"format": "feekf-signature", "format_version": 4, "created_by": ...,
  *        "parameters": {"K_t", "tau", "J", "Ts", "Q": [3], "R": [2], "use_accelerometer", "Q_F",
  *                       "signature_resolution", "start_duration", "dwell_duration", "v_still"},
  *        "forgetting": ..., "n_closings": ...,
- *        "signals": {<each method of feekf_fmu/methods.py>: {"W": [], "V2": [], "mean": [], "S": []}}}
+ *        "signals": {<each method of feekf_fmu/methods.py>:
+ *                    {"W": [], "V2": [], "mean": [], "S": [], "within": []}},
+ *        "commissioned": {"n_closings": ..., "signals": {<the same, the same length>}}}
+ * "signals" are the learned curves, "commissioned" the learn modes' closings only
+ * (docs/learning.md). Both loaders refuse the same files (tests/test_signature_corpus.py).
  * Numbers are written with the fewest digits that read back to the same double (like Python's
  * repr), so a file round-trips exactly between the two builds.
  */
@@ -26,8 +30,8 @@ typedef struct {
     double v_still; /* [m/s] */
 } SignatureParameters;
 
-/* Reads `path` into m->sig_* and m->sig_n_closings, checking the format, the version and the
- * parameters (relative tolerance 1e-9). Returns 0 with a message naming the file and the
+/* Reads `path` into m->sig_*, m->com_* and their n_closings, checking the format, the version,
+ * the parameters (relative tolerance 1e-9) and both records' columns and lengths. Returns 0 with a message naming the file and the
  * problem in `error`. */
 int signature_load(const char *path, const SignatureParameters *expected, ModelData *m,
                    char *error, size_t error_size);
