@@ -196,7 +196,7 @@ def test_force_watches_F_max_wherever_its_signature_has_no_threshold(host, tmp_p
     if armed:  # a signature too high to flag on, 100 samples long
         level_signature(path, {name: HIGH for name in SIGNALS})
         sig = SignatureSet.load(str(path), Detector().learned_with, 1.0)
-        for st in sig.stats.values():
+        for st in (*sig.stats.values(), *sig.commissioned.stats.values()):
             for column in st.COLUMNS:
                 del getattr(st, column)[100:]
         sig.save(str(path))
@@ -308,8 +308,10 @@ def test_an_unflagged_closing_is_merged_and_saved_atomically(host, tmp_path):
     before = path.read_bytes()
     old = tmp_path / "old.json"
     os.link(path, old)
+    # the closing lies far under the level signature: learned only without the residual rule
+    # (docs/learning.md), its move clipped by the step bound
     out = host.run_closing(*cruise(CRUISE_V), mode=params.MODE_DETECT_AND_UPDATE,
-                           signature_file=str(path))
+                           signature_file=str(path), merge_residual_max=1e9)
     assert not any(flags(out).values())
     saved = json.loads(path.read_text())
     assert saved["n_closings"] == params.N_MIN + 1
