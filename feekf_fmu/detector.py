@@ -686,15 +686,16 @@ class Detector:
     def merge_into_signature(self) -> bool:
         """Add this closing to the signature; returns whether it was (into any method's curves).
 
-        Learn modes (``adapt`` false), and detect and update while the commissioned signature
-        holds fewer than n_min closings: a clean closing (no flag, no fault) enters the learned
-        and the commissioned curves whole. Detect and update (docs/learning.md): per method, a
-        method with no flag whose residual did not stay at merge_residual_max of its band learns
-        the closing's indices that came after the offset estimate's window, that have a
-        commissioned band and are not pinned (``drift_total_max`` passed), each index's move of
-        the mean limited to ``drift_step_max`` bands; the commissioned curves do not move."""
+        Learn modes (``adapt`` false): a clean closing (no flag, no fault) enters the learned and
+        the commissioned curves whole. Detect and update (docs/learning.md), per method: a method
+        with no flag whose residual did not stay at merge_residual_max of its band learns the
+        closing; at an index where the commissioned signature has a threshold it learns only
+        what it watched there, if the index is not pinned (``drift_total_max`` passed), the
+        mean's move limited to ``drift_step_max`` bands, into the learned curves only; where the
+        commissioned signature has no threshold yet, commissioning goes on: the closing enters
+        both, as in learn mode."""
         com = self.signature.commissioned
-        if not self.adapt or com is None or com.n_closings < self.n_min:
+        if not self.adapt or com is None:
             if not self.closing_is_clean():
                 return False
             self.signature.add_closing(*self.closing_statistics())
@@ -707,19 +708,25 @@ class Detector:
         if not learners:
             return False
         means, variances = self.closing_statistics()
+        commissioning = {}
         lam = self.signature.forgetting
         for j, name in enumerate(SIGNALS):
-            settled = self._watched[j]
             x_list = means[name]
             if j not in learners:
-                means[name] = [_NAN] * len(x_list)
+                means[name] = commissioning[name] = [_NAN] * len(x_list)
                 continue
             st = self.signature.stats[name]
             band, pinned = self._curves["bands"][name], self._curves["pinned"][name]
-            out = []
+            watched = self._watched[j]
+            out, first = [], []
             for k, x in enumerate(x_list):
                 b = band[k] if k < len(band) else _NAN
-                if x != x or b != b or not settled[k] or pinned[k]:
+                if x == x and b != b:  # no commissioned threshold here yet: commissioning
+                    out.append(x)
+                    first.append(x)
+                    continue
+                first.append(_NAN)
+                if x != x or not watched[k] or pinned[k]:
                     out.append(_NAN)
                     continue
                 # the mean moves by (x - m) / w: x limited to m +- step * w
@@ -727,8 +734,10 @@ class Detector:
                 lim = self.drift_step_max * b * (lam * st.W[k] + 1.0)
                 hi, lo = m + lim, m - lim
                 out.append(hi if x > hi else (lo if x < lo else x))
-            means[name] = out
+            means[name], commissioning[name] = out, first
         self.signature.add_closing(means, variances, commission=False)
+        if any(x == x for xs in commissioning.values() for x in xs):
+            com.add_closing(commissioning, variances)
         self.n_closings = self.signature.n_closings
         return True
 

@@ -427,8 +427,7 @@ class FeekfDetector(Fmi2Slave):
                 if det.k == 0:
                     self.log("no sample processed: signature not updated", Fmi2Status.ok)
                 else:
-                    adapting = (det.adapt and det.signature.commissioned is not None
-                                and det.signature.commissioned.n_closings >= det.n_min)
+                    adapting = det.adapt and det.signature.commissioned is not None
                     why = ("a sensor fault" if det.sensor_fault else
                            "no method that may learn it (each flagged it or came within "
                            "merge_residual_max of its threshold)" if adapting else "an impact")

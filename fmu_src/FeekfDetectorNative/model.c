@@ -838,25 +838,27 @@ static void merge_index(double *W, double *V2, double *mean, double *S, double *
 
 /* Detector.merge_into_signature (the index being filled finished first): in the learn modes
  * (adapt 0) every signal into the learned and the commissioned columns; in detect and update
- * (adapt 1) the methods that may learn it (learner), only at indices with a sample after the
- * offset's window, a commissioned band and not pinned, the mean's move limited to
- * drift_step_max bands; the commissioned columns then only grow to the same length (their
- * entries past sig_len are zero). Then n_closings + 1. */
+ * (adapt 1) the methods that may learn it (learner): where the commissioned signature has a
+ * threshold, only at indices the method watched and not pinned, the mean's move limited to
+ * drift_step_max bands, into the learned columns only; where it has none yet, commissioning
+ * goes on, into both. The commissioned columns' entries past sig_len are zero, so they grow
+ * with the learned ones. Then n_closings + 1, the commissioned one if it took anything. */
 static void merge_closing(ModelData *m, int adapt, const int learner[N_SIGNALS]) {
     double lam = m->forgetting;
     int32_t n_old = m->sig_len, n_new = m->buf_len;
+    int commissioned = !adapt;
     for (int s = 0; s < N_SIGNALS; s++) {
         for (int32_t k = 0; k < n_new; k++) {
             const int32_t n = m->buf_n[k];
             double x = n ? m->buf[s][k] : NAN, v = n ? m->buf_M2[s][k] / (double)n : NAN;
-            if (!adapt) {
-                merge_index(m->com_W[s], m->com_V2[s], m->com_mean[s], m->com_S[s],
-                            m->com_within[s], k, n_old, x, v, lam);
-            } else if (!learner[s]) {
+            int commission = !adapt;
+            if (adapt && !learner[s]) {
                 x = NAN;
-            } else {
+            } else if (adapt && x == x) {
                 const double b = k < m->thr_len ? m->band_com[s][k] : NAN;
-                if (x != x || b != b || !m->buf_watched[s][k] || m->pinned[s][k]) {
+                if (b != b) { /* no commissioned threshold here yet: commissioning */
+                    commission = commissioned = 1;
+                } else if (!m->buf_watched[s][k] || m->pinned[s][k]) {
                     x = NAN;
                 } else { /* the mean moves by (x - m) / w: x limited to m +- step * w */
                     const double mk = m->sig_mean[s][k];
@@ -865,13 +867,16 @@ static void merge_closing(ModelData *m, int adapt, const int learner[N_SIGNALS])
                     x = x > hi ? hi : (x < lo ? lo : x);
                 }
             }
+            if (commission)
+                merge_index(m->com_W[s], m->com_V2[s], m->com_mean[s], m->com_S[s],
+                            m->com_within[s], k, n_old, x, v, lam);
             merge_index(m->sig_W[s], m->sig_V2[s], m->sig_mean[s], m->sig_S[s],
                         m->sig_within[s], k, n_old, x, v, lam);
         }
     }
     if (n_new > n_old) m->sig_len = n_new;
     m->sig_n_closings++;
-    if (!adapt) m->com_n_closings++;
+    if (commissioned) m->com_n_closings++;
 }
 
 fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
@@ -880,8 +885,8 @@ fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
     char error[1024];
     int written = 0;
     int impact = m->impact_feekf || m->impact_motor || m->impact_inertial || m->impact_force;
-    /* detect and update on a commissioned signature merges per method (merge_closing) */
-    const int adapt = m->mode == FEEKF_MODE_DETECT_AND_UPDATE && m->com_n_closings >= m->n_min;
+    /* detect and update merges per method (merge_closing) */
+    const int adapt = m->mode == FEEKF_MODE_DETECT_AND_UPDATE;
     int learner[N_SIGNALS], learners = 0;
     for (int s = 0; s < N_SIGNALS; s++)
         learners += learner[s] = !m->deb_flag[s] && !m->near[s];
