@@ -137,6 +137,7 @@ BLOCKS: dict[str, Block] = {
     "tune_force": Block("python bench/tune_force.py", DETERMINISTIC),
     "tune_signature": Block("python bench/tune_signature.py", DETERMINISTIC),
     "world_changes": Block("python bench/world_changes.py --closings 20", DETERMINISTIC),
+    "learning_drift": Block("python bench/learning_drift.py --closings 80", DETERMINISTIC),
     # reliability (docs/reliability.md)
     "reliability_conditions": Block(RELIABILITY, DETERMINISTIC, masks=(WALL,)),
     "ci/reliability_conditions_quick": Block(
