@@ -22,6 +22,12 @@ watches from the first sample to a leaf pinned at standstill, and wherever its s
 threshold (before arming, past the samples the signature reaches) the absolute limit ``F_max``
 on F_r stands in for it.
 
+In detect and update (mode 2) a closing is learned per method, only where that method watched it
+and stayed away from its threshold, and within bounds on the learned curves' drift from the
+commissioned ones (:func:`signature_curves`, :meth:`Detector.merge_into_signature`,
+docs/learning.md); where the total bound is passed the commissioned threshold applies and
+``service`` is raised.
+
 A sample with a non-finite or absurd input is a sensor fault: the estimate is held (no
 EKF step), debounce counters are reset, no impact is raised from it, and the closing is
 marked faulty (it never enters the signature).
@@ -85,6 +91,62 @@ def threshold_curves(signature: SignatureSet, k_factors: dict, std_window: int,
         else:
             curves[name] = []
     return curves
+
+
+def signature_curves(signature: SignatureSet, k_factors: dict, std_window: int, n_min: int,
+                     drift_total_max: float = _p.DRIFT_TOTAL_MAX,
+                     thresholds: Optional[dict] = None) -> dict:
+    """The curves a closing compares with, the learned signature bounded by the commissioned one
+    (docs/learning.md).
+
+    Parameters
+    ----------
+    signature : SignatureSet
+        The signature in use, with its commissioned curves.
+    k_factors, std_window, n_min
+        As :func:`threshold_curves`.
+    drift_total_max : float
+        Largest move of the learned mean or threshold from the commissioned one at an index, in
+        commissioned bands (threshold - mean) [1].
+    thresholds : dict, optional
+        ``threshold_curves(signature, ...)`` computed beforehand.
+
+    Returns
+    -------
+    dict
+        ``thresholds`` and ``means`` (per method, NaN where none; the commissioned ones where the
+        bound is passed), ``bands`` (the commissioned band per index, NaN where the commissioned
+        signature has no threshold; empty while it is not armed), ``pinned`` (per method, whether
+        the bound is passed at each index) and ``service`` (passed anywhere).
+    """
+    if thresholds is None:
+        thresholds = threshold_curves(signature, k_factors, std_window, n_min)
+    thresholds = {name: list(curve) for name, curve in thresholds.items()}
+    means = {name: signature.stats[name].mean_curve() for name in SIGNALS}
+    com = signature.commissioned
+    same = signature.commissioned_is_learned()
+    if same:
+        com_thresholds, com_means = thresholds, means
+    else:
+        com_thresholds = threshold_curves(com, k_factors, std_window, n_min)
+        com_means = {name: com.stats[name].mean_curve() for name in SIGNALS}
+    bands, pinned, service = {}, {}, False
+    for name in SIGNALS:
+        thr_c, mean_c = com_thresholds[name], com_means[name]
+        band = [t - m for t, m in zip(thr_c, mean_c)]  # NaN where there is no threshold
+        pin = [False] * len(band)
+        if not same:
+            thr, mean = thresholds[name], means[name]
+            for k, b in enumerate(band):
+                if b == b:  # a commissioned threshold: the learned one has it too
+                    bound = drift_total_max * b
+                    if abs(mean[k] - mean_c[k]) > bound or thr[k] - thr_c[k] > bound:
+                        pin[k] = True
+                        thr[k], mean[k] = thr_c[k], mean_c[k]
+            service = service or any(pin)
+        bands[name], pinned[name] = band, pin
+    return {"thresholds": thresholds, "means": means, "bands": bands, "pinned": pinned,
+            "service": service}
 
 
 class Detector:
@@ -152,6 +214,23 @@ class Detector:
         signature's std, while the leaf moves at v_min or more [s].
     force_band_max : float
         Largest factor on the force band (threshold - mean), the spread's square root [1].
+    adapt : bool
+        Detect and update (mode 2): :meth:`merge_into_signature` merges per method, bounded by
+        the commissioned signature (docs/learning.md); else (learn modes) the whole clean closing
+        into the learned and the commissioned curves.
+    merge_residual_max : float
+        In mode 2 a method whose residual (e - mean)/(threshold - mean) stays at or above this on
+        ``debounce`` consecutive samples does not learn the closing [1].
+    drift_step_max : float
+        In mode 2 a closing moves the learned mean at an index by at most this many commissioned
+        bands (threshold - mean) [1].
+    drift_total_max : float
+        Where the learned mean or threshold is more than this many commissioned bands from the
+        commissioned one, the commissioned threshold applies, the index is not adapted, and
+        ``service`` is raised [1].
+    curves : dict, optional
+        ``signature_curves(signature, ...)`` computed beforehand for these settings (overrides
+        ``thresholds``).
     """
 
     def __init__(self, K_t: float = _p.K_T, tau: float = _p.TAU, J: float = _p.J,
@@ -174,7 +253,11 @@ class Detector:
                  offset_speed_floor: float = _p.OFFSET_SPEED_FLOOR,
                  offset_max: float = _p.OFFSET_MAX,
                  spread_time_constant: float = _p.SPREAD_TIME_CONSTANT,
-                 force_band_max: float = _p.FORCE_BAND_MAX, **k_factors: float):
+                 force_band_max: float = _p.FORCE_BAND_MAX, adapt: bool = False,
+                 merge_residual_max: float = _p.MERGE_RESIDUAL_MAX,
+                 drift_step_max: float = _p.DRIFT_STEP_MAX,
+                 drift_total_max: float = _p.DRIFT_TOTAL_MAX, curves: Optional[dict] = None,
+                 **k_factors: float):
         self.ekf = FeekfEKF(K_t, tau, J, Ts, Q, R, use_accelerometer)
         self.force_kf = ForceKF(K_t, tau, J, Ts, (Q_F, Q[1], Q[2]), R, use_accelerometer)
         self.K_t = float(K_t)
@@ -229,14 +312,35 @@ class Detector:
         self.signature = signature
         self.n_closings = signature.n_closings
         self.armed = signature.n_closings >= self.n_min
-        if thresholds is None:
-            thresholds = threshold_curves(signature, self.k_factors, std_window, self.n_min)
-        self._thr_list = tuple(thresholds[n] for n in SIGNALS)
-        self._mean_F = signature.stats["force"].mean_curve()  # what the offset is measured from
+        for name, value in (("merge_residual_max", merge_residual_max),
+                            ("drift_step_max", drift_step_max),
+                            ("drift_total_max", drift_total_max)):
+            if not value >= 0.0:  # inf allowed: the bound switched off
+                raise ValueError(f"{name}={value!r} must be >= 0")
+        self.adapt = bool(adapt)
+        self.merge_residual_max = float(merge_residual_max)
+        self.drift_step_max = float(drift_step_max)
+        self.drift_total_max = float(drift_total_max)
+        if curves is None:
+            curves = signature_curves(signature, self.k_factors, std_window, self.n_min,
+                                      self.drift_total_max, thresholds)
+        self._curves = curves
+        self.service = bool(curves["service"])
+        self._thr_list = tuple(curves["thresholds"][n] for n in SIGNALS)
+        self._mean_list = tuple(curves["means"][n] for n in SIGNALS)
+        self._mean_F = self._mean_list[_FORCE]  # what the offset is measured from
         self.deb = {name: Debouncer(debounce) for name in SIGNALS}
+        # mode 2: consecutive samples of each method at or above merge_residual_max of its band,
+        # and whether that lasted debounce samples (the method then does not learn the closing)
+        self._near_count = [0] * len(SIGNALS)
+        self._near = [False] * len(SIGNALS)
+        self._debounce = int(debounce)
         self._deb_list = tuple(self.deb[n] for n in SIGNALS)
-        # this closing per index, net of the offset: samples, their mean and M2 (Welford)
+        # this closing per index, net of the offset: samples, their mean and M2 (Welford), and
+        # per method whether it watched a sample there once the offset estimate had its window
+        # (mode 2 learns only those: an index a method never watches cannot move its threshold)
         self._cnt = []
+        self._watched = tuple([] for _ in SIGNALS)
         self.buf = {name: [] for name in SIGNALS}
         self.buf_M2 = {name: [] for name in SIGNALS}
         self._buf_list = tuple(self.buf[n] for n in SIGNALS)
@@ -454,21 +558,34 @@ class Detector:
         # --- this closing's per-index statistics (Welford); bins skipped in travel take this
         # sample's value ---
         cnt = self._cnt
+        watched_lists = self._watched
         if idx >= len(cnt):
             grow = idx + 1 - len(cnt)
             cnt.extend([0] * grow)
-            for mu, M2 in zip(self._buf_list, self._var_list):
+            for mu, M2, wl in zip(self._buf_list, self._var_list, watched_lists):
                 mu.extend([0.0] * grow)
                 M2.extend([0.0] * grow)
+                wl.extend([False] * grow)
+        # which methods watch this sample, for learning: as their flags do (the speed mask, the
+        # blanking, the FEEKF once armed), once the offset estimate has its window
+        settled = self._moved and (not window or self._offset_n > window)
+        watched = (settled and moving and self.armed, settled and moving, settled and moving,
+                   settled and not blank)
         if fill_from >= 0:
             base = self._travel_base
             for i in range(base + fill_from, idx):
                 if not cnt[i]:
                     cnt[i] = 1
-                    for mu, e in zip(self._buf_list, net):
+                    for mu, e, wl, w in zip(self._buf_list, net, watched_lists, watched):
                         mu[i] = e
+                        wl[i] = w
         n = cnt[idx] + 1
         cnt[idx] = n
+        for wl, w in zip(watched_lists, watched):
+            if w:
+                wl[idx] = True
+        if self.adapt:
+            self._track_residuals(idx, net, thr_F, watched, blank)
         thresholds = [_NAN, _NAN, _NAN, _NAN]
         for j, e, mu, M2, thr_j, deb in zip(_METHOD_INDICES, net, self._buf_list,
                                             self._var_list, self._thr_list, self._deb_list):
@@ -510,6 +627,31 @@ class Detector:
          self.threshold_force) = thresholds
         return None
 
+    def _track_residuals(self, idx, net, thr_F, watched, blank) -> None:
+        """Mode 2: counts each method's samples at or above merge_residual_max of its band where
+        it watches (``watched``, as for learning); any other sample resets the count, but for the
+        force method's blanked samples, which neither count nor reset (as its flag's debounce)."""
+        for j in _METHOD_INDICES:
+            if self._near[j]:
+                continue
+            if j == _FORCE:
+                if blank:
+                    continue
+                thr = thr_F
+            else:
+                curve = self._thr_list[j]
+                thr = curve[idx] if idx < len(curve) else _NAN
+            means = self._mean_list[j]
+            mean = means[idx] if idx < len(means) else _NAN
+            near = (watched[j] and thr == thr and mean == mean and thr > mean
+                    and abs(net[j] - mean) / (thr - mean) >= self.merge_residual_max)
+            if near:
+                self._near_count[j] += 1
+                if self._near_count[j] >= self._debounce:
+                    self._near[j] = True
+            else:
+                self._near_count[j] = 0
+
     def _fault(self, k, i_m, omega_m, a_l, t, why=None) -> Optional[str]:
         first = not self.sensor_fault
         self.sensor_fault = True
@@ -542,10 +684,60 @@ class Detector:
         return means, variances
 
     def merge_into_signature(self) -> bool:
-        """Add this closing to the signature if it is clean; returns whether it was."""
-        if not self.closing_is_clean():
+        """Add this closing to the signature; returns whether it was (into any method's curves).
+
+        Learn modes (``adapt`` false): a clean closing (no flag, no fault) enters the learned and
+        the commissioned curves whole. Detect and update (docs/learning.md), per method: a method
+        with no flag whose residual did not stay at merge_residual_max of its band learns the
+        closing; at an index where the commissioned signature has a threshold it learns only
+        what it watched there, if the index is not pinned (``drift_total_max`` passed), the
+        mean's move limited to ``drift_step_max`` bands, into the learned curves only; where the
+        commissioned signature has no threshold yet, commissioning goes on: the closing enters
+        both, as in learn mode."""
+        com = self.signature.commissioned
+        if not self.adapt or com is None:
+            if not self.closing_is_clean():
+                return False
+            self.signature.add_closing(*self.closing_statistics())
+            self.n_closings = self.signature.n_closings
+            return True
+        if self.k == 0 or self.sensor_fault:
             return False
-        self.signature.add_closing(*self.closing_statistics())
+        learners = [j for j in _METHOD_INDICES
+                    if not self._deb_list[j].flag and not self._near[j]]
+        if not learners:
+            return False
+        means, variances = self.closing_statistics()
+        commissioning = {}
+        lam = self.signature.forgetting
+        for j, name in enumerate(SIGNALS):
+            x_list = means[name]
+            if j not in learners:
+                means[name] = commissioning[name] = [_NAN] * len(x_list)
+                continue
+            st = self.signature.stats[name]
+            band, pinned = self._curves["bands"][name], self._curves["pinned"][name]
+            watched = self._watched[j]
+            out, first = [], []
+            for k, x in enumerate(x_list):
+                b = band[k] if k < len(band) else _NAN
+                if x == x and b != b:  # no commissioned threshold here yet: commissioning
+                    out.append(x)
+                    first.append(x)
+                    continue
+                first.append(_NAN)
+                if x != x or not watched[k] or pinned[k]:
+                    out.append(_NAN)
+                    continue
+                # the mean moves by (x - m) / w: x limited to m +- step * w
+                m = st.mean[k]
+                lim = self.drift_step_max * b * (lam * st.W[k] + 1.0)
+                hi, lo = m + lim, m - lim
+                out.append(hi if x > hi else (lo if x < lo else x))
+            means[name], commissioning[name] = out, first
+        self.signature.add_closing(means, variances, commission=False)
+        if any(x == x for xs in commissioning.values() for x in xs):
+            com.add_closing(commissioning, variances)
         self.n_closings = self.signature.n_closings
         return True
 
@@ -555,7 +747,7 @@ class Detector:
                                           for name in SIGNALS),
                 "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
                 "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank", "spread",
-                "force_band_factor", "_F_slow", "gust_level")
+                "force_band_factor", "_F_slow", "gust_level", "service")
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}
@@ -565,6 +757,8 @@ class Detector:
         s["buf"] = {n: list(b) for n, b in self.buf.items()}
         s["buf_M2"] = {n: list(b) for n, b in self.buf_M2.items()}
         s["cnt"] = list(self._cnt)
+        s["watched"] = [list(w) for w in self._watched]
+        s["near"] = [list(self._near_count), list(self._near)]
         s["sig_n"] = self.signature.n_closings
         s["gate"] = None if self._gate is None else list(self._gate)
         return s
@@ -584,4 +778,7 @@ class Detector:
         for n, values in s["buf_M2"].items():
             self.buf_M2[n][:] = values
         self._cnt[:] = s["cnt"]
+        for mine, theirs in zip(self._watched, s["watched"]):
+            mine[:] = theirs
+        self._near_count[:], self._near[:] = s["near"]
         self._gate = None if s.get("gate") is None else list(s["gate"])
