@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -27,6 +26,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from common import copy_repository  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 
 
@@ -99,16 +99,6 @@ FAULTS = [
 ]
 
 
-def _copy_repository(target: Path) -> None:
-    names = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO,
-                           capture_output=True, text=True, check=True).stdout.splitlines()
-    for name in names:
-        source = REPO / name
-        if source.is_file():
-            (target / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(source, target / name)
-
-
 def _pytest(folder: Path, tests) -> int:
     env = {**os.environ, "PYTHONPATH": str(folder)}
     return subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
@@ -119,7 +109,7 @@ def run_fault(fault: Fault | None, tests) -> tuple[int, float]:
     """pytest's exit status on a copy with `fault` applied (None: unchanged), and its wall [s]."""
     with tempfile.TemporaryDirectory(prefix="feekf-c-fault-") as folder:
         folder = Path(folder)
-        _copy_repository(folder)
+        copy_repository(REPO, folder)
         if fault is not None:
             path = folder / fault.path
             text = path.read_text()

@@ -11,6 +11,8 @@ OFFSET_VARIANTS
 """
 from __future__ import annotations
 
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -24,3 +26,16 @@ OFFSET_VARIANTS = {
     "no offset estimate": {"offset_window": 0},
     "offset in travel at every speed (offset_speed_floor 0)": {"offset_speed_floor": 0.0},
 }
+
+
+def copy_repository(repo: Path, target: Path) -> None:
+    """The files git knows of in `repo` (committed or not, but not ignored) into `target`: a
+    scratch tree in which a script may plant a fault or mutate a module."""
+    names = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=repo,
+                           capture_output=True, text=True, check=True).stdout.splitlines()
+    for name in names:
+        source = repo / name
+        if source.is_file():
+            destination = target / name
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, destination)

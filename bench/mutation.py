@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -34,6 +33,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from common import copy_repository  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 
 #: module -> (the pytest arguments of its targeted tests, FMU-free; whether only the lines those
@@ -80,18 +80,6 @@ EQUIVALENT = {
 ALSO_COPY = ["fmu_src", "tools", "build_fmu.py", "examples", "docs", "bench"]
 
 
-def _copy_repository(target: Path) -> None:
-    """The files git knows of (committed or not, but not ignored) into `target`."""
-    names = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO,
-                           capture_output=True, text=True, check=True).stdout.splitlines()
-    for name in names:
-        source = REPO / name
-        if source.is_file():
-            destination = target / name
-            destination.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(source, destination)
-
-
 def _configure(folder: Path, module: str, tests: list[str], covered_only: bool) -> None:
     """Replaces the copy's [tool.mutmut] by one that mutates `module` (only the lines `tests`
     cover if `covered_only`) and runs `tests`."""
@@ -114,7 +102,7 @@ def run_module(module: str, tests: list[str], covered_only: bool) -> dict:
     """mutmut on `module` with `tests`: {status: [mutant names]}, and the wall time [s]."""
     with tempfile.TemporaryDirectory(prefix="feekf-mutation-") as folder:
         folder = Path(folder)
-        _copy_repository(folder)
+        copy_repository(REPO, folder)
         _configure(folder, module, tests, covered_only)
         # the copy's modules, never the repository's: mutmut puts its mutants first on sys.path
         # and removes the working folder, not a PYTHONPATH entry naming the repository

@@ -110,3 +110,15 @@ def native_signature(plant_fmu, native_fmu, engine_library, tmp_path_factory) ->
                        {"mode": params.MODE_LEARN, "signature_file": str(path)})
             assert system.detector.get("n_closings") == seed - 299
     return path
+
+
+@pytest.fixture
+def dist(tmp_path, plant_fmu, detector_fmu, native_fmu, engine_library) -> Path:
+    """A dist/ of the session's FMUs, so that the CLI builds nothing."""
+    import shutil
+
+    folder = tmp_path / "dist"
+    folder.mkdir()
+    for path in (plant_fmu, detector_fmu, native_fmu, engine_library):
+        shutil.copy(path, folder / path.name)
+    return folder

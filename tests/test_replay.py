@@ -144,16 +144,6 @@ def test_labels_file_and_its_mistakes(tmp_path):
         read_labels(path)
 
 
-@pytest.fixture
-def dist(tmp_path, plant_fmu, detector_fmu, native_fmu, engine_library) -> Path:
-    """A dist/ of the session's FMUs, so that the CLI builds nothing."""
-    folder = tmp_path / "dist"
-    folder.mkdir()
-    for path in (plant_fmu, detector_fmu, native_fmu, engine_library):
-        shutil.copy(path, folder / path.name)
-    return folder
-
-
 def _fenced(text: str, language: str) -> list[str]:
     """The contents of the fenced blocks of `language` in a Markdown text."""
     import re

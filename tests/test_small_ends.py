@@ -4,7 +4,6 @@ a temporary folder (both builds, through fmpy), and the usual file permissions."
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -27,16 +26,6 @@ def usual_mode() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return 0o666 & ~mask
-
-
-@pytest.fixture
-def dist(tmp_path, plant_fmu, detector_fmu, native_fmu, engine_library) -> Path:
-    """A dist/ of the session's FMUs, so that the CLI builds nothing."""
-    folder = tmp_path / "dist"
-    folder.mkdir()
-    for path in (plant_fmu, detector_fmu, native_fmu, engine_library):
-        shutil.copy(path, folder / path.name)
-    return folder
 
 
 def feekf(dist: Path, *args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
