@@ -86,12 +86,7 @@ def test_fmi3_instantiation_refuses_any_requested_intermediate_variable(request,
             assert "intermediate variables requested" in host.last_error()
 
 
-@pytest.mark.parametrize("build", [
-    "detector_fmu",
-    pytest.param("native_fmu", marks=pytest.mark.xfail(
-        strict=True, reason="the native build reports the closing its failed fmi2Terminate did "
-        "not write (n_closings 1; the Python build's 0): fmu_src/FeekfDetectorNative, not "
-        "this test's to fix"))], ids=["python", "native"])
+@pytest.mark.parametrize("build", ["detector_fmu", "native_fmu"], ids=["python", "native"])
 def test_a_failed_terminate_reports_no_closing_learned(request, build, clean_closing, tmp_path):
     folder = tmp_path / "gone"
     folder.mkdir()

@@ -909,7 +909,6 @@ fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
         return fmi2OK;
     }
     merge_closing(m, adapt, learner);
-    m->n_closings = m->sig_n_closings;
     SignatureParameters p;
     learned_with(m, &p);
     /* a relearn is written at once: the old signature is gone from the file */
@@ -917,6 +916,7 @@ fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
                          m->mode == FEEKF_MODE_RELEARN ? 1 : m->signature_write_every, &written,
                          error, sizeof error))
         FAIL("%s", error);
+    m->n_closings = m->sig_n_closings; /* only a stored closing is counted, as the Python build */
     fmu_log(inst, fmi2OK, "signature '%s' updated: %d closings%s", m->sig_path, m->n_closings,
             written ? "" : " (in memory; the file is written every signature_write_every)");
     return fmi2OK;
