@@ -20,8 +20,8 @@ from feekf_fmu.detector import Detector
 from feekf_fmu.synthetic import simulate_closings
 from feekf_fmu.variables import OUTPUT, VARIABLES
 from system.detector_host import DetectorHost
+from test_native_detector import assert_close  # one tolerance for the twin builds
 
-REL_TOL = 1e-9  # as tests/test_native_detector.py
 RECORD = [row[0] for row in VARIABLES if row[2] == OUTPUT and row[1] == "Real"
           and not row[0].startswith("t_detect_")]
 FINAL = [row[0] for row in VARIABLES if row[2] == OUTPUT and row[0] not in RECORD]
@@ -39,15 +39,6 @@ def _held_then(closing, seconds=HELD, a_noise=None):
     return (np.concatenate([np.full(n, i[0]), i]).tolist(),
             np.concatenate([np.zeros(n), w]).tolist(),
             np.concatenate([still_a, a]).tolist())
-
-
-def _assert_close(a, b, what):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    assert a.shape == b.shape, what
-    assert np.array_equal(np.isnan(a), np.isnan(b)), f"{what}: NaN at different samples"
-    ok = ~np.isnan(a)
-    rel = np.abs(a[ok] - b[ok]) / np.maximum(np.maximum(np.abs(a[ok]), np.abs(b[ok])), 1e-300)
-    assert (float(rel.max()) if rel.size else 0.0) <= REL_TOL, what
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +79,7 @@ def test_without_accelerometer_both_builds_are_equal_sample_for_sample(without_a
                                                                        closing):
     py, nat = without_accelerometer["python", closing], without_accelerometer["native", closing]
     for name in RECORD:
-        _assert_close(nat[name], py[name], name)
+        assert_close(nat[name], py[name], name)
     assert {k: nat[k] for k in FINAL} == {k: py[k] for k in FINAL}
     if closing == "stiff":
         assert nat["impact_feekf"] and nat["impact_force"]
@@ -103,7 +94,7 @@ def test_without_accelerometer_its_signal_changes_nothing_but_the_inertial_metho
     noisy, constant = without_accelerometer[build, "blind"]
     for name in RECORD:
         if "inertial" not in name:
-            _assert_close(constant[name], noisy[name], name)
+            assert_close(constant[name], noisy[name], name)
 
 
 # ----------------------------------------------------------- the index of a leaf held still
