@@ -552,7 +552,11 @@ class Detector:
         # A leaf standing still with its drive cut (the closed position, the limit switch) holds
         # the weather on its brake and end stop, not on the drive: the drive sees none of the
         # offset there, and removing it would read a tailwind as a body pressing on the leaf.
-        if not drive_on and -self.v_still < v < self.v_still:
+        # Nor does the force method look at it: a drive that does not push crushes nothing, and
+        # what the filter reads there is the leaf's stick-slip on its stop in the gusts. A push
+        # cannot hold it so: a pushing drive (a pinned leaf) or a moving leaf is looked at.
+        held = not drive_on and -self.v_still < v < self.v_still
+        if held:
             dF = 0.0
         net = (c - dF / v if moving and v > 0.0 else c, T_m - dF * self.tau, dec, F - dF)
         # --- this closing's per-index statistics (Welford); bins skipped in travel take this
@@ -585,7 +589,7 @@ class Detector:
             if w:
                 wl[idx] = True
         if self.adapt:
-            self._track_residuals(idx, net, thr_F, watched, blank)
+            self._track_residuals(idx, net, thr_F, watched, blank or held)
         thresholds = [_NAN, _NAN, _NAN, _NAN]
         for j, e, mu, M2, thr_j, deb in zip(_METHOD_INDICES, net, self._buf_list,
                                             self._var_list, self._thr_list, self._deb_list):
@@ -599,8 +603,8 @@ class Detector:
             if deb.flag:
                 continue
             if j == _FORCE:  # the force method: no speed mask; F_max wherever there is no threshold
-                if blank:
-                    continue  # the drive is cut: the filter's own transient, not looked at
+                if blank or held:
+                    continue  # the drive is cut: not looked at (debounce held)
                 elif thr != thr:
                     over = F > self.F_max
                 elif self._moved or not window:

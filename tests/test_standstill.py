@@ -50,3 +50,25 @@ def test_no_flag_while_the_leaf_stands_closed_in_the_weather(condition_name, nat
     standing = run["time"] >= run["time"][-1] - CLOSED_MARGIN + 0.1
     assert abs(run["v_true"][standing]).max() < params.V_STILL, "the leaf is not standing closed"
     assert not run[FLAGS["force"]].any(), f"force flagged an impact-free closing in {condition_name}"
+
+
+def test_no_flag_from_the_leaf_s_stick_slip_on_its_stop_in_gusts(native_signature, plant_fmu,
+                                                                native_fmu, engine_library):
+    """A leaf standing closed, its drive cut, pressed on its end stop by a tailwind in gusts,
+    slips and sticks there by micrometres: the accelerometer reads a few tenths of m/s2 that the
+    force filter takes for force. A drive that does not push crushes nothing, so the force method
+    does not look at a leaf standing still with its drive cut; before the rule it flagged 4 of 100
+    closings of the gusts_100N condition there (docs/reliability.md)."""
+    from system.reliability import condition
+    from system.scenario import Scenario
+    from system.simulation import FLAGS, GateSystem
+
+    plant = {**condition("gusts_100N").plant, "wind_speed": 15.0}
+    flagged = []
+    with GateSystem(plant_fmu, native_fmu, engine="native") as system:
+        for seed in range(12):
+            run = system.run(Scenario(impact="none", seed=seed, plant=plant),
+                             {"mode": params.MODE_DETECT, "signature_file": str(native_signature)})
+            if run[FLAGS["force"]].any():
+                flagged.append((seed, float(run["time"][run[FLAGS["force"]] > 0.5][0])))
+    assert not flagged, f"force flagged impact-free closings at (seed, t [s]) {flagged}"

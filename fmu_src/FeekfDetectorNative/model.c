@@ -733,8 +733,10 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     const double thr_F_band = factor != 1.0 && thr_F == thr_F && mean_F == mean_F
                                   ? mean_F + factor * (thr_F - mean_F) : thr_F;
     /* a leaf standing still with its drive cut holds the weather on its brake and end stop:
-     * the drive sees none of the offset there (detector.py) */
-    if (!drive_on && -m->v_still < v && v < m->v_still) dF = 0.0;
+     * the drive sees none of the offset there, nor does the force method look at it: a drive
+     * that does not push crushes nothing (detector.py) */
+    const int held = !drive_on && -m->v_still < v && v < m->v_still;
+    if (held) dF = 0.0;
     double net[N_SIGNALS];
     net[SIG_FEEKF] = moving && v > 0.0 ? c - dF / v : c;
     net[SIG_MOTOR] = T_m - dF * m->tau;
@@ -750,7 +752,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     watched[SIG_FORCE] = settled && !blank;
     if (!m->overflow) buffer_sample(inst, m, fill_from, idx, net, watched);
     if (m->mode == FEEKF_MODE_DETECT_AND_UPDATE)
-        track_residuals(m, idx, net, thr_F_band, watched, blank);
+        track_residuals(m, idx, net, thr_F_band, watched, blank || held);
     /* each method: comparison with mean + k*std at this index, debounce */
     double thr[N_SIGNALS];
     for (int s = 0; s < N_SIGNALS; s++) {
@@ -760,8 +762,8 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         if (m->deb_flag[s]) continue;
         int over;
         if (s == SIG_FORCE) { /* no speed mask; F_max wherever there is no threshold */
-            if (blank) {
-                continue; /* the drive is cut: its transient is not looked at (debounce held) */
+            if (blank || held) {
+                continue; /* the drive is cut: not looked at (debounce held) */
             } else if (t_s != t_s) {
                 over = F > m->F_max;
             } else if (m->moved || !m->offset_window) {
