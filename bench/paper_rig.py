@@ -37,7 +37,8 @@ from system.docs import write_generated  # noqa: E402
 from system.scenario import load_scenario  # noqa: E402
 
 PRESET = REPO / "examples" / "paper_rig.toml"
-METHODS = ("feekf", "inertial", "motor")
+METHODS = ("feekf", "inertial", "motor", "force")  # the paper's three, then the fourth
+LABELS = {"feekf": "FEEKF", "inertial": "inertial", "motor": "motor-side", "force": "force"}
 
 #: (label, plant changes, detector changes) of the preset, one change at a time.
 ALTERNATIVES = [
@@ -53,6 +54,9 @@ ALTERNATIVES = [
     ("detector k_motor 3 (default)", {}, {"k_motor": 3.0}),
     ("bumper travel 30 mm (default)", {"bumper_travel": 0.03}, {}),
     ("speed loop at 30 rad/s (the FMU's gains)", {"Kp": None, "Ki": None}, {}),
+    ("force filter Q_F 600 N2 (default)", {}, {"Q_F": 600.0}),
+    ("force filter Q_F 60 N2 (x Ts / sensor_period)", {}, {"Q_F": 60.0}),
+    ("force filter Q_F 20 N2", {}, {"Q_F": 20.0}),
 ]
 
 
@@ -83,13 +87,14 @@ def _short(label_changes, engine: str = "fmpy") -> str:
 
 
 def alternatives(engine: str = "fmpy") -> str:
-    header = ("| change to the preset | stiff FEEKF | stiff inertial | stiff motor-side | "
-              "soft FEEKF | soft inertial | soft motor-side | validation closings with an alarm |")
-    paper = "| the paper | " + " | ".join(str(PAPER[k][m][0]) for k in ("stiff", "soft")
-                                          for m in METHODS) + " | 0/100 |"
+    columns = [f"{kind} {LABELS[m]}" for kind in ("stiff", "soft") for m in METHODS]
+    header = ("| change to the preset | " + " | ".join(columns)
+              + " | validation closings with an alarm |")
+    paper = "| the paper | " + " | ".join(str(PAPER[k][m][0]) if m in PAPER[k] else "-"
+                                          for k in ("stiff", "soft") for m in METHODS) + " | 0/100 |"
     with ProcessPoolExecutor(2) as pool:
         rows = list(pool.map(_short, ALTERNATIVES, [engine] * len(ALTERNATIVES)))
-    return "\n".join([header, "|---|---|---|---|---|---|---|---|", paper, *rows]) + "\n"
+    return "\n".join([header, "|---" * (len(columns) + 2) + "|", paper, *rows]) + "\n"
 
 
 def whole_campaign(output: Path, engine: str = "fmpy") -> str:
