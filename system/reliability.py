@@ -121,6 +121,57 @@ class Condition:
     name: str
     description: str
     plant: dict
+    weather: "Weather | None" = None
+
+
+@dataclass(frozen=True)
+class Weather:
+    """Weather that changes from closing to closing, slowly: the mixed weather of a year's
+    closings compressed into a few hundred, each closing's plant drawn from the replicate's seed.
+
+    Attributes
+    ----------
+    friction : (float, float)
+        Range of the factor on every friction term (rolling, leaf and motor viscous) [-]: a
+        sinusoidal cycle over ``period`` closings from a random phase (cold nights, warm days).
+    period : int
+        Closings per friction cycle; the factor changes by at most
+        ``pi * (friction[1] - friction[0]) / period`` per closing.
+    wind_sd, wind_memory, wind_max : float
+        The mean wind of a closing [m/s, + pushing the leaf closed]: a first-order
+        autoregression from closing to closing with this stationary standard deviation and
+        coefficient, clipped to +-wind_max (the steady-wind conditions' 20 m/s).
+    gust_rms_max : float
+        Each closing's gust level is uniform in [0, gust_rms_max] [N rms], at ``gust_bandwidth``
+        [Hz] through the leaf's admittance at ``gust_admittance`` [Hz] (the gusts_100N condition's
+        spectrum, EN 1991-1-4's scale).
+    """
+
+    friction: tuple[float, float] = (0.8, 1.4)
+    period: int = 100
+    wind_sd: float = 10.0
+    wind_memory: float = 0.8
+    wind_max: float = 20.0
+    gust_rms_max: float = 50.0
+    gust_bandwidth: float = 0.1
+    gust_admittance: float = 1.0
+
+    def plants(self, rng: np.random.Generator, n: int) -> list[dict]:
+        """The GatePlant parameters of `n` consecutive closings."""
+        low, high = self.friction
+        phase = rng.uniform(0.0, 2.0 * np.pi)
+        innovation = self.wind_sd * np.sqrt(1.0 - self.wind_memory ** 2)
+        wind = float(rng.normal(0.0, self.wind_sd))
+        plants = []
+        for k in range(n):
+            f = 0.5 * (low + high) + 0.5 * (high - low) * np.sin(2.0 * np.pi * k / self.period + phase)
+            wind = self.wind_memory * wind + float(rng.normal(0.0, innovation)) if k else wind
+            wind = min(max(wind, -self.wind_max), self.wind_max)
+            plants.append({**_friction(round(float(f), 6)), "wind_speed": round(wind, 4),
+                           "gust_rms": round(float(rng.uniform(0.0, self.gust_rms_max)), 4),
+                           "gust_bandwidth": self.gust_bandwidth,
+                           "gust_admittance": self.gust_admittance})
+        return plants
 
 
 def _friction(factor: float) -> dict:
@@ -172,6 +223,10 @@ CONDITIONS: tuple[Condition, ...] = (
     Condition("mass_+10%", "leaf mass +10 % (682 kg)", {"m_leaf": DEFAULTS["m_leaf"] * 1.1}),
     Condition("drag_zone", "100 N of extra drag over 1.0-1.5 m of travel (debris on the rail)",
               {"drag_force": 100.0, "drag_start": 1.0, "drag_end": 1.5}),
+    Condition("weather_mixed", "weather changing closing by closing: friction cycling x0.8 to "
+              "x1.4 over 100 closings, a mean wind of 10 m/s standard deviation (within +-20 m/s) "
+              "correlated from closing to closing, gusts of 0 to 50 N rms at 0.1 Hz",
+              {}, Weather()),
 )
 
 
@@ -222,8 +277,13 @@ def condition_plan(config: ReliabilityConfig) -> list[dict]:
     every condition and method."""
     draws = [_closing_draws(np.random.default_rng(ss), config)
              for ss in np.random.SeedSequence(config.seed).spawn(config.chains)]
+    after = config.free + config.impacts * len(IMPACT_KINDS)
+    plants = {(name, r): condition(name).weather.plants(
+                  np.random.default_rng([config.seed, r, 12453]), after)
+              for name in config.conditions if condition(name).weather for r in range(config.chains)}
     return [{"chain": f"{name}/{method}/{r}", "condition": name, "plant": condition(name).plant,
-             "stop_on": method, "replicate": r, **draws[r]}
+             "stop_on": method, "replicate": r, **draws[r],
+             **({"plants": plants[name, r]} if (name, r) in plants else {})}
             for name in config.conditions for method in (config.methods or METHODS)
             for r in range(config.chains)]
 
@@ -293,7 +353,8 @@ def run_condition_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, 
     """One installation of the step-change campaign in this worker; one row per closing.
 
     It learns on ``learn`` closings of the default plant, then the plant takes the condition's
-    parameters: ``free`` closings in detect-and-update mode with the stop wired to the chain's
+    parameters (a weather condition: each closing its own, ``chain["plants"]``): ``free`` closings
+    in detect-and-update mode with the stop wired to the chain's
     method (a false alarm is a false stop: the gate reverses), then the impacts in detect mode,
     the stop not wired, with the signature as the updates left it."""
     system = worker_system(fmus)
@@ -304,7 +365,8 @@ def run_condition_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, 
         phases = chain_phases(config)
         writers = chain_writes(config.learn + config.free)
         for n, (phase, seed) in enumerate(zip(phases, chain["seeds"])):
-            plant = {} if phase == "learn" else changed
+            plant = ({} if phase == "learn" else changed if "plants" not in chain
+                     else chain["plants"][n - config.learn])
             duration = closing_time(plant)
             if phase == "learn":
                 scenario = Scenario(impact="none", seed=seed, duration=duration)

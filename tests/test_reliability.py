@@ -54,8 +54,11 @@ def test_the_condition_table_names_each_change_once_in_plant_parameters():
     assert len(set(names)) == len(names) and names[0] == "baseline" and CONDITIONS[0].plant == {}
     parameters = {v.name for v in plant.PARAMETERS}
     for c in CONDITIONS[1:]:
-        assert c.plant and set(c.plant) <= parameters and c.description
-        assert any(c.plant[k] != plant.DEFAULTS[k] for k in c.plant)
+        changes = [c.plant] if c.weather is None else c.weather.plants(np.random.default_rng(1), 50)
+        for changed in changes:
+            assert changed and set(changed) <= parameters and c.description
+            assert any(changed[k] != plant.DEFAULTS[k] for k in changed)
+        assert c.weather is None or not c.plant, "a weather condition draws its plant per closing"
     with pytest.raises(ValueError, match="no reliability condition 'ice'; the conditions are baseline"):
         ReliabilityConfig(conditions=("ice",))
 
@@ -109,3 +112,55 @@ def test_cli_refuses_an_unknown_condition_in_one_line(capsys):
     assert main(["reliability", "--conditions", "baseline,ice", "--quiet"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no condition 'ice'" in err[0] and "friction_x1.4" in err[0]
+
+
+def test_weather_changes_slowly_within_its_stated_ranges_and_from_the_seed_alone():
+    """The weather condition's draws: friction within its range and by at most its stated step
+    per closing, the wind clipped and correlated from closing to closing, the gusts within their
+    range; the same plants for every method of a replicate, other plants for another."""
+    from system.reliability import Weather, condition
+
+    weather = Weather()
+    plants = weather.plants(np.random.default_rng(3), 400)
+    f = np.array([p["b_leaf"] / plant.DEFAULTS["b_leaf"] for p in plants])
+    wind = np.array([p["wind_speed"] for p in plants])
+    gust = np.array([p["gust_rms"] for p in plants])
+    low, high = weather.friction
+    assert low - 1e-9 <= f.min() and f.max() <= high + 1e-9 and f.max() - f.min() > 0.9 * (high - low)
+    assert np.abs(np.diff(f)).max() <= np.pi * (high - low) / weather.period + 1e-6
+    assert np.abs(wind).max() <= weather.wind_max and wind.std() > 0.5 * weather.wind_sd
+    assert np.corrcoef(wind[:-1], wind[1:])[0, 1] > 0.5, "the wind forgets from closing to closing"
+    assert 0.0 <= gust.min() and gust.max() <= weather.gust_rms_max
+    config = ReliabilityConfig(chains=2, free=30, impacts=2, conditions=("weather_mixed",),
+                               methods=("feekf", "force"))
+    plan = condition_plan(config)
+    assert condition("weather_mixed").weather is not None
+    by = {(c["stop_on"], c["replicate"]): c["plants"] for c in plan}
+    assert by["feekf", 0] == by["force", 0] and by["feekf", 0] != by["feekf", 1]
+    assert len(by["feekf", 0]) == 30 + 2 * len(plant.IMPACT_KINDS)
+
+
+def test_the_force_method_keeps_its_latency_and_stops_nothing_in_a_changing_weather_chain(
+        plant_fmu, native_fmu, engine_library, tmp_path):
+    """A hundred closings of mode 2 in weather that changes from closing to closing, the stop
+    wired to force: no false stop, no miss, and the calm latencies of the baseline (within 2 ms
+    stiff, 5 ms soft, medians). Before the force method stopped looking at a leaf held closed
+    with its drive cut, such chains false-stopped on 2 to 4 % of their closings."""
+    from system.reliability import run_reliability
+
+    rows = {}
+    for name in ("baseline", "weather_mixed"):
+        config = ReliabilityConfig(chains=1, free=100, impacts=6, engine="native",
+                                   conditions=(name,), methods=("force",), workers=1)
+        run_reliability(config, tmp_path / name, plant_fmu, native_fmu, progress=False)
+        rows[name] = list(csv.DictReader(open(tmp_path / name / "runs.csv")))
+    from system.reliability import impact_stats
+
+    weather = rows["weather_mixed"]
+    alarms = [r["closing"] for r in weather if r["phase"] == "free" and r["t_detect_force"] not in ("", "nan")]
+    assert not alarms, f"force false-stopped closings {alarms} in the changing weather"
+    for kind, margin in (("stiff", 2.0), ("soft", 5.0)):
+        calm = impact_stats([r for r in rows["baseline"] if r["phase"] == kind], "force")
+        windy = impact_stats([r for r in weather if r["phase"] == kind], "force")
+        assert windy.misses == 0 and windy.live == calm.live
+        assert np.median(windy.latency) <= np.median(calm.latency) + margin, kind
