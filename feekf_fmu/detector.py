@@ -41,12 +41,12 @@ from typing import Optional, Sequence
 from . import params as _p
 from .ekf import FeekfEKF, ForceKF
 from .methods import METHODS as _METHODS
-from .signature import Debouncer, SignatureSet, SIGNALS
+from .signature import Debouncer, SignatureSet
 
+_NAMES = tuple(m.name for m in _METHODS)  # the methods, in the table's order
 _NAN = float("nan")
-_INF = float("inf")
-_METHOD_INDICES = tuple(range(len(SIGNALS)))
-_FEEKF, _FORCE = SIGNALS.index("feekf"), SIGNALS.index("force")  # the methods with own rules
+_METHOD_INDICES = tuple(range(len(_NAMES)))
+_FEEKF, _FORCE = _NAMES.index("feekf"), _NAMES.index("force")  # the methods with own rules
 _OFFSET_CLIP, _SPREAD_CALM, _GUST_LEVEL_FULL = _p.OFFSET_CLIP, _p.SPREAD_CALM, _p.GUST_LEVEL_FULL
 _OFFSET_SLOPE_MAX, _OFFSET_RATE_MAX = _p.OFFSET_SLOPE_MAX, _p.OFFSET_RATE_MAX
 
@@ -81,7 +81,7 @@ def threshold_curves(signature: SignatureSet, k_factors: dict, std_window: int,
     than ``n_min`` closings gives empty curves (not armed anywhere).
     """
     curves = {}
-    for name in SIGNALS:
+    for name in _NAMES:
         st = signature.stats[name]
         if signature.n_closings >= n_min:
             curve = st.threshold_curve(k_factors[name], std_window,
@@ -122,16 +122,16 @@ def signature_curves(signature: SignatureSet, k_factors: dict, std_window: int, 
     if thresholds is None:
         thresholds = threshold_curves(signature, k_factors, std_window, n_min)
     thresholds = {name: list(curve) for name, curve in thresholds.items()}
-    means = {name: signature.stats[name].mean_curve() for name in SIGNALS}
+    means = {name: signature.stats[name].mean_curve() for name in _NAMES}
     com = signature.commissioned
     same = signature.commissioned_is_learned()
     if same:
         com_thresholds, com_means = thresholds, means
     else:
         com_thresholds = threshold_curves(com, k_factors, std_window, n_min)
-        com_means = {name: com.stats[name].mean_curve() for name in SIGNALS}
+        com_means = {name: com.stats[name].mean_curve() for name in _NAMES}
     bands, pinned, service = {}, {}, False
-    for name in SIGNALS:
+    for name in _NAMES:
         thr_c, mean_c = com_thresholds[name], com_means[name]
         band = [t - m for t, m in zip(thr_c, mean_c)]  # NaN where there is no threshold
         pin = [False] * len(band)
@@ -326,25 +326,25 @@ class Detector:
                                       self.drift_total_max, thresholds)
         self._curves = curves
         self.service = bool(curves["service"])
-        self._thr_list = tuple(curves["thresholds"][n] for n in SIGNALS)
-        self._mean_list = tuple(curves["means"][n] for n in SIGNALS)
+        self._thr_list = tuple(curves["thresholds"][n] for n in _NAMES)
+        self._mean_list = tuple(curves["means"][n] for n in _NAMES)
         self._mean_F = self._mean_list[_FORCE]  # what the offset is measured from
-        self.deb = {name: Debouncer(debounce) for name in SIGNALS}
+        self.deb = {name: Debouncer(debounce) for name in _NAMES}
         # mode 2: consecutive samples of each method at or above merge_residual_max of its band,
         # and whether that lasted debounce samples (the method then does not learn the closing)
-        self._near_count = [0] * len(SIGNALS)
-        self._near = [False] * len(SIGNALS)
+        self._near_count = [0] * len(_NAMES)
+        self._near = [False] * len(_NAMES)
         self._debounce = int(debounce)
-        self._deb_list = tuple(self.deb[n] for n in SIGNALS)
+        self._deb_list = tuple(self.deb[n] for n in _NAMES)
         # this closing per index, net of the offset: samples, their mean and M2 (Welford), and
         # per method whether it watched a sample there once the offset estimate had its window
         # (mode 2 learns only those: an index a method never watches cannot move its threshold)
         self._cnt = []
-        self._watched = tuple([] for _ in SIGNALS)
-        self.buf = {name: [] for name in SIGNALS}
-        self.buf_M2 = {name: [] for name in SIGNALS}
-        self._buf_list = tuple(self.buf[n] for n in SIGNALS)
-        self._var_list = tuple(self.buf_M2[n] for n in SIGNALS)
+        self._watched = tuple([] for _ in _NAMES)
+        self.buf = {name: [] for name in _NAMES}
+        self.buf_M2 = {name: [] for name in _NAMES}
+        self._buf_list = tuple(self.buf[n] for n in _NAMES)
+        self._var_list = tuple(self.buf_M2[n] for n in _NAMES)
         # where the leaf is: the travel [m], whether it has left the first bin, the bin
         # reached, the samples of the current dwell (-1: none), the index of the last sample
         self.travel = 0.0
@@ -366,7 +366,7 @@ class Detector:
         self.k = 0
         self.c_hat = self.ekf.x1
         self.F_hat = self.force_kf.x1
-        for name in SIGNALS:
+        for name in _NAMES:
             setattr(self, f"threshold_{name}", _NAN)
             setattr(self, f"impact_{name}", False)
             setattr(self, f"t_detect_{name}", -1.0)
@@ -618,7 +618,7 @@ class Detector:
                 deb.count += 1
                 if deb.count >= deb.N:
                     deb.flag = True
-                    name = SIGNALS[j]
+                    name = _NAMES[j]
                     setattr(self, f"impact_{name}", True)
                     setattr(self, f"t_detect_{name}", t)
             else:
@@ -678,7 +678,7 @@ class Detector:
         """This closing's per-index means and variances of its samples (NaN: not visited)."""
         cnt = self._cnt
         means, variances = {}, {}
-        for j, name in enumerate(SIGNALS):
+        for j, name in enumerate(_NAMES):
             means[name] = [m if n else _NAN for m, n in zip(self._buf_list[j], cnt)]
             variances[name] = [M2 / n if n else _NAN for M2, n in zip(self._var_list[j], cnt)]
         return means, variances
@@ -710,7 +710,7 @@ class Detector:
         means, variances = self.closing_statistics()
         commissioning = {}
         lam = self.signature.forgetting
-        for j, name in enumerate(SIGNALS):
+        for j, name in enumerate(_NAMES):
             x_list = means[name]
             if j not in learners:
                 means[name] = commissioning[name] = [_NAN] * len(x_list)
@@ -744,7 +744,7 @@ class Detector:
     # -- whole internal state, JSON-able (FMU get/set state) ------------------------
     _SCALARS = ("k", "c_hat", "F_hat", *(f"{what}_{name}" for what in
                                           ("threshold", "impact", "t_detect")
-                                          for name in SIGNALS),
+                                          for name in _NAMES),
                 "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
                 "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank", "spread",
                 "force_band_factor", "_F_slow", "gust_level", "service")

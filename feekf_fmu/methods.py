@@ -56,8 +56,10 @@ METHODS: tuple[Method, ...] = (
            _p.K_FORCE, speed_masked=False, unarmed="it watches F_hat against F_max there"),
 )
 
-NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
 LABELS: dict[str, str] = {m.name: m.label for m in METHODS}
+#: A thin alias of the table's names for bench/ (bench/common.py, tune_signature.py,
+#: learning_drift.py, world_changes.py), to go when those read ``METHODS``.
+NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
 
 
 def method(name: str) -> Method:
@@ -65,4 +67,4 @@ def method(name: str) -> Method:
     for m in METHODS:
         if m.name == name:
             return m
-    raise KeyError(f"no detection method {name!r}; the methods are {', '.join(NAMES)}")
+    raise KeyError(f"no detection method {name!r}; the methods are {', '.join(m.name for m in METHODS)}")

@@ -232,8 +232,22 @@ class Mode(IntEnum):
 MODE_LEARN, MODE_DETECT, MODE_DETECT_AND_UPDATE, MODE_RELEARN = Mode  # the names the C header and the FMU use
 
 
+#: What the ``mode`` parameter's description adds to a mode's name (:func:`mode_description`).
+MODE_NOTES = {Mode.DETECT_AND_UPDATE: " the signature",
+              Mode.RELEARN: " (maintenance: this closing starts a new signature, then learn)"}
+
+
+def _mode_name(mode: Mode) -> str:
+    return mode.name.lower().replace("_", " ")
+
+
 def mode_choices() -> str:
     """The modes as both builds' error message lists them: "0 (learn), 1 (detect), ... or 3
     (relearn)"."""
-    items = [f"{int(m)} ({m.name.lower().replace('_', ' ')})" for m in Mode]
+    items = [f"{int(m)} ({_mode_name(m)})" for m in Mode]
     return ", ".join(items[:-1]) + " or " + items[-1]
+
+
+def mode_description() -> str:
+    """The ``mode`` parameter's description: every mode of :class:`Mode`, its value and name."""
+    return ", ".join(f"{int(m)} {_mode_name(m)}{MODE_NOTES.get(m, '')}" for m in Mode)

@@ -86,10 +86,12 @@ def _create_exclusive(folder: str, prefix: str, suffix: str) -> tuple[int, str]:
         except FileExistsError:
             continue
     raise FileExistsError(f"no free temporary name in {folder}")
-SIGNALS = _methods.NAMES  # one signature per detection method (feekf_fmu.methods)
+
+
+_NAMES = tuple(m.name for m in _methods.METHODS)  # one signature per method, in its order
 
 __all__ = ["RunningStats", "Debouncer", "SignatureSet", "SignatureError",
-           "FORMAT_NAME", "FORMAT_VERSION", "SIGNALS"]
+           "FORMAT_NAME", "FORMAT_VERSION"]
 
 _NAN = float("nan")
 
@@ -289,7 +291,7 @@ class Debouncer:
 
 
 class SignatureSet:
-    """The signatures of every detection method (:data:`SIGNALS`) and their file.
+    """The signatures of every detection method (:data:`feekf_fmu.methods.METHODS`) and their file.
 
     Parameters
     ----------
@@ -304,7 +306,7 @@ class SignatureSet:
         self.learned_with = dict(learned_with)
         self.forgetting = float(forgetting)
         self.n_closings = 0
-        self.stats = {name: RunningStats(forgetting) for name in SIGNALS}
+        self.stats = {name: RunningStats(forgetting) for name in _NAMES}
         #: the commissioned signature: the closings learned in learn modes (0 and 3) only, against
         #: which detect-and-update's drift is bounded (docs/learning.md); None inside it
         self.commissioned: Optional[SignatureSet] = (
@@ -317,7 +319,7 @@ class SignatureSet:
         the variance within each index) per signal; NaN where a signal's curve is not to move.
         `commission`: a learn mode's closing, merged into the commissioned curves too; else
         (detect and update) the commissioned curves only grow to the same length, unchanged."""
-        for name in SIGNALS:
+        for name in _NAMES:
             self.stats[name].add_closing(traces[name], None if within is None else within[name])
         self.n_closings += 1
         com = self.commissioned
@@ -325,8 +327,8 @@ class SignatureSet:
             if commission:
                 com.add_closing(traces, within)
             else:  # the same length as the learned curves, nothing merged (NaN: not visited)
-                n = len(self.stats[SIGNALS[0]])
-                for name in SIGNALS:
+                n = len(self.stats[_NAMES[0]])
+                for name in _NAMES:
                     st = com.stats[name]
                     if len(st) < n:
                         st.add_closing([_NAN] * n)
@@ -336,7 +338,7 @@ class SignatureSet:
         com = self.commissioned
         return com is None or (com.n_closings == self.n_closings and all(
             getattr(com.stats[n], key) == getattr(self.stats[n], key)
-            for n in SIGNALS for key in RunningStats.COLUMNS))
+            for n in _NAMES for key in RunningStats.COLUMNS))
 
     # -- file I/O ----------------------------------------------------------------
     def to_json_dict(self) -> dict:
@@ -345,10 +347,10 @@ class SignatureSet:
                 "created_by": f"feekf_fmu {__version__}",
                 "parameters": self.learned_with, "forgetting": self.forgetting,
                 "n_closings": self.n_closings,
-                "signals": {name: self.stats[name].to_dict() for name in SIGNALS},
+                "signals": {name: self.stats[name].to_dict() for name in _NAMES},
                 "commissioned": {"n_closings": self.commissioned.n_closings,
                                  "signals": {name: self.commissioned.stats[name].to_dict()
-                                             for name in SIGNALS}}}
+                                             for name in _NAMES}}}
 
     def save(self, path: str) -> None:
         """Write atomically (temporary file in the same folder, then os.replace), with mode
@@ -414,16 +416,16 @@ class SignatureSet:
                 signals = record.get("signals")
                 if not isinstance(signals, dict):
                     raise ValueError(f"no {where}signals object")
-                for name in SIGNALS:
+                for name in _NAMES:
                     if name not in signals:
                         raise ValueError(f"no {where}signal {name}")
                     into.stats[name] = RunningStats.from_dict(signals[name], forgetting)
-                lengths = {len(into.stats[n]) for n in SIGNALS}
+                lengths = {len(into.stats[n]) for n in _NAMES}
                 if len(lengths) != 1:
                     raise ValueError(f"{where}signals of different lengths")
         except (KeyError, TypeError, ValueError) as e:
             raise SignatureError(f"signature file {path!r} is corrupt: {e}") from None
-        if len(sig.stats[SIGNALS[0]]) != len(com.stats[SIGNALS[0]]):
+        if len(sig.stats[_NAMES[0]]) != len(com.stats[_NAMES[0]]):
             raise SignatureError(f"signature file {path!r} is corrupt: commissioned and learned "
                                  "signals of different lengths")
         return sig

@@ -22,8 +22,8 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 from feekf_fmu import params as _p
 from feekf_fmu.detector import Detector, signature_curves
-from feekf_fmu.signature import (SIGNALS, SignatureError, SignatureSet,
-                                 temporary_signature_path)
+from feekf_fmu.methods import METHODS
+from feekf_fmu.signature import SignatureError, SignatureSet, temporary_signature_path
 from feekf_fmu.variables import DETECTOR_OUTPUTS, THRESHOLD_OUTPUTS, VARIABLES
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -271,7 +271,7 @@ class FeekfDetector(Fmi2Slave):
         self._sig_fresh = False
         path = self._signature_path()
         sig = thresholds = None
-        k_factors = {name: getattr(self, f"k_{name}") for name in SIGNALS}
+        k_factors = {m.name: getattr(self, f"k_{m.name}") for m in METHODS}
         if self.signature_write_every < 1:
             self._fail(f"parameter signature_write_every={self.signature_write_every} must be "
                        ">= 1")
@@ -335,8 +335,8 @@ class FeekfDetector(Fmi2Slave):
         self._sig_path = path
         if self._det.service:
             pinned = self._det._curves["pinned"]
-            where = ", ".join(f"{name} at {sum(pinned[name])}" for name in SIGNALS
-                              if any(pinned[name]))
+            where = ", ".join(f"{m.name} at {sum(pinned[m.name])}" for m in METHODS
+                              if any(pinned[m.name]))
             self.log(f"signature {path!r} has drifted more than drift_total_max="
                      f"{self.drift_total_max:g} bands from its commissioned curves ({where} "
                      f"indices): service; the commissioned threshold applies there and is not "

@@ -10,7 +10,6 @@ from __future__ import annotations
 from . import detector as _d
 from . import params as _p
 from .methods import METHODS as _METHODS
-from .signature import SIGNALS as _SIGNALS
 
 INPUT, OUTPUT, PARAMETER = "input", "output", "parameter"
 
@@ -102,9 +101,7 @@ VARIABLES = [
     ("force_band_max", "Real", PARAMETER, "1",
      "Largest factor on the force method's band (threshold - mean), "
      f"sqrt(spread/{_p.SPREAD_CALM:g}) where above 1 (1: no widening)", _p.FORCE_BAND_MAX),
-    ("mode", "Integer", PARAMETER, None,
-     "0 learn, 1 detect, 2 detect and update the signature, 3 relearn (maintenance: this "
-     "closing starts a new signature, then learn)", _p.MODE_LEARN),
+    ("mode", "Integer", PARAMETER, None, _p.mode_description(), _p.MODE_LEARN),
     ("signature_file", "String", PARAMETER, None,
      "Signature file (JSON); relative paths are relative to the working directory; empty: "
      "learn and relearn modes write a temporary file, logged (detect modes need a file)",
@@ -167,7 +164,8 @@ VARIABLES = [
 
 #: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,
 #: NaN where there is none, becomes a finite output and an armed flag
-THRESHOLD_OUTPUTS = tuple((f"threshold_{m}", f"armed_{m}", f"threshold_{m}") for m in _SIGNALS)
+THRESHOLD_OUTPUTS = tuple((f"threshold_{m.name}", f"armed_{m.name}", f"threshold_{m.name}")
+                          for m in _METHODS)
 
 #: The outputs that are the Detector's attributes of the same name, copied after every step
 DETECTOR_OUTPUTS = tuple(row[0] for row in VARIABLES if row[2] == OUTPUT

@@ -73,7 +73,7 @@ class EnvelopeConfig:
     Attributes
     ----------
     stops : tuple of str
-        Stop methods: detectors of ``system.scenario.DETECTORS`` and ``"contact"`` (ideal).
+        Stop methods: those of ``feekf_fmu.methods.METHODS`` and ``"contact"`` (ideal).
     obstacles : tuple of str
         ``"stiff"`` and/or ``"soft"``.
     points : tuple

@@ -65,9 +65,25 @@ IMPACT_KINDS = tuple(kind for kind, value in OBSTACLES.items() if value != OBSTA
 # Injected sensor faults, the values of the `fault_kind` parameter (FAULT_* in the generated
 # gateplant_params.h). None of them draws a random number, so the noise stream is the same with
 # and without a fault.
-FAULTS = {"none": 0, "accel_dropout": 1, "accel_stuck": 2, "accel_saturation": 3,
-          "current_spikes": 4, "resolver_glitch": 5, "lost_sample": 6}
+#: Each fault's effect, as the ``fault_kind`` description says it, in the order of the values.
+FAULT_EFFECTS = {
+    "none": "none",
+    "accel_dropout": "accelerometer dropout (a_meas = 0)",
+    "accel_stuck": "accelerometer stuck (a_meas frozen)",
+    "accel_saturation": "accelerometer saturation (a_meas clipped to +-accel_range)",
+    "current_spikes": "current spikes (i_meas + current_spike)",
+    "resolver_glitch": "resolver glitch (angle jump of resolver_glitch at fault_time, kept)",
+    "lost_sample": "lost sample (every sensor output holds its previous value for one sample)",
+}
+FAULTS = {name: value for value, name in enumerate(FAULT_EFFECTS)}
 FAULT_NONE = FAULTS["none"]
+
+
+def _choices(table: dict) -> str:
+    """An Integer parameter's values as its C check's message says them: "0 (none), 1 (stiff) or
+    2 (soft)"."""
+    items = [f"{value} ({name.replace('_', ' ')})" for name, value in table.items()]
+    return ", ".join(items[:-1]) + " or " + items[-1]
 
 
 def plant_params_h() -> str:
@@ -76,7 +92,8 @@ def plant_params_h() -> str:
              "#ifndef GATEPLANT_PARAMS_H", "#define GATEPLANT_PARAMS_H", ""]
     for prefix, table in (("OBSTACLE", OBSTACLES), ("FAULT", FAULTS)):
         items = [f"    {prefix}_{name.upper()} = {value}," for name, value in table.items()]
-        lines += ["enum {", *items, f"    {prefix}_KINDS = {len(table)}", "};", ""]
+        lines += ["enum {", *items, f"    {prefix}_KINDS = {len(table)}", "};",
+                  f'#define {prefix}_CHOICES "{_choices(table)}"', ""]
     return "\n".join(lines + ["#endif", ""])
 
 #: The speed loop the plant FMU is built with: gain crossover [rad/s] and phase margin [deg]
@@ -181,11 +198,8 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("reverse_distance", "m", 0.2, "Travel of the reversal, after which the drive is switched off"),
     # --- injected sensor faults (docs/reliability.md); none draws a random number ----------------
     _p("fault_kind", "", FAULT_NONE,
-       "Injected sensor fault: 0 none, 1 accelerometer dropout (a_meas = 0), 2 accelerometer "
-       "stuck (a_meas frozen), 3 accelerometer saturation (a_meas clipped to +-accel_range), "
-       "4 current spikes (i_meas + current_spike), 5 resolver glitch (angle jump of "
-       "resolver_glitch at fault_time, kept), 6 lost sample (every sensor output holds its "
-       "previous value for one sample)", type_="Integer"),
+       "Injected sensor fault: " + ", ".join(f"{FAULTS[k]} {e}" for k, e in FAULT_EFFECTS.items()),
+       type_="Integer"),
     _p("fault_time", "s", 5.0, "Start of the fault window (first sample at or after it)"),
     _p("fault_duration", "s", 1.0,
        "Length of the fault window (dropout, stuck, saturation, spikes, lost samples)"),
@@ -391,8 +405,6 @@ def wind_load(wind_speed: float, params: dict | None = None) -> tuple[float, flo
 
 VARIABLES: tuple[Variable, ...] = PARAMETERS + INPUTS + OUTPUTS
 
-#: Value references: the position in VARIABLES, per type, as in the Reference FMUs' enum.
-VALUE_REFERENCES: dict[str, int] = {v.name: i for i, v in enumerate(VARIABLES)}
 
 DEFAULTS: dict[str, float | int | bool] = {v.name: v.start for v in PARAMETERS}
 

@@ -23,17 +23,18 @@ from system.atomic import atomic_path
 from feekf_fmu.params import DWELL_DURATION, TS
 from system.plant import DEFAULTS
 from system.fmu_host import FmuHost
-from system.scenario import DETECTORS, STOP_AT_CONTACT, Scenario
+from feekf_fmu.methods import METHODS
+from system.scenario import STOP_AT_CONTACT, Scenario
 
 PLANT_TO_DETECTOR = {"i_meas": "i_m", "omega_meas": "omega_m", "a_meas": "a_l"}
 PLANT_RECORDED = ("i_meas", "omega_meas", "a_meas", "x_leaf", "v_true", "a_true", "F_contact",
                   "v_ref", "i_cmd")
 #: the estimates and the gust treatment's state, then each method's threshold (feekf_fmu.methods)
 DETECTOR_RECORDED = ("c_hat", "F_hat", "F_offset", "force_band_factor", "gust_level",
-                     *(f"threshold_{method}" for method in DETECTORS))
-FLAGS = {method: f"impact_{method}" for method in DETECTORS}  # the detector's flag outputs
+                     *(f"threshold_{m.name}" for m in METHODS))
+FLAGS = {m.name: f"impact_{m.name}" for m in METHODS}  # the detector's flag outputs
 #: whether each threshold_<method> column is the signature's threshold (else it reads 0)
-ARMED = {method: f"armed_{method}" for method in DETECTORS}
+ARMED = {m.name: f"armed_{m.name}" for m in METHODS}
 #: Simulated after an impact-free closing reports closed [s]: the detector's whole standstill
 #: index (feekf_fmu.params.DWELL_DURATION) and a margin, so that a learning closing gives every
 #: method a threshold over the whole dwell. A leaf stalled against a body mid-travel is indexed by

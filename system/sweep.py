@@ -39,7 +39,7 @@ import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from feekf_fmu.methods import NAMES
+from feekf_fmu.methods import METHODS
 from system.campaign import TABLE_ORDER, CampaignConfig, run_in_process
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
                              run_tasks, ship_fmus, worker_system, worker_traces)
@@ -213,7 +213,7 @@ def plant_axes(table: dict) -> dict[str, tuple]:
 #: std_window, computed from the signature when a closing starts, and only once the signature
 #: holds n_min closings (feekf_fmu.detector.threshold_curves, compute_thresholds in the native
 #: build). A learning phase of at most n_min closings from an empty signature never reads them.
-DETECTION_ONLY = (*(f"k_{m}" for m in NAMES), "std_window")  # k_<method>: feekf_fmu.methods
+DETECTION_ONLY = (*(f"k_{m.name}" for m in METHODS), "std_window")  # k_<method>: feekf_fmu.methods
 
 
 class LearnedSignatures:

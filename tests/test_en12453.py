@@ -96,7 +96,7 @@ def test_measuring_points_are_en_12445s_and_lie_in_the_crush_zone():
 
 def test_the_campaign_runs_each_closed_loop_point_three_times_on_independent_seeds(tmp_path):
     from system.campaign import CampaignConfig, plan
-    from system.scenario import DETECTORS
+    from feekf_fmu.methods import METHODS
 
     runs = plan(CampaignConfig(learn=0, validate=0, impacts=0, zone_impacts=0), tmp_path / "s.json")
     cases = runs["en12453"]
@@ -105,7 +105,7 @@ def test_the_campaign_runs_each_closed_loop_point_three_times_on_independent_see
         by_point.setdefault((scenario.impact, scenario.x_obstacle, scenario.stop_on), []).append(scenario.seed)
     gaps = sorted({round(3.0 - x, 4) for _, x, _ in by_point})
     assert gaps == [0.005, 0.02, 0.05, 0.3, 0.5, 1.5]
-    assert len(by_point) == 2 * len(gaps) * len(DETECTORS)
+    assert len(by_point) == 2 * len(gaps) * len(METHODS)
     assert all(len(seeds) == 3 for seeds in by_point.values())
     assert len({s for seeds in by_point.values() for s in seeds}) == len(cases)
 

@@ -66,6 +66,7 @@ def test_every_failure_code_of_the_c_loop_has_a_case_and_a_name():
     codes = failure_codes()
     calls = {name for name in codes if name not in ("BATCH_OK", "BATCH_TOO_MANY_COLUMNS")}
     assert calls == set(CALLS), "a call of the loop without a test case, or a stale case"
+    assert set(_FAILURES) == {codes[name] for name in calls}, "system/batch.py's names are stale"
     for name, value in codes.items():
         if name in CALLS:
             fmu, _, said = CALLS[name]

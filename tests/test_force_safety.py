@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from feekf_fmu import params
-from feekf_fmu.methods import NAMES
+from feekf_fmu.methods import METHODS
 from system.campaign import closing_metrics
 from system.reliability import condition
 from system.scenario import Scenario
@@ -67,7 +67,7 @@ def closing(system, signature, detector=None, **scenario):
 def latencies(system, signature, detector=None, **scenario) -> dict:
     """Activation time [ms] of every method on one closing in detect mode (NaN: no flag)."""
     _, row = closing(system, signature, detector, **scenario)
-    return {m: row[f"activation_ms_{m}"] for m in NAMES}
+    return {m.name: row[f"activation_ms_{m.name}"] for m in METHODS}
 
 
 def run_push_table(system, signature) -> dict:
@@ -96,7 +96,7 @@ def markdown(table) -> str:
     for impact in IMPACTS:
         for phase, xs in PHASES.items():
             for x in xs:
-                for m in NAMES:
+                for m in (method.name for method in METHODS):
                     cells = [table[p, impact, phase, x][m] for p in pushes]
                     lines.append(f"| {impact} | {phase} | {x:g} | {m} | " + " | ".join(
                         "miss" if c != c else f"{c:.0f}" for c in cells) + " |")
@@ -120,7 +120,7 @@ def within_calm(table, method, phase):
 CASES = [pytest.param(m, phase, id=f"{m}-{phase}",
                       marks=[pytest.mark.xfail(reason=BLIND_BELOW_V_MIN, strict=True)]
                       if phase == "crush" and m != "force" else [])
-         for m in NAMES for phase in PHASES]
+         for m in (method.name for method in METHODS) for phase in PHASES]
 
 
 @pytest.mark.parametrize("method,phase", CASES)

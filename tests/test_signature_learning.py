@@ -12,11 +12,14 @@ import pytest
 
 from feekf_fmu import params
 from feekf_fmu.detector import Detector, signature_curves
-from feekf_fmu.signature import SIGNALS, SignatureSet
+from feekf_fmu.signature import SignatureSet
 from system.detector_host import DetectorHost
 from system.scenario import Scenario
 from system.simulation import GateSystem
 from short_closings import short_closings
+from feekf_fmu.methods import METHODS
+
+_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 
 DRAG_ZONE = (1.0, 1.5)  # [m], the plant's drag zone
 S0 = params.START_SAMPLES + params.DWELL_SAMPLES
@@ -67,7 +70,7 @@ def grow_drag(system, path, step, n, track=False, **values):
                                        "drag_end": DRAG_ZONE[1]}),
                        {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(path),
                         **values})
-        row = {"drag": drag, "flags": {m for m in SIGNALS if r[f"impact_{m}"].any()},
+        row = {"drag": drag, "flags": {m for m in _NAMES if r[f"impact_{m}"].any()},
                "service": bool(system.detector.get("service")),
                "n_closings": system.detector.get("n_closings")}
         if track:
@@ -217,7 +220,7 @@ def test_both_builds_adapt_alike(detector_fmu, native_fmu, tmp_path):
     for record in ("signals", "commissioned"):
         a = py[record] if record == "signals" else py[record]["signals"]
         b = na[record] if record == "signals" else na[record]["signals"]
-        for name in SIGNALS:
+        for name in _NAMES:
             for column, values in a[name].items():
                 assert values == pytest.approx(b[name][column], rel=1e-9, abs=1e-9), (record, name, column)
     assert py["signals"] != py["commissioned"]["signals"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from system.campaign import IMPACT_PHASES, CampaignConfig, run_campaign
-from system.scenario import DETECTORS
+from feekf_fmu.methods import METHODS
 from system.scenario import Scenario, ScenarioError, load_scenario
 from system.simulation import GateSystem, first_contact_time, first_detection_time
 
@@ -34,7 +34,7 @@ def test_campaign_detects_every_cruise_impact_with_every_method(campaign):
     _, _, rows = campaign
     for kind in ("stiff", "soft"):
         for r in impacts(rows, kind):
-            for method in DETECTORS:
+            for method in (m.name for m in METHODS):
                 assert float(r[f"activation_ms_{method}"]) >= 0, (kind, method, r)
 
 
@@ -53,7 +53,7 @@ def test_the_force_method_detects_every_contact_of_every_zone_of_the_travel(camp
 def test_no_alarm_before_contact(campaign):
     _, _, rows = campaign
     for r in impacts(rows, "stiff") + impacts(rows, "soft"):
-        for method in DETECTORS:
+        for method in (m.name for m in METHODS):
             assert r[f"alarm_before_contact_{method}"] == "False"
 
 

@@ -55,6 +55,8 @@ double model_time(const ModelData *m) {
 #define POSITIVE(name) REQUIRE(isfinite(m->name) && m->name > 0, name, "must be > 0")
 #define NON_NEGATIVE(name) REQUIRE(isfinite(m->name) && m->name >= 0, name, "must be >= 0")
 
+static int obstacle_has_law(int kind);
+
 static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     POSITIVE(m_leaf);
     POSITIVE(J_motor);
@@ -104,7 +106,9 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
                 m->vibration_damping < 1,
             vibration_damping, "must be in (0, 1)");
     REQUIRE(m->obstacle >= 0 && m->obstacle < OBSTACLE_KINDS, obstacle,
-            "must be 0 (none), 1 (stiff) or 2 (soft)");
+            "must be " OBSTACLE_CHOICES);
+    REQUIRE(obstacle_has_law(m->obstacle), obstacle,
+            "is a kind of system/plant.py OBSTACLES without a force law in model.c (contact_force)");
     if (m->obstacle != OBSTACLE_NONE)
         REQUIRE(isfinite(m->x_obstacle) && m->x_obstacle > 0 && m->x_obstacle <= m->stroke,
                 x_obstacle, "must lie within the stroke, (0, stroke]");
@@ -118,7 +122,7 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
     POSITIVE(reverse_speed);
     NON_NEGATIVE(reverse_distance);
     REQUIRE(m->fault_kind >= 0 && m->fault_kind < FAULT_KINDS, fault_kind,
-            "must be 0 (none) to 6 (lost sample)");
+            "must be " FAULT_CHOICES);
     REQUIRE(isfinite(m->fault_time) && m->fault_time >= 0 && m->fault_time <= MAX_FAULT_TIME,
             fault_time, "must be in [0, 1e6] s");
     REQUIRE(isfinite(m->fault_duration) && m->fault_duration >= 0 &&
@@ -176,19 +180,42 @@ static fmi2Status check_parameters(FmuInstance *inst, const ModelData *m) {
 
 /* ------------------------------------------------------------------------------- physics */
 
-/* Load-cell force of the obstacle on the leaf at position x [m], speed v [m/s]; >= 0. */
+/* Load-cell force of the obstacle on the leaf at position x [m], speed v [m/s]; >= 0. One case
+ * per kind of the generated enum (system/plant.py OBSTACLES); a kind without a case has no force
+ * law: obstacle_has_law refuses it at initialisation, so it never reaches the default here. */
 FORCE_LAW double contact_force(const ModelData *m, double x, double v) {
     const double d = x - m->x_obstacle;
-    if (m->obstacle == OBSTACLE_NONE || d <= 0) return 0.0;
+    if (d <= 0) return 0.0;
     double f;
-    if (m->obstacle == OBSTACLE_STIFF) {
+    switch (m->obstacle) {
+    case OBSTACLE_STIFF:
         f = m->k_stiff * d + m->d_stiff * v;
-    } else if (d <= m->bumper_travel) { /* the bumper compresses */
-        f = m->k_bumper * d + m->d_bumper * v;
-    } else { /* the bumper has bottomed out: the load cell behind it takes over */
-        f = m->k_bumper * m->bumper_travel + m->k_stiff * (d - m->bumper_travel) + m->d_stiff * v;
+        break;
+    case OBSTACLE_SOFT:
+        if (d <= m->bumper_travel) { /* the bumper compresses */
+            f = m->k_bumper * d + m->d_bumper * v;
+        } else { /* the bumper has bottomed out: the load cell behind it takes over */
+            f = m->k_bumper * m->bumper_travel + m->k_stiff * (d - m->bumper_travel) +
+                m->d_stiff * v;
+        }
+        break;
+    case OBSTACLE_NONE:
+    default:
+        return 0.0;
     }
     return f > 0 ? f : 0.0; /* a contact pushes, it never pulls */
+}
+
+/* Whether contact_force has a law for obstacle kind `kind` (its cases, in the same order). */
+static int obstacle_has_law(int kind) {
+    switch (kind) {
+    case OBSTACLE_NONE:
+    case OBSTACLE_STIFF:
+    case OBSTACLE_SOFT:
+        return 1;
+    default:
+        return 0;
+    }
 }
 
 /* The drag zone's force against the motion at position x [m], speed v [m/s]: drag_force within
