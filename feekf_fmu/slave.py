@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import atexit
 import functools
+import inspect
 import math
 import os
 
@@ -21,12 +22,16 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from feekf_fmu import params as _p
-from feekf_fmu.detector import Detector, signature_curves
+from feekf_fmu.detector import Detector, learned_with, signature_curves
 from feekf_fmu.methods import METHODS
 from feekf_fmu.signature import SignatureError, SignatureSet, temporary_signature_path
-from feekf_fmu.variables import DETECTOR_OUTPUTS, THRESHOLD_OUTPUTS, VARIABLES
+from feekf_fmu.variables import (COVARIANCES, DETECTOR_KEYWORDS, DETECTOR_OUTPUTS, PARAMETER,
+                                 SLAVE_PARAMETERS, THRESHOLD_OUTPUTS, VARIABLES)
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+#: The Detector keywords of the model and the signature's layout (what a signature is learned
+#: with), which the slave checks before it reads the signature file.
+_LEARNED_WITH = tuple(inspect.signature(learned_with).parameters)
 
 
 #: Signatures read in detect mode, with their threshold curves, by file identity and settings.
@@ -258,20 +263,15 @@ class FeekfDetector(Fmi2Slave):
             self._fail(f"parameter forgetting={self.forgetting!r} must be in (0, 1]")
         if self.debounce < 1 or self.n_min < 1:
             self._fail("parameters debounce and n_min must be >= 1")
-        kw = dict(K_t=self.K_t, tau=self.tau, J=self.J, Ts=self.Ts,
-                  Q=(self.Q_c, self.Q_omega_dot, self.Q_omega),
-                  R=(self.R_omega_dot, self.R_omega),
-                  use_accelerometer=bool(self.use_accelerometer), Q_F=self.Q_F,
-                  resolution=self.signature_resolution, start_duration=self.start_duration,
-                  dwell_duration=self.dwell_duration, v_still=self.v_still)
-        try:
-            probe = Detector(**kw)      # also validates Q and R
+        kw = self._detector_keywords()
+        try:  # the model and the signature's layout first (also validates Q and R)
+            probe = Detector(**{name: kw[name] for name in _LEARNED_WITH})
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")
         self._sig_fresh = False
         path = self._signature_path()
         sig = thresholds = None
-        k_factors = {m.name: getattr(self, f"k_{m.name}") for m in METHODS}
+        k_factors = {m.name: kw[f"k_{m.name}"] for m in METHODS}
         if self.signature_write_every < 1:
             self._fail(f"parameter signature_write_every={self.signature_write_every} must be "
                        ">= 1")
@@ -313,23 +313,9 @@ class FeekfDetector(Fmi2Slave):
             self.log(f"signature file {path!r} holds {sig.n_closings} closings, fewer "
                      f"than n_min={self.n_min}: detection not armed (absolute limits "
                      f"c_max and F_max only)", Fmi2Status.warning)
-        try:  # the detection parameters the probe above did not take
-            self._det = Detector(**{f"k_{name}": k for name, k in k_factors.items()},
-                                 debounce=self.debounce, v_min=self.v_min, n_min=self.n_min,
-                                 forgetting=self.forgetting, signature=sig,
-                                 c_max=self.c_max, F_max=self.F_max,
-                                 F_drive_min=self.F_drive_min, cut_blanking=self.cut_blanking,
-                                 std_window=self.std_window,
-                                 curves=thresholds, offset_window=self.offset_window,
-                                 offset_distance=self.offset_distance,
-                                 offset_speed_floor=self.offset_speed_floor,
-                                 offset_max=self.offset_max,
-                                 spread_time_constant=self.spread_time_constant,
-                                 force_band_max=self.force_band_max,
-                                 adapt=self.mode == _p.MODE_DETECT_AND_UPDATE,
-                                 merge_residual_max=self.merge_residual_max,
-                                 drift_step_max=self.drift_step_max,
-                                 drift_total_max=self.drift_total_max, **kw)
+        try:  # every parameter now, with the signature and its curves
+            self._det = Detector(**kw, signature=sig, curves=thresholds,
+                                 adapt=self.mode == _p.MODE_DETECT_AND_UPDATE)
         except ValueError as e:
             self._fail(f"invalid parameters: {e}")
         self._sig_path = path
@@ -342,6 +328,18 @@ class FeekfDetector(Fmi2Slave):
                      f"indices): service; the commissioned threshold applies there and is not "
                      f"adapted; relearn (mode 3)", Fmi2Status.warning)
         self._copy_outputs()
+
+    def _detector_keywords(self) -> dict:
+        """The Detector's keywords from this instance's parameters: every parameter of the
+        variable table but the slave's own (feekf_fmu.variables.SLAVE_PARAMETERS), the
+        covariances gathered into Q and R."""
+        kw = {DETECTOR_KEYWORDS.get(name, name): getattr(self, name)
+              for name, _, causality, *_ in VARIABLES
+              if causality == PARAMETER and name not in SLAVE_PARAMETERS}
+        for key, names in COVARIANCES.items():
+            kw[key] = tuple(kw.pop(name) for name in names)
+        kw["use_accelerometer"] = bool(kw["use_accelerometer"])
+        return kw
 
     def _samples_in_step(self, current_time, step_size):
         """The step rule of fmu_src/common/fmu.h: the samples to process so that the step ends

@@ -162,6 +162,14 @@ VARIABLES = [
      "relearns (mode 3)", False),
 ]
 
+#: The parameters the slave keeps (the signature file and the mode, which gives the Detector's
+#: ``adapt``); every other parameter is a keyword of :class:`feekf_fmu.detector.Detector`, of
+#: its own name but for those of DETECTOR_KEYWORDS and COVARIANCES.
+SLAVE_PARAMETERS = ("mode", "signature_file", "signature_write_every")
+DETECTOR_KEYWORDS = {"signature_resolution": "resolution"}
+#: The parameters gathered, in this order, into the Detector's keywords Q and R.
+COVARIANCES = {"Q": ("Q_c", "Q_omega_dot", "Q_omega"), "R": ("R_omega_dot", "R_omega")}
+
 #: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,
 #: NaN where there is none, becomes a finite output and an armed flag
 THRESHOLD_OUTPUTS = tuple((f"threshold_{m.name}", f"armed_{m.name}", f"threshold_{m.name}")

@@ -290,7 +290,7 @@ def test_glitch_gate_holds_one_sample_jumps_beyond_the_slew_limit_and_nothing_el
 
 # ------------------------------------------------------------------ detect and update
 
-@pytest.mark.parametrize("method")
+@pytest.mark.parametrize("method", _NAMES)
 def test_a_closing_flagged_by_any_one_method_leaves_the_signature_unchanged(host, tmp_path, method):
     path = tmp_path / "signature.json"
     level_signature(path, {name: LOW if name == method else HIGH for name in _NAMES})
