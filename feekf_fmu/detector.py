@@ -366,10 +366,11 @@ class Detector:
         self.k = 0
         self.c_hat = self.ekf.x1
         self.F_hat = self.force_kf.x1
-        for name in _NAMES:
-            setattr(self, f"threshold_{name}", _NAN)
-            setattr(self, f"impact_{name}", False)
-            setattr(self, f"t_detect_{name}", -1.0)
+        # per method, in the table's order (feekf_fmu.methods): the threshold at the last sample
+        # (NaN: none), the latched flag and the time of its first detection [s] (-1: none)
+        self.threshold = [_NAN] * len(_NAMES)
+        self.impact = [False] * len(_NAMES)
+        self.t_detect = [-1.0] * len(_NAMES)
         self.sensor_fault = False
         self.n_fault_samples = 0
         self._gate = None  # i_m, omega_m the EKF used last; previous raw i_m, omega_m
@@ -586,7 +587,7 @@ class Detector:
                 wl[idx] = True
         if self.adapt:
             self._track_residuals(idx, net, thr_F, watched, blank)
-        thresholds = [_NAN, _NAN, _NAN, _NAN]
+        thresholds = [_NAN] * len(_NAMES)
         for j, e, mu, M2, thr_j, deb in zip(_METHOD_INDICES, net, self._buf_list,
                                             self._var_list, self._thr_list, self._deb_list):
             mi = mu[idx]
@@ -618,13 +619,11 @@ class Detector:
                 deb.count += 1
                 if deb.count >= deb.N:
                     deb.flag = True
-                    name = _NAMES[j]
-                    setattr(self, f"impact_{name}", True)
-                    setattr(self, f"t_detect_{name}", t)
+                    self.impact[j] = True
+                    self.t_detect[j] = t
             else:
                 deb.count = 0
-        (self.threshold_feekf, self.threshold_motor, self.threshold_inertial,
-         self.threshold_force) = thresholds
+        self.threshold = thresholds
         return None
 
     def _track_residuals(self, idx, net, thr_F, watched, blank) -> None:
@@ -666,9 +665,19 @@ class Detector:
         return None
 
     # ------------------------------------------------------------------------------
+    _PER_METHOD = ("threshold", "impact", "t_detect")  # lists in the table's order
+
+    def __getattr__(self, name: str):
+        """``threshold_<method>``, ``impact_<method>``, ``t_detect_<method>``: the entry of that
+        method in :attr:`threshold`, :attr:`impact`, :attr:`t_detect` (the FMU's names)."""
+        for what in self._PER_METHOD:
+            if name.startswith(what + "_") and name[len(what) + 1:] in _NAMES:
+                return self.__dict__[what][_NAMES.index(name[len(what) + 1:])]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     @property
     def any_impact(self) -> bool:
-        return self.impact_feekf or self.impact_motor or self.impact_inertial or self.impact_force
+        return any(self.impact)
 
     def closing_is_clean(self) -> bool:
         """True if this closing may enter the signature (no impact, no fault)."""
@@ -742,15 +751,14 @@ class Detector:
         return True
 
     # -- whole internal state, JSON-able (FMU get/set state) ------------------------
-    _SCALARS = ("k", "c_hat", "F_hat", *(f"{what}_{name}" for what in
-                                          ("threshold", "impact", "t_detect")
-                                          for name in _NAMES),
-                "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
+    _SCALARS = ("k", "c_hat", "F_hat", "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
                 "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank", "spread",
                 "force_band_factor", "_F_slow", "gust_level", "service")
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}
+        for what in self._PER_METHOD:
+            s[what] = list(getattr(self, what))
         s["ekf"] = list(self.ekf.get_state())
         s["force_kf"] = list(self.force_kf.get_state())
         s["deb"] = {n: [d.count, d.flag] for n, d in self.deb.items()}
@@ -768,6 +776,8 @@ class Detector:
             raise ValueError("state was taken with another signature")
         for name in self._SCALARS:
             setattr(self, name, s[name])
+        for what in self._PER_METHOD:
+            setattr(self, what, list(s[what]))
         self.ekf.set_state(s["ekf"])
         self.force_kf.set_state(s["force_kf"])
         for n, (count, flag) in s["deb"].items():

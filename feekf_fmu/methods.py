@@ -2,8 +2,10 @@
 the native build's enumeration and every campaign table are derived.
 
 Each method compares one signal of the closing with its signature (mean + k*std per sample,
-section 4.3) and raises ``impact_<name>``. Adding a method is a row here plus its signal in
-:meth:`feekf_fmu.detector.Detector.step` and in the native build's ``detector_step``.
+section 4.3) and raises ``impact_<name>``. Adding a method is a row here plus its signal (and
+when it watches a sample) in :meth:`feekf_fmu.detector.Detector.step` and in the native build's
+``detector_step``, and its docs: both builds keep their per-method values in arrays in this
+table's order, and their variables follow (tests/test_new_kinds.py builds a fifth method).
 """
 from __future__ import annotations
 

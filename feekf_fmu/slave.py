@@ -25,8 +25,8 @@ from feekf_fmu import params as _p
 from feekf_fmu.detector import Detector, learned_with, signature_curves
 from feekf_fmu.methods import METHODS
 from feekf_fmu.signature import SignatureError, SignatureSet, temporary_signature_path
-from feekf_fmu.variables import (COVARIANCES, DETECTOR_KEYWORDS, DETECTOR_OUTPUTS, PARAMETER,
-                                 SLAVE_PARAMETERS, THRESHOLD_OUTPUTS, VARIABLES)
+from feekf_fmu.variables import (COVARIANCES, DETECTOR_KEYWORDS, DETECTOR_OUTPUTS,
+                                 METHOD_OUTPUTS, PARAMETER, SLAVE_PARAMETERS, VARIABLES)
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 #: The Detector keywords of the model and the signature's layout (what a signature is learned
@@ -398,21 +398,19 @@ class FeekfDetector(Fmi2Slave):
         self._copy_outputs()
         return True
 
-    def _copy_thresholds(self):
-        """The detector's thresholds as finite outputs: NaN (none at this sample) becomes
-        THRESHOLD_UNARMED with armed_<method> false, as the native build."""
-        det = self._det
-        for out, armed, attr in THRESHOLD_OUTPUTS:
-            value = getattr(det, attr)
-            ok = math.isfinite(value)
-            setattr(self, out, value if ok else _p.THRESHOLD_UNARMED)
-            setattr(self, armed, ok)
-
     def _copy_outputs(self):
+        """The detector's outputs; its thresholds as finite outputs: NaN (none at this sample)
+        becomes THRESHOLD_UNARMED with armed_<method> false, as the native build."""
         det = self._det
         for attr in DETECTOR_OUTPUTS:
             setattr(self, attr, getattr(det, attr))
-        self._copy_thresholds()
+        for (threshold, armed, impact, t_detect), value, flag, t in zip(
+                METHOD_OUTPUTS, det.threshold, det.impact, det.t_detect):
+            ok = math.isfinite(value)
+            setattr(self, threshold, value if ok else _p.THRESHOLD_UNARMED)
+            setattr(self, armed, ok)
+            setattr(self, impact, flag)
+            setattr(self, t_detect, t)
 
     @_guarded(_none)
     def terminate(self):

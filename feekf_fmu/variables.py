@@ -170,14 +170,22 @@ DETECTOR_KEYWORDS = {"signature_resolution": "resolution"}
 #: The parameters gathered, in this order, into the Detector's keywords Q and R.
 COVARIANCES = {"Q": ("Q_c", "Q_omega_dot", "Q_omega"), "R": ("R_omega_dot", "R_omega")}
 
-#: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,
-#: NaN where there is none, becomes a finite output and an armed flag
-THRESHOLD_OUTPUTS = tuple((f"threshold_{m.name}", f"armed_{m.name}", f"threshold_{m.name}")
-                          for m in _METHODS)
+#: The native build's ModelData members of the per-method variables: elements of per-method
+#: arrays indexed by the generated SIG_* enum (system/codegen.py maps each to its value reference).
+C_MEMBERS = {f"{variable}_{m.name}": f"{member}[SIG_{m.name.upper()}]" for m in _METHODS
+             for variable, member in (("k", "k_factor"), ("threshold", "threshold"),
+                                      ("impact", "impact"), ("t_detect", "t_detect"),
+                                      ("armed", "armed"))}
 
-#: The outputs that are the Detector's attributes of the same name, copied after every step
+#: Per method, in the table's order: its outputs threshold_, armed_, impact_ and t_detect_, from
+#: the Detector's lists threshold (NaN where none: a finite output and armed false), impact and
+#: t_detect
+METHOD_OUTPUTS = tuple((f"threshold_{m.name}", f"armed_{m.name}", f"impact_{m.name}",
+                        f"t_detect_{m.name}") for m in _METHODS)
+
+#: The other outputs, the Detector's attributes of the same name, copied after every step
 DETECTOR_OUTPUTS = tuple(row[0] for row in VARIABLES if row[2] == OUTPUT
-                         and row[0] not in {name for group in THRESHOLD_OUTPUTS for name in group[:2]})
+                         and row[0] not in {name for group in METHOD_OUTPUTS for name in group})
 
 NAMES = [row[0] for row in VARIABLES]
 

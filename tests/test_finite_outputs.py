@@ -10,7 +10,7 @@ import pytest
 
 from feekf_fmu import params
 from feekf_fmu.synthetic import simulate_closings
-from feekf_fmu.variables import THRESHOLD_OUTPUTS
+from feekf_fmu.variables import METHOD_OUTPUTS
 from system.fmu_host import FmuHost
 
 DURATION = 3.0   # s, the learned closings; the detected one runs 1 s longer
@@ -23,7 +23,7 @@ def _closing(host: FmuHost, traces, values: dict):
     host.start(values)
     reals = [v.name for v in host.variables.values()
              if v.causality == "output" and v.type == "Real"]
-    armed_names = [armed for _, armed, _ in THRESHOLD_OUTPUTS]
+    armed_names = [armed for _, armed, _, _ in METHOD_OUTPUTS]
     write, step = host.real_writer(["i_m", "omega_m", "a_l"]), host.stepper()
     read_real, read_armed = host.real_reader(reals), host.boolean_reader(armed_names)
     n = len(traces[0])
@@ -53,14 +53,14 @@ def test_outputs_are_finite_and_armed_says_where_the_threshold_is_the_signatures
                                   {"mode": params.MODE_LEARN, "signature_file": str(sig)})
             for name in reals:
                 assert np.isfinite(out[name]).all(), (j, name)
-            for threshold, armed, _ in THRESHOLD_OUTPUTS:
+            for threshold, armed, _, _ in METHOD_OUTPUTS:
                 # while learning the signature has fewer than n_min closings: never armed
                 assert not out[armed].any() and (out[threshold] == params.THRESHOLD_UNARMED).all()
         reals, out = _closing(host, longer.closing(0),
                               {"mode": params.MODE_DETECT, "signature_file": str(sig)})
     for name in reals:
         assert np.isfinite(out[name]).all(), name
-    for threshold, armed, _ in THRESHOLD_OUTPUTS:
+    for threshold, armed, _, _ in METHOD_OUTPUTS:
         a = out[armed] > 0.5
         assert a[:n_sig].any(), armed
         assert not a[n_sig:].any(), armed  # past the signature's end: no threshold

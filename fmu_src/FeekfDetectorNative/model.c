@@ -57,9 +57,7 @@ typedef double Rows[FEEKF_MAX_SAMPLES];
 static void threshold_rows(const ModelData *m, const Rows *W, const Rows *V2, const Rows *mean,
                            const Rows *S, const Rows *U, int32_t n, Rows *out, double *var,
                            double *acc, int32_t *cnt) {
-    double k_factor[N_SIGNALS];
-    k_factor[SIG_FEEKF] = m->k_feekf, k_factor[SIG_MOTOR] = m->k_motor;
-    k_factor[SIG_INERTIAL] = m->k_inertial, k_factor[SIG_FORCE] = m->k_force;
+    const double *k_factor = m->k_factor;
     int window = m->std_window;
     for (int s = 0; s < N_SIGNALS; s++) {
         for (int32_t k = 0; k < n; k++) var[k] = stats_var(W[s], V2[s], S[s], U[s], k);
@@ -174,10 +172,7 @@ static void set_threshold_output(double thr, double *threshold, int *armed) {
 }
 
 static void set_threshold_outputs(ModelData *m, const double thr[N_SIGNALS]) {
-    set_threshold_output(thr[SIG_FEEKF], &m->threshold_feekf, &m->armed_feekf);
-    set_threshold_output(thr[SIG_MOTOR], &m->threshold_motor, &m->armed_motor);
-    set_threshold_output(thr[SIG_INERTIAL], &m->threshold_inertial, &m->armed_inertial);
-    set_threshold_output(thr[SIG_FORCE], &m->threshold_force, &m->armed_force);
+    for (int s = 0; s < N_SIGNALS; s++) set_threshold_output(thr[s], &m->threshold[s], &m->armed[s]);
 }
 
 /* ------------------------------------------------------------------------ initialization */
@@ -320,7 +315,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         if (!compute_thresholds(inst, m)) return fmi2Error;
         signature_keep_thresholds(m);
     }
-    m->armed = m->sig_n_closings >= m->n_min;
+    m->sig_armed = m->sig_n_closings >= m->n_min;
     if (m->service) {
         char where[160] = "";
         for (int s = 0; s < N_SIGNALS; s++) {
@@ -371,8 +366,7 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
     double none[N_SIGNALS];
     for (int s = 0; s < N_SIGNALS; s++) none[s] = NAN;
     set_threshold_outputs(m, none);
-    m->impact_feekf = m->impact_motor = m->impact_inertial = m->impact_force = 0;
-    m->t_detect_feekf = m->t_detect_motor = m->t_detect_inertial = m->t_detect_force = -1.0;
+    for (int s = 0; s < N_SIGNALS; s++) m->impact[s] = 0, m->t_detect[s] = -1.0;
     m->sensor_fault = 0;
     m->n_closings = m->sig_n_closings;
     m->initialized = 1;
@@ -715,8 +709,8 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     if (moving && !blank && m->moved && thr_F == thr_F && mean_F == mean_F) {
         const double band = thr_F - mean_F;
         if (band > 0.0) {
-            const double z = m->k_force * (F - dF - mean_F) / band;
-            const double z2_max = m->k_force * m->k_force;
+            const double z = m->k_factor[SIG_FORCE] * (F - dF - mean_F) / band;
+            const double z2_max = m->k_factor[SIG_FORCE] * m->k_factor[SIG_FORCE];
             const double z2 = z * z > z2_max ? z2_max : z * z;
             m->spread += m->spread_gain * (z2 - m->spread);
             factor = m->spread > FEEKF_SPREAD_CALM ? sqrt(m->spread / FEEKF_SPREAD_CALM) : 1.0;
@@ -724,7 +718,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
             m->force_band_factor = factor;
             if (m->offset_n > m->offset_window) { /* the gust level: the offset's own wander */
                 m->F_slow = m->F_slow != m->F_slow ? dF : m->F_slow + m->spread_gain * (dF - m->F_slow);
-                const double zw = m->k_force * (dF - m->F_slow) / band;
+                const double zw = m->k_factor[SIG_FORCE] * (dF - m->F_slow) / band;
                 const double zw2 = zw * zw > z2_max ? z2_max : zw * zw;
                 m->gust_level += m->spread_gain * (zw2 - m->gust_level);
             }
@@ -744,7 +738,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
      * blanking, the FEEKF once armed), once the offset estimate has its window */
     const int settled = m->moved && (!m->offset_window || m->offset_n > m->offset_window);
     int watched[N_SIGNALS];
-    watched[SIG_FEEKF] = settled && moving && m->armed;
+    watched[SIG_FEEKF] = settled && moving && m->sig_armed;
     watched[SIG_MOTOR] = settled && moving;
     watched[SIG_INERTIAL] = settled && moving;
     watched[SIG_FORCE] = settled && !blank;
@@ -771,18 +765,11 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
                 over = e > (t_s > m->F_max ? t_s : (raised < m->F_max ? raised : m->F_max));
             }
         }
-        else if (s == SIG_FEEKF && !m->armed) /* before arming: c against c_max */
+        else if (s == SIG_FEEKF && !m->sig_armed) /* before arming: c against c_max */
             over = moving && c > m->c_max;
         else
             over = moving && e > t_s;
-        if (debounce(m, s, over)) {
-            switch (s) {
-            case SIG_FEEKF: m->impact_feekf = 1, m->t_detect_feekf = t; break;
-            case SIG_MOTOR: m->impact_motor = 1, m->t_detect_motor = t; break;
-            case SIG_INERTIAL: m->impact_inertial = 1, m->t_detect_inertial = t; break;
-            case SIG_FORCE: m->impact_force = 1, m->t_detect_force = t; break;
-            }
-        }
+        if (debounce(m, s, over)) m->impact[s] = 1, m->t_detect[s] = t;
     }
     set_threshold_outputs(m, thr);
 }
@@ -884,7 +871,8 @@ fmi2Status model_terminate(FmuInstance *inst, ModelData *m) {
     m->terminated = 1; /* a closing enters the signature at most once */
     char error[1024];
     int written = 0;
-    int impact = m->impact_feekf || m->impact_motor || m->impact_inertial || m->impact_force;
+    int impact = 0;
+    for (int s = 0; s < N_SIGNALS; s++) impact = impact || m->impact[s];
     /* detect and update merges per method (merge_closing) */
     const int adapt = m->mode == FEEKF_MODE_DETECT_AND_UPDATE;
     int learner[N_SIGNALS], learners = 0;

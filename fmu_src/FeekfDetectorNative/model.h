@@ -62,10 +62,7 @@ typedef struct {
     double R_omega;
     double Q_F;
     int use_accelerometer;
-    double k_feekf;
-    double k_motor;
-    double k_inertial;
-    double k_force;
+    double k_factor[N_SIGNALS]; /* k_<method>, by method (the SIG_* enum) */
     int debounce;
     int std_window;
     double v_min;
@@ -98,24 +95,15 @@ typedef struct {
     double F_offset;
     double force_band_factor;
     double gust_level;
-    double threshold_feekf;
-    double threshold_motor;
-    double threshold_inertial;
-    double threshold_force;
-    int impact_feekf;
-    int impact_motor;
-    int impact_inertial;
-    int impact_force;
-    double t_detect_feekf;
-    double t_detect_motor;
-    double t_detect_inertial;
-    double t_detect_force;
+    /* threshold_<method>, impact_<method>, t_detect_<method>, armed_<method>, by method (the
+     * SIG_* enum); the variable table maps each element to its value reference
+     * (feekf_fmu/variables.py C_MEMBERS) */
+    double threshold[N_SIGNALS];
+    int impact[N_SIGNALS];
+    double t_detect[N_SIGNALS];
     int sensor_fault;
     int n_closings;
-    int armed_feekf;
-    int armed_motor;
-    int armed_inertial;
-    int armed_force;
+    int armed[N_SIGNALS];
     int service;                /* drift_total_max passed somewhere (docs/learning.md) */
 
     /* ---- internal state ---- */
@@ -128,7 +116,7 @@ typedef struct {
     KinematicFilter force;       /* the force filter, x1 = F_r */
     /* detector */
     int64_t k;                   /* samples processed this closing: the time is k * Ts */
-    int armed;
+    int sig_armed;               /* the signature holds n_min closings or more */
     int n_fault_samples;
     int gate_n;                  /* 0 until the first accepted sample */
     double gate[6];              /* i_m, omega_m the EKF used last; the two previous raw i_m, omega_m */
