@@ -2,8 +2,10 @@
 the native build's enumeration and every campaign table are derived.
 
 Each method compares one signal of the closing with its signature (mean + k*std per sample,
-section 4.3) and raises ``impact_<name>``. Adding a method is a row here plus its signal in
-:meth:`feekf_fmu.detector.Detector.step` and in the native build's ``detector_step``.
+section 4.3) and raises ``impact_<name>``. Adding a method is a row here plus its signal (and
+when it watches a sample) in :meth:`feekf_fmu.detector.Detector.step` and in the native build's
+``detector_step``, and its docs: both builds keep their per-method values in arrays in this
+table's order, and their variables follow (tests/test_new_kinds.py builds a fifth method).
 """
 from __future__ import annotations
 
@@ -56,8 +58,10 @@ METHODS: tuple[Method, ...] = (
            _p.K_FORCE, speed_masked=False, unarmed="it watches F_hat against F_max there"),
 )
 
-NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
 LABELS: dict[str, str] = {m.name: m.label for m in METHODS}
+#: A thin alias of the table's names for bench/ (bench/common.py, tune_signature.py,
+#: learning_drift.py, world_changes.py), to go when those read ``METHODS``.
+NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
 
 
 def method(name: str) -> Method:
@@ -65,4 +69,4 @@ def method(name: str) -> Method:
     for m in METHODS:
         if m.name == name:
             return m
-    raise KeyError(f"no detection method {name!r}; the methods are {', '.join(NAMES)}")
+    raise KeyError(f"no detection method {name!r}; the methods are {', '.join(m.name for m in METHODS)}")

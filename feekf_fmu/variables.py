@@ -10,7 +10,6 @@ from __future__ import annotations
 from . import detector as _d
 from . import params as _p
 from .methods import METHODS as _METHODS
-from .signature import SIGNALS as _SIGNALS
 
 INPUT, OUTPUT, PARAMETER = "input", "output", "parameter"
 
@@ -102,9 +101,7 @@ VARIABLES = [
     ("force_band_max", "Real", PARAMETER, "1",
      "Largest factor on the force method's band (threshold - mean), "
      f"sqrt(spread/{_p.SPREAD_CALM:g}) where above 1 (1: no widening)", _p.FORCE_BAND_MAX),
-    ("mode", "Integer", PARAMETER, None,
-     "0 learn, 1 detect, 2 detect and update the signature, 3 relearn (maintenance: this "
-     "closing starts a new signature, then learn)", _p.MODE_LEARN),
+    ("mode", "Integer", PARAMETER, None, _p.mode_description(), _p.MODE_LEARN),
     ("signature_file", "String", PARAMETER, None,
      "Signature file (JSON); relative paths are relative to the working directory; empty: "
      "learn and relearn modes write a temporary file, logged (detect modes need a file)",
@@ -165,13 +162,30 @@ VARIABLES = [
      "relearns (mode 3)", False),
 ]
 
-#: (threshold output, armed output, Detector attribute) per method: the Detector's threshold,
-#: NaN where there is none, becomes a finite output and an armed flag
-THRESHOLD_OUTPUTS = tuple((f"threshold_{m}", f"armed_{m}", f"threshold_{m}") for m in _SIGNALS)
+#: The parameters the slave keeps (the signature file and the mode, which gives the Detector's
+#: ``adapt``); every other parameter is a keyword of :class:`feekf_fmu.detector.Detector`, of
+#: its own name but for those of DETECTOR_KEYWORDS and COVARIANCES.
+SLAVE_PARAMETERS = ("mode", "signature_file", "signature_write_every")
+DETECTOR_KEYWORDS = {"signature_resolution": "resolution"}
+#: The parameters gathered, in this order, into the Detector's keywords Q and R.
+COVARIANCES = {"Q": ("Q_c", "Q_omega_dot", "Q_omega"), "R": ("R_omega_dot", "R_omega")}
 
-#: The outputs that are the Detector's attributes of the same name, copied after every step
+#: The native build's ModelData members of the per-method variables: elements of per-method
+#: arrays indexed by the generated SIG_* enum (system/codegen.py maps each to its value reference).
+C_MEMBERS = {f"{variable}_{m.name}": f"{member}[SIG_{m.name.upper()}]" for m in _METHODS
+             for variable, member in (("k", "k_factor"), ("threshold", "threshold"),
+                                      ("impact", "impact"), ("t_detect", "t_detect"),
+                                      ("armed", "armed"))}
+
+#: Per method, in the table's order: its outputs threshold_, armed_, impact_ and t_detect_, from
+#: the Detector's lists threshold (NaN where none: a finite output and armed false), impact and
+#: t_detect
+METHOD_OUTPUTS = tuple((f"threshold_{m.name}", f"armed_{m.name}", f"impact_{m.name}",
+                        f"t_detect_{m.name}") for m in _METHODS)
+
+#: The other outputs, the Detector's attributes of the same name, copied after every step
 DETECTOR_OUTPUTS = tuple(row[0] for row in VARIABLES if row[2] == OUTPUT
-                         and row[0] not in {name for group in THRESHOLD_OUTPUTS for name in group[:2]})
+                         and row[0] not in {name for group in METHOD_OUTPUTS for name in group})
 
 NAMES = [row[0] for row in VARIABLES]
 
