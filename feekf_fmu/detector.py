@@ -117,7 +117,8 @@ def signature_curves(signature: SignatureSet, k_factors: dict, std_window: int, 
         ``thresholds`` and ``means`` (per method, NaN where none; the commissioned ones where the
         bound is passed), ``bands`` (the commissioned band per index, NaN where the commissioned
         signature has no threshold; empty while it is not armed), ``pinned`` (per method, whether
-        the bound is passed at each index) and ``service`` (passed anywhere).
+        the bound is passed at each index), ``services`` (per method, passed anywhere) and
+        ``service`` (passed anywhere by any method).
     """
     if thresholds is None:
         thresholds = threshold_curves(signature, k_factors, std_window, n_min)
@@ -130,7 +131,7 @@ def signature_curves(signature: SignatureSet, k_factors: dict, std_window: int, 
     else:
         com_thresholds = threshold_curves(com, k_factors, std_window, n_min)
         com_means = {name: com.stats[name].mean_curve() for name in _NAMES}
-    bands, pinned, service = {}, {}, False
+    bands, pinned, services = {}, {}, {}
     for name in _NAMES:
         thr_c, mean_c = com_thresholds[name], com_means[name]
         band = [t - m for t, m in zip(thr_c, mean_c)]  # NaN where there is no threshold
@@ -143,10 +144,9 @@ def signature_curves(signature: SignatureSet, k_factors: dict, std_window: int, 
                     if abs(mean[k] - mean_c[k]) > bound or thr[k] - thr_c[k] > bound:
                         pin[k] = True
                         thr[k], mean[k] = thr_c[k], mean_c[k]
-            service = service or any(pin)
-        bands[name], pinned[name] = band, pin
+        bands[name], pinned[name], services[name] = band, pin, any(pin)
     return {"thresholds": thresholds, "means": means, "bands": bands, "pinned": pinned,
-            "service": service}
+            "services": services, "service": any(services.values())}
 
 
 class Detector:
@@ -326,6 +326,8 @@ class Detector:
                                       self.drift_total_max, thresholds)
         self._curves = curves
         self.service = bool(curves["service"])
+        for name in _NAMES:  # the FMU's service_<method>: wire the one of the method wired
+            setattr(self, f"service_{name}", bool(curves["services"][name]))
         self._thr_list = tuple(curves["thresholds"][n] for n in _NAMES)
         self._mean_list = tuple(curves["means"][n] for n in _NAMES)
         self._mean_F = self._mean_list[_FORCE]  # what the offset is measured from
@@ -757,7 +759,8 @@ class Detector:
     # -- whole internal state, JSON-able (FMU get/set state) ------------------------
     _SCALARS = ("k", "c_hat", "F_hat", "sensor_fault", "n_fault_samples", "n_closings", "travel", "_moved", "bin",
                 "dwell", "index", "F_offset", "_offset_n", "_drive_on", "_blank", "spread",
-                "force_band_factor", "_F_slow", "gust_level", "service")
+                "force_band_factor", "_F_slow", "gust_level", "service",
+                *(f"service_{name}" for name in _NAMES))
 
     def get_state(self) -> dict:
         s = {name: getattr(self, name) for name in self._SCALARS}

@@ -160,6 +160,10 @@ VARIABLES = [
      "The learned signature has drifted beyond drift_total_max from the commissioned one "
      "somewhere: the commissioned threshold applies there and it is not adapted; a maintainer "
      "relearns (mode 3)", False),
+    *[(f"service_{m.name}", "Boolean", OUTPUT, None,
+       f"service for the {m.label} method alone: its learned signature has drifted beyond "
+       f"drift_total_max somewhere (wire the maintenance call of the method wired to the stop)",
+       False) for m in _METHODS],
 ]
 
 #: The parameters the slave keeps (the signature file and the mode, which gives the Detector's
@@ -175,7 +179,7 @@ COVARIANCES = {"Q": ("Q_c", "Q_omega_dot", "Q_omega"), "R": ("R_omega_dot", "R_o
 C_MEMBERS = {f"{variable}_{m.name}": f"{member}[SIG_{m.name.upper()}]" for m in _METHODS
              for variable, member in (("k", "k_factor"), ("threshold", "threshold"),
                                       ("impact", "impact"), ("t_detect", "t_detect"),
-                                      ("armed", "armed"))}
+                                      ("armed", "armed"), ("service", "service_method"))}
 
 #: Per method, in the table's order: its outputs threshold_, armed_, impact_ and t_detect_, from
 #: the Detector's lists threshold (NaN where none: a finite output and armed false), impact and

@@ -75,9 +75,12 @@ def test_a_fifth_method_is_a_row_of_the_table_and_its_signal_in_each_build(tmp_p
     python, native = variables(dist / "FeekfDetector.fmu"), variables(dist / "FeekfDetectorNative.fmu")
     assert python == native
     names = [row[0] for row in native]
-    for variable in ("k_dummy", "threshold_dummy", "armed_dummy", "impact_dummy", "t_detect_dummy"):
-        assert variable in names, variable
-    assert len(names) == len(VARIABLES) + 5  # this checkout's table, and the dummy's five
+    # every per-method variable of this checkout's table, and the dummy's of each
+    per_method = [row[0][:-len("_feekf")] for row in VARIABLES if row[0].endswith("_feekf")]
+    assert {"k", "threshold", "armed", "impact", "t_detect", "service"} <= set(per_method)
+    for variable in per_method:
+        assert f"{variable}_dummy" in names, variable
+    assert len(names) == len(VARIABLES) + len(per_method)
 
     # both builds run a learning closing at rest and agree on the dummy's outputs; in a process
     # of the copy (the Python build runs on the interpreter's feekf_fmu, this checkout's here)

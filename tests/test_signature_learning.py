@@ -148,6 +148,24 @@ def test_the_total_bound_raises_service_and_pins_the_commissioned_threshold(syst
                                                            rel=1e-12)
 
 
+def test_service_names_the_method_that_drifted(system, commissioned):
+    """Cold grease (friction x1.4) drifts the FEEKF's c = F/v past the total bound where the leaf
+    is slow, while the force method follows it with its offset: service_feekf (and service) is
+    raised, service_force is not, so the maintenance call wired beside the force stop stays quiet."""
+    from system.reliability import condition
+
+    for j in range(30):
+        system.run(Scenario(impact="none", seed=2000 + j, stop_on="force",
+                            plant=condition("friction_x1.4").plant),
+                   {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(commissioned)})
+    detector = system.detector
+    service = {name: bool(detector.get(f"service_{name}")) for name in _NAMES}
+    assert service["feekf"] and not service["force"], service
+    assert bool(detector.get("service")) == any(service.values())
+    _, c = curves(commissioned)
+    assert {name: any(c["pinned"][name]) for name in _NAMES} == service
+
+
 def test_without_the_total_bound_no_service(system, commissioned):
     rows = grow_drag(system, commissioned, 5.0, 30, drift_total_max=1e9)
     assert not any(r["service"] for r in rows), rows
@@ -217,6 +235,11 @@ def test_both_builds_adapt_alike(detector_fmu, native_fmu, tmp_path):
     py, na = files["python"], files["native"]
     assert py["n_closings"] == na["n_closings"] > params.N_MIN
     assert runs["python"]["service"] and runs["native"]["service"]
+    for build in ("python", "native"):  # service is that of any method; each method's its own
+        per_method = [runs[build][f"service_{name}"] for name in _NAMES]
+        assert runs[build]["service"] == any(per_method)
+    assert ([runs["python"][f"service_{name}"] for name in _NAMES]
+            == [runs["native"][f"service_{name}"] for name in _NAMES])
     for record in ("signals", "commissioned"):
         a = py[record] if record == "signals" else py[record]["signals"]
         b = na[record] if record == "signals" else na[record]["signals"]

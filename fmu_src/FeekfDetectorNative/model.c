@@ -316,6 +316,11 @@ fmi2Status model_initialize(FmuInstance *inst, ModelData *m) {
         signature_keep_thresholds(m);
     }
     m->sig_armed = m->sig_n_closings >= m->n_min;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        m->service_method[s] = 0;
+        for (int32_t k = 0; k < m->thr_len && !m->service_method[s]; k++)
+            m->service_method[s] = m->pinned[s][k];
+    }
     if (m->service) {
         char where[160] = "";
         for (int s = 0; s < N_SIGNALS; s++) {

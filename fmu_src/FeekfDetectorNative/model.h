@@ -105,6 +105,7 @@ typedef struct {
     int n_closings;
     int armed[N_SIGNALS];
     int service;                /* drift_total_max passed somewhere (docs/learning.md) */
+    int service_method[N_SIGNALS]; /* the same, per method */
 
     /* ---- internal state ---- */
     /* time: k * Ts since the start time, k the samples processed (the step rule of fmu.h) */
