@@ -195,8 +195,11 @@ A_ABS_MAX = 1.0e3          # leaf acceleration [m/s2]
 # rad/s crossover). The motor speed jumps by at most 9.6 rad/s per sample, impacts included
 # (bench/measure_speed_slew.py, docs/generated/speed_slew.md): the limit is twice that, so a
 # resolver glitch of more than 0.02 rad never reaches the EKF. A real step larger than a limit
-# passes one sample late.
-I_SLEW_MAX = 5.0e3         # motor current [A/s], 5 A per 1 ms sample
+# passes one sample late. The current's limit is tighter, 1.25 times the largest jump: a spike
+# the gate lets through kicks the FEEKF's c by about 30 N.s/m per ampere (the sensor_fault_scan
+# block of docs/reliability.md), and at the former 5 A a spike just under the gate raised a false
+# FEEKF impact; a real current step costs one sample, as before.
+I_SLEW_MAX = 3.5e3         # motor current [A/s], 3.5 A per 1 ms sample
 OMEGA_SLEW_MAX = 2.0e4     # motor speed [rad/s^2], 20 rad/s (0.02 m/s) per 1 ms sample
 
 # --- outputs where a method is not armed ------------------------------------------------

@@ -198,9 +198,30 @@ def test_reference_closing_without_fault_is_clean(outcomes):
 
 #: Amplitude scans (``--scan``): the largest fault that still raises no false FEEKF impact.
 SCANS = {
-    "current_spikes": ("current_spike", [2.0, 5.0, 10.0, 15.0, 20.0, 50.0]),
+    "current_spikes": ("current_spike", [2.0, 3.0, 3.5, 4.0, 4.5, 5.0, 10.0, 15.0, 20.0, 50.0]),
     "resolver_glitch": ("resolver_glitch", [0.01, 0.02, 0.025, 0.03, 0.05, 0.1, 0.2, 0.5]),
 }
+
+
+def test_no_current_spike_of_any_scanned_amplitude_raises_a_false_impact(plant_fmu, native_fmu,
+                                                                         tmp_path):
+    """The glitch gate's blind spot: a spike just under the gate's step passes into the EKF. The
+    gate's step is set so that what passes stays inside the FEEKF's band (at the former 5 A, the
+    scan's 5 A spikes raised a false FEEKF impact); larger spikes are held. Every scanned
+    amplitude, on both fault seeds, on the native build (the builds agree sample for sample)."""
+    name, amplitudes = SCANS["current_spikes"]
+    signature = tmp_path / "signature.json"
+    false = []
+    with GateSystem(plant_fmu, native_fmu) as system:
+        learn(system, signature)
+        for amplitude in amplitudes:
+            CASES["scan"] = ({**CASES["current_spikes"][0], name: amplitude}, "")
+            for seed in FAULT_SEEDS:
+                o = run_fault(system, signature, "scan", seed)
+                if any(o.impacts.values()) or not o.margin > 0:
+                    false.append((amplitude, seed, o.impacts, round(o.margin)))
+    CASES.pop("scan", None)
+    assert not false, f"(amplitude [A], seed, flags, margin [N.s/m]): {false}"
 
 
 def scan(plant_fmu, detector_fmu, folder: Path, seed: int = FAULT_SEEDS[0]) -> str:
