@@ -143,6 +143,9 @@ BLOCKS: dict[str, Block] = {
     "ci/reliability_conditions_quick": Block(
         "python bench/reliability_conditions.py --fresh --free 10 --impacts 2 "
         "--block ci/reliability_conditions_quick", DETERMINISTIC, masks=(WALL,), quick=True),
+    "reliability_weather": Block(
+        "python bench/reliability_conditions.py --fresh --conditions weather_mixed --chains 4 "
+        "--free 300 --impacts 10 --block reliability_weather", DETERMINISTIC, masks=(WALL,)),
     "sensor_faults": Block(FAULTS, DETERMINISTIC),
     "sensor_fault_scan": Block(FAULTS, DETERMINISTIC),
     "speed_slew": Block("python bench/measure_speed_slew.py", DETERMINISTIC),

@@ -8,6 +8,7 @@ report, with the command, the wall time and the machine's load, to
     nice -n 5 python bench/reliability_conditions.py                 # 1 replicate, 100 + 20 + 20
     python bench/reliability_conditions.py --free 10 --impacts 2 --no-docs   # a quick look
     python bench/reliability_conditions.py --fresh --free 10 --impacts 2 --block ci/reliability_conditions_quick
+    python bench/reliability_conditions.py --fresh --conditions weather_mixed --chains 4 --free 300 --impacts 10 --block reliability_weather
 
 ``--fresh`` runs into a temporary folder instead of resuming the chains of ``--output`` (a chain
 is keyed by its settings and the FMUs, not by the Python around them); ``--block`` names the
@@ -37,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--free", type=int, default=100, help="impact-free closings after the change")
     a.add_argument("--impacts", type=int, default=20, help="stiff and soft impacts after them")
     a.add_argument("--seed", type=int, default=7)
+    a.add_argument("--conditions", default="all",
+                   help="'all' or NAME,... of system.reliability.CONDITIONS (default: %(default)s)")
     a.add_argument("--workers", type=int)
     a.add_argument("--output", type=pathlib.Path, default=REPO / "results" / "reliability_conditions")
     a.add_argument("--fresh", action="store_true",
@@ -47,7 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     args = a.parse_args(argv)
     config = ReliabilityConfig(chains=args.chains, free=args.free, impacts=args.impacts,
                                seed=args.seed, workers=args.workers,
-                               engine="native", conditions=tuple(c.name for c in CONDITIONS))
+                               engine="native",
+                               conditions=tuple(c.name for c in CONDITIONS) if args.conditions == "all"
+                               else tuple(args.conditions.split(",")))
     fmus = ensure_fmus(REPO / "dist")
     header = measured_on()
     start = time.perf_counter()
@@ -56,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         report = run_reliability(config, output, fmus["plant"], fmus["detector-native"],
                                  progress=False)
     wall = time.perf_counter() - start
-    command = (f"feekf reliability --conditions all --chains {args.chains} --free {args.free} "
+    command = (f"feekf reliability --conditions {args.conditions} --chains {args.chains} --free {args.free} "
                f"--impacts {args.impacts} --seed {args.seed}")
     text = (f"`{command}` (the native engine and detector; `python bench/reliability_conditions.py`"
             f" writes this block): {wall:.0f} s wall time with {config.workers or 'all'} local "
