@@ -104,13 +104,18 @@ def read_fmu(fmu: Path) -> dict:
 
 
 def write_fmu(fmu: Path, entries: dict) -> None:
-    """Rewrites the FMU archive `fmu` with `entries` (name -> bytes), sorted by name; the zip is
-    written beside in a temporary folder first, so a failed write leaves `fmu` as it was."""
+    """Rewrites the FMU archive `fmu` with `entries` (name -> bytes), sorted by name, with fixed
+    timestamps and modes as the C FMUs' archives (two builds of the same sources are the same
+    bytes); the zip is written beside in a temporary folder first, so a failed write leaves `fmu`
+    as it was."""
     with tempfile.TemporaryDirectory(prefix="fmu_zip_") as tmp:
         out = Path(tmp) / fmu.name
         with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
             for name in sorted(entries):
-                zf.writestr(name, entries[name])
+                info = zipfile.ZipInfo(name, (1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, entries[name])
         shutil.copyfile(out, fmu)
 
 
