@@ -10,8 +10,7 @@ and one readable line if a build fails (for example when no C compiler is instal
 
 import sys
 
-from system import ssp  # noqa: F401 - registers the SSP's builder
-from system.build import BuildError, build_all
+from system.build.registry import BuildError, build_all
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from system.build import DIST, build_all  # noqa: E402
+from system.build.registry import DIST, build_all  # noqa: E402
 from system.campaign import CampaignConfig, run_campaign  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 

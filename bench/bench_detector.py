@@ -23,7 +23,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from feekf_fmu import params                                  # noqa: E402
-from feekf_fmu.build import build_detector_fmu               # noqa: E402
+from system.build.python_fmu import build_detector_fmu               # noqa: E402
 from feekf_fmu.detector import Detector                      # noqa: E402
 from feekf_fmu.ekf import FeekfEKF, make_filterpy_ekf        # noqa: E402
 from system.detector_host import DetectorHost                  # noqa: E402

@@ -50,7 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from feekf_fmu import params  # noqa: E402
 from system.batch import build_batch_engine  # noqa: E402
-from system.build import build_detector, build_detector_native, build_plant  # noqa: E402
+from system.build.registry import build_detector, build_detector_native, build_plant  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from system.scenario import Scenario  # noqa: E402
 from system.simulation import GateSystem  # noqa: E402

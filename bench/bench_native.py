@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fmpy import extract  # noqa: E402
 
 from feekf_fmu import params  # noqa: E402
-from system.build import build_detector, build_detector_native, build_plant  # noqa: E402
+from system.build.registry import build_detector, build_detector_native, build_plant  # noqa: E402
 from system.detector_host import DetectorHost  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from system.scenario import Scenario  # noqa: E402
@@ -38,7 +38,7 @@ REPEATS = 5
 
 
 def compile_host(folder: Path) -> Path:
-    from system.codegen import find_compiler
+    from system.build.codegen import find_compiler
 
     exe = folder / "fmi_host"
     subprocess.run([find_compiler(), "-std=c99", "-O2", "-I", str(REPO / "fmu_src" / "include"),

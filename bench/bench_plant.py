@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from system.build import DIST, build_plant  # noqa: E402
+from system.build.registry import DIST, build_plant  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from system.fmu_host import FmuHost  # noqa: E402
 from system.plant import DEFAULTS  # noqa: E402

@@ -19,7 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from system.build import DIST, build_all  # noqa: E402
+from system.build.registry import DIST, build_all  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from system.sweep import SweepConfig, run_sweep  # noqa: E402
 

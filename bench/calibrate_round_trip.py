@@ -16,7 +16,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from system.build import build_plant, gate_plant_model  # noqa: E402
+from system.build.models import build_plant, gate_plant_model  # noqa: E402
 from system.calibrate import HIDDEN, KNOWN, calibrate, record_closings  # noqa: E402
 from system.docs import write_generated  # noqa: E402
 from system.plant import DEFAULTS, variable  # noqa: E402

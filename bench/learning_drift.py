@@ -33,7 +33,7 @@ from feekf_fmu import params  # noqa: E402
 from feekf_fmu.detector import Detector, signature_curves  # noqa: E402
 from feekf_fmu.methods import LABELS, NAMES  # noqa: E402
 from feekf_fmu.signature import SignatureSet  # noqa: E402
-from system.build import DIST, build_all  # noqa: E402
+from system.build.registry import DIST, build_all  # noqa: E402
 from system.docs import write_generated  # noqa: E402
 from system.reliability import condition  # noqa: E402
 from system.scenario import Scenario  # noqa: E402

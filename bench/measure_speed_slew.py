@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from feekf_fmu import params as detector_params  # noqa: E402
-from system.build import build_detector_native, build_plant  # noqa: E402
+from system.build.registry import build_detector_native, build_plant  # noqa: E402
 from system.controller import design_speed_controller  # noqa: E402
 from system.docs import write_generated  # noqa: E402
 from system.plant import DEFAULTS  # noqa: E402

@@ -32,7 +32,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from system.campaign import PAPER, CampaignConfig, run_campaign, run_in_process  # noqa: E402
+from system.campaign import CampaignConfig, run_campaign, run_in_process  # noqa: E402
+from system.paper import PAPER  # noqa: E402
 from system.docs import write_generated  # noqa: E402
 from system.scenario import load_scenario  # noqa: E402
 
@@ -115,7 +116,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="master loop (and detector build) of the campaigns")
     parser.add_argument("--output", type=Path, default=REPO / "results" / "paper_rig")
     args = parser.parse_args(argv)
-    from system.build import build_all
+    from system.build.registry import build_all
 
     build_all(REPO / "dist", only=["plant", "detector", "detector-native", "engine"])
     if not args.alternatives:

@@ -19,7 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from feekf_fmu.methods import LABELS  # noqa: E402
-from system.build import DIST, build_all  # noqa: E402
+from system.build.registry import DIST, build_all  # noqa: E402
 from system.docs import write_generated  # noqa: E402
 from system.scenario import DETECTORS  # noqa: E402
 from system.sweep import SweepConfig, run_sweep, summarise_sweep  # noqa: E402

@@ -26,7 +26,7 @@ import time
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from system.cli import ensure_fmus  # noqa: E402
+from system.build.registry import ensure_fmus  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from system.reliability import CONDITIONS, ReliabilityConfig, run_reliability  # noqa: E402
 

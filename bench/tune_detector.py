@@ -22,8 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from feekf_fmu import params  # noqa: E402
 from feekf_fmu.detector import Detector  # noqa: E402
 from feekf_fmu.methods import LABELS  # noqa: E402
-from system.build import DIST, build_plant  # noqa: E402
-from system.campaign import TABLE_ORDER, CampaignConfig, plan  # noqa: E402
+from system.build.registry import DIST, build_plant  # noqa: E402
+from system.campaign import CampaignConfig, plan  # noqa: E402
+from system.paper import TABLE_ORDER  # noqa: E402
 from system.plant import IMPACT_KINDS  # noqa: E402
 from system.simulation import GateSystem, first_contact_time  # noqa: E402
 

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from feekf_fmu import params  # noqa: E402
 from feekf_fmu.detector import Detector  # noqa: E402
 from feekf_fmu.signature import RunningStats  # noqa: E402
-from system.build import DIST, build_plant  # noqa: E402
+from system.build.registry import DIST, build_plant  # noqa: E402
 from system.campaign import IMPACT_PHASES, CampaignConfig, plan  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from system.simulation import GateSystem  # noqa: E402

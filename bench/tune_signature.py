@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from feekf_fmu import params  # noqa: E402
 from feekf_fmu.methods import LABELS, NAMES  # noqa: E402
-from system.build import DIST, build_all  # noqa: E402
+from system.build.registry import DIST, build_all  # noqa: E402
 from system.campaign import CampaignConfig, run_campaign  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from common import OFFSET_VARIANTS  # noqa: E402

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from feekf_fmu.params import N_MIN, Mode  # noqa: E402
 from feekf_fmu.methods import LABELS, NAMES  # noqa: E402
-from system.build import DIST, build_all  # noqa: E402
+from system.build.registry import DIST, build_all  # noqa: E402
 from system.docs import measured_on, write_generated  # noqa: E402
 from common import OFFSET_VARIANTS  # noqa: E402
 from system.reliability import CONDITIONS  # noqa: E402

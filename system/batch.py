@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from system.codegen import DIST, REPO, BuildError, _shared_library_suffix, find_compiler
+from system.build.codegen import DIST, REPO, BuildError, _shared_library_suffix, find_compiler
 
 ENGINES = ("fmpy", "native")
 SOURCE = REPO / "tools" / "fmi_batch.c"

@@ -294,8 +294,7 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
     _bounds(params, bounds)  # every parameter has bounds, before any simulation
     low, high = _bounds(fitted_names, bounds)
     if plant_fmu is None:
-        from system.cli import ensure_fmus
-        from system.build import DIST
+        from system.build.registry import DIST, ensure_fmus
 
         plant_fmu = ensure_fmus(DIST)["plant"]
     signals = [n for n in COLUMNS if n != "time" and all(n in r.signals for r in recs)]
@@ -401,7 +400,7 @@ def calibrate(recordings, parameters, bounds: dict | None = None, base: dict | N
 def _start_values(base: dict, names) -> dict:
     """`base`, plus the start value of each parameter of `names` it lacks: the FMU's (the
     designed gains included)."""
-    from system.build import gate_plant_model
+    from system.build.models import gate_plant_model
 
     defaults = {**plant.DEFAULTS, **gate_plant_model().start_overrides}
     return {**{n: defaults[n] for n in names}, **base}

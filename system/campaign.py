@@ -34,19 +34,11 @@ from system import en12453
 from system.en12453 import T_END, force_figures
 from system.plant import DEFAULTS, IMPACT_KINDS, closing_time
 from feekf_fmu.methods import LABELS
+from system.paper import PAPER, PAPER_TOLERANCE, TABLE_ORDER
 from system.scenario import DETECTORS, Scenario
 from system.simulation import FLAGS, GateSystem, first_contact_time, simulate, write_csv
 
-#: The paper's activation times [ms]: (mean, std), Tables 1 and 2.
-PAPER = {
-    "stiff": {"feekf": (34, 3), "inertial": (22, 3), "motor": (186, 20)},
-    "soft": {"feekf": (66, 15), "inertial": (386, 6), "motor": (193, 8)},
-}
-#: The relative deviation from the paper's means a calibration aims at (docs/calibration.md).
-PAPER_TOLERANCE = 0.30
 METHOD_NAMES = LABELS  # feekf_fmu.methods, in its order
-#: The paper's order of the methods in its tables, then the methods it does not have.
-TABLE_ORDER = (*PAPER["stiff"], *(m for m in DETECTORS if m not in PAPER["stiff"]))
 
 #: Zones of the travel beyond the cruise, as (first, last) distance [m]: "from_closed" ones before
 #: the closed position, "from_open" ones from the open position. The ramp zone runs from the crush

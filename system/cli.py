@@ -1,6 +1,6 @@
 """The ``feekf`` command line: ``feekf build | simulate | campaign | sweep | envelope | calibrate | replay | reliability``.
 
-Each verb mirrors a Python function: :func:`system.build.build_all`,
+Each verb mirrors a Python function: :func:`system.build.registry.build_all`,
 :meth:`system.simulation.GateSystem.run`, :func:`system.campaign.run_campaign`,
 :func:`system.sweep.run_sweep`, :func:`system.envelope.run_envelope`,
 :func:`system.calibrate.calibrate`, :func:`system.replay.learn` / :func:`system.replay.detect`
@@ -15,9 +15,8 @@ import sys
 from pathlib import Path
 
 from feekf_fmu.params import Mode
-from system import ssp  # noqa: F401 - registers the SSP's builder
 from system.batch import ENGINES
-from system.build import DIST, BuildError, build_all
+from system.build.registry import DIST, BuildError, build_all, ensure_fmus
 from system.calibrate import CalibrationError
 from system.logs import LogError, check_log
 from system.plant import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
@@ -28,18 +27,6 @@ from system.sweep import SweepError
 
 class CliError(RuntimeError):
     pass
-
-
-def ensure_fmus(dist: Path, rebuild: bool = False) -> dict[str, Path]:
-    """The FMUs in `dist`, built first if missing (or if `rebuild`)."""
-    from system.batch import LIBRARY
-
-    paths = {"plant": dist / "GatePlant.fmu", "detector": dist / "FeekfDetector.fmu",
-             "detector-native": dist / "FeekfDetectorNative.fmu", "engine": dist / LIBRARY}
-    missing = [name for name, path in paths.items() if rebuild or not path.exists()]
-    if missing:
-        build_all(dist, only=missing)
-    return paths
 
 
 def cmd_build(args) -> int:

@@ -51,7 +51,7 @@ PROVENANCE = re.compile(r"<!-- made by: (?P<command>.*?); revision (?P<revision>
 
 def plant_table() -> str:
     """The plant's variable table, with the controller gains the build writes into the FMU."""
-    from system.build import gate_plant_model
+    from system.build.models import gate_plant_model
 
     return variable_table_markdown(gate_plant_model().start_overrides)
 

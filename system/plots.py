@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from feekf_fmu.methods import METHODS  # noqa: E402
 from system.atomic import atomic_path  # noqa: E402
+from system.paper import TABLE_ORDER  # noqa: E402
 from system.plant import IMPACT_KINDS  # noqa: E402
 
 
@@ -141,8 +142,6 @@ def plot_sweep(rows: list[dict], output: str | Path) -> list[Path]:
     `rows` are the sweep's CSV rows (strings). Writes ``activation_vs_bandwidth.png`` and, when a
     factor k was swept, ``false_alarms_vs_k.png``; returns the paths written.
     """
-    from system.campaign import TABLE_ORDER
-
     output = Path(output)
     written = []
     axis = "crossover" if rows and "crossover" in rows[0] else "Kp"

@@ -42,7 +42,8 @@ from xml.etree import ElementTree as ET
 
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
-from system.build import BUILDERS, DIST, build_detector_native, build_plant
+from system.build.codegen import DIST
+from system.build.models import build_detector_native, build_plant
 from system.plant import DEFAULTS
 from system.scenario import DETECTORS, Scenario
 
@@ -200,10 +201,8 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
 
 def build_system_ssp(dist: Path = DIST) -> Path:
     """Builds ``dist/GateSystem.ssp`` (plant + native detector), building missing FMUs first."""
-    return build_ssp(dist)
+    return build_ssp(dist)  # the "ssp" of system.build.registry.BUILDERS
 
-
-BUILDERS["ssp"] = build_system_ssp  # python build_fmu.py and feekf build run it
 
 def load_ecospy():
     """Imports ecospy (the Ecos engine), first loading the ``libtbb.so.12`` its library needs.

@@ -40,7 +40,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from feekf_fmu.methods import NAMES
-from system.campaign import TABLE_ORDER, CampaignConfig, run_in_process
+from system.campaign import CampaignConfig, run_in_process
+from system.paper import TABLE_ORDER
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
                              run_tasks, ship_fmus, worker_system, worker_traces)
 from system.plant import DESIGN_PHASE_MARGIN, IMPACT_KINDS

@@ -11,10 +11,10 @@ def fmu_dir(tmp_path_factory) -> Path:
 
 
 def _built(builder: str, doc: str):
-    """A session fixture: the artefact system.build.BUILDERS[builder] builds into fmu_dir."""
+    """A session fixture: the artefact system.build.registry.BUILDERS[builder] builds into fmu_dir."""
 
     def fixture(fmu_dir) -> Path:
-        from system.build import BUILDERS
+        from system.build.registry import BUILDERS
 
         return BUILDERS[builder](fmu_dir)
 

@@ -16,7 +16,7 @@ import subprocess
 import zipfile
 from pathlib import Path
 
-from system.codegen import REPO, find_compiler
+from system.build.codegen import REPO, find_compiler
 
 INCLUDE = REPO / "fmu_src" / "include"
 #: calls a caller may make after a failure: the cleanup

@@ -13,7 +13,7 @@ import pytest
 from fmpy import extract
 
 from feekf_fmu import params
-from system.codegen import REPO, find_compiler
+from system.build.codegen import REPO, find_compiler
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuHost
 from system.scenario import Scenario

@@ -34,7 +34,7 @@ def test_round_trip_recovers_every_hidden_parameter_within_5_percent(fit):
 
 def test_fit_starts_away_from_the_hidden_values(fit):
     """The fit moved: the defaults it starts from are more than 5 % off every hidden value."""
-    from system.build import gate_plant_model
+    from system.build.models import gate_plant_model
     from system.plant import DEFAULTS
 
     start = {**DEFAULTS, **gate_plant_model().start_overrides}

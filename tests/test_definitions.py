@@ -11,7 +11,7 @@ from feekf_fmu import params, variables
 from feekf_fmu.detector import Detector
 from feekf_fmu.signature import SIGNALS
 from system import plant, reliability, scenario, simulation, ssp
-from system.build import generate_detector_params_h
+from system.build.models import generate_detector_params_h
 from system.scenario import Scenario, ScenarioError
 
 NATIVE = Path(__file__).resolve().parent.parent / "fmu_src" / "FeekfDetectorNative"
@@ -26,7 +26,7 @@ def test_the_detection_methods_are_the_detectors_signals_everywhere():
 
 
 def test_the_native_build_takes_its_methods_from_the_method_table():
-    from system.build import generate_detector_params_h
+    from system.build.models import generate_detector_params_h
 
     header = generate_detector_params_h()
     enum = re.search(r"enum \{ ([^}]*)\};", header).group(1)

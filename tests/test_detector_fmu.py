@@ -11,7 +11,7 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from feekf_fmu import params
-from feekf_fmu.build import build_detector_fmu
+from system.build.python_fmu import build_detector_fmu
 from feekf_fmu.detector import Detector
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError

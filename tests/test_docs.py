@@ -108,7 +108,7 @@ def test_the_rig_constants_follow_from_the_plant_defaults():
 
 
 def test_the_fmi3_time_references_quoted_in_toolchains_are_the_tables_counts():
-    """FMI 3's `time` takes the value reference after the table's last (system.codegen), so the
+    """FMI 3's `time` takes the value reference after the table's last (system.build.codegen), so the
     figures docs/toolchains.md quotes are the numbers of variables of the two tables."""
     import re
 

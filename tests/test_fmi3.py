@@ -20,7 +20,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3FMUState
 
 from feekf_fmu import params
-from system.codegen import find_compiler, platform_tuple
+from system.build.codegen import find_compiler, platform_tuple
 from system.fmu_host import FmuHost
 from system.scenario import Scenario
 from system.simulation import GateSystem

@@ -17,7 +17,7 @@ import subprocess
 import pytest
 
 from faulty_fmu import CLEANUP, make_faulty
-from system.codegen import REPO, find_compiler
+from system.build.codegen import REPO, find_compiler
 from system.fmu_host import FmuError, FmuHost
 from system.scenario import Scenario
 from system.simulation import GateSystem

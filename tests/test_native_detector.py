@@ -19,7 +19,7 @@ from feekf_fmu import signature
 from feekf_fmu.signature import SIGNALS, RunningStats, SignatureSet
 from feekf_fmu.detector import learned_with
 from feekf_fmu.variables import OUTPUT, VARIABLES
-from system.build import detector_native_model
+from system.build.models import detector_native_model
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
 

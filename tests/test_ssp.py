@@ -16,7 +16,7 @@ from xml.etree import ElementTree as ET
 import pytest
 
 from feekf_fmu import params
-from system.build import BUILDERS
+from system.build.registry import BUILDERS
 from system.scenario import Scenario
 from system.simulation import GateSystem, first_detection_time
 from system.ssp import (DETECTOR, PARAMETER_SET, PLANT, SSD_NS, STEP_SIZE, SSV_NS, build_ssp,

@@ -20,7 +20,7 @@
  * The arithmetic (k * h, t + after_contact, t >= t_end - 1e-12) is that of the Python loop, in
  * the same IEEE 754 doubles, so the rows are bit for bit those of the fmpy engine.
  *
- * Build (system/build.py, build_batch_engine):
+ * Build (system/batch.py, build_batch_engine; "engine" in system/build/registry.py):
  *   cc -std=c99 -O2 -fPIC -shared -I fmu_src/include -o libfmi_batch.so tools/fmi_batch.c
  */
 #include <stddef.h>

@@ -1,10 +1,7 @@
-"""Builds the project's FMUs into ``dist/``: the specifications of the C models (the plant, the
-native detector) for :mod:`system.codegen`, the Python detector (pythonfmu), and the registry of
-builders that ``python build_fmu.py`` and ``feekf build`` run.
-
-The C models are built twice from the same sources and the same table: FMI 2.0 into ``dist/``
-and FMI 3.0 into ``dist/fmi3/``. The SSP registers its own builder in :data:`BUILDERS` when
-:mod:`system.ssp` is imported (the entry points import it).
+"""The specifications of the project's models for :mod:`system.build.codegen`: the plant and the
+native detector (C, built twice from the same sources and table: FMI 2.0 into ``dist/`` and FMI
+3.0 into ``dist/fmi3/``), and the model description of the pythonfmu detector
+(:mod:`system.build.python_fmu`). The registry of builders is :mod:`system.build.registry`.
 """
 
 from __future__ import annotations
@@ -14,8 +11,11 @@ from pathlib import Path
 
 from feekf_fmu import params as detector_params
 from system import plant
-from system.batch import build_batch_engine
-from system.codegen import DIST, BuildError, CModel, build_c_fmu, c_string
+from system.build.codegen import DIST, CModel, build_c_fmu, c_string
+
+#: modelIdentifier of the pythonfmu build (FeekfDetector.fmu) and of the native one
+PYTHON_DETECTOR_IDENTIFIER = "FeekfDetector"
+NATIVE_DETECTOR_IDENTIFIER = "FeekfDetectorNative"
 
 # --------------------------------------------------------------------------------- models
 
@@ -47,16 +47,7 @@ def build_plant_fmi3(dist: Path = DIST) -> Path:
     return build_c_fmu(gate_plant_model(), dist, fmi_version=3)
 
 
-def build_detector(dist: Path = DIST) -> Path:
-    """Builds ``dist/FeekfDetector.fmu`` from the Python sources in feekf_fmu/ (pythonfmu)."""
-    from feekf_fmu.build import build_detector_fmu
-
-    return build_detector_fmu(dist)
-
-
 # ------------------------------------------------------------- the native detector (C)
-
-NATIVE_DETECTOR_IDENTIFIER = "FeekfDetectorNative"
 
 
 @dataclass(frozen=True)
@@ -155,13 +146,12 @@ def detector_native_model() -> CModel:
 def detector_python_model() -> CModel:
     """The model description of the pythonfmu build (FeekfDetector.fmu): the native build's,
     for the Python slave's identifier and description, with needsExecutionTool="true" as
-    pythonfmu's own binary needs (feekf_fmu/shim.py sets it false where the shim replaces it)."""
+    pythonfmu's own binary needs (system/build/shim.py sets it false where the shim replaces it)."""
     from pythonfmu import __version__ as pythonfmu_version
 
-    from feekf_fmu.build import MODEL_NAME
     from feekf_fmu.slave import FeekfDetector
 
-    return replace(detector_native_model(), identifier=MODEL_NAME,
+    return replace(detector_native_model(), identifier=PYTHON_DETECTOR_IDENTIFIER,
                    description=FeekfDetector.description, generated_sources={},
                    needs_execution_tool=True,
                    generation_tool=f"PythonFMU {pythonfmu_version} (modelDescription.xml by "
@@ -176,20 +166,3 @@ def build_detector_native(dist: Path = DIST) -> Path:
 def build_detector_native_fmi3(dist: Path = DIST) -> Path:
     """Builds ``dist/fmi3/FeekfDetectorNative.fmu`` (FMI 3.0) from the same sources."""
     return build_c_fmu(detector_native_model(), dist, fmi_version=3)
-
-
-#: name -> builder of one artefact into a dist folder; system.ssp adds "ssp". "engine" is the
-#: native engine's loop (system.batch), a shared library beside the FMUs.
-BUILDERS = {"plant": build_plant, "detector": build_detector,
-            "detector-native": build_detector_native,
-            "plant-fmi3": build_plant_fmi3, "detector-native-fmi3": build_detector_native_fmi3,
-            "engine": build_batch_engine}
-
-
-def build_all(dist: Path = DIST, only: list[str] | None = None) -> list[Path]:
-    """Builds every FMU (or those named in `only`) and returns their paths."""
-    names = only or list(BUILDERS)
-    unknown = sorted(set(names) - set(BUILDERS))
-    if unknown:
-        raise BuildError(f"unknown FMU {unknown[0]!r}; choose from {', '.join(BUILDERS)}")
-    return [BUILDERS[name](dist) for name in names]

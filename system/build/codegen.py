@@ -6,8 +6,8 @@ A C model is a folder of ``fmu_src/`` (``model.h``, ``model.c``) plus a :class:`
 variable table and start values. The same sources, table and plumbing core (``fmu_core.c``) give
 the FMI 2.0 build (front end ``fmi2_cosim.c``) and the FMI 3.0 one (``fmi3_cosim.c``), as
 Reference-FMUs selects its FMI plumbing at build time. The models themselves are specified in
-:mod:`system.build`. The pythonfmu detector's model description is written here too
-(:func:`generate_model_description` with no sources; ``feekf_fmu.build``).
+:mod:`system.build.models`. The pythonfmu detector's model description is written here too
+(:func:`generate_model_description` with no sources; :mod:`system.build.python_fmu`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from xml.etree import ElementTree as ET
 from feekf_fmu.units import UNITS  # the SI base-unit exponents of every FMU's units
 from system.atomic import atomic_path
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 FMU_SRC = REPO / "fmu_src"
 DIST = REPO / "dist"
 

@@ -32,7 +32,9 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from system.build.codegen import find_compiler  # one definition of the compiler search
+
+REPO = Path(__file__).resolve().parents[2]
 SHIM_SOURCE = REPO / "fmu_src" / "PythonShim" / "pyshim.c"
 FMI_INCLUDE = REPO / "fmu_src" / "include"
 CONFIG_NAME = "pyshim.txt"
@@ -52,14 +54,9 @@ def build_libpython() -> str:
     return ""  # a static build: the shim tries the loader's default only
 
 
-def _compiler() -> str:
-    from system.codegen import find_compiler  # one definition of the compiler search
-    return find_compiler()
-
-
 def compile_shim(output: Path) -> Path:
     """Compiles the shim into ``output`` (a shared library)."""
-    command = [_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
+    command = [find_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
                "-fvisibility=hidden", "-I", str(FMI_INCLUDE), "-o", str(output),
                str(SHIM_SOURCE), "-ldl", "-lpthread", "-lm"]
     result = subprocess.run(command, capture_output=True, text=True)

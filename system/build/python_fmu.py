@@ -1,18 +1,18 @@
-"""Build ``FeekfDetector.fmu`` (FMI 2.0 co-simulation) from the package sources.
+"""Build ``FeekfDetector.fmu`` (FMI 2.0 co-simulation) from the sources of :mod:`feekf_fmu`.
 
 The FMU bundles, under ``resources/``: the slave script ``FeekfDetector.py`` (one import of
 :mod:`feekf_fmu.slave`, see ``SLAVE_SCRIPT``), the ``feekf_fmu`` package without its offline-only modules, the
 pythonfmu runtime (added by pythonfmu), and ``requirements.txt``.  The detector's hot
 path needs no third-party package. The target needs a CPython of the build's minor version with
-its shared libpython, which the Linux binary (the shim of :mod:`feekf_fmu.shim`) loads itself;
+its shared libpython, which the Linux binary (the shim of :mod:`system.build.shim`) loads itself;
 pythonfmu writes needsExecutionTool="true", the shim's install sets it false (docs/toolchains.md).
 
 Usage::
 
-    from feekf_fmu.build import build_detector_fmu
+    from system.build.python_fmu import build_detector_fmu
     fmu = build_detector_fmu(Path("dist"))      # -> dist/FeekfDetector.fmu
 
-or ``python -m feekf_fmu.build [DIST_DIR]``.
+or ``python -m system.build.python_fmu [DIST_DIR]`` (``python build_fmu.py detector``: the same).
 """
 from __future__ import annotations
 
@@ -21,10 +21,17 @@ import sys
 import tempfile
 from pathlib import Path
 
-MODEL_NAME = "FeekfDetector"
-PACKAGE_DIR = Path(__file__).resolve().parent
-#: modules left out of the FMU (offline tools that need numpy / build tools)
-EXCLUDED = {"synthetic.py", "build.py", "shim.py"}
+import feekf_fmu
+from system.atomic import atomic_path  # mode 0666 & ~umask, not mkstemp's 0600
+from system.build.codegen import generate_model_description
+from system.build.models import PYTHON_DETECTOR_IDENTIFIER as MODEL_NAME
+from system.build.models import detector_python_model
+from system.build.shim import install_shim, read_fmu, write_fmu
+
+#: the package pythonfmu packs: the detector's Python sources
+PACKAGE_DIR = Path(feekf_fmu.__file__).resolve().parent
+#: modules of feekf_fmu/ left out of the FMU (offline tools that need numpy)
+EXCLUDED = {"synthetic.py"}
 REQUIREMENTS = "# FeekfDetector runs on the Python standard library plus pythonfmu's\n" \
                "# runtime (bundled in resources/pythonfmu).\npythonfmu>=0.7,<0.8\n"
 
@@ -65,9 +72,7 @@ def build_detector_fmu(dist_dir: Path) -> Path:
     pathlib.Path
         Path of the FMU.
     """
-    from pythonfmu.builder import FmuBuilder
-
-    from feekf_fmu.shim import install_shim
+    from pythonfmu.builder import FmuBuilder  # the build's only use of pythonfmu's builder
 
     dist_dir = Path(dist_dir).resolve()
     dist_dir.mkdir(parents=True, exist_ok=True)
@@ -102,10 +107,8 @@ def build_detector_fmu(dist_dir: Path) -> Path:
             sys.modules.pop(MODEL_NAME, None)
             sys.modules.update(saved_mods)
         write_model_description(Path(built))
-        # the binary becomes the shim that loads libpython itself (feekf_fmu/shim.py)
+        # the binary becomes the shim that loads libpython itself (system/build/shim.py)
         install_shim(Path(built))
-        from system.atomic import atomic_path  # mode 0666 & ~umask, not mkstemp's 0600
-
         with atomic_path(target, ".fmu") as tmp_target:
             shutil.copyfile(built, tmp_target)
     return target
@@ -113,17 +116,13 @@ def build_detector_fmu(dist_dir: Path) -> Path:
 
 def write_model_description(fmu: Path) -> None:
     """Replaces pythonfmu's modelDescription.xml in `fmu` by the one the project's generator
-    writes for the C models (:func:`system.build.detector_python_model`, the native build's
+    writes for the C models (:func:`system.build.models.detector_python_model`, the native build's
     table): units and UnitDefinitions, outputs without dependencies, NaN spelled as xs:double.
 
     pythonfmu 0.7 writes none of these, and its runtime reads no part of the file: the slave
     registers the table's variables in the table's order, so their value references are the
     generated ones (tests/test_native_detector.py compares both builds' descriptions).
     """
-    from feekf_fmu.shim import read_fmu, write_fmu
-    from system.build import detector_python_model
-    from system.codegen import generate_model_description
-
     entries = read_fmu(fmu)
     entries["modelDescription.xml"] = generate_model_description(detector_python_model(), [])
     write_fmu(fmu, entries)
