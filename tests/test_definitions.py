@@ -79,7 +79,7 @@ def test_the_plants_enumerations_reach_its_c_source_generated():
 
 
 def test_every_unit_of_every_fmu_variable_is_in_the_one_unit_table():
-    from feekf_fmu.units import UNITS
+    from system.build.units import UNITS
 
     used = {v.unit for v in (*plant.PARAMETERS, *plant.INPUTS, *plant.OUTPUTS) if v.unit}
     used |= {row[3] for row in variables.VARIABLES if row[3]}

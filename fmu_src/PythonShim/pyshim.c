@@ -5,7 +5,7 @@
  * into fmi2Fatal and has no state machine. This shim is binaries/<platform>/<id>.so instead:
  *
  * 1. Python. At the first fmi2Instantiate it reads resources/pyshim.txt (written by
- *    feekf_fmu/shim.py at build time) and makes the Python C API available, in this order:
+ *    system/build/shim.py at build time) and makes the Python C API available, in this order:
  *      a. the process already has it (a Python host such as fmpy): used as is;
  *      b. $FEEKF_LIBPYTHON, a path to libpythonX.Y.so (an override for a target machine:
  *         when set, the only candidate);

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from feekf_fmu.units import UNITS  # the SI base-unit exponents of every FMU's units
+from system.build.units import UNITS  # the SI base-unit exponents of every FMU's units
 from system.atomic import atomic_path
 
 REPO = Path(__file__).resolve().parents[2]
@@ -184,7 +184,7 @@ def _unit_definitions(parent, model: CModel) -> None:
     units = ET.SubElement(parent, "UnitDefinitions")
     for name in sorted({v.unit for v in model.variables if v.type == "Real"}):
         if name not in UNITS:
-            raise BuildError(f"{model.identifier}: unit {name!r} has no SI definition in feekf_fmu/units.py")
+            raise BuildError(f"{model.identifier}: unit {name!r} has no SI definition in system/build/units.py")
         unit = ET.SubElement(units, "Unit", {"name": name})
         ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
 

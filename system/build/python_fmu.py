@@ -45,7 +45,7 @@ REQUIREMENTS = "# FeekfDetector runs on the Python standard library plus pythonf
 #: "module has no attribute 'FeekfDetector'", or a crash).
 SLAVE_SCRIPT = '''"""FeekfDetector: the FMU's slave is feekf_fmu.slave.FeekfDetector (resources/feekf_fmu).
 
-pythonfmu executes this file at every fmi2Instantiate; feekf_fmu/build.py (SLAVE_SCRIPT) says
+pythonfmu executes this file at every fmi2Instantiate; system/build/python_fmu.py (SLAVE_SCRIPT) says
 why it is one import and one reference.
 """
 import ctypes as _ctypes

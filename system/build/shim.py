@@ -68,7 +68,7 @@ def compile_shim(output: Path) -> Path:
 def shim_config(model_description: bytes, slave_library: str) -> str:
     """The text of resources/pyshim.txt for an FMU with this model description."""
     root = ET.fromstring(model_description)
-    lines = ["# written by feekf_fmu/shim.py: read by the FMU's binary (fmu_src/PythonShim)",
+    lines = ["# written by system/build/shim.py: read by the FMU's binary (fmu_src/PythonShim)",
              f"python_version={sys.version_info.major}.{sys.version_info.minor}",
              f"libpython={build_libpython()}",
              f"slave_library={slave_library}",

@@ -1,7 +1,8 @@
 """The units of every FMU variable of the project, with their SI base-unit exponents.
 
 One table for the plant and both detector builds: every model description's UnitDefinitions are
-written from it by system/codegen.py (the pythonfmu build's too, feekf_fmu/build.py). Unit names
+written from it by system/build/codegen.py (the pythonfmu build's too, system/build/python_fmu.py);
+the build reads it, the FMUs carry only what it wrote. Unit names
 follow FMI: ``N.m`` for newton metre, ``m/s2`` for m/s^2, ``1`` for dimensionless.
 """
 from __future__ import annotations
