@@ -96,21 +96,33 @@ def _seed_range(text: str) -> list[int]:
     return seeds
 
 
-def cmd_campaign(args) -> int:
-    from system.campaign import CampaignConfig, run_campaign
+def campaign_config(args):
+    """The :class:`system.campaign.CampaignConfig` of ``feekf campaign``'s options: a field not
+    given keeps the configuration's default."""
+    from system.campaign import CampaignConfig
 
-    preset = load_scenario(args.scenario) if args.scenario else Scenario()
-    plant = {**preset.plant, **(read_plant_table(args.plant) if args.plant else {})}
+    changes = _given(args, "learn", "validate", "impacts", "zone_impacts", "seed", "workers",
+                     "scheduler", "engine", "crossover", "phase_margin")
+    changes.update(zones=args.zones, figures=args.figures)
+    preset = load_scenario(args.scenario) if args.scenario else None
+    plant = {**(preset.plant if preset else {}), **(read_plant_table(args.plant) if args.plant else {})}
+    if plant:
+        changes["plant"] = plant
+    if preset and preset.detector:
+        changes["detector"] = dict(preset.detector)
     try:
-        config = CampaignConfig(learn=args.learn, validate=args.validate, impacts=args.impacts,
-                                zone_impacts=args.zone_impacts, zones=args.zones, seed=args.seed,
-                                figures=args.figures,
-                                workers=args.workers, scheduler=args.scheduler, engine=args.engine,
-                                plant=plant, detector=dict(preset.detector), crossover=args.crossover,
-                                phase_margin=args.phase_margin if args.crossover is not None else None)
-        design = config.design
+        config = CampaignConfig(**changes)
+        _ = config.design  # a crossover the controller design refuses: refused before any run
     except ValueError as error:
         raise CliError(f"--crossover/--phase-margin: {error}") from None
+    return config
+
+
+def cmd_campaign(args) -> int:
+    from system.campaign import run_campaign
+
+    config = campaign_config(args)
+    design = config.design
     if design is not None:
         print(f"speed controller for {design.crossover:.4g} rad/s, {design.phase_margin:.4g} deg: "
               f"Kp = {design.Kp:.4g} A.s/rad, Ki = {design.Ki:.4g} A/rad, "
@@ -132,16 +144,23 @@ def read_plant_table(path: Path) -> dict:
         raise CliError(str(error)) from None
 
 
-def cmd_envelope(args) -> int:
-    from system.envelope import EnvelopeConfig, run_envelope
+def envelope_config(args):
+    """The :class:`system.envelope.EnvelopeConfig` of ``feekf envelope``'s options."""
+    from system.envelope import EnvelopeConfig
 
     changes = _given(args, "seeds", "refine", "workers")
     if args.plant:
         changes["plant"] = read_plant_table(args.plant)
     try:
-        config = EnvelopeConfig(**changes)
+        return EnvelopeConfig(**changes)
     except ValueError as error:
         raise CliError(str(error)) from None
+
+
+def cmd_envelope(args) -> int:
+    from system.envelope import run_envelope
+
+    config = envelope_config(args)
     fmus = ensure_fmus(args.dist)
     table = run_envelope(config, args.output, fmus["plant"], fmus["detector-native"],
                          progress=not args.quiet)
@@ -150,8 +169,12 @@ def cmd_envelope(args) -> int:
     return 0
 
 
-def cmd_sweep(args) -> int:
-    from system.sweep import SweepConfig, load_sweep, run_sweep, summarise_sweep
+def sweep_config(args):
+    """The :class:`system.sweep.SweepConfig` of ``feekf sweep``'s options: the sweep file's (or
+    the default configuration), with the options given over it."""
+    import dataclasses
+
+    from system.sweep import SweepConfig, SweepError, load_sweep, plant_axes, preset_axes
 
     sweep = load_sweep(args.sweep) if args.sweep else SweepConfig()
     changes = {}
@@ -163,17 +186,18 @@ def cmd_sweep(args) -> int:
     if args.k_feekf:
         changes["detector"] = {**sweep.detector, "k_feekf": tuple(args.k_feekf)}
     if args.plant:
-        from system.sweep import SweepError, plant_axes
-
         try:
             changes["plant"] = {**sweep.plant, **plant_axes(dict(args.plant))}
         except SweepError as error:
             raise CliError(f"--plant: {error}") from None
-    changes.update(_given(args, "validate", "impacts", "workers", "scheduler", "seed"))
-    changes["engine"] = args.engine
-    import dataclasses
+    changes.update(_given(args, "validate", "impacts", "workers", "scheduler", "seed", "engine"))
+    return dataclasses.replace(sweep, **changes)
 
-    sweep = dataclasses.replace(sweep, **changes)
+
+def cmd_sweep(args) -> int:
+    from system.sweep import run_sweep, summarise_sweep
+
+    sweep = sweep_config(args)
     if not sweep.points() or sweep.points() == [{}]:
         raise CliError("nothing to sweep: give a sweep file or --crossover/--k-feekf/--plant")
     fmus = ensure_fmus(args.dist)
@@ -256,31 +280,26 @@ def _names(text: str) -> list[str]:
     return names
 
 
-def preset_axes(sweep, preset: Scenario, designs: bool = False) -> dict:
-    """The sweep changes that run every point on a preset's [plant] and [detector] tables (e.g.
-    examples/paper_rig.toml): single-value axes under the sweep's own. The preset's gains Kp, Ki
-    are the controller unless the sweep designs or sweeps one (`designs`: --crossover)."""
-    plant = {k: (v,) for k, v in preset.plant.items() if k not in ("Kp", "Ki")}
-    changes = {"plant": {**plant, **sweep.plant},
-               "detector": {**{k: (v,) for k, v in preset.detector.items()}, **sweep.detector}}
-    if "Kp" in preset.plant and not (designs or sweep.crossover or sweep.Kp):
-        changes.update(Kp=(preset.plant["Kp"],), Ki=(preset.plant.get("Ki", 0.0),))
-    return changes
+def reliability_config(args):
+    """The :class:`system.reliability.ReliabilityConfig` of ``feekf reliability``'s options."""
+    from system.reliability import CONDITIONS, ReliabilityConfig
+
+    changes = _given(args, "chains", "free", "impacts", "seed", "workers", "scheduler", "engine")
+    if args.conditions is not None:
+        changes["conditions"] = tuple(_choice_list(args.conditions, [c.name for c in CONDITIONS],
+                                                   "condition", none=True))
+    if args.methods is not None:
+        changes["methods"] = tuple(_choice_list(args.methods, list(DETECTORS), "method"))
+    try:
+        return ReliabilityConfig(**changes)
+    except ValueError as error:
+        raise CliError(str(error)) from None
 
 
 def cmd_reliability(args) -> int:
-    from system.reliability import CONDITIONS, ReliabilityConfig, run_reliability
+    from system.reliability import run_reliability
 
-    names = _choice_list(args.conditions, [c.name for c in CONDITIONS], "condition", none=True)
-    methods = _choice_list(args.methods, list(DETECTORS), "method") if args.methods else ()
-    chains = args.chains or (1 if names else _default(ReliabilityConfig, "chains"))
-    try:
-        config = ReliabilityConfig(chains=chains, free=args.free, impacts=args.impacts,
-                                   seed=args.seed, workers=args.workers,
-                                   scheduler=args.scheduler, engine=args.engine,
-                                   conditions=tuple(names), methods=tuple(methods))
-    except ValueError as error:
-        raise CliError(str(error)) from None
+    config = reliability_config(args)
     fmus = ensure_fmus(args.dist)
     print(run_reliability(config, args.output, fmus["plant"], _detector(args, fmus),
                           progress=not args.quiet))
@@ -344,9 +363,10 @@ def _detector(args, fmus: dict[str, Path]) -> Path:
     return fmus["detector-native" if build == "native" else "detector"]
 
 
-def _executor_options(verb: argparse.ArgumentParser, output: Path, engine: str) -> None:
+def _executor_options(verb: argparse.ArgumentParser, output: Path, config) -> None:
     """The options of the verbs that run on system.executor: campaign, sweep, reliability;
-    `engine` is the verb's default engine."""
+    `config` is the verb's configuration class, whose defaults the options take."""
+    engine = _default(config, "engine")
     verb.add_argument("--engine", choices=ENGINES, default=engine,
                       help="master loop of every closing: fmpy (the reference) or native (the "
                            f"same loop in C, same results; needs the native detector) "
@@ -377,10 +397,19 @@ def _default(config, name: str):
     return next(f.default for f in dataclasses.fields(config) if f.name == name)
 
 
+def _default_argument(function, name: str):
+    """The default of the keyword `name` of `function` (e.g. GateSystem's engine)."""
+    import inspect
+
+    return inspect.signature(function).parameters[name].default
+
+
 def parser() -> argparse.ArgumentParser:
     from system.campaign import CampaignConfig
     from system.envelope import EnvelopeConfig
-    from system.reliability import ReliabilityConfig
+    from system.reliability import CHAINS, ReliabilityConfig
+    from system.simulation import GateSystem
+    from system.sweep import SweepConfig
 
     top = argparse.ArgumentParser(prog="feekf", description=__doc__.splitlines()[0])
     top.add_argument("--dist", type=Path, default=DIST, help="folder of the FMUs (default: dist/)")
@@ -405,9 +434,10 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--seeds", type=_seed_range, metavar="FIRST-LAST",
                    help="one closing per seed instead of --seed, written as NAME<seed>.csv: a set "
                         "of logs (docs/replay.md)")
-    s.add_argument("--engine", choices=ENGINES, default="fmpy",
-                   help="master loop: fmpy with the pythonfmu detector (default) or native, the "
-                        "same loop in C with the native detector (the same rows, faster)")
+    engine = _default_argument(GateSystem, "engine")
+    s.add_argument("--engine", choices=ENGINES, default=engine,
+                   help="master loop: fmpy with the pythonfmu detector or native, the same loop in "
+                        f"C with the native detector (the same rows, faster) (default: {engine})")
     s.add_argument("--no-figure", dest="figure", action="store_false",
                    help="leave out the PNG of each closing")
     s.set_defaults(run=cmd_simulate)
@@ -438,12 +468,12 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--crossover", type=float, default=None,
                    help="redesign the speed controller for this crossover [rad/s] "
                         f"(default: the FMU's gains, {DESIGN_CROSSOVER:g} rad/s)")
-    c.add_argument("--phase-margin", dest="phase_margin", type=float, default=DESIGN_PHASE_MARGIN,
+    c.add_argument("--phase-margin", dest="phase_margin", type=float,
                    help=f"phase margin of that design [deg] (default {DESIGN_PHASE_MARGIN:g})")
     c.add_argument("--plant", type=Path, metavar="FILE",
                    help="GatePlant parameters from the [plant] table of a TOML file, e.g. a profile "
                         "written by feekf envelope")
-    _executor_options(c, Path("results/campaign"), "native")
+    _executor_options(c, Path("results/campaign"), CampaignConfig)
     c.set_defaults(run=cmd_campaign)
 
     w = verbs.add_parser("sweep", help="sweep controller gains / detector settings against detection time")
@@ -459,7 +489,7 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--validate", type=_positive_int, help="validation closings per point")
     w.add_argument("--impacts", type=_positive_int, help="stiff and soft impacts per point")
     w.add_argument("--seed", type=int, help="seed of every point (common random numbers)")
-    _executor_options(w, Path("results/sweep"), "native")
+    _executor_options(w, Path("results/sweep"), SweepConfig)
     w.set_defaults(run=cmd_sweep)
 
     e = verbs.add_parser("envelope", help="EN 12453: the fastest closing each detector keeps within "
@@ -535,10 +565,9 @@ def parser() -> argparse.ArgumentParser:
     q.set_defaults(run=cmd_replay)
 
     r = verbs.add_parser("reliability", help="false alarms and misses over many drifting installations")
-    reliability = {name: _default(ReliabilityConfig, name)
-                   for name in ("chains", "free", "impacts", "seed")}
+    reliability = {name: _default(ReliabilityConfig, name) for name in ("free", "impacts", "seed")}
     r.add_argument("--chains", type=_positive_int,
-                   help=f"installations (default {reliability['chains']}); with --conditions, "
+                   help=f"installations (default {CHAINS}); with --conditions, "
                         "replicates of every condition and method (default 1)")
     r.add_argument("--free", type=_positive_int, default=reliability["free"],
                    help="impact-free closings per installation, signature updating "
@@ -547,14 +576,14 @@ def parser() -> argparse.ArgumentParser:
                    help=f"stiff and soft impacts per installation (default {reliability['impacts']})")
     r.add_argument("--seed", type=int, default=reliability["seed"],
                    help=f"campaign seed (default {reliability['seed']})")
-    r.add_argument("--conditions", default="none", metavar="none|all|NAME,...",
+    r.add_argument("--conditions", metavar="none|all|NAME,...",
                    help="step changes of the world after learning on the default plant "
                         "(system.reliability.CONDITIONS, docs/reliability.md); none (default): "
                         "the drifting installations")
     r.add_argument("--methods", metavar="all|NAME,...",
                    help="with --conditions: the methods wired to the stop, one chain each "
                         "(default all)")
-    _executor_options(r, Path("results/reliability"), "native")
+    _executor_options(r, Path("results/reliability"), ReliabilityConfig)
     r.set_defaults(run=cmd_reliability)
     return top
 

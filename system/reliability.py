@@ -45,14 +45,19 @@ METHODS = DETECTORS
 CLOSING_LIMIT = 40.0  # s: a closing at the slowest cruise speed takes about 30 s
 
 
+#: installations of the drifting campaign when none is given (ReliabilityConfig.chains)
+CHAINS = 10
+
+
 @dataclass(frozen=True)
 class ReliabilityConfig:
     """The scale campaign.
 
     Attributes
     ----------
-    chains : int
-        Installations (independent tasks).
+    chains : int, optional
+        Installations (independent tasks); with ``conditions``, replicates of every condition
+        and method. None (the default): :data:`CHAINS` installations, or one replicate.
     learn, free : int
         Closings per chain: learning, impact-free with updating.
     impacts : int
@@ -77,7 +82,7 @@ class ReliabilityConfig:
         With ``conditions``: the methods wired to the stop, one chain each; empty: all.
     """
 
-    chains: int = 10
+    chains: int | None = None
     learn: int = 15
     free: int = 100
     impacts: int = 20
@@ -97,6 +102,8 @@ class ReliabilityConfig:
     def __post_init__(self):
         from system.batch import check_engine
 
+        if self.chains is None:  # frozen: the default is resolved once, here
+            object.__setattr__(self, "chains", 1 if self.conditions else CHAINS)
         check_engine(self.engine)
         for name in self.conditions:
             condition(name)

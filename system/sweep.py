@@ -123,6 +123,20 @@ class SweepConfig:
                               en12453_repetitions=1, zones=False)
 
 
+def preset_axes(sweep: SweepConfig, preset, designs: bool = False) -> dict:
+    """The sweep changes that run every point on a preset's [plant] and [detector] tables (a
+    :class:`system.scenario.Scenario`, e.g. examples/paper_rig.toml): single-value axes under
+    the sweep's own, for ``dataclasses.replace(sweep, **changes)`` (``feekf sweep --preset``).
+    The preset's gains Kp, Ki are the controller unless the sweep designs or sweeps one
+    (`designs`: a crossover is given)."""
+    plant = {k: (v,) for k, v in preset.plant.items() if k not in ("Kp", "Ki")}
+    changes = {"plant": {**plant, **sweep.plant},
+               "detector": {**{k: (v,) for k, v in preset.detector.items()}, **sweep.detector}}
+    if "Kp" in preset.plant and not (designs or sweep.crossover or sweep.Kp):
+        changes.update(Kp=(preset.plant["Kp"],), Ki=(preset.plant.get("Ki", 0.0),))
+    return changes
+
+
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:
     """A name for a point that changes whenever anything that affects its results changes:
     the sweep's settings, the point's, and the FMUs (`fmus`: their :func:`fmus_digest`)."""

@@ -140,7 +140,7 @@ def test_paper_rig_preset_runs_every_sweep_point():
     designs the controller."""
     import dataclasses
 
-    from system.cli import preset_axes
+    from system.sweep import preset_axes
     from system.sweep import SweepConfig
 
     preset = load_scenario(ROOT / "examples" / "paper_rig.toml")
