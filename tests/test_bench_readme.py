@@ -20,8 +20,16 @@ def _named_in_readme() -> set[str]:
 
 
 def test_every_bench_script_is_described_in_bench_readme():
-    missing = sorted(p.name for p in BENCH.glob("*.py") if p.name not in _named_in_readme())
+    scripts = [*BENCH.glob("*.py"), *(BENCH / "experiments").glob("*.py")]
+    missing = sorted(p.relative_to(BENCH).as_posix() for p in scripts
+                     if p.relative_to(BENCH).as_posix() not in _named_in_readme())
     assert not missing, f"bench/README.md does not describe: {missing}"
+
+
+def test_no_block_runs_an_experiment():
+    """bench/experiments/ holds lab notebooks: no generated block of the docs depends on one."""
+    commands = [c for block in regenerate.BLOCKS.values() for c in (block.command, block.check) if c]
+    assert not [c for c in commands if "bench/experiments/" in c]
 
 
 def test_bench_readme_names_only_scripts_that_exist():

@@ -1,6 +1,6 @@
 """How the detector's defaults were chosen: false alarms and latency over a grid of settings.
 
-    python bench/tune_detector.py [--validate 100] [--impacts 10]
+    python bench/experiments/tune_detector.py [--validate 100] [--impacts 10]
 
 Records GatePlant traces once (the campaign's own seeds: system.campaign.plan), then replays them
 through the detector core (feekf_fmu.detector.Detector, which the FMU runs sample for sample) for
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
 
 from feekf_fmu import params  # noqa: E402
 from feekf_fmu.detector import Detector  # noqa: E402
