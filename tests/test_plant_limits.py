@@ -90,7 +90,7 @@ def plant_before(tmp_path_factory) -> Path:
     subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
     dist = tmp_path_factory.mktemp("plant_before_dist")
     subprocess.run([sys.executable, "-c", "import sys; from pathlib import Path; "
-                    "from system.build.registry import build_plant; build_plant(Path(sys.argv[1]))",
+                    "from system.build import build_plant; build_plant(Path(sys.argv[1]))",  # the old tree
                     str(dist)], cwd=src, env={**os.environ, "PYTHONPATH": str(src)},
                    check=True, capture_output=True)
     return dist / "GatePlant.fmu"
