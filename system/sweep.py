@@ -40,7 +40,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from feekf_fmu.methods import METHODS
-from system.campaign import TABLE_ORDER, CampaignConfig, run_in_process
+from system.campaign import CampaignConfig, run_in_process
+from system.paper import TABLE_ORDER
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
                              run_tasks, ship_fmus, worker_system, worker_traces)
 from system.plant import DESIGN_PHASE_MARGIN, IMPACT_KINDS
@@ -120,6 +121,20 @@ class SweepConfig:
                               crossover=point.get("crossover"), phase_margin=point.get("phase_margin"),
                               en12453_mid_travel=tuple(self.en12453), en12453_before_closed=(),
                               en12453_repetitions=1, zones=False)
+
+
+def preset_axes(sweep: SweepConfig, preset, designs: bool = False) -> dict:
+    """The sweep changes that run every point on a preset's [plant] and [detector] tables (a
+    :class:`system.scenario.Scenario`, e.g. examples/paper_rig.toml): single-value axes under
+    the sweep's own, for ``dataclasses.replace(sweep, **changes)`` (``feekf sweep --preset``).
+    The preset's gains Kp, Ki are the controller unless the sweep designs or sweeps one
+    (`designs`: a crossover is given)."""
+    plant = {k: (v,) for k, v in preset.plant.items() if k not in ("Kp", "Ki")}
+    changes = {"plant": {**plant, **sweep.plant},
+               "detector": {**{k: (v,) for k, v in preset.detector.items()}, **sweep.detector}}
+    if "Kp" in preset.plant and not (designs or sweep.crossover or sweep.Kp):
+        changes.update(Kp=(preset.plant["Kp"],), Ki=(preset.plant.get("Ki", 0.0),))
+    return changes
 
 
 def point_id(sweep: SweepConfig, point: dict, fmus: str = "") -> str:

@@ -10,7 +10,7 @@ import pytest
 from feekf_fmu import params, variables
 from feekf_fmu.detector import Detector
 from system import plant, reliability, scenario, simulation, ssp
-from system.build import generate_detector_params_h
+from system.build.models import generate_detector_params_h
 from system.scenario import Scenario, ScenarioError
 from feekf_fmu.methods import METHODS
 
@@ -29,7 +29,7 @@ def test_every_module_reads_its_methods_from_the_method_table():
 
 
 def test_the_native_build_takes_its_methods_from_the_method_table():
-    from system.build import generate_detector_params_h
+    from system.build.models import generate_detector_params_h
 
     header = generate_detector_params_h()
     enum = re.search(r"enum \{ ([^}]*)\};", header).group(1)
@@ -82,7 +82,7 @@ def test_the_plants_enumerations_reach_its_c_source_generated():
 
 
 def test_every_unit_of_every_fmu_variable_is_in_the_one_unit_table():
-    from feekf_fmu.units import UNITS
+    from system.build.units import UNITS
 
     used = {v.unit for v in (*plant.PARAMETERS, *plant.INPUTS, *plant.OUTPUTS) if v.unit}
     used |= {row[3] for row in variables.VARIABLES if row[3]}

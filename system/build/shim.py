@@ -32,7 +32,9 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from system.build.codegen import find_compiler  # one definition of the compiler search
+
+REPO = Path(__file__).resolve().parents[2]
 SHIM_SOURCE = REPO / "fmu_src" / "PythonShim" / "pyshim.c"
 FMI_INCLUDE = REPO / "fmu_src" / "include"
 CONFIG_NAME = "pyshim.txt"
@@ -52,14 +54,9 @@ def build_libpython() -> str:
     return ""  # a static build: the shim tries the loader's default only
 
 
-def _compiler() -> str:
-    from system.codegen import find_compiler  # one definition of the compiler search
-    return find_compiler()
-
-
 def compile_shim(output: Path) -> Path:
     """Compiles the shim into ``output`` (a shared library)."""
-    command = [_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
+    command = [find_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
                "-fvisibility=hidden", "-I", str(FMI_INCLUDE), "-o", str(output),
                str(SHIM_SOURCE), "-ldl", "-lpthread", "-lm"]
     result = subprocess.run(command, capture_output=True, text=True)
@@ -71,7 +68,7 @@ def compile_shim(output: Path) -> Path:
 def shim_config(model_description: bytes, slave_library: str) -> str:
     """The text of resources/pyshim.txt for an FMU with this model description."""
     root = ET.fromstring(model_description)
-    lines = ["# written by feekf_fmu/shim.py: read by the FMU's binary (fmu_src/PythonShim)",
+    lines = ["# written by system/build/shim.py: read by the FMU's binary (fmu_src/PythonShim)",
              f"python_version={sys.version_info.major}.{sys.version_info.minor}",
              f"libpython={build_libpython()}",
              f"slave_library={slave_library}",
@@ -104,13 +101,18 @@ def read_fmu(fmu: Path) -> dict:
 
 
 def write_fmu(fmu: Path, entries: dict) -> None:
-    """Rewrites the FMU archive `fmu` with `entries` (name -> bytes), sorted by name; the zip is
-    written beside in a temporary folder first, so a failed write leaves `fmu` as it was."""
+    """Rewrites the FMU archive `fmu` with `entries` (name -> bytes), sorted by name, with fixed
+    timestamps and modes as the C FMUs' archives (two builds of the same sources are the same
+    bytes); the zip is written beside in a temporary folder first, so a failed write leaves `fmu`
+    as it was."""
     with tempfile.TemporaryDirectory(prefix="fmu_zip_") as tmp:
         out = Path(tmp) / fmu.name
         with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
             for name in sorted(entries):
-                zf.writestr(name, entries[name])
+                info = zipfile.ZipInfo(name, (1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, entries[name])
         shutil.copyfile(out, fmu)
 
 

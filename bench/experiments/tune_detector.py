@@ -1,6 +1,6 @@
 """How the detector's defaults were chosen: false alarms and latency over a grid of settings.
 
-    python bench/tune_detector.py [--validate 100] [--impacts 10]
+    python bench/experiments/tune_detector.py [--validate 100] [--impacts 10]
 
 Records GatePlant traces once (the campaign's own seeds: system.campaign.plan), then replays them
 through the detector core (feekf_fmu.detector.Detector, which the FMU runs sample for sample) for
@@ -17,13 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
 
 from feekf_fmu import params  # noqa: E402
 from feekf_fmu.detector import Detector  # noqa: E402
 from feekf_fmu.methods import LABELS  # noqa: E402
-from system.build import DIST, build_plant  # noqa: E402
-from system.campaign import TABLE_ORDER, CampaignConfig, plan  # noqa: E402
+from system.build.registry import DIST, build_plant  # noqa: E402
+from system.campaign import CampaignConfig, plan  # noqa: E402
+from system.paper import TABLE_ORDER  # noqa: E402
 from system.plant import IMPACT_KINDS  # noqa: E402
 from system.simulation import GateSystem, first_contact_time  # noqa: E402
 
