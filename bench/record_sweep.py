@@ -21,11 +21,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from feekf_fmu.methods import LABELS  # noqa: E402
 from system.build.registry import DIST, build_all  # noqa: E402
 from system.docs import write_generated  # noqa: E402
-from system.scenario import DETECTORS  # noqa: E402
+from feekf_fmu.methods import NAMES  # noqa: E402
 from system.sweep import SweepConfig, run_sweep, summarise_sweep  # noqa: E402
 
 CROSSOVERS = (5.0, 10.0, 20.0, 40.0, 60.0)  # rad/s
-STOPS = DETECTORS  # every method of feekf_fmu/methods.py
+STOPS = NAMES  # every method of feekf_fmu/methods.py
 
 
 def peak_force_table(csv_path: Path) -> str:

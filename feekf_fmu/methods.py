@@ -28,7 +28,7 @@ class Method:
     signal : str
         What is compared with the signature.
     unit : str
-        Unit of the signal and of its threshold (an FMI unit of :mod:`feekf_fmu.units`).
+        Unit of the signal and of its threshold (an FMI unit of :mod:`system.build.units`).
     k : float
         Default threshold factor k of mean + k*std [-].
     speed_masked : bool

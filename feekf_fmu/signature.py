@@ -88,7 +88,7 @@ def _create_exclusive(folder: str, prefix: str, suffix: str) -> tuple[int, str]:
     raise FileExistsError(f"no free temporary name in {folder}")
 
 
-_NAMES = tuple(m.name for m in _methods.METHODS)  # one signature per method, in its order
+_NAMES = _methods.NAMES  # one signature per method, in the table's order
 
 __all__ = ["RunningStats", "Debouncer", "SignatureSet", "SignatureError",
            "FORMAT_NAME", "FORMAT_VERSION"]

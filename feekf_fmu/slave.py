@@ -7,7 +7,7 @@ and the file is written atomically (learn and detect-and-update modes).
 
 The FMU bundles the ``feekf_fmu`` package in its resources; its slave script
 ``resources/FeekfDetector.py`` imports this class from there (``SLAVE_SCRIPT`` in
-``feekf_fmu/build.py``).
+``system/build/python_fmu.py``).
 """
 from __future__ import annotations
 

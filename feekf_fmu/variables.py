@@ -2,7 +2,7 @@
 variables and the build writes units and descriptions into modelDescription.xml.
 
 Each row: (name, type, causality, unit, description, default).  ``unit`` is the FMI unit
-name (declared in :data:`feekf_fmu.units.UNITS` with SI base-unit exponents) or None for
+name (declared in :data:`system.build.units.UNITS` with SI base-unit exponents) or None for
 Boolean, Integer counters and String.  Defaults come from :mod:`feekf_fmu.params`.
 """
 from __future__ import annotations
@@ -175,7 +175,7 @@ DETECTOR_KEYWORDS = {"signature_resolution": "resolution"}
 COVARIANCES = {"Q": ("Q_c", "Q_omega_dot", "Q_omega"), "R": ("R_omega_dot", "R_omega")}
 
 #: The native build's ModelData members of the per-method variables: elements of per-method
-#: arrays indexed by the generated SIG_* enum (system/codegen.py maps each to its value reference).
+#: arrays indexed by the generated SIG_* enum (system/build/codegen.py maps each to its value reference).
 C_MEMBERS = {f"{variable}_{m.name}": f"{member}[SIG_{m.name.upper()}]" for m in _METHODS
              for variable, member in (("k", "k_factor"), ("threshold", "threshold"),
                                       ("impact", "impact"), ("t_detect", "t_detect"),

@@ -33,12 +33,11 @@ from system.atomic import write_rows
 from system import en12453
 from system.en12453 import T_END, force_figures
 from system.plant import DEFAULTS, IMPACT_KINDS, closing_time
-from feekf_fmu.methods import LABELS
+from feekf_fmu.methods import LABELS, NAMES
 from system.paper import PAPER, PAPER_TOLERANCE, TABLE_ORDER
-from system.scenario import DETECTORS, Scenario
+from system.scenario import Scenario
 from system.simulation import FLAGS, GateSystem, first_contact_time, simulate, write_csv
 
-METHOD_NAMES = LABELS  # feekf_fmu.methods, in its order
 
 #: Zones of the travel beyond the cruise, as (first, last) distance [m]: "from_closed" ones before
 #: the closed position, "from_open" ones from the open position. The ramp zone runs from the crush
@@ -50,7 +49,7 @@ ZONES = ("crush", "ramp", "start")
 #: The ideal stop: the plant's stop input raised at the first sample with a contact force.
 IDEAL_STOP = "contact"
 #: The stop methods a closed-loop run may wire, in a fixed order: their index keys its seed.
-EN12453_STOPS = (*DETECTORS, IDEAL_STOP)
+EN12453_STOPS = (*NAMES, IDEAL_STOP)
 
 @dataclass(frozen=True)
 class CampaignConfig:
@@ -81,7 +80,7 @@ class CampaignConfig:
         measures each point three times and judges the mean (system.en12453).
     en12453_stops, en12453_impacts : tuple of str
         The stop methods the closed-loop runs wire the stop to (detectors of
-        ``system.scenario.DETECTORS``, or ``"contact"``, the ideal stop at the first sample of
+        ``feekf_fmu.methods.NAMES``, or ``"contact"``, the ideal stop at the first sample of
         contact) and their obstacles (default: every method, every impact kind).
     zone_impacts : int
         Stiff and soft contacts each in the ramp and start zones (:data:`ZONES`); the crush zone
@@ -117,7 +116,7 @@ class CampaignConfig:
     en12453_mid_travel: tuple[float, ...] = (1.5,)
     en12453_before_closed: tuple[float, ...] = (*en12453.MEASURING_POINTS, 0.02, 0.005)
     en12453_repetitions: int = en12453.REPETITIONS
-    en12453_stops: tuple[str, ...] = DETECTORS
+    en12453_stops: tuple[str, ...] = NAMES
     en12453_impacts: tuple[str, ...] = IMPACT_KINDS
     zone_impacts: int = 10
     zones: bool = True
@@ -496,7 +495,7 @@ def _activation_rows(impacts: list[dict], label: str, method: str, paper=None) -
     early = sum(1 for r in impacts if r[f"alarm_before_contact_{method}"])
     worst = max((r[f"activation_ms_{method}"] for r in impacts
                  if r[f"activation_ms_{method}"] == r[f"activation_ms_{method}"]), default=float("nan"))
-    cells = [label, METHOD_NAMES[method], f"{mean:.0f} ± {std:.0f}"]
+    cells = [label, LABELS[method], f"{mean:.0f} ± {std:.0f}"]
     if paper is not None:
         cells.append(f"{paper[0]} ± {paper[1]}" if paper else "-")
     cells += [f"{worst:.0f}", f"{misses}/{len(impacts)}", str(early)]
@@ -533,7 +532,7 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
                 mean, _ = _mean_std(r[f"activation_ms_{method}"] for r in impacts)
                 pm = PAPER[kind][method][0]
                 deviation = mean / pm - 1
-                against.append(f"| {kind} | {METHOD_NAMES[method]} | {mean:.0f} | {pm} | {deviation:+.0%} | "
+                against.append(f"| {kind} | {LABELS[method]} | {mean:.0f} | {pm} | {deviation:+.0%} | "
                                f"{'yes' if abs(deviation) <= PAPER_TOLERANCE else 'no'} |")
     lines += against
     if any(r["phase"].startswith(tuple(f"{zone}_" for zone in ZONES)) for r in rows):
@@ -543,7 +542,7 @@ def summarise(rows: list[dict], config: CampaignConfig, wall: float) -> str:
               "| algorithm | closings with an alarm |", "|---|---|"]
     for method in TABLE_ORDER:
         alarms = sum(1 for r in validation if r[f"t_detect_{method}"] == r[f"t_detect_{method}"])
-        lines.append(f"| {METHOD_NAMES[method]} | {alarms}/{len(validation)} |")
+        lines.append(f"| {LABELS[method]} | {alarms}/{len(validation)} |")
 
     lines += en12453_table([r for r in rows if r["phase"] == "en12453"], plant)
     return "\n".join(lines) + "\n"
@@ -630,7 +629,7 @@ def en12453_table(en: list[dict], plant: dict) -> list[str]:
                                                     point.contacts, point.false_stops)
         zone = en12453.zone(gap)
         head = (f"| {kind} | {en12453.point_label(gap)} | {point.x:.3f} | {zone.name}: "
-                f"{zone.F_d_max:.0f} N | {METHOD_NAMES[method]} | {len(point.runs)}")
+                f"{zone.F_d_max:.0f} N | {LABELS[method]} | {len(point.runs)}")
         if point.result is None:
             lines.append(f"{head} | - | - | - | - | - | no contact: {false_stops} false "
                          f"stop{'s' if false_stops > 1 else ''} | - |")

@@ -21,7 +21,8 @@ from system.calibrate import CalibrationError
 from system.logs import LogError, check_log
 from system.plant import DESIGN_CROSSOVER, DESIGN_PHASE_MARGIN
 from system.fmu_host import FmuError
-from system.scenario import DETECTORS, IMPACTS, Scenario, ScenarioError, load_scenario
+from feekf_fmu.methods import NAMES
+from system.scenario import IMPACTS, Scenario, ScenarioError, load_scenario
 from system.sweep import SweepError
 
 
@@ -289,7 +290,7 @@ def reliability_config(args):
         changes["conditions"] = tuple(_choice_list(args.conditions, [c.name for c in CONDITIONS],
                                                    "condition", none=True))
     if args.methods is not None:
-        changes["methods"] = tuple(_choice_list(args.methods, list(DETECTORS), "method"))
+        changes["methods"] = tuple(_choice_list(args.methods, list(NAMES), "method"))
     try:
         return ReliabilityConfig(**changes)
     except ValueError as error:
@@ -433,7 +434,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--impact", choices=list(IMPACTS), help="override the scenario's impact")
     s.add_argument("--x-obstacle", dest="x_obstacle", type=float, help="obstacle position [m]")
     s.add_argument("--seed", type=int, help="seed of the plant's random sources")
-    s.add_argument("--stop-on", dest="stop_on", choices=["none", *DETECTORS],
+    s.add_argument("--stop-on", dest="stop_on", choices=["none", *NAMES],
                    help="detector flag wired to the plant's stop input")
     s.add_argument("--duration", type=float, help="simulated time at most [s]")
     s.add_argument("--signature", help="signature file for the detector (detect mode)")

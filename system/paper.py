@@ -5,7 +5,7 @@ One module for them, below the campaign and the figures that both read them.
 
 from __future__ import annotations
 
-from system.scenario import DETECTORS
+from feekf_fmu.methods import NAMES
 
 #: The paper's activation times [ms]: (mean, std), Tables 1 and 2.
 PAPER = {
@@ -15,4 +15,4 @@ PAPER = {
 #: The relative deviation from the paper's means a calibration aims at (docs/calibration.md).
 PAPER_TOLERANCE = 0.30
 #: The paper's order of the methods in its tables, then the methods it does not have.
-TABLE_ORDER = (*PAPER["stiff"], *(m for m in DETECTORS if m not in PAPER["stiff"]))
+TABLE_ORDER = (*PAPER["stiff"], *(m for m in NAMES if m not in PAPER["stiff"]))

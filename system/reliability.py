@@ -35,14 +35,13 @@ import numpy as np
 
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import NAMES
 from system.campaign import closing_metrics, write_behind
 from system.plant import DEFAULTS, IMPACT_KINDS, closing_time, wind_load
 from system.scenario import Scenario
 from system.simulation import ARMED
 from system.executor import collect, fmus_digest, make_executor, run_tasks, ship_fmus, worker_system
 
-_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 CLOSING_LIMIT = 40.0  # s: a closing at the slowest cruise speed takes about 30 s
 
 
@@ -109,8 +108,8 @@ class ReliabilityConfig:
         for name in self.conditions:
             condition(name)
         for name in self.methods:
-            if name not in _NAMES:
-                raise ValueError(f"no detection method {name!r}; the methods are {', '.join(_NAMES)}")
+            if name not in NAMES:
+                raise ValueError(f"no detection method {name!r}; the methods are {', '.join(NAMES)}")
 
 
 @dataclass(frozen=True)
@@ -292,7 +291,7 @@ def condition_plan(config: ReliabilityConfig) -> list[dict]:
     return [{"chain": f"{name}/{method}/{r}", "condition": name, "plant": condition(name).plant,
              "stop_on": method, "replicate": r, **draws[r],
              **({"plants": plants[name, r]} if (name, r) in plants else {})}
-            for name in config.conditions for method in (config.methods or _NAMES)
+            for name in config.conditions for method in (config.methods or NAMES)
             for r in range(config.chains)]
 
 
@@ -397,7 +396,7 @@ def run_condition_chain(config: ReliabilityConfig, chain: dict, fmus: dict[str, 
             rows.append({"condition": chain["condition"], "wired": chain["stop_on"],
                          "replicate": chain["replicate"], "phase": phase, "closing": n,
                          "i_cruise": i_cruise, "v_cruise": v_cruise,
-                         **{f"armed_{m}": bool(np.any(result[ARMED[m]] > 0.5)) for m in _NAMES},
+                         **{f"armed_{m}": bool(np.any(result[ARMED[m]] > 0.5)) for m in NAMES},
                          **closing_metrics(scenario, result)})
     return rows
 
@@ -459,14 +458,14 @@ def summarise(rows: list[dict], config: ReliabilityConfig) -> str:
              f"updated after every impact-free closing (forgetting {config.forgetting}).", "",
              f"## False alarms on {len(free)} impact-free closings", "",
              "| algorithm | closings with an alarm | rate | 95 % upper bound |", "|---|---|---|---|"]
-    for m in _NAMES:
+    for m in NAMES:
         x = sum(1 for r in free if f(r, f"t_detect_{m}") == f(r, f"t_detect_{m}"))
         lines.append(f"| {m} | {x} | {x / max(len(free), 1):.4f} | {upper_bound(x, len(free)):.4f} |")
     lines += ["", "## Impacts at random positions along the travel", "", MASKED_ZONE, "",
               "| impact | algorithm | contacts | masked zone | misses (outside the mask) | miss rate, 95 % upper bound | alarms before contact | latency median / p95 / max [ms] |",
               "|---|---|---|---|---|---|---|---|"]
     for kind in IMPACT_KINDS:
-        for m in _NAMES:
+        for m in NAMES:
             st = impact_stats([r for r in rows if r["phase"] == kind], m)
             dist = (f"{np.median(st.latency):.0f} / {np.percentile(st.latency, 95):.0f} / "
                     f"{st.latency.max():.0f}" if st.latency.size else "-")
@@ -513,7 +512,7 @@ def summarise_conditions(rows: list[dict], config: ReliabilityConfig) -> str:
     """Markdown of the step-change campaign: the conditions with their measured effect, then
     false alarms (false stops) and misses per condition and method with 95 % upper bounds."""
     f = lambda r, k: float(r[k])  # noqa: E731
-    methods = config.methods or _NAMES
+    methods = config.methods or NAMES
     n_free = config.chains * config.free
     lines = [f"# Reliability after step changes (seed {config.seed})", "",
              f"Default plant; the signature learned on {config.learn} closings, then the plant "

@@ -28,13 +28,10 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import NAMES
 from system import plant
 
 IMPACTS = plant.OBSTACLES  # impact kind -> the plant's obstacle parameter
-#: A thin alias of the methods' names (feekf_fmu.methods.METHODS) for system/cli.py, ssp.py,
-#: campaign.py and bench/record_sweep.py, to go when those read ``METHODS``.
-DETECTORS = tuple(m.name for m in METHODS)
 #: The ideal stop: the plant's stop raised at the first sample with a contact force (a bound on
 #: what any detector could achieve, system/envelope.py).
 STOP_AT_CONTACT = "contact"
@@ -95,7 +92,7 @@ def _check(s: Scenario, where: str = "scenario") -> None:
 
     if s.impact not in IMPACTS:
         fail("impact", f"must be one of {', '.join(IMPACTS)}, got {s.impact!r}")
-    methods = [m.name for m in METHODS]
+    methods = list(NAMES)
     if s.stop_on not in ("none", *methods, STOP_AT_CONTACT):
         fail("stop_on", f"must be one of none, {', '.join(methods)}, {STOP_AT_CONTACT}, "
                         f"got {s.stop_on!r}")

@@ -45,7 +45,8 @@ from system.atomic import atomic_path
 from system.build.codegen import DIST
 from system.build.models import build_detector_native, build_plant
 from system.plant import DEFAULTS
-from system.scenario import DETECTORS, Scenario
+from feekf_fmu.methods import NAMES
+from system.scenario import Scenario
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -63,9 +64,8 @@ PARAMETER_SET = "scenario"
 #: (plant output, detector input), as system.simulation.PLANT_TO_DETECTOR
 SENSOR_CONNECTIONS = (("i_meas", "i_m"), ("omega_meas", "omega_m"), ("a_meas", "a_l"))
 PLANT_OUTPUTS = ("i_meas", "omega_meas", "a_meas", "x_leaf", "F_contact")
-METHODS = DETECTORS
-DETECTOR_OUTPUTS = ("c_hat", "F_hat", *(f"impact_{m}" for m in METHODS),
-                    *(f"t_detect_{m}" for m in METHODS), "sensor_fault")
+DETECTOR_OUTPUTS = ("c_hat", "F_hat", *(f"impact_{m}" for m in NAMES),
+                    *(f"t_detect_{m}" for m in NAMES), "sensor_fault")
 
 for _prefix, _ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_NS)):
     ET.register_namespace(_prefix, _ns)
@@ -170,7 +170,7 @@ def build_ssp(dist: Path, scenario: Scenario | None = None, detector_values: dic
     then the scenario's ``[detector]`` table, then learn mode (so that an archive bound to
     neither runs without a signature file); as :meth:`system.simulation.GateSystem.run` merges
     them. A parameter none of them sets is not bound (the FMU's start value).
-    stop_on : one of :data:`METHODS` (feekf_fmu.methods), or None
+    stop_on : one of :data:`NAMES` (feekf_fmu.methods), or None
         Which flag is connected to the plant's stop input; None leaves the loop open.
     """
     dist = Path(dist)
@@ -258,11 +258,11 @@ def run_ecos(ssp: Path, stop_time: float, step_size: float = STEP_SIZE) -> dict:
                 raise RuntimeError(f"Ecos did not apply the binding {p.name} = {p.value!r} of "
                                    f"{ssp} (it reads {value!r})")
         sim.step_until(stop_time)
-        values = [sim.get_real(f"{DETECTOR}::t_detect_{m}") for m in METHODS]
+        values = [sim.get_real(f"{DETECTOR}::t_detect_{m}") for m in NAMES]
         sim.terminate()
     finally:
         sim.free()
-    return _detections(dict(zip(METHODS, values)))
+    return _detections(dict(zip(NAMES, values)))
 
 
 def _detections(t_detect: dict) -> dict:
@@ -294,10 +294,10 @@ def run_libcosim(ssp: Path, stop_time: float, step_size: float | None = STEP_SIZ
         refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
         if not execution.simulate_until(int(round(stop_time * 1e9))):
             raise RuntimeError(f"libcosim failed to simulate {ssp}")
-        names = [f"t_detect_{m}" for m in METHODS]
+        names = [f"t_detect_{m}" for m in NAMES]
         values = observer.last_real_values(index, [refs[n] for n in names])
         del execution
-    return _detections(dict(zip(METHODS, values)))
+    return _detections(dict(zip(NAMES, values)))
 
 
 @contextlib.contextmanager
@@ -358,7 +358,7 @@ def run_fmpy(ssp: Path, stop_time: float, step_size: float = STEP_SIZE) -> dict:
     with _fmpy_sets_strings():
         result = simulate_ssp(str(ssp), stop_time=stop_time, step_size=step_size,
                               parameter_set=bound_parameters(ssp))
-    return _detections({m: float(result[f"{DETECTOR}.t_detect_{m}"][-1]) for m in METHODS})
+    return _detections({m: float(result[f"{DETECTOR}.t_detect_{m}"][-1]) for m in NAMES})
 
 
 __all__ = ["build_ssp", "generate_ssd", "run_libcosim", "run_fmpy", "run_ecos", "load_ecospy",

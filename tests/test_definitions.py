@@ -9,21 +9,26 @@ import pytest
 
 from feekf_fmu import params, variables
 from feekf_fmu.detector import Detector
-from system import plant, reliability, scenario, simulation, ssp
+from system import plant, reliability, scenario, simulation
 from system.build.models import generate_detector_params_h
 from system.scenario import Scenario, ScenarioError
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import NAMES
 
-_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 
 NATIVE = Path(__file__).resolve().parent.parent / "fmu_src" / "FeekfDetectorNative"
 
 
 def test_every_module_reads_its_methods_from_the_method_table():
-    # the thin aliases left for the modules that still read them
-    assert scenario.DETECTORS == ssp.METHODS == _NAMES
-    assert list(simulation.FLAGS) == list(_NAMES)
-    for method in _NAMES:
+    assert list(simulation.FLAGS) == list(NAMES)
+    # one export of the table (feekf_fmu.methods: METHODS, and its NAMES and LABELS): no module
+    # derives or re-exports a list of the methods of its own
+    repo = Path(__file__).resolve().parent.parent
+    derived = re.compile(r"tuple\(m\.name for m in|\b(DETECTORS|SIGNALS|METHOD_NAMES)\s*=")
+    offenders = [f"{path.relative_to(repo)}:{n}" for folder in ("feekf_fmu", "system", "bench", "tests")
+                 for path in sorted((repo / folder).rglob("*.py")) if path.name != "methods.py"
+                 for n, line in enumerate(path.read_text().splitlines(), 1) if derived.search(line)]
+    assert not offenders, offenders
+    for method in NAMES:
         for output in (f"impact_{method}", f"threshold_{method}", f"t_detect_{method}"):
             assert output in variables.NAMES, output
 
@@ -33,9 +38,9 @@ def test_the_native_build_takes_its_methods_from_the_method_table():
 
     header = generate_detector_params_h()
     enum = re.search(r"enum \{ ([^}]*)\};", header).group(1)
-    assert [e.strip() for e in enum.split(",")][:-1] == [f"SIG_{m.upper()}" for m in _NAMES]
+    assert [e.strip() for e in enum.split(",")][:-1] == [f"SIG_{m.upper()}" for m in NAMES]
     names = re.search(r"FEEKF_SIGNAL_NAMES \{([^}]*)\}", header)
-    assert [n.strip().strip('"') for n in names.group(1).split(",")] == list(_NAMES)
+    assert [n.strip().strip('"') for n in names.group(1).split(",")] == list(NAMES)
     for source in NATIVE.glob("*.[ch]"):  # no list of its own
         assert not re.search(r'"(feekf|motor|inertial|force)"', source.read_text()), source.name
 
@@ -108,9 +113,9 @@ def test_no_hand_list_of_the_methods_parameters():
     """k_<method> and the per-method outputs come from feekf_fmu.methods, not a list by hand."""
     from system import sweep
 
-    assert sweep.DETECTION_ONLY[:len(_NAMES)] == tuple(f"k_{m}" for m in _NAMES)
+    assert sweep.DETECTION_ONLY[:len(NAMES)] == tuple(f"k_{m}" for m in NAMES)
     # the Python detector takes one k_<name> per method of the table, and no other
-    ks = {m: 1.0 + i for i, m in enumerate(_NAMES)}
+    ks = {m: 1.0 + i for i, m in enumerate(NAMES)}
     assert Detector(**{f"k_{m}": k for m, k in ks.items()}).k_factors == ks
     with pytest.raises(TypeError, match="k_bogus"):
         Detector(k_bogus=1.0)

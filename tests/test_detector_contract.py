@@ -24,12 +24,11 @@ import pytest
 
 from feekf_fmu import params
 from feekf_fmu.detector import Detector, threshold_curves
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import METHODS, NAMES
 from feekf_fmu.signature import SignatureSet
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
 
-_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 
 N_SAMPLES = 3600          # indices of the signature and samples of the closings fed [-]
 CRUISE_V = 0.2            # leaf speed of the closings fed [m/s]
@@ -57,7 +56,7 @@ def write_signature(path, means: dict, stds: dict, n_closings: int = params.N_MI
     scale = math.sqrt(sum((o - centre) ** 2 for o in offsets) / (n_closings - 1))
     for o in offsets:
         z = (o - centre) / scale
-        sig.add_closing({name: [m + z * s for m, s in zip(means[name], stds[name])] for name in _NAMES})
+        sig.add_closing({name: [m + z * s for m, s in zip(means[name], stds[name])] for name in NAMES})
     sig.save(str(path))
     return sig
 
@@ -66,8 +65,8 @@ def level_signature(path, levels: dict) -> SignatureSet:
     """A flat signature per signal: LOW lies far under a cruising closing, HIGH far over it."""
     value = {LOW: {"feekf": -1e6, "motor": -1e3, "inertial": -1e3, "force": -1e6},
              HIGH: {"feekf": 1e9, "motor": 1e6, "inertial": 1e6, "force": 1e9}}
-    means = {name: [value[levels[name]][name]] * N_SAMPLES for name in _NAMES}
-    stds = {name: [1e-3] * N_SAMPLES for name in _NAMES}
+    means = {name: [value[levels[name]][name]] * N_SAMPLES for name in NAMES}
+    stds = {name: [1e-3] * N_SAMPLES for name in NAMES}
     return write_signature(path, means, stds)
 
 
@@ -79,7 +78,7 @@ def cruise(v: float, n: int = N_SAMPLES):
 
 
 def flags(out: dict) -> dict:
-    return {name: out[f"impact_{name}"] for name in _NAMES}
+    return {name: out[f"impact_{name}"] for name in NAMES}
 
 
 # ------------------------------------------------------------------ threshold at sample k
@@ -145,7 +144,7 @@ def test_threshold_output_at_sample_k_is_the_signature_curve_at_its_index(host, 
     k_factors = {"feekf": 2.5, "motor": 1.5, "inertial": 3.5, "force": 2.0}
     window = 3
     expected = threshold_curves(sig, k_factors, window, params.N_MIN)
-    record = [f"threshold_{name}" for name in _NAMES] + ["travel"]
+    record = [f"threshold_{name}" for name in NAMES] + ["travel"]
     out = host.run_closing(*cruise(v, 4000), mode=params.MODE_DETECT,
                            signature_file=str(path), std_window=window, record=record,
                            force_band_max=1.0,  # the band's widening: the next test
@@ -154,7 +153,7 @@ def test_threshold_output_at_sample_k_is_the_signature_curve_at_its_index(host, 
     assert travel[-1] == pytest.approx(4000 * v * params.TS, rel=1e-9)
     index = signature_indices(travel)
     assert index[0] == 0 and TRAVEL_BASE + 400 < index[-1] < N_SAMPLES
-    for name in _NAMES:
+    for name in NAMES:
         got = out[f"threshold_{name}"]
         want = [expected[name][i] for i in index]
         assert all(math.isfinite(w) for w in want)
@@ -173,7 +172,7 @@ def test_every_speed_masked_method_is_masked_below_v_min_and_only_there(host, tm
     """Every signal is far over its signature; only the measured leaf speed [m/s] decides, for
     every method but the force method, which has no mask (feekf_fmu.methods)."""
     path = tmp_path / "signature.json"
-    level_signature(path, {name: LOW for name in _NAMES})
+    level_signature(path, {name: LOW for name in NAMES})
     out = host.run_closing(*cruise(ratio * v_min), mode=params.MODE_DETECT,
                            signature_file=str(path), v_min=v_min)
     assert flags(out) == {m.name: moving or not m.speed_masked for m in METHODS}
@@ -182,7 +181,7 @@ def test_every_speed_masked_method_is_masked_below_v_min_and_only_there(host, tm
 def test_the_force_method_flags_at_standstill(host, tmp_path):
     """A leaf that does not move while the drive pushes: only the force method can flag."""
     path = tmp_path / "signature.json"
-    level_signature(path, {name: LOW for name in _NAMES})
+    level_signature(path, {name: LOW for name in NAMES})
     n = 200
     out = host.run_closing([5.0] * n, [0.0] * n, [0.0] * n, mode=params.MODE_DETECT,
                            signature_file=str(path))
@@ -196,7 +195,7 @@ def test_force_watches_F_max_wherever_its_signature_has_no_threshold(host, tmp_p
     path = tmp_path / "signature.json"
     values = {"mode": params.MODE_LEARN}
     if armed:  # a signature too high to flag on, 100 samples long
-        level_signature(path, {name: HIGH for name in _NAMES})
+        level_signature(path, {name: HIGH for name in NAMES})
         sig = SignatureSet.load(str(path), Detector().learned_with, 1.0)
         for st in (*sig.stats.values(), *sig.commissioned.stats.values()):
             for column in st.COLUMNS:
@@ -218,10 +217,10 @@ def test_force_watches_F_max_wherever_its_signature_has_no_threshold(host, tmp_p
 def test_a_flag_rises_on_the_debounce_th_consecutive_sample_over_the_threshold(host, tmp_path, debounce):
     """Over from the first sample on: every flag is raised at sample debounce - 1, at its time."""
     path = tmp_path / "signature.json"
-    level_signature(path, {name: LOW for name in _NAMES})
+    level_signature(path, {name: LOW for name in NAMES})
     out = host.run_closing(*cruise(CRUISE_V), mode=params.MODE_DETECT, signature_file=str(path),
                            debounce=debounce)
-    for name in _NAMES:
+    for name in NAMES:
         assert out[f"t_detect_{name}"] == pytest.approx((debounce - 1) * params.TS, abs=1e-12), name
 
 
@@ -290,14 +289,14 @@ def test_glitch_gate_holds_one_sample_jumps_beyond_the_slew_limit_and_nothing_el
 
 # ------------------------------------------------------------------ detect and update
 
-@pytest.mark.parametrize("method", _NAMES)
+@pytest.mark.parametrize("method", NAMES)
 def test_a_closing_flagged_by_any_one_method_leaves_the_signature_unchanged(host, tmp_path, method):
     path = tmp_path / "signature.json"
-    level_signature(path, {name: LOW if name == method else HIGH for name in _NAMES})
+    level_signature(path, {name: LOW if name == method else HIGH for name in NAMES})
     before, mtime = path.read_bytes(), path.stat().st_mtime_ns
     out = host.run_closing(*cruise(CRUISE_V), mode=params.MODE_DETECT_AND_UPDATE,
                            signature_file=str(path))
-    assert flags(out) == {name: name == method for name in _NAMES}
+    assert flags(out) == {name: name == method for name in NAMES}
     assert path.read_bytes() == before and path.stat().st_mtime_ns == mtime
     assert sorted(p.name for p in tmp_path.iterdir()) == ["signature.json"]
 
@@ -306,7 +305,7 @@ def test_an_unflagged_closing_is_merged_and_saved_atomically(host, tmp_path):
     """The control of the test above, and the atomic save: the file is replaced by a new one
     (rename), so a hard link to the old file still holds the old signature, byte for byte."""
     path = tmp_path / "signature.json"
-    level_signature(path, {name: HIGH for name in _NAMES})
+    level_signature(path, {name: HIGH for name in NAMES})
     before = path.read_bytes()
     old = tmp_path / "old.json"
     os.link(path, old)
@@ -327,7 +326,7 @@ def test_relearn_replaces_the_signature_with_this_closing_alone(host, tmp_path):
     closing is the first of a new signature, written at once; then learn mode adds to it; a
     relearn closing with a flag leaves the file as it was."""
     path = tmp_path / "signature.json"
-    level_signature(path, {name: HIGH for name in _NAMES})
+    level_signature(path, {name: HIGH for name in NAMES})
     out = host.run_closing(*cruise(CRUISE_V), mode=params.MODE_RELEARN, signature_file=str(path))
     assert not any(flags(out).values())
     relearned = json.loads(path.read_text())

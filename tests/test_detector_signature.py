@@ -11,9 +11,8 @@ from feekf_fmu.detector import Detector, learned_with
 from feekf_fmu.signature import (Debouncer, RunningStats, SignatureError, SignatureSet,
                                  FORMAT_VERSION)
 from feekf_fmu.synthetic import simulate_closings
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import NAMES
 
-_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 
 N_VALIDATION = 20
 # The synthetic stand-in plant (AR(1) vibration, 2 % friction spread) is harsher than
@@ -154,12 +153,12 @@ def learned():
 
 def test_synthetic_factors_raise_no_false_alarm_on_validation_closings(learned):
     val = simulate_closings(N_VALIDATION, seed=11)
-    alarms = dict.fromkeys(_NAMES, 0)
+    alarms = dict.fromkeys(NAMES, 0)
     for j in range(N_VALIDATION):
         det = run_closing(Detector(signature=learned, **SYNTHETIC_K), val, j)
-        for name in _NAMES:
+        for name in NAMES:
             alarms[name] += getattr(det, f"impact_{name}")
-    assert alarms == dict.fromkeys(_NAMES, 0)
+    assert alarms == dict.fromkeys(NAMES, 0)
 
 
 def test_papers_k_equal_one_alarms_on_nearly_every_closing(learned):

@@ -22,9 +22,8 @@ from feekf_fmu.variables import OUTPUT, VARIABLES
 from system.build.models import detector_native_model
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import NAMES
 
-_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 
 REL_TOL = 1e-9
 # every Real output recorded sample for sample, every other output compared at the end: the
@@ -109,7 +108,7 @@ def test_learned_signatures_are_equal_and_c_hat_matches(learned):
     py, nat = (json.loads(learned["files"][b].read_text()) for b in ("python", "native"))
     assert nat["format"] == py["format"] and nat["format_version"] == py["format_version"]
     assert nat["parameters"] == py["parameters"] and nat["n_closings"] == py["n_closings"] == 15
-    for name in _NAMES:
+    for name in NAMES:
         for column in RunningStats.COLUMNS:
             assert_close(nat["signals"][name][column], py["signals"][name][column],
                          f"{name}.{column}")
@@ -213,7 +212,7 @@ def _bad_files(tmp_path, good):
     p = tmp_path / "too_long.json"
     n = 30001  # one more than FEEKF_MAX_SAMPLES
     long = {**d, "signals": {name: {c: [1.0] * n for c in RunningStats.COLUMNS}
-                             for name in _NAMES}}
+                             for name in NAMES}}
     p.write_text(json.dumps(long))
     cases["too_long"] = (p, "longer than the 30000 samples")
     p = tmp_path / "lengths.json"
@@ -298,7 +297,7 @@ def test_state_restore_and_serialisation_replay_identically(native_fmu, closings
         # commissioned signature's five columns each, the mean in use, the thresholds, the
         # commissioned band, the closing's means and M2), one of bytes (pinned), and the
         # closing's counts and settled flags
-        size = (15 * 8 + 2) * 30_000 * len(_NAMES) + 30_000 * 4
+        size = (15 * 8 + 2) * 30_000 * len(NAMES) + 30_000 * 4
         assert size < len(blob) < 1.05 * size
 
 

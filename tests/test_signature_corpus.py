@@ -25,9 +25,8 @@ from feekf_fmu.detector import Detector
 from feekf_fmu.signature import FORMAT_NAME, FORMAT_VERSION, RunningStats, SignatureSet
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import NAMES
 
-_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 
 N_INDICES = 40  # a short signature: the loaders' checks do not depend on its length
 
@@ -43,8 +42,8 @@ def valid_record() -> dict:
     sig = SignatureSet(Detector().learned_with)
     for j in range(params.N_MIN + 3):
         traces = {name: [1.0 + 0.01 * j * (i % 5) + i for i in range(N_INDICES)]
-                  for name in _NAMES}
-        within = {name: [0.1 + 0.001 * i for i in range(N_INDICES)] for name in _NAMES}
+                  for name in NAMES}
+        within = {name: [0.1 + 0.001 * i for i in range(N_INDICES)] for name in NAMES}
         sig.add_closing(traces, within, commission=j < params.N_MIN)
     return json.loads(json.dumps(sig.to_json_dict()))
 
@@ -115,7 +114,7 @@ def corpus() -> dict:
                  if b is not None else r(d).pop("n_closings"), corrupt)
         case(f"{where}signals missing", lambda d, r=record: r(d).pop("signals"), corrupt)
         case(f"{where}signals not an object", lambda d, r=record: r(d).update(signals=[]), corrupt)
-        for name in _NAMES:
+        for name in NAMES:
             sig = lambda d, r=record, n=name: r(d)["signals"][n]  # noqa: E731
             case(f"{where}{name} missing", lambda d, r=record, n=name: r(d)["signals"].pop(n),
                  corrupt)
@@ -138,7 +137,7 @@ def corpus() -> dict:
                     case(f"{where}{name}.{column} negative",
                          lambda d, c=col: c(d).__setitem__(3, -1.0), corrupt)
     case("commissioned shorter than learned (every signal)",
-         lambda d: [d["commissioned"]["signals"][n][c].pop() for n in _NAMES
+         lambda d: [d["commissioned"]["signals"][n][c].pop() for n in NAMES
                     for c in RunningStats.COLUMNS], corrupt)
     return cases
 
@@ -181,7 +180,7 @@ def test_the_corpus_covers_every_parameter_column_and_signal():
     for key in Detector().learned_with:
         assert f"{key} missing" in names
     for where in ("", "commissioned."):
-        for name in _NAMES:
+        for name in NAMES:
             assert f"{where}{name} shorter (every column)" in CORPUS
             for column in RunningStats.COLUMNS:
                 assert f"{where}{name}.{column} NaN" in CORPUS

@@ -17,9 +17,8 @@ from system.detector_host import DetectorHost
 from system.scenario import Scenario
 from system.simulation import GateSystem
 from short_closings import short_closings
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import NAMES
 
-_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 
 DRAG_ZONE = (1.0, 1.5)  # [m], the plant's drag zone
 S0 = params.START_SAMPLES + params.DWELL_SAMPLES
@@ -70,7 +69,7 @@ def grow_drag(system, path, step, n, track=False, **values):
                                        "drag_end": DRAG_ZONE[1]}),
                        {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(path),
                         **values})
-        row = {"drag": drag, "flags": {m for m in _NAMES if r[f"impact_{m}"].any()},
+        row = {"drag": drag, "flags": {m for m in NAMES if r[f"impact_{m}"].any()},
                "service": bool(system.detector.get("service")),
                "n_closings": system.detector.get("n_closings")}
         if track:
@@ -159,11 +158,11 @@ def test_service_names_the_method_that_drifted(system, commissioned):
                             plant=condition("friction_x1.4").plant),
                    {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(commissioned)})
     detector = system.detector
-    service = {name: bool(detector.get(f"service_{name}")) for name in _NAMES}
+    service = {name: bool(detector.get(f"service_{name}")) for name in NAMES}
     assert service["feekf"] and not service["force"], service
     assert bool(detector.get("service")) == any(service.values())
     _, c = curves(commissioned)
-    assert {name: any(c["pinned"][name]) for name in _NAMES} == service
+    assert {name: any(c["pinned"][name]) for name in NAMES} == service
 
 
 def test_without_the_total_bound_no_service(system, commissioned):
@@ -236,14 +235,14 @@ def test_both_builds_adapt_alike(detector_fmu, native_fmu, tmp_path):
     assert py["n_closings"] == na["n_closings"] > params.N_MIN
     assert runs["python"]["service"] and runs["native"]["service"]
     for build in ("python", "native"):  # service is that of any method; each method's its own
-        per_method = [runs[build][f"service_{name}"] for name in _NAMES]
+        per_method = [runs[build][f"service_{name}"] for name in NAMES]
         assert runs[build]["service"] == any(per_method)
-    assert ([runs["python"][f"service_{name}"] for name in _NAMES]
-            == [runs["native"][f"service_{name}"] for name in _NAMES])
+    assert ([runs["python"][f"service_{name}"] for name in NAMES]
+            == [runs["native"][f"service_{name}"] for name in NAMES])
     for record in ("signals", "commissioned"):
         a = py[record] if record == "signals" else py[record]["signals"]
         b = na[record] if record == "signals" else na[record]["signals"]
-        for name in _NAMES:
+        for name in NAMES:
             for column, values in a[name].items():
                 assert values == pytest.approx(b[name][column], rel=1e-9, abs=1e-9), (record, name, column)
     assert py["signals"] != py["commissioned"]["signals"]

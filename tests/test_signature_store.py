@@ -32,9 +32,8 @@ from feekf_fmu.signature import (FORMAT_VERSION, RunningStats, SignatureError,
 from system.detector_host import DetectorHost
 from system.fmu_host import FmuError
 from short_closings import SYNTHETIC_K, host_fixture, learn, short_closings, short_hit
-from feekf_fmu.methods import METHODS
+from feekf_fmu.methods import NAMES
 
-_NAMES = tuple(m.name for m in METHODS)  # the methods, in the table's order
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLES = 17000   # samples of a GatePlant closing: a signature file of about 4 MB
@@ -49,7 +48,7 @@ def big_signature(n_closings: int, samples: int = SAMPLES) -> SignatureSet:
     sig = SignatureSet(expected_parameters())
     trace = [600.0 + 0.001 * k for k in range(samples)]
     for _ in range(max(n_closings, 1)):
-        sig.add_closing(dict.fromkeys(_NAMES, trace))
+        sig.add_closing(dict.fromkeys(NAMES, trace))
     sig.n_closings = n_closings
     return sig
 

@@ -34,7 +34,7 @@
 
 /* The physical bounds of the offset estimate's low-pass, feekf_fmu/params.py's OFFSET_SLOPE_MAX
  * [N/m] and OFFSET_RATE_MAX [N/s] (tests/test_force_safety.py checks they are equal; they belong
- * in the generated feekf_params.h, whose generator, system/build.py, is another module's). */
+ * in the generated feekf_params.h, whose generator, system/build/models.py, is another module's). */
 #define FEEKF_OFFSET_SLOPE_MAX 5000.0
 #define FEEKF_OFFSET_RATE_MAX 250.0
 
