@@ -83,7 +83,8 @@ def _short(label_changes, engine: str = "fmpy") -> str:
             mean = f"{np.nanmean(times):.0f}" if misses < len(times) else "-"
             cells.append(mean + (f" ({misses} missed)" if misses else ""))
     validation = [r for r in rows if r["phase"] == "validate"]
-    alarms = sum(1 for r in validation for m in METHODS if r[f"t_detect_{m}"] == r[f"t_detect_{m}"])
+    alarms = sum(1 for r in validation
+                 if any(r[f"t_detect_{m}"] == r[f"t_detect_{m}"] for m in METHODS))
     return f"| {label} | " + " | ".join(cells) + f" | {alarms}/{len(validation)} |"
 
 

@@ -146,6 +146,7 @@ BLOCKS: dict[str, Block] = {
     "reliability_weather": Block(
         "python bench/reliability_conditions.py --fresh --conditions weather_mixed --chains 4 "
         "--free 300 --impacts 10 --block reliability_weather", DETERMINISTIC, masks=(WALL,)),
+    "detection_floor": Block("python bench/detection_floor.py", DETERMINISTIC),
     "sensor_faults": Block(FAULTS, DETERMINISTIC),
     "sensor_fault_scan": Block(FAULTS, DETERMINISTIC),
     "speed_slew": Block("python bench/measure_speed_slew.py", DETERMINISTIC),

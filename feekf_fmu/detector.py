@@ -557,6 +557,9 @@ class Detector:
         # Nor does the force method look at it: a drive that does not push crushes nothing, and
         # what the filter reads there is the leaf's stick-slip on its stop in the gusts. A push
         # cannot hold it so: a pushing drive (a pinned leaf) or a moving leaf is looked at.
+        # Its samples are still learned, and still guarded in mode 2 (a closing whose residual
+        # there stays near the band does not teach the force method): the standstill's
+        # threshold is also the one a pinned leaf is compared with.
         held = not drive_on and -self.v_still < v < self.v_still
         if held:
             dF = 0.0
@@ -591,7 +594,7 @@ class Detector:
             if w:
                 wl[idx] = True
         if self.adapt:
-            self._track_residuals(idx, net, thr_F, watched, blank or held)
+            self._track_residuals(idx, net, thr_F, watched, blank)
         thresholds = [_NAN] * len(_NAMES)
         for j, e, mu, M2, thr_j, deb in zip(_METHOD_INDICES, net, self._buf_list,
                                             self._var_list, self._thr_list, self._deb_list):

@@ -77,7 +77,10 @@ F_MAX = 600.0              # absolute limit on F_r where the force signature has
 # A contact in the crawl while the drive's force is within +-F_DRIVE_MIN (a tailwind balancing the
 # friction) is blanked only until the drive pushes against it, at most CUT_BLANKING; it watches
 # again after that, so a body trapped at the closing edge is still flagged (the stop reverses the
-# leaf and releases it). 25 N is 4 std of the current noise (0.05 A) as a force; the drive holds
+# leaf and releases it). A leaf held still with its drive's force within +-F_DRIVE_MIN is not
+# looked at by the force method for as long as both hold, with no time limit: a drive that does
+# not push crushes nothing, and one that pushes against a body (the speed loop winding up) is
+# looked at again on that sample (detector.py, "held"). 25 N is 4 std of the current noise (0.05 A) as a force; the drive holds
 # about 90 N at the creep speed.
 F_DRIVE_MIN = 25.0         # [N]
 CUT_BLANKING = 0.1         # [s]

@@ -516,7 +516,7 @@ def summarise_conditions(rows: list[dict], config: ReliabilityConfig) -> str:
     n_free = config.chains * config.free
     lines = [f"# Reliability after step changes (seed {config.seed})", "",
              f"Default plant; the signature learned on {config.learn} closings, then the plant "
-             f"changes at once and runs {config.free} closings in detect-and-update mode with the "
+             f"changes at once (a weather condition's: closing by closing) and runs {config.free} closings in detect-and-update mode with the "
              f"stop wired to the method of the row (forgetting {config.forgetting}), then "
              f"{' and '.join(f'{config.impacts} {kind}' for kind in IMPACT_KINDS)} impacts at random positions (detect mode, "
              f"stop not wired); {config.chains} replicate(s) per condition and method.", "",

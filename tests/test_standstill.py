@@ -72,3 +72,33 @@ def test_no_flag_from_the_leaf_s_stick_slip_on_its_stop_in_gusts(native_signatur
             if run[FLAGS["force"]].any():
                 flagged.append((seed, float(run["time"][run[FLAGS["force"]] > 0.5][0])))
     assert not flagged, f"force flagged impact-free closings at (seed, t [s]) {flagged}"
+
+
+def test_mode_2_guards_what_the_closed_standstill_learns_of_a_stick_slip(plant_fmu, native_fmu,
+                                                                         engine_library, tmp_path):
+    """The force method does not flag a leaf held closed (the test above), but in detect and
+    update it still guards what it learns there: a closing whose residual at the closed standstill
+    stays near the band (the leaf's stick-slip on its stop in gusts) does not teach it, for that
+    standstill's threshold is also the one a pinned leaf is compared with. 20 gusty tailwind
+    closings after 15 calm ones: the force method learned at most 5 at the standstill with the
+    guard, 9 when held samples were left out of the guard."""
+    from feekf_fmu.detector import index_parts
+    from system.reliability import condition
+    from system.scenario import Scenario
+    from system.simulation import GateSystem
+
+    path = tmp_path / "signature.json"
+    plant = {**condition("gusts_100N").plant, "wind_speed": 15.0}
+    with GateSystem(plant_fmu, native_fmu, engine="native") as system:
+        for j in range(params.N_MIN):
+            system.run(Scenario(impact="none", seed=100 + j),
+                       {"mode": params.MODE_LEARN, "signature_file": str(path)})
+        for j in range(20):
+            system.run(Scenario(impact="none", seed=300 + j, plant=plant, stop_on="force"),
+                       {"mode": params.MODE_DETECT_AND_UPDATE, "signature_file": str(path)})
+    stored = json.loads(path.read_text())
+    signature = SignatureSet.load(str(path), stored["parameters"], 1.0)
+    _, start, end = index_parts(signature.learned_with)
+    learned = [a - b for a, b in zip(signature.stats["force"].W[start:end],
+                                     signature.commissioned.stats["force"].W[start:end])]
+    assert max(learned) <= 6, f"the force method learned {max(learned)} of 20 stick-slip closings"

@@ -751,7 +751,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     watched[SIG_FORCE] = settled && !blank;
     if (!m->overflow) buffer_sample(inst, m, fill_from, idx, net, watched);
     if (m->mode == FEEKF_MODE_DETECT_AND_UPDATE)
-        track_residuals(m, idx, net, thr_F_band, watched, blank || held);
+        track_residuals(m, idx, net, thr_F_band, watched, blank);
     /* each method: comparison with mean + k*std at this index, debounce */
     double thr[N_SIGNALS];
     for (int s = 0; s < N_SIGNALS; s++) {
