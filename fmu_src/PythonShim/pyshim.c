@@ -55,6 +55,7 @@
 #define OVERRIDE_ENV "FEEKF_LIBPYTHON"
 #define PATH_BYTES 4096
 #define MESSAGE_BYTES 8192
+#define NAME_BYTES 128 /* a variable's name, with its terminating NUL */
 #define INSTANCE_MAGIC 0x50595348u /* "PYSH" */
 #define POOLED_MAGIC 0x50595350u   /* "PYSP": freed by the host, kept for reuse */
 #define POOL_MAX 16                /* freed instances kept at most */
@@ -94,6 +95,7 @@ typedef struct {
     char type;      /* R, I, B, S */
     char causality; /* p parameter, i input, o output, l local/other */
     char tunable;   /* 1: a parameter that may be set after initialisation */
+    char name[NAME_BYTES]; /* the model description's; "value reference <vr>" if not given */
 } Var;
 
 static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -250,10 +252,13 @@ static int read_config(const char *resources, Config *cfg, char *why, size_t why
         else if (!strcmp(key, "slave_library")) snprintf(cfg->slave, sizeof cfg->slave, "%s", value);
         else if (!strcmp(key, "guid")) snprintf(model_guid, sizeof model_guid, "%s", value);
         else if (!strcmp(key, "variable")) {
-            /* variable=<vr> <Real|Integer|Boolean|String> <causality> <variability> */
-            char type[16], causality[32], variability[32];
+            /* variable=<vr> <Real|Integer|Boolean|String> <causality> <variability> <name> */
+            char type[16], causality[32], variability[32], name[NAME_BYTES];
             unsigned vr;
-            if (sscanf(value, "%u %15s %31s %31s", &vr, type, causality, variability) != 4) continue;
+            int fields = sscanf(value, "%u %15s %31s %31s %127s", &vr, type, causality, variability,
+                                name);
+            if (fields < 4) continue;
+            if (fields < 5) snprintf(name, sizeof name, "value reference %u", vr); /* older file */
             if (n == cap) {
                 Var *bigger = realloc(vars, 2 * cap * sizeof *vars);
                 if (!bigger) break;
@@ -265,6 +270,7 @@ static int read_config(const char *resources, Config *cfg, char *why, size_t why
                                 : !strcmp(causality, "input")   ? 'i'
                                 : !strcmp(causality, "output")  ? 'o' : 'l';
             vars[n].tunable = !strcmp(variability, "tunable");
+            snprintf(vars[n].name, sizeof vars[n].name, "%s", name);
             n++;
         }
     }
@@ -459,10 +465,20 @@ static int allowed(Shim *s, const char *function, int states) {
     return 0;
 }
 
+/* The variable of reference `vr` and type `type`; none: logged, naming the variable of that
+ * reference if it has another type (the messages name variables as fmu_src/common's do). */
 static const Var *lookup(Shim *s, const char *function, fmi2ValueReference vr, char type) {
-    for (size_t i = 0; i < n_table; i++)
-        if (table[i].vr == vr && table[i].type == type) return &table[i];
-    shim_log(s, fmi2Error, "%s: unknown value reference %u for this type", function, vr);
+    const Var *other = NULL;
+    for (size_t i = 0; i < n_table; i++) {
+        if (table[i].vr != vr) continue;
+        if (table[i].type == type) return &table[i];
+        other = &table[i];
+    }
+    if (other)
+        shim_log(s, fmi2Error, "%s: unknown value reference %u for this type (%s has another "
+                 "type)", function, vr, other->name);
+    else
+        shim_log(s, fmi2Error, "%s: unknown value reference %u for this type", function, vr);
     return NULL;
 }
 
@@ -492,20 +508,21 @@ static int check_set(Shim *s, const char *function, const fmi2ValueReference vr[
         const Var *v = lookup(s, function, vr[i], type);
         if (!v) return 0;
         if (v->causality != 'p' && v->causality != 'i') {
-            shim_log(s, fmi2Error, "%s: value reference %u is not an input or a parameter and "
-                     "cannot be set", function, vr[i]);
+            shim_log(s, fmi2Error, "%s: %s is %s and cannot be set", function, v->name,
+                     v->causality == 'o' ? "an output" : "not an input or a parameter");
             return 0;
         }
         if (v->causality == 'p' && !v->tunable && !(s->state & BEFORE_INIT_DONE)) {
-            shim_log(s, fmi2Error, "%s: parameter %u is fixed after initialization", function,
-                     vr[i]);
+            shim_log(s, fmi2Error, "%s: parameter %s is fixed after initialization", function,
+                     v->name);
             return 0;
         }
     }
     if (type == 'S')
         for (size_t i = 0; i < nvr; i++)
             if (!((const fmi2String *)value)[i]) {
-                shim_log(s, fmi2Error, "%s: NULL string for value reference %u", function, vr[i]);
+                shim_log(s, fmi2Error, "%s: NULL string for %s", function,
+                         lookup(s, function, vr[i], type)->name);
                 return 0;
             }
     return 1;

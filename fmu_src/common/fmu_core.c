@@ -129,6 +129,9 @@ static void unknown_variable(FmuInstance *inst, fmi2ValueReference vr, FmuType t
     if (type == FMU_REAL && is_time(inst, vr))
         fmu_log(inst, fmi2Error, "%s: time (value reference %u) is the independent variable and "
                 "cannot be set", function, vr);
+    else if (vr < fmu_variable_count && fmu_variables[vr].vr == vr)
+        fmu_log(inst, fmi2Error, "%s: unknown value reference %u for this type (%s has another "
+                "type)", function, vr, fmu_variables[vr].name);
     else
         fmu_log(inst, fmi2Error, "%s: unknown value reference %u for this type", function, vr);
 }

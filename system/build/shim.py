@@ -11,8 +11,10 @@ and forwards every fmi2 call to pythonfmu's library, moved to ``resources/pyshim
   choice after ``$FEEKF_LIBPYTHON``; edit it for a target machine whose Python is elsewhere;
 * ``slave_library``: pythonfmu's library, relative to ``resources/``;
 * ``guid``: the model description's, checked by fmi2Instantiate (pythonfmu checks none);
-* one ``variable`` line per model variable (value reference, type, causality, variability),
-  read from the FMU's own modelDescription.xml: the shim's argument checks.
+* one ``variable`` line per model variable (value reference, type, causality, variability,
+  name), read from the FMU's own modelDescription.xml: the shim's argument checks, and the name
+  its messages give the variable (``parameter mode``, as the native build's, not ``parameter
+  37``).
 
 It also sets ``needsExecutionTool="false"`` in the model description (pythonfmu writes
 ``"true"``): with the shim, the FMU holds the model and what executes it and needs only a CPython
@@ -39,6 +41,7 @@ SHIM_SOURCE = REPO / "fmu_src" / "PythonShim" / "pyshim.c"
 FMI_INCLUDE = REPO / "fmu_src" / "include"
 CONFIG_NAME = "pyshim.txt"
 SLAVE_FOLDER = "pyshim"
+NAME_CHARS = 127  # the longest variable name the shim reads (pyshim.c: NAME_BYTES - 1)
 
 
 class ShimError(RuntimeError):
@@ -77,8 +80,12 @@ def shim_config(model_description: bytes, slave_library: str) -> str:
         typ = next(child.tag for child in sv if child.tag in
                    ("Real", "Integer", "Boolean", "String", "Enumeration"))
         typ = "Integer" if typ == "Enumeration" else typ
+        name = sv.get("name")
+        if not re.fullmatch(rf"\S{{1,{NAME_CHARS}}}", name or ""):
+            raise ShimError(f"modelDescription.xml: variable name {name!r} is empty, has a space "
+                            f"or is longer than the shim's {NAME_CHARS} characters")
         lines.append(f"variable={sv.get('valueReference')} {typ} "
-                     f"{sv.get('causality', 'local')} {sv.get('variability', 'continuous')}")
+                     f"{sv.get('causality', 'local')} {sv.get('variability', 'continuous')} {name}")
     return "\n".join(lines) + "\n"
 
 
