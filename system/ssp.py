@@ -18,7 +18,9 @@ ParameterBindings (inline ``ssv:ParameterSet`` per component, all named :data:`P
 carry the scenario: the plant's
 start values (obstacle, position, seed and any overrides) and the detector's (mode, signature file,
 any overrides). A DefaultExperiment gives the stop time and, in its Annotations, the OSP
-annotation of the 1 ms base step (where libcosim reads it).
+annotation of the 1 ms base step (where libcosim reads it); the System's own Annotations hold
+OMSimulator's (``org.openmodelica``: its fixed-step master at the same step), without which
+OMSimulator refuses the system.
 
 Runners::
 
@@ -52,6 +54,9 @@ SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+#: OMSimulator's annotation namespace, as its own exports declare it. OMSimulator reads the SSD
+#: with pugixml, by qualified name: the prefix must be ``oms`` (and ``ssd``, ``ssc``, ``ssv``).
+OMS_NS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
 FMU_MIME = "application/x-fmu-sharedlibrary"
 SYSTEM_NAME = "GateSystem"
 PLANT, DETECTOR = "plant", "detector"
@@ -67,7 +72,8 @@ PLANT_OUTPUTS = ("i_meas", "omega_meas", "a_meas", "x_leaf", "F_contact")
 DETECTOR_OUTPUTS = ("c_hat", "F_hat", *(f"impact_{m}" for m in NAMES),
                     *(f"t_detect_{m}" for m in NAMES), "sensor_fault")
 
-for _prefix, _ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_NS)):
+for _prefix, _ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_NS),
+                     ("oms", OMS_NS)):
     ET.register_namespace(_prefix, _ns)
 
 
@@ -111,6 +117,39 @@ def _component(elements, name, source, variables, connectors, values):
     return comp
 
 
+#: OMSimulator 3's name for the master of the co-simulation FMUs given no solver
+#: (OMSimulatorPython/system.py, processElements): a solver of that name sets its step.
+OMS3_DEFAULT_MASTER = "oms_ma_default"
+
+
+def _openmodelica_annotation(system) -> None:
+    """OMSimulator's annotation of `system` (an ssd:System): its master and step, for both of
+    OMSimulator's SSP importers (read in their sources, not run here: docs/toolchains.md).
+
+    * OMSimulator 2 (OMSimulatorLib, C++) takes a system's kind from the ``oms:FixedStepMaster``
+      child of ``oms:SimulationInformation`` in the System's own ``ssc:Annotation
+      type="org.openmodelica"`` (Model.cpp, getSystemType; SystemWC.cpp,
+      importFromSSD_SimulationInformation): without it the system has no kind and the import
+      stops with "[NewSystem] internal error". ``description="oms-ma"`` is its fixed-step master
+      (a weakly coupled system of FMI 2.0 CS components), ``stepSize`` its step, as its own
+      export writes them (SystemWC::exportToSSD_SimulationInformation). It reads the SSD with
+      pugixml, by qualified name: the prefixes must be ``ssd``, ``ssc`` and ``oms``.
+    * OMSimulator 3 (OMSimulatorPython, the PyPI package) reads the same element's attributes
+      as a solver (``name``, ``method``, ``fixedStepSize``) and puts the CS components that name
+      none under :data:`OMS3_DEFAULT_MASTER`: this solver, so its step is 1 ms too.
+
+    The SSD schema puts a System's Annotations last, after its Connections.
+    """
+    annotations = ET.SubElement(system, _q(SSD_NS, "Annotations"))
+    annotation = ET.SubElement(annotations, _q(SSC_NS, "Annotation"), {"type": "org.openmodelica"})
+    oms = ET.SubElement(annotation, _q(OMS_NS, "Annotations"))
+    information = ET.SubElement(oms, _q(OMS_NS, "SimulationInformation"),
+                                {"name": OMS3_DEFAULT_MASTER, "method": "oms_ma",
+                                 "fixedStepSize": repr(STEP_SIZE)})
+    ET.SubElement(information, _q(OMS_NS, "FixedStepMaster"),
+                  {"description": "oms-ma", "stepSize": repr(STEP_SIZE)})
+
+
 def generate_ssd(plant_fmu: Path, detector_fmu: Path, scenario: Scenario, detector_values: dict,
                  stop_time: float, stop_on: str | None = "feekf") -> bytes:
     """SystemStructure.ssd of the gate system (SSP 1.0)."""
@@ -137,6 +176,7 @@ def generate_ssd(plant_fmu: Path, detector_fmu: Path, scenario: Scenario, detect
         ET.SubElement(connections, _q(SSD_NS, "Connection"),
                       {"startElement": DETECTOR, "startConnector": f"impact_{stop_on}",
                        "endElement": PLANT, "endConnector": "stop"})
+    _openmodelica_annotation(system)
     experiment = ET.SubElement(root, _q(SSD_NS, "DefaultExperiment"),
                                {"startTime": "0.0", "stopTime": repr(float(stop_time))})
     # The OSP step annotation belongs to the experiment: libcosim's SSP parser reads

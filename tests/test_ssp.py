@@ -19,7 +19,8 @@ from feekf_fmu import params
 from system.build.registry import BUILDERS
 from system.scenario import Scenario
 from system.simulation import GateSystem, first_detection_time
-from system.ssp import (DETECTOR, PARAMETER_SET, PLANT, SSD_NS, STEP_SIZE, SSV_NS, build_ssp,
+from system.ssp import (DETECTOR, OMS3_DEFAULT_MASTER, OMS_NS, PARAMETER_SET, PLANT, SSC_NS, SSD_NS,
+                        STEP_SIZE, SSV_NS, build_ssp,
                         bound_parameters, run_fmpy, run_libcosim)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,6 +135,36 @@ def test_ssd_puts_the_osp_step_annotation_under_the_default_experiment(fmu_dir, 
     step = root.find(f"{{{SSD_NS}}}DefaultExperiment/{{{SSD_NS}}}Annotations//{osp}")
     assert step is not None and float(step.get("baseStepSize")) == STEP_SIZE
     assert root.find(f"{{{SSD_NS}}}Annotations") is None  # nothing left at the root
+
+
+def test_ssd_carries_omsimulators_annotation_where_both_its_importers_read_it(
+        fmu_dir, plant_fmu, native_fmu, tmp_path):
+    """OMSimulator was not installable here (its PyPI package downloads its binaries from
+    build.openmodelica.org at install time): this checks the SSD against what its sources read
+    (system.ssp._openmodelica_annotation), not a run."""
+    ssp = build_ssp(fmu_dir, target=tmp_path / "g.ssp", plant_fmu=plant_fmu,
+                    detector_fmu=native_fmu)
+    with zipfile.ZipFile(ssp) as zf:
+        text = zf.read("SystemStructure.ssd")
+    root = ET.fromstring(text)
+    # OMSimulator 2 (Model::importFromSnapshot): any other child of the root is "wrong xml schema"
+    assert {child.tag.split("}")[1] for child in root} <= {"System", "Units", "Enumerations",
+                                                           "DefaultExperiment"}
+    system = root.find(f"{{{SSD_NS}}}System")
+    assert list(system)[-1].tag == f"{{{SSD_NS}}}Annotations"  # last, as the schema wants
+    first = system.find(f"{{{SSD_NS}}}Annotations/{{{SSC_NS}}}Annotation")  # pugixml's child()
+    assert first.get("type") == "org.openmodelica"
+    information = first.find(f"{{{OMS_NS}}}Annotations/{{{OMS_NS}}}SimulationInformation")
+    master = information.find(f"{{{OMS_NS}}}FixedStepMaster")
+    assert master.get("description") == "oms-ma" and float(master.get("stepSize")) == STEP_SIZE
+    # OMSimulator 3 (OMSimulatorPython): the element's attributes are the default CS master
+    assert information.get("name") == OMS3_DEFAULT_MASTER and information.get("method") == "oms_ma"
+    assert float(information.get("fixedStepSize")) == STEP_SIZE
+    # pugixml matches qualified names: the prefixes OMSimulator looks for, bound to its namespace
+    assert f'xmlns:oms="{OMS_NS}"'.encode() in text
+    for tag in (b"<ssd:System ", b"<ssc:Annotation ", b"<oms:SimulationInformation ",
+                b"<oms:FixedStepMaster "):
+        assert tag in text
 
 
 def test_libcosim_from_ssp_file_without_a_step_size_takes_the_step_from_the_ssd(
