@@ -38,7 +38,8 @@ def main() -> None:
     args = parser.parse_args()
     build_all(DIST)
     crossovers = tuple(float(x) for x in np.round(np.geomspace(5, 60, args.points), 2))
-    base = dict(validate=10, impacts=5, en12453=(), crossover=crossovers)
+    base = dict(validate=10, impacts=5, en12453=(), crossover=crossovers,
+                engine="fmpy")  # the pythonfmu detector
     header = measured_on()
     one, data_one = timed(SweepConfig(**base, workers=1))
     two, data_two = timed(SweepConfig(**base, workers=2))

@@ -49,7 +49,7 @@ def main() -> None:
     args = parser.parse_args()
     build_all(DIST)
     with tempfile.TemporaryDirectory() as out:
-        target = run_sweep(SweepConfig(crossover=CROSSOVERS, workers=args.workers), Path(out),
+        target = run_sweep(SweepConfig(crossover=CROSSOVERS, workers=args.workers, engine="fmpy"), Path(out),
                            DIST / "GatePlant.fmu", DIST / "FeekfDetector.fmu", progress=False)
         tables = {"sweep_bandwidth": summarise_sweep(target), "sweep_peak_force": peak_force_table(target)}
     for name, text in tables.items():

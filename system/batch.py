@@ -28,6 +28,13 @@ import numpy as np
 from system.build.codegen import DIST, REPO, BuildError, _shared_library_suffix, find_compiler
 
 ENGINES = ("fmpy", "native")
+#: The engine of every study's configuration (CampaignConfig, SweepConfig, ReliabilityConfig) and
+#: so of ``feekf campaign|sweep|reliability`` (system/cli.py reads the configurations): native,
+#: the same rows as fmpy's in a fraction of the time (tests/test_engine.py, docs/benchmarks.md),
+#: as the README promises. It needs the native detector build (FeekfDetectorNative.fmu) and the
+#: engine's library beside the plant FMU; :func:`check_fmus` says so before a run. An API caller
+#: with the pythonfmu detector passes ``engine="fmpy"``.
+DEFAULT_ENGINE = "native"
 SOURCE = REPO / "tools" / "fmi_batch.c"
 LIBRARY = "libfmi_batch" + _shared_library_suffix()
 

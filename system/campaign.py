@@ -30,6 +30,7 @@ import numpy as np
 
 from feekf_fmu.params import Mode
 from system.atomic import write_rows
+from system.batch import DEFAULT_ENGINE
 from system import en12453
 from system.en12453 import T_END, force_figures
 from system.plant import DEFAULTS, IMPACT_KINDS, closing_time
@@ -101,9 +102,12 @@ class CampaignConfig:
         (:attr:`plant_values`); None keeps the FMU's gains, or the plant's Kp, Ki.
     scheduler : str, optional
         Address of a Dask scheduler for the validation and impact runs (system.executor).
-    engine : {"fmpy", "native"}
-        Master loop of every closing (:mod:`system.batch`): fmpy's, the reference and the
-        default, or the same loop in C (needs the native detector build); same rows.
+    engine : {"native", "fmpy"}
+        Master loop of every closing (:mod:`system.batch`): by default native, the loop in C
+        (:data:`system.batch.DEFAULT_ENGINE`: the same rows in a fraction of the time, and what
+        ``feekf campaign`` runs); it needs the native detector build (FeekfDetectorNative.fmu),
+        and :func:`system.batch.check_fmus` refuses another before the run. ``"fmpy"`` is the
+        reference, fmpy's loop, for any build, the pythonfmu detector included; same rows.
     """
 
     learn: int = 15
@@ -126,7 +130,7 @@ class CampaignConfig:
     crossover: float | None = None
     phase_margin: float | None = None
     scheduler: str | None = None
-    engine: str = "fmpy"
+    engine: str = DEFAULT_ENGINE
 
     def __post_init__(self):
         from system.batch import check_engine

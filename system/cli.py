@@ -364,18 +364,11 @@ def _detector(args, fmus: dict[str, Path]) -> Path:
     return fmus["detector-native" if build == "native" else "detector"]
 
 
-#: The engine of feekf campaign, sweep and reliability when --engine is not given: native, as
-#: the README promises (tests/test_campaign_engines.py), where their configurations' default is
-#: fmpy, the reference, for API callers that pass the pythonfmu detector. The one default of the
-#: command line that is not its configuration's (tests/test_cli_defaults.py names it).
-CLI_ENGINE = "native"
-
-
 def _executor_options(verb: argparse.ArgumentParser, output: Path, config) -> None:
     """The options of the verbs that run on system.executor: campaign, sweep, reliability;
-    `config` is the verb's configuration class, whose defaults the options take (the engine:
-    :data:`CLI_ENGINE`)."""
-    engine = CLI_ENGINE
+    `config` is the verb's configuration class, whose defaults the options take (the engine
+    included: native, system.batch.DEFAULT_ENGINE)."""
+    engine = _default(config, "engine")
     verb.add_argument("--engine", choices=ENGINES, default=engine,
                       help="master loop of every closing: fmpy (the reference) or native (the "
                            f"same loop in C, same results; needs the native detector) "

@@ -35,6 +35,7 @@ import numpy as np
 
 from feekf_fmu.params import Mode
 from system.atomic import atomic_path
+from system.batch import DEFAULT_ENGINE
 from feekf_fmu.methods import NAMES
 from system.campaign import closing_metrics, write_behind
 from system.plant import DEFAULTS, IMPACT_KINDS, closing_time, wind_load
@@ -72,9 +73,11 @@ class ReliabilityConfig:
         Forgetting factor of the signature statistics, so that the signature follows the drift.
     after_contact : float
         Simulated time after a contact; a detector silent for that long missed [s].
-    engine : {"fmpy", "native"}
-        Master loop of every closing (:mod:`system.batch`); the native one needs the native
-        detector build. Same rows either way.
+    engine : {"native", "fmpy"}
+        Master loop of every closing (:mod:`system.batch`): by default native, the loop in C
+        (:data:`system.batch.DEFAULT_ENGINE`, what ``feekf reliability`` runs); it needs the
+        native detector build, and :func:`system.batch.check_fmus` refuses another before the
+        run. ``"fmpy"`` runs any build, the pythonfmu detector included. Same rows either way.
     conditions : tuple of str
         Names of :data:`CONDITIONS`: the step-change campaign on them (``chains`` replicates of
         each condition and method); empty: the drifting installations.
@@ -95,7 +98,7 @@ class ReliabilityConfig:
     after_contact: float = 1.0
     workers: int | None = None
     scheduler: str | None = None
-    engine: str = "fmpy"
+    engine: str = DEFAULT_ENGINE
     conditions: tuple[str, ...] = ()
     methods: tuple[str, ...] = ()
 

@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from feekf_fmu.methods import METHODS
+from system.batch import DEFAULT_ENGINE
 from system.campaign import CampaignConfig, run_in_process
 from system.paper import TABLE_ORDER
 from system.executor import (collect, fmus_digest, make_executor, maybe_crash, read_rows,
@@ -54,7 +55,11 @@ class SweepError(ValueError):
 
 @dataclass(frozen=True)
 class SweepConfig:
-    """What a sweep runs. List-valued fields are swept (cartesian product)."""
+    """What a sweep runs. List-valued fields are swept (cartesian product).
+
+    Every closing runs on the native engine by default (:attr:`engine`, as every study's
+    configuration: :data:`system.batch.DEFAULT_ENGINE`), which needs the native detector build;
+    ``engine="fmpy"`` runs the pythonfmu one."""
 
     seed: int = 2026
     learn: int = 15
@@ -69,7 +74,10 @@ class SweepConfig:
     plant: dict = field(default_factory=dict)     # GatePlant parameter name -> tuple of values
     workers: int | None = None
     scheduler: str | None = None
-    engine: str = "fmpy"  # master loop of every closing (system.batch); same rows either way
+    #: master loop of every closing (system.batch): native by default (system.batch.DEFAULT_ENGINE,
+    #: what ``feekf sweep`` runs; needs the native detector build, check_fmus says so), or fmpy
+    #: for any build, the pythonfmu detector included; the same rows either way
+    engine: str = DEFAULT_ENGINE
     #: points on the same learning inputs learn once per worker (LearnedSignatures); same rows
     learn_once: bool = True
 
@@ -120,7 +128,7 @@ class SweepConfig:
                               seed=self.seed, plant=plant, detector=detector,
                               crossover=point.get("crossover"), phase_margin=point.get("phase_margin"),
                               en12453_mid_travel=tuple(self.en12453), en12453_before_closed=(),
-                              en12453_repetitions=1, zones=False)
+                              en12453_repetitions=1, zones=False, engine=self.engine)
 
 
 def preset_axes(sweep: SweepConfig, preset, designs: bool = False) -> dict:

@@ -2,8 +2,9 @@
 
 Each study's defaults (the presets included) live in its configuration dataclass;
 system/cli.py reads them. A default copied into the command line, or one that differs, fails
-here naming the verb and the option. The one exception, named: the engine (cli.CLI_ENGINE, native,
-as tests/test_campaign_engines.py specifies; the configurations say fmpy).
+here naming the verb and the option. The engine too: native in the configurations
+(system.batch.DEFAULT_ENGINE) and so on the command line, as tests/test_campaign_engines.py
+specifies; no exception.
 """
 
 from __future__ import annotations
@@ -36,8 +37,7 @@ def _verb_parser(verb: str):
 @pytest.mark.parametrize("verb", sorted(STUDIES))
 def test_the_options_defaults_build_the_default_configuration(verb):
     build, config = STUDIES[verb]
-    changes = {"engine": cli.CLI_ENGINE} if "engine" in {f.name for f in dataclasses.fields(config)} else {}
-    assert build(cli.parser().parse_args([verb])) == config(**changes)
+    assert build(cli.parser().parse_args([verb])) == config()
 
 
 @pytest.mark.parametrize("verb", sorted(STUDIES))
@@ -46,13 +46,19 @@ def test_no_option_holds_a_default_of_its_own(verb):
     fields = {f.name: f for f in dataclasses.fields(STUDIES[verb][1])}
     defaults = STUDIES[verb][1]()
     for action in _verb_parser(verb)._actions:
-        if action.dest == "engine":  # the one known exception: cli.CLI_ENGINE, named there
-            assert action.default == cli.CLI_ENGINE
-        elif action.dest in fields and action.default is not None:
+        if action.dest in fields and action.default is not None:
             if isinstance(action.default, bool):  # --no-zones, --no-figures: store_false
                 assert action.default == getattr(defaults, action.dest), (verb, action.dest)
             else:
                 assert action.default == fields[action.dest].default, (verb, action.dest)
+
+
+@pytest.mark.parametrize("config", [CampaignConfig, SweepConfig, ReliabilityConfig])
+def test_every_study_runs_the_native_engine_by_default_as_its_command(config):
+    from system.batch import DEFAULT_ENGINE
+
+    assert DEFAULT_ENGINE == "native" and config().engine == DEFAULT_ENGINE
+    assert not hasattr(cli, "CLI_ENGINE")
 
 
 def test_simulate_runs_the_engine_gate_system_runs_by_default():
@@ -65,7 +71,7 @@ def test_simulate_runs_the_engine_gate_system_runs_by_default():
 def test_reliability_with_conditions_runs_one_replicate_as_the_configuration_does():
     name = CONDITIONS[0].name
     args = cli.parser().parse_args(["reliability", "--conditions", name])
-    assert cli.reliability_config(args) == ReliabilityConfig(conditions=(name,), engine=cli.CLI_ENGINE)
+    assert cli.reliability_config(args) == ReliabilityConfig(conditions=(name,))
     assert ReliabilityConfig(conditions=(name,)).chains == 1
 
 

@@ -19,7 +19,7 @@ def campaign(plant_fmu, detector_fmu, tmp_path_factory):
     cruise and in the crush zone, 1 + 1 in the ramp and start zones)."""
     out = tmp_path_factory.mktemp("campaign")
     config = CampaignConfig(learn=15, validate=4, impacts=4, zone_impacts=1, workers=2,
-                            en12453_before_closed=())
+                            en12453_before_closed=(), engine="fmpy")  # the pythonfmu detector
     report = run_campaign(config, out, plant_fmu, detector_fmu, progress=False)
     with open(out / "runs.csv") as f:
         rows = list(csv.DictReader(f))
