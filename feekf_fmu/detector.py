@@ -49,6 +49,8 @@ _METHOD_INDICES = tuple(range(len(_NAMES)))
 _FEEKF, _FORCE = _NAMES.index("feekf"), _NAMES.index("force")  # the methods with own rules
 _OFFSET_CLIP, _SPREAD_CALM, _GUST_LEVEL_FULL = _p.OFFSET_CLIP, _p.SPREAD_CALM, _p.GUST_LEVEL_FULL
 _OFFSET_SLOPE_MAX, _OFFSET_RATE_MAX = _p.OFFSET_SLOPE_MAX, _p.OFFSET_RATE_MAX
+_I_ABS_MAX, _OMEGA_ABS_MAX, _A_ABS_MAX = _p.I_ABS_MAX, _p.OMEGA_ABS_MAX, _p.A_ABS_MAX
+_N_METHODS = len(_NAMES)
 
 #: Absolute limit on c before the FEEKF signature is armed [N*s/m].
 C_MAX = 2.0e4
@@ -383,6 +385,11 @@ class Detector:
     def step(self, i_m: float, omega_m: float, a_l: float, t: float) -> Optional[str]:
         """Process the sample taken at time ``t`` [s].
 
+        The sample passes the named stages below in this order, the same stages under the same
+        names as ``detector_step`` in fmu_src/FeekfDetectorNative/model.c (``stage_<name>``):
+        validity, glitch gate, filters, index, drive cut, offset, spread, net, statistics,
+        residuals (mode 2), flags.
+
         Parameters
         ----------
         i_m : float
@@ -401,21 +408,60 @@ class Detector:
         """
         k = self.k
         self.k = k + 1
-        use_acc = self.use_accelerometer
-        # --- plausibility (NaN fails every comparison) ---
-        if not (-_p.I_ABS_MAX <= i_m <= _p.I_ABS_MAX
-                and -_p.OMEGA_ABS_MAX <= omega_m <= _p.OMEGA_ABS_MAX
-                and (not use_acc or -_p.A_ABS_MAX <= a_l <= _p.A_ABS_MAX)):
+        if not self._stage_validity(i_m, omega_m, a_l):
             return self._fault(k, i_m, omega_m, a_l, t)
-        # --- glitch gate on the EKF's current and speed inputs ---
-        # A one-sample glitch (a current spike, a resolver jump) enters the EKF as a force or
-        # speed impulse and holds c over its band for longer than the debounce. A sample that
-        # jumps by more than the slew limit from the value the EKF used last and from each of
-        # the two previous raw samples is replaced by the value used last, for that sample only:
-        # a real step is confirmed by the next sample and passes one sample late, a glitch never
-        # passes. The sample after a glitch small enough to pass is a return to the sample before
-        # it, so it is not held (holding it would repeat the glitch). The baselines keep the raw
-        # signals (their debounce ignores one sample).
+        i_ekf, omega_ekf = self._stage_glitch_gate(i_m, omega_m)
+        u = self.K_t * i_ekf / self.tau  # the drive's force u(k) on the leaf [N]
+        why = self._stage_filters(u, self.tau * omega_ekf, a_l)
+        if why is not None:
+            return self._fault(k, i_m, omega_m, a_l, t, why)
+        # A faulty sample was skipped above; the valid samples after it are still watched (the
+        # closing stays out of the signature): a sensor fault must not leave the gate blind.
+        c, F = self.c_hat, self.F_hat
+        v = self.tau * omega_m
+        idx, fill_from = self._stage_index(k, omega_m, v)
+        moving = v >= self.v_min
+        blank, held = self._stage_drive_cut(u, v)
+        thr_F = self._thr_list[_FORCE]
+        thr_F = thr_F[idx] if idx < len(thr_F) else _NAN
+        mean_F = self._mean_F[idx] if idx < len(self._mean_F) else _NAN
+        dF = self._stage_offset(F, v, thr_F, mean_F)
+        thr_F = self._stage_spread(F, dF, thr_F, mean_F, moving, blank)
+        net = self._stage_net(c, F, i_m, a_l, dF, v, moving, held)
+        watched = self._stage_statistics(idx, fill_from, net, moving, blank)
+        if self.adapt:
+            self._stage_residuals(idx, net, thr_F, watched, blank or held)
+        self._stage_flags(idx, net, thr_F, c, F, moving, blank or held, t)
+        return None
+
+    # -- the stages of step, in its order -----------------------------------------
+    def _stage_validity(self, i_m: float, omega_m: float, a_l: float) -> bool:
+        """Validity: whether the sample's inputs are plausible.
+
+        An input outside its absolute range (``params.I_ABS_MAX``, ``OMEGA_ABS_MAX`` and, where
+        the accelerometer is used, ``A_ABS_MAX``) or not finite (NaN fails every comparison) is a
+        sensor fault: no sensor of the gate reads it, so it must not enter the filters.
+        """
+        return (-_I_ABS_MAX <= i_m <= _I_ABS_MAX and -_OMEGA_ABS_MAX <= omega_m <= _OMEGA_ABS_MAX
+                and (not self.use_accelerometer or -_A_ABS_MAX <= a_l <= _A_ABS_MAX))
+
+    def _stage_glitch_gate(self, i_m: float, omega_m: float) -> tuple:
+        """Glitch gate: the current and speed the filters take from i_m and omega_m.
+
+        A one-sample glitch (a current spike, a resolver jump) enters the EKF as a force or speed
+        impulse and holds c over its band for longer than the debounce. A sample that jumps by
+        more than the slew limit (``params.I_SLEW_MAX``, ``OMEGA_SLEW_MAX`` per Ts) from the value
+        the EKF used last and from each of the two previous raw samples is replaced by the value
+        used last, for that sample only: a real step is confirmed by the next sample and passes
+        one sample late, a glitch never passes. The sample after a glitch small enough to pass is
+        a return to the sample before it, so it is not held (holding it would repeat the glitch).
+        The baselines keep the raw signals (their debounce ignores one sample).
+
+        Returns
+        -------
+        i_ekf, omega_ekf : float
+            The current [A] and motor speed [rad/s] the filters take.
+        """
         g = self._gate
         if g is None:
             g = self._gate = [i_m, omega_m, i_m, omega_m, i_m, omega_m]
@@ -425,29 +471,44 @@ class Detector:
         omega_ekf = (g[1] if abs(omega_m - g[1]) > dw and abs(omega_m - g[3]) > dw
                      and abs(omega_m - g[5]) > dw else omega_m)
         g[:] = i_ekf, omega_ekf, i_m, omega_m, g[2], g[3]
-        # --- FEEKF and force filter: update with z(k), then predict with u(k) ---
+        return i_ekf, omega_ekf
+
+    def _stage_filters(self, u: float, z_omega: float, a_l: float) -> Optional[str]:
+        """Filters: the FEEKF and the force filter update with z(k) = (a_l, tau*omega_m), then
+        predict with u(k) = K_t*i_m/tau (eq. 5-7); c(k|k) and F_r(k|k) become ``c_hat`` and
+        ``F_hat``.
+
+        Returns
+        -------
+        str or None
+            Why the sample is a sensor fault (an update not finite), else None.
+        """
         ekf, fkf = self.ekf, self.force_kf
-        v = self.tau * omega_m
-        z_omega = self.tau * omega_ekf
         if not ekf.update(a_l, z_omega):
-            return self._fault(k, i_m, omega_m, a_l, t, "EKF update not finite")
+            return "EKF update not finite"
         if not fkf.update(a_l, z_omega):
-            return self._fault(k, i_m, omega_m, a_l, t, "force filter update not finite")
-        c = ekf.x1
-        F = fkf.x1
-        u = self.K_t * i_ekf / self.tau
+            return "force filter update not finite"
+        self.c_hat = ekf.x1
+        self.F_hat = fkf.x1
         ekf.predict(u)
         fkf.predict(u)
-        self.c_hat = c
-        self.F_hat = F
-        T_m = self.K_t * i_m
-        dec = -a_l if use_acc else _NAN
-        # A faulty sample was skipped above; the valid samples after it are still watched (the
-        # closing stays out of the signature): a sensor fault must not leave the gate blind.
-        # --- where the leaf is: the index of this sample in the signature ---
-        # The travel is the raw speed integrated, as the resolver angle (the plant's x_meas).
-        # The bin never goes back (a reversal stays in the bin reached); where position does not
-        # advance, time does: the start, then a dwell once the leaf stands still in a bin.
+        return None
+
+    def _stage_index(self, k: int, omega_m: float, v: float) -> tuple:
+        """Index: where the leaf is, the index of sample ``k`` in the signature.
+
+        The travel is the raw speed integrated, as the resolver angle (the plant's x_meas). The
+        bin never goes back (a reversal stays in the bin reached); where position does not
+        advance, time does: the start, then a dwell once the leaf stands still (|v| < v_still)
+        in a bin.
+
+        Returns
+        -------
+        idx : int
+            The index of the sample (also ``index``).
+        fill_from : int
+            The first travel bin this sample reached, where it skipped bins; -1: none.
+        """
         travel = self.travel + self.tau * omega_m * self.Ts
         self.travel = travel
         fill_from = -1
@@ -471,14 +532,29 @@ class Detector:
             else:
                 idx = self._travel_base + self.bin
         self.index = idx
-        moving = v >= self.v_min
-        # --- the drive's cut: the force method is blanked while the drive stays cut ---
-        # A cut is what the detector sees of the drive, its force |K_t*i/tau|, falling below
-        # F_drive_min; it is believed only while the drive stays cut: the blanking ends on the
-        # second sample in a row on which the drive pushes again (a drive braking against a
-        # tailwind or a push passes through zero at a contact and pushes on: a cut drive does
-        # not), and it never lasts longer than cut_blanking. A blanked sample is not looked at:
-        # the force method's debounce neither counts nor resets on it.
+        return idx, fill_from
+
+    def _stage_drive_cut(self, u: float, v: float) -> tuple:
+        """Drive cut: whether the force method is blanked, and whether the leaf is held.
+
+        A cut is what the detector sees of the drive, its force |u| = |K_t*i/tau|, falling below
+        F_drive_min; it is believed only while the drive stays cut: the blanking ends on the
+        second sample in a row on which the drive pushes again (a drive braking against a
+        tailwind or a push passes through zero at a contact and pushes on: a cut drive does
+        not), and it never lasts longer than cut_blanking. A blanked sample is not looked at:
+        the force method's debounce neither counts nor resets on it.
+
+        A leaf standing still with its drive cut (the closed position, the limit switch) is
+        held: it holds the weather on its brake and end stop, not on the drive, so the drive sees
+        none of the offset there (:meth:`_stage_net`), and the force method does not look at it
+        (a drive that does not push crushes nothing; what the filter reads there is the leaf's
+        stick-slip on its stop in the gusts). A push cannot hold it so: a pushing drive (a
+        pinned leaf) or a moving leaf is looked at.
+
+        Returns
+        -------
+        blank, held : bool
+        """
         drive_on = u >= self.F_drive_min or u <= -self.F_drive_min
         if drive_on:
             if self._drive_on:
@@ -489,14 +565,29 @@ class Detector:
         blank = self._blank > 0
         if blank:
             self._blank -= 1
-        # --- the closing's own offset: one resisting force, seen through each method ---
-        # A slowly varying extra force dF (wind, cold grease, wear, this closing's friction) is
-        # estimated from the force method's residual F_r - mean once the leaf has travelled one
-        # bin, and removed from every method through the model: c by dF/v, T_m by dF*tau; the
-        # deceleration of a speed-controlled leaf does not see it.
-        thr_F = self._thr_list[_FORCE]
-        thr_F = thr_F[idx] if idx < len(thr_F) else _NAN
-        mean_F = self._mean_F[idx] if idx < len(self._mean_F) else _NAN
+        return blank, not drive_on and -self.v_still < v < self.v_still
+
+    def _stage_offset(self, F: float, v: float, thr_F: float, mean_F: float) -> float:
+        """Offset: the closing's own resisting-force offset dF (``F_offset``) after this sample.
+
+        A slowly varying extra force dF (wind, cold grease, wear, this closing's friction) is
+        estimated from the force method's residual F_r - mean once the leaf has travelled one
+        bin, and removed from every method through the model (:meth:`_stage_net`).
+
+        Parameters
+        ----------
+        F : float
+            F_r(k|k) [N].
+        v : float
+            Measured leaf speed [m/s].
+        thr_F, mean_F : float
+            The force signature's threshold and mean at this index [N] (NaN: none).
+
+        Returns
+        -------
+        float
+            dF [N].
+        """
         dF = self.F_offset
         window = self.offset_window
         if window and self._moved and mean_F == mean_F:
@@ -526,7 +617,22 @@ class Detector:
             cap = self.offset_max
             dF = cap if dF > cap else (-cap if dF < -cap else dF)
             self.F_offset = dF
-        # --- the closing's spread: what the offset does not follow of a gust widens the band ---
+        return dF
+
+    def _stage_spread(self, F: float, dF: float, thr_F: float, mean_F: float, moving: bool,
+                      blank: bool) -> float:
+        """Spread: the force threshold widened by the closing's spread; the gust level.
+
+        What the offset does not follow of a gust widens the band: the low-pass ``spread`` of
+        the squared residual z = k*(F_r - dF - mean)/band (in signature stds) puts the factor
+        sqrt(spread/SPREAD_CALM), at most force_band_max, on the band. ``gust_level`` is the same
+        low-pass of the offset's own wander about its slow low-pass (it sets the offset's floor).
+
+        Returns
+        -------
+        float
+            The force method's threshold at this index [N], mean + factor*(threshold - mean).
+        """
         factor = self.force_band_factor
         if moving and not blank and self._moved and thr_F == thr_F and mean_F == mean_F:
             band = thr_F - mean_F
@@ -541,7 +647,7 @@ class Detector:
                 if factor > self.force_band_max:
                     factor = self.force_band_max
                 self.force_band_factor = factor
-                if self._offset_n > window:  # the gust level: the offset's own wander
+                if self._offset_n > self.offset_window:  # the gust level: the offset's wander
                     slow = self._F_slow
                     slow = dF if slow != slow else slow + self.spread_gain * (dF - slow)
                     self._F_slow = slow
@@ -552,18 +658,35 @@ class Detector:
                     self.gust_level += self.spread_gain * (z2 - self.gust_level)
         if factor != 1.0 and thr_F == thr_F and mean_F == mean_F:
             thr_F = mean_F + factor * (thr_F - mean_F)
-        # A leaf standing still with its drive cut (the closed position, the limit switch) holds
-        # the weather on its brake and end stop, not on the drive: the drive sees none of the
-        # offset there, and removing it would read a tailwind as a body pressing on the leaf.
-        # Nor does the force method look at it: a drive that does not push crushes nothing, and
-        # what the filter reads there is the leaf's stick-slip on its stop in the gusts. A push
-        # cannot hold it so: a pushing drive (a pinned leaf) or a moving leaf is looked at.
-        held = not drive_on and -self.v_still < v < self.v_still
+        return thr_F
+
+    def _stage_net(self, c: float, F: float, i_m: float, a_l: float, dF: float, v: float,
+                   moving: bool, held: bool) -> tuple:
+        """Net: each method's signal net of the offset dF, in the table's order.
+
+        The offset is one resisting force seen through each method's model: c by dF/v, T_m by
+        dF*tau, F_r by dF; the deceleration of a speed-controlled leaf does not see it. A held
+        leaf (:meth:`_stage_drive_cut`) has none.
+        """
         if held:
             dF = 0.0
-        net = (c - dF / v if moving and v > 0.0 else c, T_m - dF * self.tau, dec, F - dF)
-        # --- this closing's per-index statistics (Welford); bins skipped in travel take this
-        # sample's value ---
+        T_m = self.K_t * i_m
+        dec = -a_l if self.use_accelerometer else _NAN
+        return (c - dF / v if moving and v > 0.0 else c, T_m - dF * self.tau, dec, F - dF)
+
+    def _stage_statistics(self, idx: int, fill_from: int, net: tuple, moving: bool,
+                          blank: bool) -> tuple:
+        """Statistics: the sample enters this closing's per-index mean and M2 (Welford).
+
+        Bins skipped in travel (from ``fill_from``) take this sample's value.
+
+        Returns
+        -------
+        tuple of bool
+            Per method, whether it watches this sample, for learning (``_watched``): as its flag
+            does (the speed mask, the blanking, the FEEKF once armed), once the offset estimate
+            has its window.
+        """
         cnt = self._cnt
         watched_lists = self._watched
         if idx >= len(cnt):
@@ -573,8 +696,7 @@ class Detector:
                 mu.extend([0.0] * grow)
                 M2.extend([0.0] * grow)
                 wl.extend([False] * grow)
-        # which methods watch this sample, for learning: as their flags do (the speed mask, the
-        # blanking, the FEEKF once armed), once the offset estimate has its window
+        window = self.offset_window
         settled = self._moved and (not window or self._offset_n > window)
         watched = (settled and moving and self.armed, settled and moving, settled and moving,
                    settled and not blank)
@@ -588,54 +710,21 @@ class Detector:
                         wl[i] = w
         n = cnt[idx] + 1
         cnt[idx] = n
-        for wl, w in zip(watched_lists, watched):
+        for e, mu, M2, wl, w in zip(net, self._buf_list, self._var_list, watched_lists, watched):
             if w:
                 wl[idx] = True
-        if self.adapt:
-            self._track_residuals(idx, net, thr_F, watched, blank or held)
-        thresholds = [_NAN] * len(_NAMES)
-        for j, e, mu, M2, thr_j, deb in zip(_METHOD_INDICES, net, self._buf_list,
-                                            self._var_list, self._thr_list, self._deb_list):
             mi = mu[idx]
             d = e - mi
             m = mi + d / n
             mu[idx] = m
             M2[idx] += d * (e - m)
-            thr = thr_F if j == _FORCE else (thr_j[idx] if idx < len(thr_j) else _NAN)
-            thresholds[j] = thr
-            if deb.flag:
-                continue
-            if j == _FORCE:  # the force method: no speed mask; F_max wherever there is no threshold
-                if blank or held:
-                    continue  # the drive is cut: not looked at (debounce held)
-                elif thr != thr:
-                    over = F > self.F_max
-                elif self._moved or not window:
-                    over = e > thr
-                else:  # before the leaf moves its offset is unknown: up to offset_max (and at
-                    # most up to F_max) is allowed
-                    raised = thr + self.offset_max
-                    over = e > (thr if thr > self.F_max else
-                                (raised if raised < self.F_max else self.F_max))
-            elif j == _FEEKF and not self.armed:  # before arming, the FEEKF watches c against c_max
-                over = moving and c > self.c_max
-            else:
-                over = moving and e > thr
-            if over:  # Debouncer.step, inline: this loop is the FMU's doStep
-                deb.count += 1
-                if deb.count >= deb.N:
-                    deb.flag = True
-                    self.impact[j] = True
-                    self.t_detect[j] = t
-            else:
-                deb.count = 0
-        self.threshold = thresholds
-        return None
+        return watched
 
-    def _track_residuals(self, idx, net, thr_F, watched, blank) -> None:
-        """Mode 2: counts each method's samples at or above merge_residual_max of its band where
-        it watches (``watched``, as for learning); any other sample resets the count, but for the
-        force method's blanked samples, which neither count nor reset (as its flag's debounce)."""
+    def _stage_residuals(self, idx, net, thr_F, watched, blank) -> None:
+        """Residuals (mode 2): counts each method's samples at or above merge_residual_max of its
+        band where it watches (``watched``, as for learning); any other sample resets the count,
+        but for the force method's blanked samples, which neither count nor reset (as its flag's
+        debounce)."""
         for j in _METHOD_INDICES:
             if self._near[j]:
                 continue
@@ -656,6 +745,46 @@ class Detector:
                     self._near[j] = True
             else:
                 self._near_count[j] = 0
+
+    def _stage_flags(self, idx: int, net: tuple, thr_F: float, c: float, F: float,
+                     moving: bool, still: bool, t: float) -> None:
+        """Flags: each method's signal against its threshold mean + k*std at this index, and the
+        debounce; sets ``threshold``, and ``impact`` and ``t_detect`` where a flag is raised.
+
+        ``still``: the force method does not look at this sample (blanked or held,
+        :meth:`_stage_drive_cut`).
+        """
+        thresholds = [_NAN] * _N_METHODS
+        for j, e, thr_j, deb in zip(_METHOD_INDICES, net, self._thr_list, self._deb_list):
+            thr = thr_F if j == _FORCE else (thr_j[idx] if idx < len(thr_j) else _NAN)
+            thresholds[j] = thr
+            if deb.flag:
+                continue
+            if j == _FORCE:  # the force method: no speed mask; F_max wherever there is no threshold
+                if still:
+                    continue  # the drive is cut: not looked at (debounce held)
+                elif thr != thr:
+                    over = F > self.F_max
+                elif self._moved or not self.offset_window:
+                    over = e > thr
+                else:  # before the leaf moves its offset is unknown: up to offset_max (and at
+                    # most up to F_max) is allowed
+                    raised = thr + self.offset_max
+                    over = e > (thr if thr > self.F_max else
+                                (raised if raised < self.F_max else self.F_max))
+            elif j == _FEEKF and not self.armed:  # before arming, the FEEKF watches c against c_max
+                over = moving and c > self.c_max
+            else:
+                over = moving and e > thr
+            if over:  # Debouncer.step, inline: this loop is the FMU's doStep
+                deb.count += 1
+                if deb.count >= deb.N:
+                    deb.flag = True
+                    self.impact[j] = True
+                    self.t_detect[j] = t
+            else:
+                deb.count = 0
+        self.threshold = thresholds
 
     def _fault(self, k, i_m, omega_m, a_l, t, why=None) -> Optional[str]:
         first = not self.sensor_fault
