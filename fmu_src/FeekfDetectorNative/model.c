@@ -563,84 +563,66 @@ static int debounce(ModelData *m, int s, int over) {
     return 0;
 }
 
-/* Detector._track_residuals (mode 2): each method's samples in a row at merge_residual_max of
- * its band or more, where it compares with its signature's threshold as the flag does; once
- * they reach debounce the method does not learn the closing. */
-static void track_residuals(ModelData *m, int64_t idx, const double net[N_SIGNALS], double thr_F,
-                            const int watched[N_SIGNALS], int blank) {
-    const int in_thr = idx < m->thr_len, in_sig = idx < m->sig_len;
-    for (int s = 0; s < N_SIGNALS; s++) {
-        if (m->near[s]) continue;
-        double thr;
-        if (s == SIG_FORCE) {
-            if (blank) continue; /* not looked at: neither counts nor resets */
-            thr = thr_F;
-        } else {
-            thr = in_thr ? m->thr[s][idx] : NAN;
-        }
-        const double mean = in_sig ? m->mean_use[s][idx] : NAN;
-        const int near = watched[s] && thr == thr && mean == mean && thr > mean &&
-                         fabs(net[s] - mean) / (thr - mean) >= m->merge_residual_max;
-        if (near) {
-            if (++m->near_count[s] >= m->debounce) m->near[s] = 1;
-        } else {
-            m->near_count[s] = 0;
-        }
-    }
+/* ------------------------------------------------------------- the stages of detector_step */
+
+/* The stages of Detector.step (feekf_fmu/detector.py: Detector._stage_<name>), in its order,
+ * under the same names: validity, glitch gate, filters, index, drive cut, offset, spread, net,
+ * statistics, residuals (mode 2), flags. */
+
+/* Validity: whether the sample's inputs are plausible. An input outside its absolute range (or
+ * not finite: NaN fails every comparison) is a sensor fault: no sensor of the gate reads it. */
+static int stage_validity(const ModelData *m) {
+    const double i_m = m->i_m, omega_m = m->omega_m, a_l = m->a_l;
+    return -FEEKF_I_ABS_MAX <= i_m && i_m <= FEEKF_I_ABS_MAX && -FEEKF_OMEGA_ABS_MAX <= omega_m &&
+           omega_m <= FEEKF_OMEGA_ABS_MAX &&
+           (!m->use_accelerometer || (-FEEKF_A_ABS_MAX <= a_l && a_l <= FEEKF_A_ABS_MAX));
 }
 
-static void detector_step(FmuInstance *inst, ModelData *m, double t) {
-    int64_t k = m->k;
-    m->k = k + 1;
-    double i_m = m->i_m, omega_m = m->omega_m, a_l = m->a_l;
-    int use_acc = m->use_accelerometer;
-    if (!(-FEEKF_I_ABS_MAX <= i_m && i_m <= FEEKF_I_ABS_MAX && -FEEKF_OMEGA_ABS_MAX <= omega_m &&
-          omega_m <= FEEKF_OMEGA_ABS_MAX &&
-          (!use_acc || (-FEEKF_A_ABS_MAX <= a_l && a_l <= FEEKF_A_ABS_MAX)))) {
-        sensor_fault(inst, m, k, t, "input not finite or outside plausible range");
-        return;
-    }
-    /* Glitch gate on the EKF's current and speed inputs, as feekf_fmu.detector: a sample that
-     * jumps beyond the slew limit from the value used last and from each of the two previous
-     * raw samples is replaced by the value used last, for that sample only (the return after a
-     * glitch small enough to pass is not held). The baselines keep raw signals. */
+/* Glitch gate: the current and speed the filters take. A one-sample glitch would enter the EKF
+ * as a force or speed impulse and hold c over its band longer than the debounce: a sample that
+ * jumps beyond the slew limit from the value used last and from each of the two previous raw
+ * samples is replaced by the value used last, for that sample only (a real step passes one
+ * sample late; the return after a glitch small enough to pass is not held). The baselines keep
+ * the raw signals. */
+static void stage_glitch_gate(ModelData *m, double *i_ekf, double *omega_ekf) {
+    const double i_m = m->i_m, omega_m = m->omega_m;
     double *g = m->gate;
     if (!m->gate_n) {
         g[0] = g[2] = g[4] = i_m, g[1] = g[3] = g[5] = omega_m;
         m->gate_n = 1;
     }
     const double di = FEEKF_I_SLEW_MAX * m->Ts, dw = FEEKF_OMEGA_SLEW_MAX * m->Ts;
-    const double i_ekf =
+    *i_ekf =
         (fabs(i_m - g[0]) > di && fabs(i_m - g[2]) > di && fabs(i_m - g[4]) > di) ? g[0] : i_m;
-    const double omega_ekf =
+    *omega_ekf =
         (fabs(omega_m - g[1]) > dw && fabs(omega_m - g[3]) > dw && fabs(omega_m - g[5]) > dw)
             ? g[1] : omega_m;
     g[4] = g[2], g[5] = g[3];
-    g[0] = i_ekf, g[1] = omega_ekf, g[2] = i_m, g[3] = omega_m;
-    double v = m->tau * omega_m;
-    double z_omega = m->tau * omega_ekf;
-    if (!filter_update(m, &m->ekf, a_l, z_omega)) {
-        sensor_fault(inst, m, k, t, "EKF update not finite");
-        return;
-    }
-    if (!filter_update(m, &m->force, a_l, z_omega)) {
-        sensor_fault(inst, m, k, t, "force filter update not finite");
-        return;
-    }
-    double c = m->ekf.x1, F = m->force.x1;
-    double u = m->K_t * i_ekf / m->tau;
+    g[0] = *i_ekf, g[1] = *omega_ekf, g[2] = i_m, g[3] = omega_m;
+}
+
+/* Filters: the FEEKF and the force filter update with z(k) = (a_l, tau*omega_m), then predict
+ * with u(k) = K_t*i_m/tau (eq. 5-7); c(k|k) and F_r(k|k) become c_hat and F_hat. Returns why
+ * the sample is a sensor fault (an update not finite), else NULL. */
+static const char *stage_filters(ModelData *m, double u, double z_omega, double a_l) {
+    if (!filter_update(m, &m->ekf, a_l, z_omega)) return "EKF update not finite";
+    if (!filter_update(m, &m->force, a_l, z_omega)) return "force filter update not finite";
+    m->c_hat = m->ekf.x1;
+    m->F_hat = m->force.x1;
     ekf_predict(m, u);
     force_predict(m, u);
-    m->c_hat = c;
-    m->F_hat = F;
-    double T_m = m->K_t * i_m;
-    double dec = use_acc ? -a_l : NAN;
-    /* Valid samples after a sensor fault are still watched, as in feekf_fmu.detector. */
-    /* where the leaf is: the raw speed integrated; the bin never goes back; where position
-     * does not advance, time does: the start, then a dwell once the leaf stands still */
+    return NULL;
+}
+
+/* Index: where the leaf is, the index of sample k in the signature. The travel is the raw speed
+ * integrated (the resolver angle); the bin never goes back; where position does not advance,
+ * time does: the start, then a dwell once the leaf stands still in a bin. *fill_from: the first
+ * travel bin this sample reached where it skipped bins, -1: none. */
+static int64_t stage_index(ModelData *m, int64_t k, double omega_m, double v, int64_t *fill_from) {
     double travel = m->travel + m->tau * omega_m * m->Ts;
     m->travel = travel;
-    int64_t fill_from = -1, idx;
+    int64_t idx;
+    *fill_from = -1;
     if (!m->moved && travel >= m->signature_resolution) m->moved = 1;
     if (k < m->start_samples || !m->moved) {
         idx = k < m->start_samples ? k : m->start_samples - 1;
@@ -648,7 +630,7 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         double bins = travel / m->signature_resolution;
         int64_t b = bins < 1e15 ? (int64_t)bins : (int64_t)1e15;
         if (b > m->bin) {
-            fill_from = m->bin >= 0 ? m->bin + 1 : b;
+            *fill_from = m->bin >= 0 ? m->bin + 1 : b;
             m->bin = b;
             m->dwell = -1;
         } else if (m->dwell < 0 && -m->v_still < v && v < m->v_still) {
@@ -664,11 +646,17 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     }
     if (idx > INT32_MAX - 1) idx = INT32_MAX - 1;
     m->index = (int32_t)idx;
-    const int moving = v >= m->v_min;
-    /* the drive's cut: the force method is blanked while the drive stays cut, as
-     * feekf_fmu.detector: at most cut_blanking, and no longer than the second sample in a row on
-     * which the drive pushes again (a drive braking against a tailwind passes through zero at a
-     * contact and pushes on; a cut drive does not) */
+    return idx;
+}
+
+/* Drive cut: returns whether the force method is blanked; *held: whether the leaf is held. The
+ * blanking is believed only while the drive stays cut: at most cut_blanking, and no longer than
+ * the second sample in a row on which the drive pushes again (a drive braking against a
+ * tailwind passes through zero at a contact and pushes on; a cut drive does not). A leaf
+ * standing still with its drive cut holds the weather on its brake and end stop: the drive sees
+ * none of the offset there, nor does the force method look at it (a drive that does not push
+ * crushes nothing; detector.py). */
+static int stage_drive_cut(ModelData *m, double u, double v, int *held) {
     const int drive_on = u >= m->F_drive_min || u <= -m->F_drive_min;
     if (drive_on) {
         if (m->drive_on) m->blank = 0;
@@ -678,11 +666,14 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
     m->drive_on = drive_on;
     const int blank = m->blank > 0;
     if (blank) m->blank--;
-    /* the closing's own offset: one resisting force dF, estimated from the force method's
-     * residual once the leaf moves, removed from every method through the model */
-    const int in_thr = idx < m->thr_len, in_sig = idx < m->sig_len;
-    const double thr_F = in_thr ? m->thr[SIG_FORCE][idx] : NAN;
-    const double mean_F = in_sig ? m->mean_use[SIG_FORCE][idx] : NAN;
+    *held = !drive_on && -m->v_still < v && v < m->v_still;
+    return blank;
+}
+
+/* Offset: the closing's own resisting force dF [N] (F_offset) after this sample, estimated from
+ * the force method's residual F_r - mean once the leaf moves, removed from every method through
+ * the model (stage_net). thr_F, mean_F: the force signature at this index (NaN: none). */
+static double stage_offset(ModelData *m, double F, double v, double thr_F, double mean_F) {
     double dF = m->F_offset;
     if (m->offset_window && m->moved && mean_F == mean_F) {
         int64_t n = ++m->offset_n;
@@ -709,7 +700,15 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         dF = clamp_abs(dF, m->offset_max);
         m->F_offset = dF;
     }
-    /* the closing's spread: what the offset does not follow of a gust widens the force band */
+    return dF;
+}
+
+/* Spread: what the offset does not follow of a gust widens the force band: the low-pass spread
+ * of the squared residual k*(F_r - dF - mean)/band puts sqrt(spread/SPREAD_CALM), at most
+ * force_band_max, on the band; gust_level is that of the offset's own wander. Returns the force
+ * method's threshold at this index, mean + factor*(threshold - mean). */
+static double stage_spread(ModelData *m, double F, double dF, double thr_F, double mean_F,
+                           int moving, int blank) {
     double factor = m->force_band_factor;
     if (moving && !blank && m->moved && thr_F == thr_F && mean_F == mean_F) {
         const double band = thr_F - mean_F;
@@ -729,39 +728,78 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
             }
         }
     }
-    const double thr_F_band = factor != 1.0 && thr_F == thr_F && mean_F == mean_F
-                                  ? mean_F + factor * (thr_F - mean_F) : thr_F;
-    /* a leaf standing still with its drive cut holds the weather on its brake and end stop:
-     * the drive sees none of the offset there, nor does the force method look at it: a drive
-     * that does not push crushes nothing (detector.py) */
-    const int held = !drive_on && -m->v_still < v && v < m->v_still;
+    return factor != 1.0 && thr_F == thr_F && mean_F == mean_F
+               ? mean_F + factor * (thr_F - mean_F) : thr_F;
+}
+
+/* Net: each method's signal net of the offset dF, one resisting force seen through each model
+ * (c by dF/v, T_m by dF*tau, F_r by dF; the deceleration of a speed-controlled leaf does not see
+ * it); a held leaf has none (stage_drive_cut). */
+static void stage_net(const ModelData *m, double c, double F, double dF, double v, int moving,
+                      int held, double net[N_SIGNALS]) {
     if (held) dF = 0.0;
-    double net[N_SIGNALS];
+    const double T_m = m->K_t * m->i_m;
+    const double dec = m->use_accelerometer ? -m->a_l : NAN;
     net[SIG_FEEKF] = moving && v > 0.0 ? c - dF / v : c;
     net[SIG_MOTOR] = T_m - dF * m->tau;
     net[SIG_INERTIAL] = dec;
     net[SIG_FORCE] = F - dF;
-    /* which methods watch this sample, for learning: as their flags do (the speed mask, the
-     * blanking, the FEEKF once armed), once the offset estimate has its window */
+}
+
+/* Statistics: watched[s], whether each method watches this sample, for learning: as its flag
+ * does (the speed mask, the blanking, the FEEKF once armed), once the offset estimate has its
+ * window; then the sample enters this closing's per-index buffer (buffer_sample, Welford). */
+static void stage_statistics(FmuInstance *inst, ModelData *m, int64_t fill_from, int64_t idx,
+                             const double net[N_SIGNALS], int moving, int blank,
+                             int watched[N_SIGNALS]) {
     const int settled = m->moved && (!m->offset_window || m->offset_n > m->offset_window);
-    int watched[N_SIGNALS];
     watched[SIG_FEEKF] = settled && moving && m->sig_armed;
     watched[SIG_MOTOR] = settled && moving;
     watched[SIG_INERTIAL] = settled && moving;
     watched[SIG_FORCE] = settled && !blank;
     if (!m->overflow) buffer_sample(inst, m, fill_from, idx, net, watched);
-    if (m->mode == FEEKF_MODE_DETECT_AND_UPDATE)
-        track_residuals(m, idx, net, thr_F_band, watched, blank || held);
-    /* each method: comparison with mean + k*std at this index, debounce */
+}
+
+/* Residuals (Detector._stage_residuals, mode 2): each method's samples in a row at
+ * merge_residual_max of its band or more, where it compares with its signature's threshold as
+ * the flag does; once they reach debounce the method does not learn the closing. */
+static void stage_residuals(ModelData *m, int64_t idx, const double net[N_SIGNALS], double thr_F,
+                            const int watched[N_SIGNALS], int blank) {
+    const int in_thr = idx < m->thr_len, in_sig = idx < m->sig_len;
+    for (int s = 0; s < N_SIGNALS; s++) {
+        if (m->near[s]) continue;
+        double thr;
+        if (s == SIG_FORCE) {
+            if (blank) continue; /* not looked at: neither counts nor resets */
+            thr = thr_F;
+        } else {
+            thr = in_thr ? m->thr[s][idx] : NAN;
+        }
+        const double mean = in_sig ? m->mean_use[s][idx] : NAN;
+        const int near = watched[s] && thr == thr && mean == mean && thr > mean &&
+                         fabs(net[s] - mean) / (thr - mean) >= m->merge_residual_max;
+        if (near) {
+            if (++m->near_count[s] >= m->debounce) m->near[s] = 1;
+        } else {
+            m->near_count[s] = 0;
+        }
+    }
+}
+
+/* Flags: each method's signal against mean + k*std at this index, and the debounce; still: the
+ * force method does not look at this sample (blanked or held, stage_drive_cut). */
+static void stage_flags(ModelData *m, int64_t idx, const double net[N_SIGNALS], double thr_F,
+                        double c, double F, int moving, int still, double t) {
+    const int in_thr = idx < m->thr_len;
     double thr[N_SIGNALS];
     for (int s = 0; s < N_SIGNALS; s++) {
-        const double t_s = s == SIG_FORCE ? thr_F_band : (in_thr ? m->thr[s][idx] : NAN);
+        const double t_s = s == SIG_FORCE ? thr_F : (in_thr ? m->thr[s][idx] : NAN);
         const double e = net[s];
         thr[s] = t_s;
         if (m->deb_flag[s]) continue;
         int over;
         if (s == SIG_FORCE) { /* no speed mask; F_max wherever there is no threshold */
-            if (blank || held) {
+            if (still) {
                 continue; /* the drive is cut: not looked at (debounce held) */
             } else if (t_s != t_s) {
                 over = F > m->F_max;
@@ -779,6 +817,42 @@ static void detector_step(FmuInstance *inst, ModelData *m, double t) {
         if (debounce(m, s, over)) m->impact[s] = 1, m->t_detect[s] = t;
     }
     set_threshold_outputs(m, thr);
+}
+
+/* Detector.step: one sample through the stages above. */
+static void detector_step(FmuInstance *inst, ModelData *m, double t) {
+    const int64_t k = m->k;
+    m->k = k + 1;
+    if (!stage_validity(m)) {
+        sensor_fault(inst, m, k, t, "input not finite or outside plausible range");
+        return;
+    }
+    double i_ekf, omega_ekf;
+    stage_glitch_gate(m, &i_ekf, &omega_ekf);
+    const double u = m->K_t * i_ekf / m->tau; /* the drive's force u(k) on the leaf [N] */
+    const char *why = stage_filters(m, u, m->tau * omega_ekf, m->a_l);
+    if (why) {
+        sensor_fault(inst, m, k, t, why);
+        return;
+    }
+    /* Valid samples after a sensor fault are still watched, as in feekf_fmu.detector. */
+    const double c = m->c_hat, F = m->F_hat, v = m->tau * m->omega_m;
+    int64_t fill_from;
+    const int64_t idx = stage_index(m, k, m->omega_m, v, &fill_from);
+    const int moving = v >= m->v_min;
+    int held;
+    const int blank = stage_drive_cut(m, u, v, &held);
+    const double thr_F = idx < m->thr_len ? m->thr[SIG_FORCE][idx] : NAN;
+    const double mean_F = idx < m->sig_len ? m->mean_use[SIG_FORCE][idx] : NAN;
+    const double dF = stage_offset(m, F, v, thr_F, mean_F);
+    const double thr_F_band = stage_spread(m, F, dF, thr_F, mean_F, moving, blank);
+    double net[N_SIGNALS];
+    stage_net(m, c, F, dF, v, moving, held, net);
+    int watched[N_SIGNALS];
+    stage_statistics(inst, m, fill_from, idx, net, moving, blank, watched);
+    if (m->mode == FEEKF_MODE_DETECT_AND_UPDATE)
+        stage_residuals(m, idx, net, thr_F_band, watched, blank || held);
+    stage_flags(m, idx, net, thr_F_band, c, F, moving, blank || held, t);
 }
 
 fmi2Status model_do_step(FmuInstance *inst, ModelData *m, double h) {
