@@ -800,15 +800,8 @@ class Detector:
         return None
 
     # ------------------------------------------------------------------------------
-    _PER_METHOD = ("threshold", "impact", "t_detect")  # lists in the table's order
-
-    def __getattr__(self, name: str):
-        """``threshold_<method>``, ``impact_<method>``, ``t_detect_<method>``: the entry of that
-        method in :attr:`threshold`, :attr:`impact`, :attr:`t_detect` (the FMU's names)."""
-        for what in self._PER_METHOD:
-            if name.startswith(what + "_") and name[len(what) + 1:] in _NAMES:
-                return self.__dict__[what][_NAMES.index(name[len(what) + 1:])]
-        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+    # lists in the table's order; <what>_<method> (the FMU's names): properties, below the class
+    _PER_METHOD = ("threshold", "impact", "t_detect")
 
     @property
     def any_impact(self) -> bool:
@@ -928,3 +921,18 @@ class Detector:
             mine[:] = theirs
         self._near_count[:], self._near[:] = s["near"]
         self._gate = None if s.get("gate") is None else list(s["gate"])
+
+
+def _per_method(what: str, j: int) -> property:
+    """``<what>_<method>``: the entry of method ``j`` in ``Detector.<what>`` (the FMU's names)."""
+    return property(lambda self: self.__dict__[what][j],
+                    doc=f"The entry of {_NAMES[j]} in :attr:`Detector.{what}`.")
+
+
+# Class attributes, not a __getattr__: a class with __getattr__ is not specialised by CPython
+# 3.11's attribute caches, and every self.<name> of Detector.step then costs about four times.
+for _j, _name in enumerate(_NAMES):
+    for _what in Detector._PER_METHOD:
+        setattr(Detector, f"{_what}_{_name}", _per_method(_what, _j))
+
+del _j, _name, _what
