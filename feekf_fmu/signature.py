@@ -391,19 +391,26 @@ class SignatureSet:
         except (OSError, ValueError) as e:
             raise SignatureError(f"signature file {path!r} is not readable JSON: {e}") \
                 from None
+        return cls.from_json_dict(d, expected, forgetting, rel_tol, f"signature file {path!r}")
+
+    @classmethod
+    def from_json_dict(cls, d, expected: dict, forgetting: float, rel_tol: float = 1e-9,
+                       source: str = "signature") -> "SignatureSet":
+        """The signature of a file's JSON (:meth:`to_json_dict`), checked as :meth:`load` checks
+        a file: a SignatureError's message begins with `source`."""
         if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
-            raise SignatureError(f"signature file {path!r} is not a {FORMAT_NAME} file")
+            raise SignatureError(f"{source} is not a {FORMAT_NAME} file")
         if d.get("format_version") != FORMAT_VERSION:
             raise SignatureError(
-                f"signature file {path!r} has format_version "
+                f"{source} has format_version "
                 f"{d.get('format_version')!r}, expected {FORMAT_VERSION}")
         stored = d.get("parameters")
         if not isinstance(stored, dict):
-            raise SignatureError(f"signature file {path!r} has no parameters record")
+            raise SignatureError(f"{source} has no parameters record")
         bad = mismatched_parameters(stored, expected, rel_tol)
         if bad:
             raise SignatureError(
-                f"signature file {path!r} was learned with other parameters: "
+                f"{source} was learned with other parameters: "
                 + "; ".join(bad))
         sig = cls(expected, forgetting)
         com = sig.commissioned
@@ -424,9 +431,9 @@ class SignatureSet:
                 if len(lengths) != 1:
                     raise ValueError(f"{where}signals of different lengths")
         except (KeyError, TypeError, ValueError) as e:
-            raise SignatureError(f"signature file {path!r} is corrupt: {e}") from None
+            raise SignatureError(f"{source} is corrupt: {e}") from None
         if len(sig.stats[_NAMES[0]]) != len(com.stats[_NAMES[0]]):
-            raise SignatureError(f"signature file {path!r} is corrupt: commissioned and learned "
+            raise SignatureError(f"{source} is corrupt: commissioned and learned "
                                  "signals of different lengths")
         return sig
 

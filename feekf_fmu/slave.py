@@ -194,6 +194,7 @@ class FeekfDetector(Fmi2Slave):
         self._warned_step = False
         self._t0 = 0.0          # start time of fmi2SetupExperiment [s]
         self._terminated = False
+        self._sig_shared = False  # whether a saved FMU state holds self._det.signature
         for name, typ, causality, unit, desc, default in VARIABLES:
             setattr(self, name, default)
             var = _TYPES[typ]
@@ -418,6 +419,9 @@ class FeekfDetector(Fmi2Slave):
         if det is None or self._terminated or self.mode == _p.MODE_DETECT:
             return
         self._terminated = True     # a closing enters the signature at most once
+        if self._sig_shared:  # a saved FMU state holds this signature: merge into a copy
+            det.signature = _SignatureCache.copy(det.signature, det.signature.forgetting)
+            self._sig_shared = False
         try:
             if det.k == 0 or not det.merge_into_signature():
                 if det.k == 0:
@@ -450,15 +454,30 @@ class FeekfDetector(Fmi2Slave):
         state = {"vars": {name: getattr(self, name) for name, *_ in VARIABLES},
                  "warned_step": self._warned_step, "t0": self._t0}
         if self._det is not None:
-            state["det"] = self._det.get_state()
+            # the signature by reference (terminate merges into a copy once a state holds it):
+            # the state restores the detector whole, after fmi2Reset too, as the native build's
+            state.update(det=self._det.get_state(), signature=self._det.signature,
+                         sig_path=self._sig_path, terminated=self._terminated)
+            self._sig_shared = True
         return state
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        if "signature" in state:
+            state = {**state, "signature": state["signature"].to_json_dict()}
+        return Fmi2Slave._fmu_state_to_bytes(state)
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
         # Called on the class, which cannot log: bytes that do not decode become a state that
         # _set_fmu_state refuses with a message.
         try:
-            return Fmi2Slave._fmu_state_from_bytes(state)
+            state = Fmi2Slave._fmu_state_from_bytes(state)
+            if isinstance(state, dict) and "signature" in state:
+                d = state["signature"]
+                state["signature"] = SignatureSet.from_json_dict(
+                    d, d["parameters"], d["forgetting"], source="serialised FMU state's signature")
+            return state
         except Exception as e:
             return {"invalid": repr(e)}
 
@@ -472,7 +491,12 @@ class FeekfDetector(Fmi2Slave):
         self._warned_step = state["warned_step"]
         self._t0 = state["t0"]
         if "det" in state:
-            if self._det is None:
-                raise RuntimeError("FMU state holds a detector but this instance is "
-                                   "not initialised")
+            sig = state["signature"]
+            if self._det is None or self._det.signature is not sig:  # after fmi2Reset, say
+                self._det = Detector(**self._detector_keywords(), signature=sig,
+                                     adapt=self.mode == _p.MODE_DETECT_AND_UPDATE)
             self._det.set_state(state["det"])
+            self._sig_path, self._terminated = state["sig_path"], state["terminated"]
+            self._sig_shared = True
+        else:
+            self._det = None  # a state taken before initialisation
