@@ -354,10 +354,22 @@ class SignatureSet:
 
     def save(self, path: str) -> None:
         """Write atomically (temporary file in the same folder, then os.replace), with mode
-        0666 less the umask."""
+        0666 less the umask, making the file's missing folders first.
+
+        Raises
+        ------
+        OSError
+            The file cannot be written; a folder that cannot be made is named as
+            ``cannot create folder 'FOLDER': REASON``, as in the native build.
+        """
         path = os.path.abspath(path)
         folder = os.path.dirname(path)
-        os.makedirs(folder, exist_ok=True)
+        try:  # the missing folders, 0777 less the umask, as the native build's make_folders
+            os.makedirs(folder, exist_ok=True)
+        except OSError as e:
+            error = OSError(f"cannot create folder {folder!r}: {e.strerror}")
+            error.errno = e.errno
+            raise error from None
         fd, tmp = _create_exclusive(folder, ".sig_", ".tmp")
         try:
             with os.fdopen(fd, "w") as f:

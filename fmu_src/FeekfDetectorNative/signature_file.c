@@ -639,21 +639,30 @@ static void write_json_string(FILE *f, const char *s) {
     fputc('"', f);
 }
 
+/* The missing folders of `folder`, 0777 less the umask, as Python's os.makedirs(folder,
+ * exist_ok=True) (feekf_fmu.signature.SignatureSet.save): a parent is made only if it does
+ * not exist, and a name that exists but is no folder fails with the errno mkdir gives. */
 static int make_folders(char *folder) {
     struct stat st;
-    if (!folder[0] || stat(folder, &st) == 0) return 1;
+    if (!folder[0] || (stat(folder, &st) == 0 && S_ISDIR(st.st_mode))) return 1;
     char *slash = strrchr(folder, '/');
     if (slash && slash != folder) {
         *slash = '\0';
-        int ok = make_folders(folder);
+        int ok = stat(folder, &st) == 0 || make_folders(folder);
         *slash = '/';
         if (!ok) return 0;
     }
 #ifdef _WIN32
-    return mkdir(folder) == 0 || errno == EEXIST;
+    if (mkdir(folder) == 0) return 1;
 #else
-    return mkdir(folder, 0777) == 0 || errno == EEXIST;
+    if (mkdir(folder, 0777) == 0) return 1;
 #endif
+    /* EEXIST: made meanwhile (another writer), or a name that is no folder (a file, a dangling
+     * link): refused with errno EEXIST, as Python's os.makedirs */
+    int err = errno;
+    if (err == EEXIST && stat(folder, &st) == 0 && S_ISDIR(st.st_mode)) return 1;
+    errno = err;
+    return 0;
 }
 
 int signature_save(const char *path, const SignatureParameters *p, const ModelData *m,
