@@ -1,7 +1,7 @@
 """Mutation testing of the Python safety path with mutmut: how many planted bugs the tests kill.
 
-    python bench/mutation.py                          # the modules of MODULES, ~1-2 min each
-    python bench/mutation.py --modules system/en12453.py
+    python bench/mutation.py                          # the modules of MODULES, ~1-10 min each
+    python bench/mutation.py --modules system/en12453.py   # one; the others' rows are kept
     python bench/mutation.py --no-record              # print the table, leave docs/ alone
 
 mutmut (``pip install '.[mutation]'``) mutates one function at a time (a comparison flipped, a
@@ -12,8 +12,10 @@ that module only and runs its targeted tests (the table's, chosen to need no FMU
 module allows: a whole-suite run per mutant is hours), runs ``mutmut run`` there on one worker
 and reads ``mutmut results``. The score is the killed mutants over all mutants less those
 :data:`EQUIVALENT` lists (a mutant no test can tell from the original, with the reason); every
-other survivor is listed. It writes ``docs/generated/mutation_score.md`` (included by
-docs/testing.md), dated: the score moves with the tests and with mutmut's operators.
+other survivor is listed. Each module's last run (its mutants' statuses, the diffs of those not
+killed, its wall time, revision and day) is kept in ``docs/generated/mutation_runs.json``; the
+table of every module run so far is written to ``docs/generated/mutation_score.md`` (included by
+docs/testing.md), each row dated: the score moves with the tests and with mutmut's operators.
 
 The project's own ``[tool.mutmut]`` (pyproject.toml) is the full configuration, for a run of
 ``mutmut run`` from the repository's root over every module of the safety path with their whole
@@ -22,6 +24,8 @@ tests (hours on two cores; not in CI).
 from __future__ import annotations
 
 import argparse
+import datetime
+import json
 import os
 import re
 import subprocess
@@ -34,7 +38,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from common import copy_repository  # noqa: E402
-from system.docs import measured_on, write_generated  # noqa: E402
+from system.docs import measured_on, revision, write_generated  # noqa: E402
 
 #: module -> (the pytest arguments of its targeted tests, FMU-free; whether only the lines those
 #: tests cover are mutated: a module whose rest runs FMUs, reached by the whole suite only)
@@ -45,6 +49,23 @@ MODULES = {
                             "tests/test_study_contracts.py", "-k",
                             "not ssp and not written_profile and not ideal_stop and not bad_plant "
                             "and not very_closed_loop"], True),
+    "feekf_fmu/signature.py": (["tests/test_mutation_signature.py"] + [
+        f"tests/test_detector_signature.py::test_{name}" for name in (
+            "per_sample_mean_and_std_equal_numpy_over_closings",
+            "closings_of_different_lengths_extend_the_signature",
+            "forgetting_gives_exponentially_weighted_mean_and_variance",
+            "forgetting_follows_a_drift_that_equal_weights_lag_behind",
+            "pooled_std_averages_the_variance_over_neighbouring_samples",
+            "debounce_needs_N_consecutive_samples_over_the_threshold",
+            "signature_file_round_trip_is_exact",
+            "bad_signature_file_names_the_file_and_the_problem")] + [
+        f"tests/test_signature_store.py::test_{name}" for name in (
+            "corrupt_or_truncated_file_is_refused_naming_file_and_problem",
+            "file_learned_with_other_parameters_is_refused_naming_the_parameter")], False),
+    # the writer; its runners run FMUs in three hosts (tests/test_ssp.py, the whole suite)
+    "system/ssp.py": (["tests/test_mutation_ssp.py"], True),
+    # on a synthetic gate; record_closings runs the plant FMU (tests/test_calibrate.py)
+    "system/calibrate.py": (["tests/test_mutation_calibrate.py"], True),
 }
 
 #: Surviving mutants no test can tell from the original: mutmut's name -> why.
@@ -75,6 +96,52 @@ EQUIVALENT = {
         "suggested_profile of no obstacles is (None, []), what the short cut gives.",
     "system.envelope.x_run_envelope__mutmut_1":
         "the progress bar's default: what is shown while it runs, no figure or file.",
+    **{f"feekf_fmu.signature.x__create_exclusive__mutmut_{n}":
+       "on POSIX os has no O_BINARY: getattr gives the default 0 however it is asked, and "
+       "a default of 1 is O_WRONLY, already in the flags." for n in (5, 11, 12, 13)},
+    "feekf_fmu.signature.x__create_exclusive__mutmut_15":
+        "100 or 101 tries of 2^48 random names before giving up: no writer meets even one "
+        "taken name by chance (a taken name is skipped: tested).",
+    "feekf_fmu.signature.xǁRunningStatsǁstd__mutmut_4":
+        "sqrt of NaN is NaN: the guard only says so.",
+    "feekf_fmu.signature.xǁRunningStatsǁpooled_std__mutmut_9":
+        "sqrt of NaN is NaN: the guard only says so.",
+    "feekf_fmu.signature.xǁRunningStatsǁthreshold_curve__mutmut_3":
+        "m + k * NaN is NaN: the guard only says so.",
+    "feekf_fmu.signature.xǁRunningStatsǁpooled_std__mutmut_15":
+        "the count's prefix sums from 1 instead of 0: only their differences are used, exact "
+        "in integers.",
+    **{f"feekf_fmu.signature.xǁRunningStatsǁpooled_std__mutmut_{n}":
+       "the part's loop bound: at the last part its end is n, and no k reaches n, so the loop "
+       "stops there under either bound." for n in (43, 44)},
+    "feekf_fmu.signature.xǁSignatureSetǁ__init____mutmut_16":
+        "commissioned=None or False inside the commissioned set: both falsy, no third record.",
+    "feekf_fmu.signature.xǁSignatureSetǁadd_closing__mutmut_20":
+        "< or <= the learned length: a commissioned curve of that length given NaN at every "
+        "index keeps every statistic (a NaN index is skipped).",
+    "feekf_fmu.signature.xǁSignatureSetǁsave__mutmut_33":
+        "allow_nan=None or False: both falsy, json refuses NaN all the same (tested).",
+    "feekf_fmu.signature.xǁSignatureSetǁload__mutmut_5":
+        'open(path) or open(path, "r"): "r" is the default.',
+    "feekf_fmu.signature.x__close__mutmut_32":
+        "abs_tol=0.0 is math.isclose's default.",
+    "feekf_fmu.signature.x__closings_count__mutmut_1":
+        "the default of `where`: its one caller always passes it.",
+    **{f"system.ssp.x_generate_ssd__mutmut_{n}":
+       "ET.tostring in us-ascii (its default) or utf-8: a non-ASCII value becomes a character "
+       "reference, the same document under the UTF-8 declaration for every SSP reader; "
+       '"UTF-8" is "utf-8".' for n in (246, 248, 250)},
+    **{f"system.ssp.x_build_ssp__mutmut_{n}":
+       "the suffix of the temporary file the archive is written to before it replaces the "
+       "target: not in the archive or its name." for n in (62, 64, 65, 66)},
+    "system.ssp.x_build_ssp__mutmut_72":
+        "the archive's default compression: every entry is written from a ZipInfo, whose own "
+        "compress_type (stored) zipfile uses instead.",
+    **{f"system.ssp.x_build_ssp__mutmut_{n}":
+       "ZipInfo's default date is 1980-01-01 00:00:00, the date given." for n in (82, 96)},
+    **{f"system.ssp.x_build_ssp__mutmut_{n}":
+       "00:00:01 or 00:00:00: zip stores seconds in 2 s steps, both are written as 0 "
+       "(the same bytes, tested)." for n in (91, 102)},
 }
 
 ALSO_COPY = ["fmu_src", "tools", "build_fmu.py", "examples", "docs", "bench"]
@@ -127,12 +194,19 @@ def run_module(module: str, tests: list[str], covered_only: bool) -> dict:
             shown = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=folder,
                                    env=env, capture_output=True, text=True).stdout
             diffs[name] = [l for l in shown.splitlines() if re.match(r"^[-+][^-+]", l)]
-    return {"results": results, "wall": wall, "diffs": diffs, "covered_only": covered_only}
+    return {"results": results, "wall": round(wall, 1), "diffs": diffs,
+            "covered_only": covered_only}
+
+
+RUNS = REPO / "docs" / "generated" / "mutation_runs.json"
 
 
 def table(runs: dict) -> str:
-    lines = ["| module | mutants | killed | equivalent | survived | no test reached | score |",
-             "|---|---|---|---|---|---|---|"]
+    """The score table of `runs` (module -> run_module's result, with its "measured" sentence,
+    "revision" and "date"), each module with the revision and the day it was run."""
+    lines = ["| module | revision, day | mutants | killed | equivalent | survived | no test reached "
+             "| score | wall |",
+             "|---|---|---|---|---|---|---|---|---|"]
     survivors = []
     for module, run in runs.items():
         r = run["results"]
@@ -144,14 +218,16 @@ def table(runs: dict) -> str:
         survived = [n for n in alive if n not in EQUIVALENT and n not in untested]
         score = killed / max(total - len(equivalent), 1)
         reach = " (lines its tests cover)" if run["covered_only"] else ""
-        lines.append(f"| `{module}`{reach} | {total} | {killed} | {len(equivalent)} | {len(survived)} | "
-                     f"{len(untested)} | {score:.1%} |")
+        lines.append(f"| `{module}`{reach} | {run.get('revision', '?')}, {run.get('date', '?')} | "
+                     f"{total} | {killed} | {len(equivalent)} | {len(survived)} | "
+                     f"{len(untested)} | {score:.1%} | {run['wall']:.0f} s |")
         for name in alive:
             why = EQUIVALENT.get(name, "**not killed**: add a test")
             change = " / ".join(f"`{d.strip()}`" for d in run["diffs"].get(name, [])[:2])
             survivors.append(f"* `{name.removeprefix('system.')}` ({change}): {why}")
-    wall = sum(run["wall"] for run in runs.values())
-    lines += ["", f"mutmut on one worker, {wall:.0f} s in all. {measured_on()}", ""]
+    lines += ["", "mutmut on one worker, one module at a time; the wall time is that module's run."]
+    lines += [f"`{module}`: {run['measured']}" for module, run in runs.items() if "measured" in run]
+    lines += [""]
     lines += (["Surviving mutants, triaged:", ""] + survivors) if survivors else \
         ["No mutant survives."]
     return "\n".join(lines) + "\n"
@@ -168,11 +244,22 @@ def main() -> None:
     if unknown:
         sys.exit(f"no targeted tests for {', '.join(unknown)}: add them to MODULES in "
                  "bench/mutation.py")
-    runs = {module: run_module(module, *MODULES[module]) for module in args.modules}
-    text = table(runs)
+    runs = {}
+    for module in args.modules:
+        measured, rev = measured_on(), revision()  # before the run: its load at the start
+        runs[module] = {**run_module(module, *MODULES[module]), "measured": measured,
+                        "revision": rev, "date": datetime.date.today().isoformat()}
+    if args.no_record:
+        print(table(runs))
+        return
+    # the modules not run now keep their last recorded run, in MODULES' order
+    recorded = json.loads(RUNS.read_text()) if RUNS.exists() else {}
+    recorded.update(runs)
+    recorded = {m: recorded[m] for m in MODULES if m in recorded}
+    RUNS.write_text(json.dumps(recorded, indent=1, sort_keys=True) + "\n")
+    text = table(recorded)
     print(text)
-    if not args.no_record:
-        write_generated("mutation_score", text)
+    write_generated("mutation_score", text)
 
 
 if __name__ == "__main__":
