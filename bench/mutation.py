@@ -142,6 +142,59 @@ EQUIVALENT = {
     **{f"system.ssp.x_build_ssp__mutmut_{n}":
        "00:00:01 or 00:00:00: zip stores seconds in 2 s steps, both are written as 0 "
        "(the same bytes, tested)." for n in (91, 102)},
+    **{f"system.calibrate.xǁCalibrationResultǁplant_toml__mutmut_{n}":
+       "the slice the [scenario] table is inserted at: lines[-1:1] and lines[-1:-2] are empty "
+       "at the last line, as lines[-1:-1]." for n in (31, 32)},
+    "system.calibrate.xǁCalibrationResultǁplant_toml__mutmut_49":
+        "str(value).lower() or repr(value) of a number: the same text (the plant's parameters "
+        "are numbers and Booleans).",
+    **{f"system.calibrate.xǁCalibrationResultǁreport__mutmut_{n}":
+       'float("NAN") is NaN as float("nan") is.' for n in (17, 20)},
+    **{f"system.calibrate.x_calibrate__mutmut_{n}":
+       "the start values' dtype: they are floats, so is the array numpy makes of them."
+       for n in (129, 131)},
+    "system.calibrate.x_calibrate__mutmut_142":
+        "|x0| or half the range as the scale of a start in (0, 1]: the least squares is "
+        "scale-free (x_scale='jac', a relative diff_step), the same fit to rounding.",
+    **{f"system.calibrate.x_calibrate__mutmut_{n}":
+       "another positive scale of a start at 0 ((high - low) * 2, / 3, (high + low) / 2 with "
+       "low = 0): the first trial is low plus 1e-9 of the span in the parameter's unit under "
+       "any scale (tested), and the least squares is scale-free." for n in (144, 145, 146)},
+    "system.calibrate.x_calibrate__mutmut_216":
+        "max(n - p, 1) or max(n - p, 2): a recording has at least 100 samples.",
+    "system.calibrate.x_calibrate__mutmut_228":
+        "the clip of the covariance's diagonal at 0: the diagonal of the inverse of J^T J is "
+        "positive for a Jacobian of full rank (one of lower rank raises LinAlgError first).",
+    **{f"system.calibrate.x_calibrate__mutmut_{n}":
+       "< or <= at the bound's margin: a fitted double exactly at the bound plus 1e-3 of the "
+       "span." for n in (251, 252, 259)},
+    "system.calibrate.x_calibrate__mutmut_355":
+        "< or <= the upper bound: an estimate (a square root of a difference of means) exactly "
+        "at it; the lower one is tested at 0, the estimate of a noise-free recording.",
+    "system.calibrate.x_calibrate__mutmut_393":
+        "<= or < the noise factor times the noise: a residual rms exactly at it.",
+    **{f"system.calibrate.x_write_outputs__mutmut_{n}":
+       "the suffix of the temporary file each output is written to before it replaces the "
+       "target." for n in (30, 32)},
+    "system.calibrate.x_plot_fit__mutmut_16":
+        "plt.subplots(n, 1, ...) or plt.subplots(n, ...): one column is the default.",
+    **{f"system.calibrate.x_plot_fit__mutmut_{n}":
+       "the figure's styling (line width, colour, legend place and font size, the backend's "
+       "name in another case, the temporary file's suffix): the figure's data, labels, axes "
+       "and size are tested." for n in (3, 4, 31, 32, 36, 37, 39, 45, 46, 50, 51, 56, 63, 64,
+                                        65, 66, 71, 84)},
+}
+
+#: Surviving mutants the fast tests cannot kill but the whole suite reaches: counted as survived,
+#: listed with the test that holds them.
+NOT_KILLED_HERE = {
+    **{f"system.calibrate.x_calibrate__mutmut_{n}":
+       "the least squares' tuning (finite-difference step, scaling, tolerances): on the smooth "
+       "synthetic gate every setting converges to the same fit; tests/test_calibrate.py's round "
+       "trip through GatePlant holds them" for n in (183, 184, 185, 186, 190, 191, 192, 193, 194)},
+    "system.calibrate.x_calibrate__mutmut_215":
+        "n - p or n + p degrees of freedom: 2 p / n of the variance, 2e-4 of a 1-sigma here, "
+        "below what a finite-difference Jacobian resolves",
 }
 
 ALSO_COPY = ["fmu_src", "tools", "build_fmu.py", "examples", "docs", "bench"]
@@ -222,7 +275,9 @@ def table(runs: dict) -> str:
                      f"{total} | {killed} | {len(equivalent)} | {len(survived)} | "
                      f"{len(untested)} | {score:.1%} | {run['wall']:.0f} s |")
         for name in alive:
-            why = EQUIVALENT.get(name, "**not killed**: add a test")
+            why = EQUIVALENT.get(name) or (f"**not killed** here: {NOT_KILLED_HERE[name]}."
+                                           if name in NOT_KILLED_HERE else
+                                           "**not killed**: add a test")
             change = " / ".join(f"`{d.strip()}`" for d in run["diffs"].get(name, [])[:2])
             survivors.append(f"* `{name.removeprefix('system.')}` ({change}): {why}")
     lines += ["", "mutmut on one worker, one module at a time; the wall time is that module's run."]
