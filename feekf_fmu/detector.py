@@ -40,10 +40,9 @@ from typing import Optional, Sequence
 
 from . import params as _p
 from .ekf import FeekfEKF, ForceKF
-from .methods import METHODS as _METHODS
+from .methods import METHODS as _METHODS, NAMES as _NAMES
 from .signature import Debouncer, SignatureSet
 
-_NAMES = tuple(m.name for m in _METHODS)  # the methods, in the table's order
 _NAN = float("nan")
 _METHOD_INDICES = tuple(range(len(_NAMES)))
 _FEEKF, _FORCE = _NAMES.index("feekf"), _NAMES.index("force")  # the methods with own rules

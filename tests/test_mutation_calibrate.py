@@ -263,11 +263,11 @@ def test_recordings_that_fail_their_checks_are_refused_with_the_count(synthetic,
 
 def test_without_a_plant_fmu_the_dist_ones_are_used_built_if_missing(synthetic, recordings,
                                                                     monkeypatch):
-    import system.cli
-    from system.build import DIST
+    import system.build.registry
+    from system.build.codegen import DIST
 
     asked = []
-    monkeypatch.setattr(system.cli, "ensure_fmus", lambda dist: asked.append(dist) or
+    monkeypatch.setattr(system.build.registry, "ensure_fmus", lambda dist: asked.append(dist) or
                         {"plant": "dist-plant.fmu"})
     opened = []
     monkeypatch.setattr(SyntheticGate, "__init__", lambda self, fmu=None: opened.append(fmu))
@@ -291,7 +291,7 @@ def test_a_trial_point_the_plant_refuses_is_one_line(synthetic, recordings, monk
 
 
 def test_the_start_values_are_the_fmus_under_the_base():
-    from system.build import gate_plant_model
+    from system.build.models import gate_plant_model
 
     overrides = gate_plant_model().start_overrides
     name = next(iter(overrides))

@@ -30,8 +30,8 @@ _DESCRIPTIONS: dict = {}
 
 def _descriptions() -> dict:
     if not _DESCRIPTIONS:
-        from system.build import detector_native_model, gate_plant_model
-        from system.codegen import generate_model_description
+        from system.build.models import detector_native_model, gate_plant_model
+        from system.build.codegen import generate_model_description
 
         for name, model in (("GatePlant", gate_plant_model()),
                             ("FeekfDetectorNative", detector_native_model())):
