@@ -3,6 +3,7 @@
     python bench/mutation.py                          # the modules of MODULES, ~1-10 min each
     python bench/mutation.py --modules system/en12453.py   # one; the others' rows are kept
     python bench/mutation.py --no-record              # print the table, leave docs/ alone
+    python bench/mutation.py --render                 # the kept runs' table again, no run
 
 mutmut (``pip install '.[mutation]'``) mutates one function at a time (a comparison flipped, a
 constant changed, a string emptied, ...) and runs the tests that reach it; a mutant the tests
@@ -294,7 +295,16 @@ def main() -> None:
                         help="modules of MODULES to mutate (default: all of them)")
     parser.add_argument("--no-record", action="store_true",
                         help="print the table only, do not write docs/generated/")
+    parser.add_argument("--render", action="store_true",
+                        help="run nothing: write the table of the kept runs again, with the "
+                             "reasons of EQUIVALENT and NOT_KILLED_HERE as they are now")
     args = parser.parse_args()
+    if args.render:
+        recorded = json.loads(RUNS.read_text())
+        text = table({m: recorded[m] for m in MODULES if m in recorded})
+        print(text)
+        write_generated("mutation_score", text)
+        return
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
         sys.exit(f"no targeted tests for {', '.join(unknown)}: add them to MODULES in "
