@@ -151,12 +151,16 @@ EQUIVALENT = {
         "are numbers and Booleans).",
     **{f"system.calibrate.xǁCalibrationResultǁreport__mutmut_{n}":
        'float("NAN") is NaN as float("nan") is.' for n in (17, 20)},
+    "system.calibrate.xǁCalibrationResultǁreport__mutmut_24":
+        "the placeholder of a fitted parameter without a unit: every Real plant parameter, the "
+        "only ones calibrate fits, has one.",
     **{f"system.calibrate.x_calibrate__mutmut_{n}":
        "the start values' dtype: they are floats, so is the array numpy makes of them."
        for n in (129, 131)},
-    "system.calibrate.x_calibrate__mutmut_142":
-        "|x0| or half the range as the scale of a start in (0, 1]: the least squares is "
-        "scale-free (x_scale='jac', a relative diff_step), the same fit to rounding.",
+    **{f"system.calibrate.x_calibrate__mutmut_{n}":
+       "|x0| or half the range as the scale of a start (in (0, 1], or of every start with "
+       "np.where(None, ...)): the least squares is scale-free (x_scale='jac', a relative "
+       "diff_step), the same fit to rounding." for n in (134, 142)},
     **{f"system.calibrate.x_calibrate__mutmut_{n}":
        "another positive scale of a start at 0 ((high - low) * 2, / 3, (high + low) / 2 with "
        "low = 0): the first trial is low plus 1e-9 of the span in the parameter's unit under "

@@ -48,7 +48,8 @@ class SyntheticGate:
 
     def run(self, scenario):
         SyntheticGate.runs.append({**scenario.plant, "(impact)": scenario.impact,
-                                   "(duration)": scenario.duration})
+                                   "(duration)": scenario.duration, "(seed)": scenario.seed,
+                                   "(fmu)": self.plant_fmu})
         p = {**plant.DEFAULTS, **scenario.plant}
         draw = np.random.default_rng(1000 + scenario.seed).normal(0.0, 1.0, 3)
         p["m_leaf"] *= 1 + p["mass_variation"] * draw[0]  # the per-closing variation
@@ -488,10 +489,15 @@ def test_recorded_closings_are_impact_free_csv_files_of_the_plant_given(syntheti
     paths = cal.record_closings("gate.fmu", tmp_path / "new" / "rec", {"m_leaf": 650.0})
     assert paths == [tmp_path / "new" / "rec" / "closing3.csv",
                      tmp_path / "new" / "rec" / "closing4.csv"]
-    for path, run in zip(paths, synthetic.runs):
+    for path, run, seed in zip(paths, synthetic.runs, (3, 4)):
         rec = cal.read_recording(path)
         assert rec.time[-1] == pytest.approx(2.5, abs=1e-3)
         assert run["m_leaf"] == 650.0 and run["(impact)"] == "none"
+        assert (run["(seed)"], run["(fmu)"]) == (seed, "gate.fmu")
+    again = cal.record_closings("gate.fmu", tmp_path / "new" / "rec", {"m_leaf": 650.0},
+                                seeds=(5,), duration=1.0)  # into the folder made before
+    assert again == [tmp_path / "new" / "rec" / "closing5.csv"]
+    assert cal.read_recording(again[0]).time[-1] == pytest.approx(1.0, abs=1e-3)
 
 
 def test_a_recording_with_a_contact_is_refused_unless_cut_and_columns_are_mapped(tmp_path,
