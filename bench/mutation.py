@@ -3,6 +3,7 @@
     python bench/mutation.py                          # the modules of MODULES, ~1-10 min each
     python bench/mutation.py --modules system/en12453.py   # one; the others' rows are kept
     python bench/mutation.py --no-record              # print the table, leave docs/ alone
+    python bench/mutation.py --render                 # the kept runs' table again, no run
 
 mutmut (``pip install '.[mutation]'``) mutates one function at a time (a comparison flipped, a
 constant changed, a string emptied, ...) and runs the tests that reach it; a mutant the tests
@@ -150,12 +151,16 @@ EQUIVALENT = {
         "are numbers and Booleans).",
     **{f"system.calibrate.xǁCalibrationResultǁreport__mutmut_{n}":
        'float("NAN") is NaN as float("nan") is.' for n in (17, 20)},
+    "system.calibrate.xǁCalibrationResultǁreport__mutmut_24":
+        "the placeholder of a fitted parameter without a unit: every Real plant parameter, the "
+        "only ones calibrate fits, has one.",
     **{f"system.calibrate.x_calibrate__mutmut_{n}":
        "the start values' dtype: they are floats, so is the array numpy makes of them."
        for n in (129, 131)},
-    "system.calibrate.x_calibrate__mutmut_142":
-        "|x0| or half the range as the scale of a start in (0, 1]: the least squares is "
-        "scale-free (x_scale='jac', a relative diff_step), the same fit to rounding.",
+    **{f"system.calibrate.x_calibrate__mutmut_{n}":
+       "|x0| or half the range as the scale of a start (in (0, 1], or of every start with "
+       "np.where(None, ...)): the least squares is scale-free (x_scale='jac', a relative "
+       "diff_step), the same fit to rounding." for n in (134, 142)},
     **{f"system.calibrate.x_calibrate__mutmut_{n}":
        "another positive scale of a start at 0 ((high - low) * 2, / 3, (high + low) / 2 with "
        "low = 0): the first trial is low plus 1e-9 of the span in the parameter's unit under "
@@ -294,7 +299,16 @@ def main() -> None:
                         help="modules of MODULES to mutate (default: all of them)")
     parser.add_argument("--no-record", action="store_true",
                         help="print the table only, do not write docs/generated/")
+    parser.add_argument("--render", action="store_true",
+                        help="run nothing: write the table of the kept runs again, with the "
+                             "reasons of EQUIVALENT and NOT_KILLED_HERE as they are now")
     args = parser.parse_args()
+    if args.render:
+        recorded = json.loads(RUNS.read_text())
+        text = table({m: recorded[m] for m in MODULES if m in recorded})
+        print(text)
+        write_generated("mutation_score", text)
+        return
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
         sys.exit(f"no targeted tests for {', '.join(unknown)}: add them to MODULES in "
