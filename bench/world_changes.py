@@ -51,8 +51,11 @@ def alarms(system, detector: dict, closings: int, folder: Path) -> dict:
     out = {}
     for c in CONDITIONS:
         counts = dict.fromkeys(NAMES, 0)
+        # a weather condition draws each closing's plant (the same draws for every variant)
+        plants = (c.weather.plants(np.random.default_rng(5000), closings) if c.weather
+                  else [c.plant] * closings)
         for n in range(closings):
-            r = system.run(Scenario(impact="none", seed=5000 + n, duration=DURATION, plant=c.plant),
+            r = system.run(Scenario(impact="none", seed=5000 + n, duration=DURATION, plant=plants[n]),
                            {**detector, "mode": Mode.DETECT, "signature_file": signature})
             for m in NAMES:
                 counts[m] += bool(np.any(r[f"impact_{m}"] > 0.5))

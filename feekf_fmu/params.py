@@ -194,14 +194,15 @@ OMEGA_ABS_MAX = 1.0e4      # motor speed [rad/s]
 A_ABS_MAX = 1.0e3          # leaf acceleration [m/s2]
 
 # --- glitch gate of the EKF's inputs (detector.py): larger sample-to-sample jumps are held ------
-# Impact-free closings on GatePlant jump by at most 2.8 A per 1 ms sample (speed loops of 5-60
-# rad/s crossover). The motor speed jumps by at most 9.6 rad/s per sample, impacts included
-# (bench/measure_speed_slew.py, docs/generated/speed_slew.md): the limit is twice that, so a
-# resolver glitch of more than 0.02 rad never reaches the EKF. A real step larger than a limit
-# passes one sample late. The current's limit is tighter, 1.25 times the largest jump: a spike
-# the gate lets through kicks the FEEKF's c by about 30 N.s/m per ampere (the sensor_fault_scan
-# block of docs/reliability.md), and at the former 5 A a spike just under the gate raised a false
-# FEEKF impact; a real current step costs one sample, as before.
+# The motor speed jumps by at most 9.6 rad/s per sample, impacts included, and the current by at
+# most 1.2 A per sample from both the previous and the second previous sample (the gate's test),
+# before any flag, impacts included (speed loops of 5-60 rad/s crossover; bench/measure_speed_slew.py,
+# docs/generated/speed_slew.md). The speed's limit is twice its jump, so a resolver glitch of more
+# than 0.02 rad never reaches the EKF. The current's, about three times its jump, is set by what
+# passes under it: a spike the gate lets through kicks the FEEKF's c by about 30 N.s/m per
+# ampere (the sensor_fault_scan block of docs/reliability.md), and at the former 5 A a spike just
+# under the gate raised a false FEEKF impact. A real step larger than a limit passes one sample
+# late.
 I_SLEW_MAX = 3.5e3         # motor current [A/s], 3.5 A per 1 ms sample
 OMEGA_SLEW_MAX = 2.0e4     # motor speed [rad/s^2], 20 rad/s (0.02 m/s) per 1 ms sample
 
