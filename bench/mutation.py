@@ -257,6 +257,9 @@ def run_module(module: str, tests: list[str], covered_only: bool) -> dict:
 
 
 RUNS = REPO / "docs" / "generated" / "mutation_runs.json"
+#: the command of the table's provenance line, whatever modules this run took: the table holds
+#: every module's kept run (each row names its revision and day), and this command makes them all
+COMMAND = "python bench/mutation.py"
 
 
 def table(runs: dict) -> str:
@@ -307,7 +310,7 @@ def main() -> None:
         recorded = json.loads(RUNS.read_text())
         text = table({m: recorded[m] for m in MODULES if m in recorded})
         print(text)
-        write_generated("mutation_score", text)
+        write_generated("mutation_score", text, COMMAND)
         return
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
@@ -328,7 +331,7 @@ def main() -> None:
     RUNS.write_text(json.dumps(recorded, indent=1, sort_keys=True) + "\n")
     text = table(recorded)
     print(text)
-    write_generated("mutation_score", text)
+    write_generated("mutation_score", text, COMMAND)
 
 
 if __name__ == "__main__":
