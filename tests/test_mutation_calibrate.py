@@ -271,7 +271,11 @@ def test_without_a_plant_fmu_the_dist_ones_are_used_built_if_missing(synthetic, 
     monkeypatch.setattr(system.build.registry, "ensure_fmus", lambda dist: asked.append(dist) or
                         {"plant": "dist-plant.fmu"})
     opened = []
-    monkeypatch.setattr(SyntheticGate, "__init__", lambda self, fmu=None: opened.append(fmu))
+    def opening(self, fmu=None):
+        opened.append(fmu)
+        self.plant_fmu = fmu
+
+    monkeypatch.setattr(SyntheticGate, "__init__", opening)
     base = {**KNOWN, "m_leaf": 700.0, "mu_roll": 0.02}
     cal.calibrate(recordings, ["sigma_current"], base=base)
     assert asked == [DIST] and opened == ["dist-plant.fmu"]
