@@ -111,7 +111,7 @@ def _model(s: Sensors, force: np.ndarray, use_accelerometer: bool):
         blocks.append(np.hstack([np.eye(n) * (-s.sigma_force / s.J), blank,
                                  np.eye(n) * s.sigma_accel, _vibration_map(s, n)]))
         mean.append(-force / s.J)
-    return np.vstack(blocks), np.concatenate(mean), len(blocks)
+    return np.vstack(blocks), np.concatenate(mean)
 
 
 def divergence(s: Sensors, force: np.ndarray, T: int, use_accelerometer: bool = True) -> float:
@@ -121,7 +121,7 @@ def divergence(s: Sensors, force: np.ndarray, T: int, use_accelerometer: bool = 
     difference of the stacked measurements and ``S`` their covariance."""
     if not 1 <= T <= len(force):
         raise ValueError(f"T={T!r} must be in [1, {len(force)}]")
-    G, m, rows = _model(s, np.asarray(force[:T], dtype=float), use_accelerometer)
+    G, m = _model(s, np.asarray(force[:T], dtype=float), use_accelerometer)
     S = G @ G.T
     return 0.5 * float(m @ np.linalg.solve(S, m))
 
